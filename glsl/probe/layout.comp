@@ -1,0 +1,12 @@
+#version 460
+// Not run: it exists so that build.rs reflects the layout of every shared
+// struct, which tests/layout.rs compares with the Rust twins.
+#include "shared/types.glsl"
+layout(local_size_x = 1) in;
+layout(std430, set = 0, binding = 0) buffer A { Bounds bounds[]; };
+layout(std430, set = 0, binding = 1) buffer B { GridParams grids[]; };
+layout(std430, set = 0, binding = 2) buffer C { RenderParams params[]; };
+layout(std430, set = 0, binding = 3) buffer D { Flags flags[]; };
+void main() {
+    bounds[0].count.x = grids[0].flags.x + params[0].image.x + flags[0].gather_exceeded;
+}

@@ -1,0 +1,42 @@
+// One rendering model for every method: camera rays, the fixed sample lattice
+// t = k * step along each ray, transfer-function lookup and front-to-back
+// compositing with opacity corrected for the step. CPU twin: src/render/model.rs.
+#ifndef TOPOCAST_RAY_GLSL
+#define TOPOCAST_RAY_GLSL
+#include "types.glsl"
+
+vec3 camera_ray(RenderParams p, uvec2 pixel) {
+    float sx = (2.0 * (float(pixel.x) + 0.5) / float(p.image.x) - 1.0) * p.eye.w * p.right.w;
+    float sy = (1.0 - 2.0 * (float(pixel.y) + 0.5) / float(p.image.y)) * p.eye.w;
+    return normalize(p.forward.xyz + sx * p.right.xyz + sy * p.up.xyz);
+}
+
+// Entry and exit distance of a ray through the box [lo, hi]; false if it misses.
+bool ray_box(vec3 origin, vec3 dir, vec3 lo, vec3 hi, out float t_enter, out float t_exit) {
+    vec3 inv = 1.0 / dir;   // IEEE: +-inf for a zero component, which the min/max below handle
+    vec3 t0 = (lo - origin) * inv;
+    vec3 t1 = (hi - origin) * inv;
+    vec3 tmin = min(t0, t1);
+    vec3 tmax = max(t0, t1);
+    t_enter = max(max(tmin.x, tmin.y), max(tmin.z, 0.0));
+    t_exit = min(tmax.x, min(tmax.y, tmax.z));
+    return t_exit >= t_enter && !(lo.x > hi.x);
+}
+
+vec4 transfer_lookup(RenderParams p, float value) {
+    uint n = p.limits.y;
+    float u = clamp((value - p.tf_domain.x) * p.tf_domain.y, 0.0, 1.0) * float(n - 1u);
+    uint i = min(uint(u), n - 2u);
+    return mix(tf_table[i], tf_table[i + 1u], u - float(i));
+}
+
+// Front-to-back "over": colour is premultiplied, alpha corrected for the step.
+void composite(RenderParams p, float value, inout vec4 acc) {
+    vec4 c = transfer_lookup(p, value);
+    float alpha = 1.0 - pow(1.0 - c.a, p.forward.w);
+    float w = (1.0 - acc.a) * alpha;
+    acc.rgb += w * c.rgb;
+    acc.a += w;
+}
+
+#endif

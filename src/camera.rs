@@ -1,0 +1,56 @@
+//! Perspective camera. GLSL twin: `camera_ray` in `glsl/shared/ray.glsl`.
+
+use glam::DVec3;
+
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Camera {
+    pub position: [f64; 3],
+    pub target: [f64; 3],
+    pub up: [f64; 3],
+    /// Vertical field of view in degrees.
+    pub fov_y_deg: f64,
+}
+
+/// Orthonormal view basis derived from a [`Camera`].
+#[derive(Clone, Copy, Debug)]
+pub struct CameraBasis {
+    pub eye: DVec3,
+    pub forward: DVec3,
+    pub right: DVec3,
+    pub up: DVec3,
+    pub tan_half_fov: f64,
+}
+
+impl Camera {
+    pub fn basis(&self) -> crate::Result<CameraBasis> {
+        let eye = DVec3::from(self.position);
+        let forward = (DVec3::from(self.target) - eye).normalize_or_zero();
+        let right = forward.cross(DVec3::from(self.up)).normalize_or_zero();
+        if forward == DVec3::ZERO
+            || right == DVec3::ZERO
+            || !(self.fov_y_deg > 0.0 && self.fov_y_deg < 180.0)
+        {
+            return Err(crate::Error::Invalid(
+                "camera: position and target must differ, up must not be parallel to the view direction, and the fov must lie in (0, 180) degrees".into(),
+            ));
+        }
+        let up = right.cross(forward);
+        Ok(CameraBasis {
+            eye,
+            forward,
+            right,
+            up,
+            tan_half_fov: (self.fov_y_deg.to_radians() * 0.5).tan(),
+        })
+    }
+}
+
+impl CameraBasis {
+    /// Unit direction of the ray through the centre of pixel (x, y).
+    pub fn ray(&self, x: u32, y: u32, width: u32, height: u32) -> DVec3 {
+        let aspect = width as f64 / height as f64;
+        let sx = (2.0 * (x as f64 + 0.5) / width as f64 - 1.0) * self.tan_half_fov * aspect;
+        let sy = (1.0 - 2.0 * (y as f64 + 0.5) / height as f64) * self.tan_half_fov;
+        (self.forward + sx * self.right + sy * self.up).normalize()
+    }
+}

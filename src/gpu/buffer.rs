@@ -1,0 +1,222 @@
+//! Named GPU buffers allocated through gpu-allocator, freed on drop.
+
+use super::{Context, Shared};
+use crate::error::{Error, Result};
+use ash::vk;
+use gpu_allocator::vulkan::{Allocation, AllocationCreateDesc, AllocationScheme};
+use std::sync::Arc;
+
+pub use gpu_allocator::MemoryLocation;
+
+/// A buffer and its memory. Dropping it frees both; the caller makes sure the
+/// GPU no longer uses it (every topocast submission waits for its fence).
+pub struct Buffer {
+    pub(crate) raw: vk::Buffer,
+    allocation: Option<Allocation>,
+    size: u64,
+    name: String,
+    shared: Arc<Shared>,
+}
+
+impl Buffer {
+    pub fn raw(&self) -> vk::Buffer {
+        self.raw
+    }
+
+    pub fn size(&self) -> u64 {
+        self.size
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The host-visible bytes of a `CpuToGpu` or `GpuToCpu` buffer.
+    pub fn mapped(&self) -> Option<&[u8]> {
+        self.allocation
+            .as_ref()?
+            .mapped_slice()
+            .map(|s| &s[..self.size as usize])
+    }
+
+    pub fn mapped_mut(&mut self) -> Option<&mut [u8]> {
+        let size = self.size as usize;
+        self.allocation
+            .as_mut()?
+            .mapped_slice_mut()
+            .map(|s| &mut s[..size])
+    }
+}
+
+impl Drop for Buffer {
+    fn drop(&mut self) {
+        if let Some(allocation) = self.allocation.take() {
+            if let Ok(mut allocator) = self.shared.allocator.lock() {
+                let _ = allocator.free(allocation);
+            }
+        }
+        unsafe { self.shared.device.destroy_buffer(self.raw, None) };
+    }
+}
+
+const STORAGE: vk::BufferUsageFlags = vk::BufferUsageFlags::from_raw(
+    vk::BufferUsageFlags::STORAGE_BUFFER.as_raw()
+        | vk::BufferUsageFlags::TRANSFER_SRC.as_raw()
+        | vk::BufferUsageFlags::TRANSFER_DST.as_raw(),
+);
+
+impl Context {
+    /// A buffer of at least `size` bytes (never zero: Vulkan forbids empty buffers).
+    pub fn create_buffer(
+        &self,
+        name: &str,
+        size: u64,
+        usage: vk::BufferUsageFlags,
+        location: MemoryLocation,
+    ) -> Result<Buffer> {
+        let size = size.max(16).next_multiple_of(16);
+        let device = &self.shared.device;
+        let info = vk::BufferCreateInfo::default()
+            .size(size)
+            .usage(usage)
+            .sharing_mode(vk::SharingMode::EXCLUSIVE);
+        let raw = unsafe { device.create_buffer(&info, None) }.map_err(|e| match e {
+            vk::Result::ERROR_OUT_OF_DEVICE_MEMORY | vk::Result::ERROR_OUT_OF_HOST_MEMORY => {
+                Error::OutOfMemory {
+                    what: name.to_string(),
+                    bytes: size,
+                }
+            }
+            other => Error::vk("vkCreateBuffer", other),
+        })?;
+        let requirements = unsafe { device.get_buffer_memory_requirements(raw) };
+        let allocation = self
+            .shared
+            .allocator
+            .lock()
+            .map_err(|_| Error::Unsupported("allocator lock poisoned".into()))?
+            .allocate(&AllocationCreateDesc {
+                name,
+                requirements,
+                location,
+                linear: true,
+                allocation_scheme: AllocationScheme::GpuAllocatorManaged,
+            });
+        let allocation = match allocation {
+            Ok(a) => a,
+            Err(e) => {
+                unsafe { device.destroy_buffer(raw, None) };
+                return Err(match e {
+                    gpu_allocator::AllocationError::OutOfMemory => Error::OutOfMemory {
+                        what: name.to_string(),
+                        bytes: size,
+                    },
+                    other => Error::Allocation {
+                        what: name.to_string(),
+                        message: other.to_string(),
+                    },
+                });
+            }
+        };
+        if let Err(e) =
+            unsafe { device.bind_buffer_memory(raw, allocation.memory(), allocation.offset()) }
+        {
+            let _ = self.shared.allocator.lock().map(|mut a| a.free(allocation));
+            unsafe { device.destroy_buffer(raw, None) };
+            return Err(Error::vk("vkBindBufferMemory", e));
+        }
+        self.name_object(raw, name);
+        Ok(Buffer {
+            raw,
+            allocation: Some(allocation),
+            size,
+            name: name.to_string(),
+            shared: self.shared.clone(),
+        })
+    }
+
+    /// A device-local storage buffer (also a transfer source and destination).
+    pub fn storage_buffer(&self, name: &str, size: u64) -> Result<Buffer> {
+        self.create_buffer(name, size, STORAGE, MemoryLocation::GpuOnly)
+    }
+
+    /// A device-local storage buffer filled with `data` through a staging copy.
+    pub fn upload_buffer(&self, name: &str, data: &[u8]) -> Result<Buffer> {
+        let buffer = self.storage_buffer(name, data.len() as u64)?;
+        self.write_buffer(&buffer, 0, data)?;
+        Ok(buffer)
+    }
+
+    /// Copies `data` into `buffer` at `offset` through a staging buffer and waits.
+    pub fn write_buffer(&self, buffer: &Buffer, offset: u64, data: &[u8]) -> Result<()> {
+        if data.is_empty() {
+            return Ok(());
+        }
+        let mut staging = self.create_buffer(
+            &format!("{} (staging)", buffer.name),
+            data.len() as u64,
+            vk::BufferUsageFlags::TRANSFER_SRC,
+            MemoryLocation::CpuToGpu,
+        )?;
+        staging
+            .mapped_mut()
+            .ok_or_else(|| Error::Unsupported("staging buffer is not host visible".into()))?
+            [..data.len()]
+            .copy_from_slice(data);
+        self.submit_and_wait("topocast upload", |cmd| {
+            let region = vk::BufferCopy::default()
+                .src_offset(0)
+                .dst_offset(offset)
+                .size(data.len() as u64);
+            unsafe {
+                self.shared
+                    .device
+                    .cmd_copy_buffer(cmd, staging.raw, buffer.raw, &[region])
+            };
+            Ok(())
+        })
+    }
+
+    /// Reads `len` bytes of `buffer` from `offset` back to the host.
+    pub fn read_buffer(&self, buffer: &Buffer, offset: u64, len: u64) -> Result<Vec<u8>> {
+        if len == 0 {
+            return Ok(Vec::new());
+        }
+        let staging = self.create_buffer(
+            &format!("{} (readback)", buffer.name),
+            len,
+            vk::BufferUsageFlags::TRANSFER_DST,
+            MemoryLocation::GpuToCpu,
+        )?;
+        self.submit_and_wait("topocast readback", |cmd| {
+            let region = vk::BufferCopy::default()
+                .src_offset(offset)
+                .dst_offset(0)
+                .size(len);
+            unsafe {
+                self.shared
+                    .device
+                    .cmd_copy_buffer(cmd, buffer.raw, staging.raw, &[region])
+            };
+            Ok(())
+        })?;
+        Ok(staging
+            .mapped()
+            .ok_or_else(|| Error::Unsupported("readback buffer is not host visible".into()))?
+            [..len as usize]
+            .to_vec())
+    }
+
+    /// Records a fill of the whole buffer with a 32-bit pattern.
+    pub fn cmd_fill(&self, cmd: vk::CommandBuffer, buffer: &Buffer, value: u32) {
+        unsafe {
+            self.shared
+                .device
+                .cmd_fill_buffer(cmd, buffer.raw, 0, vk::WHOLE_SIZE, value)
+        };
+    }
+}
+
+/// Storage usage flags topocast needs on any buffer it binds (for hosts that
+/// create the buffers themselves).
+pub const STORAGE_USAGE: vk::BufferUsageFlags = STORAGE;

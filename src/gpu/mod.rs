@@ -1,0 +1,787 @@
+//! The Vulkan compute core: instance and device (own or a host's), the
+//! allocator, validation, debug names, one-shot submissions and timestamps.
+//!
+//! Required of the device (own or borrowed): Vulkan 1.2, a compute queue,
+//! subgroup operations basic + arithmetic + ballot in compute shaders, and
+//! `VK_KHR_push_descriptor`. Optional: `VK_EXT_debug_utils` on the instance
+//! (object names, validation messages), subgroup size control (full
+//! subgroups are then requested for every pipeline).
+
+pub mod buffer;
+pub mod pipeline;
+pub mod timer;
+
+pub use buffer::{Buffer, MemoryLocation};
+pub use pipeline::ComputeStage;
+pub use timer::GpuTimer;
+
+use crate::error::{Error, Result, VkResultExt};
+use ash::vk;
+use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
+use std::ffi::{c_void, CStr, CString};
+use std::mem::ManuallyDrop;
+use std::sync::{Arc, Mutex};
+
+/// Environment variable that turns on `VK_LAYER_KHRONOS_validation`:
+/// `1` for the core checks, `sync` for core and synchronization validation.
+pub const VALIDATION_ENV: &str = "TOPOCAST_VALIDATION";
+/// Environment variable that picks an adapter whose name contains its value
+/// (case-insensitive), e.g. `TOPOCAST_ADAPTER=llvmpipe`.
+pub const ADAPTER_ENV: &str = "TOPOCAST_ADAPTER";
+
+const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
+
+/// Whether to load the validation layer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Validation {
+    /// As `TOPOCAST_VALIDATION` says (off when unset).
+    #[default]
+    FromEnvironment,
+    Off,
+    /// Core validation if the layer is installed, silently off otherwise.
+    IfAvailable,
+    /// Core and synchronization validation if the layer is installed.
+    SyncIfAvailable,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct ContextOptions {
+    pub validation: Validation,
+    /// Substring of the adapter name to pick; `None` reads `TOPOCAST_ADAPTER`.
+    pub adapter: Option<String>,
+}
+
+/// What the device is and what limits the kernels must respect.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct DeviceInfo {
+    pub name: String,
+    pub driver_name: String,
+    pub driver_info: String,
+    pub device_type: String,
+    pub api_version: String,
+    pub vendor_id: u32,
+    pub subgroup_size: u32,
+    pub min_subgroup_size: u32,
+    pub max_subgroup_size: u32,
+    pub full_subgroups: bool,
+    pub max_shared_memory_bytes: u32,
+    pub max_workgroup_invocations: u32,
+    pub max_workgroup_count: [u32; 3],
+    pub max_storage_buffer_range: u32,
+    pub max_push_constant_bytes: u32,
+    pub timestamp_period_ns: f32,
+    pub timestamps: bool,
+    pub pipeline_executable_properties: bool,
+}
+
+pub(crate) struct Shared {
+    _entry: Option<ash::Entry>,
+    pub instance: ash::Instance,
+    pub physical_device: vk::PhysicalDevice,
+    pub device: ash::Device,
+    pub queue: vk::Queue,
+    pub queue_family: u32,
+    pub allocator: ManuallyDrop<Mutex<Allocator>>,
+    pub push_descriptor: ash::khr::push_descriptor::Device,
+    debug_names: Option<ash::ext::debug_utils::Device>,
+    messenger: Option<(
+        ash::ext::debug_utils::Instance,
+        vk::DebugUtilsMessengerEXT,
+        *const Mutex<Vec<String>>,
+    )>,
+    command_pool: Mutex<vk::CommandPool>,
+    owns_device: bool,
+    pub info: DeviceInfo,
+}
+
+// The raw pointer is the messenger's user data, an `Arc` we keep alive.
+unsafe impl Send for Shared {}
+unsafe impl Sync for Shared {}
+
+/// A Vulkan device to record compute work on. Cheap to clone (shared handle).
+#[derive(Clone)]
+pub struct Context {
+    pub(crate) shared: Arc<Shared>,
+}
+
+/// Handles of a host engine's Vulkan objects that topocast borrows: it never
+/// destroys them. The host must keep them alive longer than the [`Context`].
+pub struct RawHandles {
+    pub instance: ash::Instance,
+    pub physical_device: vk::PhysicalDevice,
+    pub device: ash::Device,
+    pub queue: vk::Queue,
+    pub queue_family: u32,
+    /// Set when the host enabled `VK_EXT_debug_utils`; topocast then names its objects.
+    pub debug_utils: bool,
+}
+
+unsafe extern "system" fn debug_callback(
+    severity: vk::DebugUtilsMessageSeverityFlagsEXT,
+    _types: vk::DebugUtilsMessageTypeFlagsEXT,
+    data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
+    user: *mut c_void,
+) -> vk::Bool32 {
+    if data.is_null() || user.is_null() {
+        return vk::FALSE;
+    }
+    let message = unsafe { (*data).message_as_c_str() }
+        .map(|m| m.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let level = if severity.contains(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR) {
+        "error"
+    } else {
+        "warning"
+    };
+    eprintln!("[vulkan validation {level}] {message}");
+    let sink = unsafe { &*(user as *const Mutex<Vec<String>>) };
+    if let Ok(mut sink) = sink.lock() {
+        sink.push(format!("{level}: {message}"));
+    }
+    vk::FALSE
+}
+
+fn device_type_name(t: vk::PhysicalDeviceType) -> &'static str {
+    match t {
+        vk::PhysicalDeviceType::DISCRETE_GPU => "discrete GPU",
+        vk::PhysicalDeviceType::INTEGRATED_GPU => "integrated GPU",
+        vk::PhysicalDeviceType::VIRTUAL_GPU => "virtual GPU",
+        vk::PhysicalDeviceType::CPU => "CPU",
+        _ => "other",
+    }
+}
+
+fn version_string(v: u32) -> String {
+    format!(
+        "{}.{}.{}",
+        vk::api_version_major(v),
+        vk::api_version_minor(v),
+        vk::api_version_patch(v)
+    )
+}
+
+fn query_info(instance: &ash::Instance, pd: vk::PhysicalDevice, queue_family: u32) -> DeviceInfo {
+    let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
+    let mut driver = vk::PhysicalDeviceDriverProperties::default();
+    let mut size_control = vk::PhysicalDeviceSubgroupSizeControlProperties::default();
+    let props = unsafe { instance.get_physical_device_properties(pd) };
+    let has_size_control = props.api_version >= vk::API_VERSION_1_3
+        || has_device_extension(instance, pd, ash::ext::subgroup_size_control::NAME);
+    let mut props2 = vk::PhysicalDeviceProperties2::default()
+        .push_next(&mut subgroup)
+        .push_next(&mut driver);
+    if has_size_control {
+        props2 = props2.push_next(&mut size_control);
+    }
+    unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
+    let props = props2.properties;
+    let limits = props.limits;
+    let families = unsafe { instance.get_physical_device_queue_family_properties(pd) };
+    let timestamps = families
+        .get(queue_family as usize)
+        .map(|f| f.timestamp_valid_bits > 0)
+        .unwrap_or(false);
+    let full_subgroups = has_size_control && subgroup_size_control_features(instance, pd).1;
+    DeviceInfo {
+        name: props
+            .device_name_as_c_str()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+        driver_name: driver
+            .driver_name_as_c_str()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+        driver_info: driver
+            .driver_info_as_c_str()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+        device_type: device_type_name(props.device_type).to_string(),
+        api_version: version_string(props.api_version),
+        vendor_id: props.vendor_id,
+        subgroup_size: subgroup.subgroup_size,
+        min_subgroup_size: if has_size_control {
+            size_control.min_subgroup_size
+        } else {
+            subgroup.subgroup_size
+        },
+        max_subgroup_size: if has_size_control {
+            size_control.max_subgroup_size
+        } else {
+            subgroup.subgroup_size
+        },
+        full_subgroups,
+        max_shared_memory_bytes: limits.max_compute_shared_memory_size,
+        max_workgroup_invocations: limits.max_compute_work_group_invocations,
+        max_workgroup_count: limits.max_compute_work_group_count,
+        max_storage_buffer_range: limits.max_storage_buffer_range,
+        max_push_constant_bytes: limits.max_push_constants_size,
+        timestamp_period_ns: limits.timestamp_period,
+        timestamps: timestamps && limits.timestamp_compute_and_graphics == vk::TRUE,
+        pipeline_executable_properties: has_device_extension(
+            instance,
+            pd,
+            ash::khr::pipeline_executable_properties::NAME,
+        ),
+    }
+}
+
+fn has_device_extension(instance: &ash::Instance, pd: vk::PhysicalDevice, name: &CStr) -> bool {
+    unsafe { instance.enumerate_device_extension_properties(pd) }
+        .map(|exts| {
+            exts.iter().any(|e| {
+                e.extension_name_as_c_str()
+                    .map(|n| n == name)
+                    .unwrap_or(false)
+            })
+        })
+        .unwrap_or(false)
+}
+
+/// (subgroupSizeControl, computeFullSubgroups) as the device reports them.
+fn subgroup_size_control_features(
+    instance: &ash::Instance,
+    pd: vk::PhysicalDevice,
+) -> (bool, bool) {
+    let mut sc = vk::PhysicalDeviceSubgroupSizeControlFeatures::default();
+    let mut f2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut sc);
+    unsafe { instance.get_physical_device_features2(pd, &mut f2) };
+    (
+        sc.subgroup_size_control == vk::TRUE,
+        sc.compute_full_subgroups == vk::TRUE,
+    )
+}
+
+fn compute_queue_family(instance: &ash::Instance, pd: vk::PhysicalDevice) -> Option<u32> {
+    let families = unsafe { instance.get_physical_device_queue_family_properties(pd) };
+    // Prefer a compute queue with timestamps; any compute queue otherwise.
+    let compute = |f: &vk::QueueFamilyProperties| f.queue_flags.contains(vk::QueueFlags::COMPUTE);
+    families
+        .iter()
+        .position(|f| compute(f) && f.timestamp_valid_bits > 0)
+        .or_else(|| families.iter().position(compute))
+        .map(|i| i as u32)
+}
+
+/// Checks what topocast needs of a device, naming the first thing missing.
+fn check_requirements(
+    instance: &ash::Instance,
+    pd: vk::PhysicalDevice,
+) -> std::result::Result<(), String> {
+    let props = unsafe { instance.get_physical_device_properties(pd) };
+    if props.api_version < vk::API_VERSION_1_2 {
+        return Err(format!(
+            "Vulkan 1.2 (it has {})",
+            version_string(props.api_version)
+        ));
+    }
+    let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
+    let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup);
+    unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
+    let need = vk::SubgroupFeatureFlags::BASIC
+        | vk::SubgroupFeatureFlags::ARITHMETIC
+        | vk::SubgroupFeatureFlags::BALLOT;
+    if !subgroup
+        .supported_stages
+        .contains(vk::ShaderStageFlags::COMPUTE)
+        || !subgroup.supported_operations.contains(need)
+    {
+        return Err("subgroup operations (basic, arithmetic, ballot) in compute shaders".into());
+    }
+    if !has_device_extension(instance, pd, ash::khr::push_descriptor::NAME) {
+        return Err("the extension VK_KHR_push_descriptor".into());
+    }
+    if compute_queue_family(instance, pd).is_none() {
+        return Err("a compute queue".into());
+    }
+    Ok(())
+}
+
+impl Context {
+    /// Creates topocast's own instance and device, with validation as
+    /// `TOPOCAST_VALIDATION` says and the adapter `TOPOCAST_ADAPTER` names.
+    pub fn new() -> Result<Self> {
+        Self::with_options(ContextOptions::default())
+    }
+
+    pub fn with_options(options: ContextOptions) -> Result<Self> {
+        let entry =
+            unsafe { ash::Entry::load() }.map_err(|e| Error::LoaderMissing(e.to_string()))?;
+        let env_validation = std::env::var(VALIDATION_ENV).unwrap_or_default();
+        let layers_available =
+            unsafe { entry.enumerate_instance_layer_properties() }.unwrap_or_default();
+        let layer_installed = layers_available.iter().any(|l| {
+            l.layer_name_as_c_str()
+                .map(|n| n == VALIDATION_LAYER)
+                .unwrap_or(false)
+        });
+        let (want_validation, want_sync) = match options.validation {
+            Validation::Off => (false, false),
+            Validation::IfAvailable => (layer_installed, false),
+            Validation::SyncIfAvailable => (layer_installed, true),
+            Validation::FromEnvironment => match env_validation.as_str() {
+                "" | "0" | "off" => (false, false),
+                "sync" => (true, true),
+                _ => (true, false),
+            },
+        };
+        if want_validation && !layer_installed {
+            return Err(Error::Unsupported(format!(
+                "{VALIDATION_ENV} is set but VK_LAYER_KHRONOS_validation is not installed: apt-get install vulkan-validationlayers"
+            )));
+        }
+        let instance_exts =
+            unsafe { entry.enumerate_instance_extension_properties(None) }.unwrap_or_default();
+        let has_debug_utils = instance_exts.iter().any(|e| {
+            e.extension_name_as_c_str()
+                .map(|n| n == ash::ext::debug_utils::NAME)
+                .unwrap_or(false)
+        });
+
+        let app_name = c"topocast";
+        let app = vk::ApplicationInfo::default()
+            .application_name(app_name)
+            .engine_name(app_name)
+            .api_version(vk::API_VERSION_1_3);
+        let layer_ptrs: Vec<*const i8> = if want_validation {
+            vec![VALIDATION_LAYER.as_ptr()]
+        } else {
+            vec![]
+        };
+        let mut ext_ptrs: Vec<*const i8> = Vec::new();
+        if has_debug_utils {
+            ext_ptrs.push(ash::ext::debug_utils::NAME.as_ptr());
+        }
+        if want_validation {
+            ext_ptrs.push(ash::ext::validation_features::NAME.as_ptr());
+        }
+        let sync_enables = [vk::ValidationFeatureEnableEXT::SYNCHRONIZATION_VALIDATION];
+        let mut validation_features =
+            vk::ValidationFeaturesEXT::default().enabled_validation_features(&sync_enables);
+        let mut instance_info = vk::InstanceCreateInfo::default()
+            .application_info(&app)
+            .enabled_layer_names(&layer_ptrs)
+            .enabled_extension_names(&ext_ptrs);
+        if want_sync {
+            instance_info = instance_info.push_next(&mut validation_features);
+        }
+        let instance =
+            unsafe { entry.create_instance(&instance_info, None) }.vk("vkCreateInstance")?;
+
+        let mut messenger = None;
+        if has_debug_utils && want_validation {
+            let sink: Arc<Mutex<Vec<String>>> = Arc::new(Mutex::new(Vec::new()));
+            let user = Arc::into_raw(sink);
+            let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
+                .message_severity(
+                    vk::DebugUtilsMessageSeverityFlagsEXT::WARNING
+                        | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR,
+                )
+                .message_type(
+                    vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
+                        | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE
+                        | vk::DebugUtilsMessageTypeFlagsEXT::GENERAL,
+                )
+                .pfn_user_callback(Some(debug_callback))
+                .user_data(user as *mut c_void);
+            let loader = ash::ext::debug_utils::Instance::new(&entry, &instance);
+            match unsafe { loader.create_debug_utils_messenger(&info, None) } {
+                Ok(m) => messenger = Some((loader, m, user)),
+                Err(e) => {
+                    unsafe {
+                        drop(Arc::from_raw(user));
+                        instance.destroy_instance(None);
+                    }
+                    return Err(Error::vk("vkCreateDebugUtilsMessengerEXT", e));
+                }
+            }
+        }
+
+        let destroy_instance = |messenger: &Option<(
+            ash::ext::debug_utils::Instance,
+            vk::DebugUtilsMessengerEXT,
+            *const Mutex<Vec<String>>,
+        )>| unsafe {
+            if let Some((loader, m, user)) = messenger {
+                loader.destroy_debug_utils_messenger(*m, None);
+                drop(Arc::from_raw(*user));
+            }
+            instance.destroy_instance(None);
+        };
+
+        let pick = (|| -> Result<(vk::PhysicalDevice, u32)> {
+            let devices = unsafe { instance.enumerate_physical_devices() }
+                .vk("vkEnumeratePhysicalDevices")?;
+            if devices.is_empty() {
+                return Err(Error::NoDevice(
+                    "the Vulkan loader reports no physical device".into(),
+                ));
+            }
+            let wanted = options
+                .adapter
+                .clone()
+                .or_else(|| std::env::var(ADAPTER_ENV).ok())
+                .filter(|s| !s.is_empty());
+            let mut candidates = Vec::new();
+            let mut rejected = Vec::new();
+            for pd in devices {
+                let props = unsafe { instance.get_physical_device_properties(pd) };
+                let name = props
+                    .device_name_as_c_str()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                if let Some(w) = &wanted {
+                    if !name.to_lowercase().contains(&w.to_lowercase()) {
+                        rejected.push(format!("{name} (not named by {ADAPTER_ENV}={w})"));
+                        continue;
+                    }
+                }
+                match check_requirements(&instance, pd) {
+                    Ok(()) => {
+                        let rank = match props.device_type {
+                            vk::PhysicalDeviceType::DISCRETE_GPU => 0,
+                            vk::PhysicalDeviceType::INTEGRATED_GPU => 1,
+                            vk::PhysicalDeviceType::VIRTUAL_GPU => 2,
+                            vk::PhysicalDeviceType::CPU => 4,
+                            _ => 3,
+                        };
+                        candidates.push((rank, pd));
+                    }
+                    Err(missing) => rejected.push(format!("{name} (lacks {missing})")),
+                }
+            }
+            candidates.sort_by_key(|(rank, _)| *rank);
+            let Some((_, pd)) = candidates.first().copied() else {
+                return Err(Error::NoDevice(format!(
+                    "no adapter qualifies: {}",
+                    rejected.join("; ")
+                )));
+            };
+            let family = compute_queue_family(&instance, pd)
+                .ok_or_else(|| Error::NoDevice("no compute queue".into()))?;
+            Ok((pd, family))
+        })();
+        let (physical_device, queue_family) = match pick {
+            Ok(v) => v,
+            Err(e) => {
+                destroy_instance(&messenger);
+                return Err(e);
+            }
+        };
+
+        let props = unsafe { instance.get_physical_device_properties(physical_device) };
+        let priorities = [1.0f32];
+        let queue_info = [vk::DeviceQueueCreateInfo::default()
+            .queue_family_index(queue_family)
+            .queue_priorities(&priorities)];
+        let mut device_exts = vec![ash::khr::push_descriptor::NAME.as_ptr()];
+        let has_size_control_ext = has_device_extension(
+            &instance,
+            physical_device,
+            ash::ext::subgroup_size_control::NAME,
+        );
+        let core13 = props.api_version >= vk::API_VERSION_1_3;
+        if !core13 && has_size_control_ext {
+            device_exts.push(ash::ext::subgroup_size_control::NAME.as_ptr());
+        }
+        let (size_control, full_subgroups) = if core13 || has_size_control_ext {
+            subgroup_size_control_features(&instance, physical_device)
+        } else {
+            (false, false)
+        };
+        let mut sc_features = vk::PhysicalDeviceSubgroupSizeControlFeatures::default()
+            .subgroup_size_control(size_control)
+            .compute_full_subgroups(full_subgroups);
+        let mut device_info = vk::DeviceCreateInfo::default()
+            .queue_create_infos(&queue_info)
+            .enabled_extension_names(&device_exts);
+        if size_control || full_subgroups {
+            device_info = device_info.push_next(&mut sc_features);
+        }
+        let device = match unsafe { instance.create_device(physical_device, &device_info, None) } {
+            Ok(d) => d,
+            Err(e) => {
+                destroy_instance(&messenger);
+                return Err(Error::vk("vkCreateDevice", e));
+            }
+        };
+        let queue = unsafe { device.get_device_queue(queue_family, 0) };
+        let info = query_info(&instance, physical_device, queue_family);
+        Self::finish(
+            Some(entry),
+            instance,
+            physical_device,
+            device,
+            queue,
+            queue_family,
+            has_debug_utils,
+            messenger,
+            true,
+            info,
+        )
+    }
+
+    /// Wraps a host engine's instance, device and queue without taking
+    /// ownership: dropping the `Context` destroys only what topocast created
+    /// (its allocator's memory, command pool, pipelines, buffers). The device
+    /// must meet the requirements listed in this module's documentation.
+    pub fn from_raw(handles: RawHandles) -> Result<Self> {
+        check_requirements(&handles.instance, handles.physical_device)
+            .map_err(Error::MissingFeature)?;
+        let info = query_info(
+            &handles.instance,
+            handles.physical_device,
+            handles.queue_family,
+        );
+        Self::finish(
+            None,
+            handles.instance,
+            handles.physical_device,
+            handles.device,
+            handles.queue,
+            handles.queue_family,
+            handles.debug_utils,
+            None,
+            false,
+            info,
+        )
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn finish(
+        entry: Option<ash::Entry>,
+        instance: ash::Instance,
+        physical_device: vk::PhysicalDevice,
+        device: ash::Device,
+        queue: vk::Queue,
+        queue_family: u32,
+        debug_utils: bool,
+        messenger: Option<(
+            ash::ext::debug_utils::Instance,
+            vk::DebugUtilsMessengerEXT,
+            *const Mutex<Vec<String>>,
+        )>,
+        owns_device: bool,
+        info: DeviceInfo,
+    ) -> Result<Self> {
+        let cleanup = |device: &ash::Device| unsafe {
+            if owns_device {
+                device.destroy_device(None);
+                if let Some((loader, m, user)) = &messenger {
+                    loader.destroy_debug_utils_messenger(*m, None);
+                    drop(Arc::from_raw(*user));
+                }
+                instance.destroy_instance(None);
+            }
+        };
+        let allocator = match Allocator::new(&AllocatorCreateDesc {
+            instance: instance.clone(),
+            device: device.clone(),
+            physical_device,
+            debug_settings: Default::default(),
+            buffer_device_address: false,
+            allocation_sizes: Default::default(),
+        }) {
+            Ok(a) => a,
+            Err(e) => {
+                cleanup(&device);
+                return Err(Error::Allocation {
+                    what: "allocator".into(),
+                    message: e.to_string(),
+                });
+            }
+        };
+        let pool_info = vk::CommandPoolCreateInfo::default()
+            .queue_family_index(queue_family)
+            .flags(
+                vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER
+                    | vk::CommandPoolCreateFlags::TRANSIENT,
+            );
+        let command_pool = match unsafe { device.create_command_pool(&pool_info, None) } {
+            Ok(p) => p,
+            Err(e) => {
+                drop(allocator);
+                cleanup(&device);
+                return Err(Error::vk("vkCreateCommandPool", e));
+            }
+        };
+        let push_descriptor = ash::khr::push_descriptor::Device::new(&instance, &device);
+        let debug_names =
+            debug_utils.then(|| ash::ext::debug_utils::Device::new(&instance, &device));
+        let ctx = Context {
+            shared: Arc::new(Shared {
+                _entry: entry,
+                instance,
+                physical_device,
+                device,
+                queue,
+                queue_family,
+                allocator: ManuallyDrop::new(Mutex::new(allocator)),
+                push_descriptor,
+                debug_names,
+                messenger,
+                command_pool: Mutex::new(command_pool),
+                owns_device,
+                info,
+            }),
+        };
+        ctx.name_object(command_pool, "topocast one-shot command pool");
+        if owns_device {
+            ctx.name_object(ctx.shared.device.handle(), "topocast device");
+            ctx.name_object(ctx.shared.queue, "topocast compute queue");
+        }
+        Ok(ctx)
+    }
+
+    pub fn info(&self) -> &DeviceInfo {
+        &self.shared.info
+    }
+
+    pub fn device(&self) -> &ash::Device {
+        &self.shared.device
+    }
+
+    /// Validation messages (warnings and errors) received so far. Always empty
+    /// when validation is off or the device is borrowed.
+    pub fn validation_messages(&self) -> Vec<String> {
+        match &self.shared.messenger {
+            Some((_, _, user)) => unsafe { &**user }
+                .lock()
+                .map(|m| m.clone())
+                .unwrap_or_default(),
+            None => Vec::new(),
+        }
+    }
+
+    pub fn validation_enabled(&self) -> bool {
+        self.shared.messenger.is_some()
+    }
+
+    /// Gives a Vulkan object a debug name (a no-op without `VK_EXT_debug_utils`).
+    pub fn name_object<H: vk::Handle>(&self, handle: H, name: &str) {
+        if let Some(du) = &self.shared.debug_names {
+            let Ok(cname) = CString::new(name.replace('\0', " ")) else {
+                return;
+            };
+            let info = vk::DebugUtilsObjectNameInfoEXT::default()
+                .object_handle(handle)
+                .object_name(&cname);
+            let _ = unsafe { du.set_debug_utils_object_name(&info) };
+        }
+    }
+
+    /// Records with `record` into a fresh command buffer, submits it to the
+    /// queue and waits for it to finish.
+    pub fn submit_and_wait<R>(
+        &self,
+        label: &str,
+        record: impl FnOnce(vk::CommandBuffer) -> Result<R>,
+    ) -> Result<R> {
+        let device = &self.shared.device;
+        let pool = self
+            .shared
+            .command_pool
+            .lock()
+            .map_err(|_| Error::Unsupported("command pool lock poisoned".into()))?;
+        let cmd = unsafe {
+            device.allocate_command_buffers(
+                &vk::CommandBufferAllocateInfo::default()
+                    .command_pool(*pool)
+                    .level(vk::CommandBufferLevel::PRIMARY)
+                    .command_buffer_count(1),
+            )
+        }
+        .vk("vkAllocateCommandBuffers")?[0];
+        self.name_object(cmd, label);
+        let fence = match unsafe { device.create_fence(&vk::FenceCreateInfo::default(), None) } {
+            Ok(f) => f,
+            Err(e) => {
+                unsafe { device.free_command_buffers(*pool, &[cmd]) };
+                return Err(Error::vk("vkCreateFence", e));
+            }
+        };
+        self.name_object(fence, label);
+        let result = (|| {
+            unsafe {
+                device
+                    .begin_command_buffer(
+                        cmd,
+                        &vk::CommandBufferBeginInfo::default()
+                            .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
+                    )
+                    .vk("vkBeginCommandBuffer")?
+            };
+            let value = record(cmd)?;
+            unsafe { device.end_command_buffer(cmd).vk("vkEndCommandBuffer")? };
+            let cmds = [cmd];
+            let submit = vk::SubmitInfo::default().command_buffers(&cmds);
+            unsafe {
+                device
+                    .queue_submit(self.shared.queue, &[submit], fence)
+                    .vk("vkQueueSubmit")?;
+                device
+                    .wait_for_fences(&[fence], true, u64::MAX)
+                    .map_err(|e| match e {
+                        vk::Result::ERROR_DEVICE_LOST => Error::DeviceLost(label.to_string()),
+                        other => Error::vk("vkWaitForFences", other),
+                    })?;
+            }
+            Ok(value)
+        })();
+        unsafe {
+            device.destroy_fence(fence, None);
+            device.free_command_buffers(*pool, &[cmd]);
+        }
+        result
+    }
+
+    /// A barrier that makes compute-shader and transfer writes visible to
+    /// later compute-shader and transfer reads and writes.
+    pub fn compute_barrier(&self, cmd: vk::CommandBuffer) {
+        let barrier = vk::MemoryBarrier::default()
+            .src_access_mask(vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE)
+            .dst_access_mask(
+                vk::AccessFlags::SHADER_READ
+                    | vk::AccessFlags::SHADER_WRITE
+                    | vk::AccessFlags::TRANSFER_READ
+                    | vk::AccessFlags::TRANSFER_WRITE
+                    | vk::AccessFlags::INDIRECT_COMMAND_READ,
+            );
+        let stages = vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER;
+        unsafe {
+            self.shared.device.cmd_pipeline_barrier(
+                cmd,
+                stages,
+                stages | vk::PipelineStageFlags::DRAW_INDIRECT,
+                vk::DependencyFlags::empty(),
+                &[barrier],
+                &[],
+                &[],
+            )
+        };
+    }
+
+    pub fn wait_idle(&self) -> Result<()> {
+        unsafe { self.shared.device.device_wait_idle() }.vk("vkDeviceWaitIdle")
+    }
+}
+
+impl Drop for Shared {
+    fn drop(&mut self) {
+        unsafe {
+            let _ = self.device.device_wait_idle();
+            if let Ok(pool) = self.command_pool.lock() {
+                self.device.destroy_command_pool(*pool, None);
+            }
+            // The allocator frees its memory blocks; it must go before the device.
+            ManuallyDrop::drop(&mut self.allocator);
+            if self.owns_device {
+                self.device.destroy_device(None);
+                if let Some((loader, m, user)) = self.messenger.take() {
+                    loader.destroy_debug_utils_messenger(m, None);
+                    drop(Arc::from_raw(user));
+                }
+                self.instance.destroy_instance(None);
+            }
+        }
+    }
+}

@@ -1,0 +1,249 @@
+//! One small abstraction for "a compute stage with these bindings and push
+//! constants": pipelines built from the shader manifest, bound with push
+//! descriptors, so recording never allocates descriptor sets.
+
+use super::{Buffer, Context, Shared};
+use crate::error::{Error, Result, VkResultExt};
+use crate::shaders::{self, BindingKind, ShaderInfo};
+use ash::vk;
+use std::sync::Arc;
+
+pub struct ComputeStage {
+    pub info: &'static ShaderInfo,
+    pipeline: vk::Pipeline,
+    layout: vk::PipelineLayout,
+    set_layout: vk::DescriptorSetLayout,
+    shared: Arc<Shared>,
+}
+
+impl ComputeStage {
+    /// Builds the pipeline of shader `name` (its path under `glsl/` without
+    /// `.comp`), with specialization constants `(id, value)`.
+    pub fn new(ctx: &Context, name: &str, specialization: &[(u32, u32)]) -> Result<Self> {
+        let info = shaders::find(name)
+            .ok_or_else(|| Error::Unsupported(format!("no shader named {name} in the manifest")))?;
+        let device = &ctx.shared.device;
+        let words = ash::util::read_spv(&mut std::io::Cursor::new(info.spirv))
+            .map_err(|e| Error::Unsupported(format!("shader {name}: {e}")))?;
+        let module = unsafe {
+            device.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&words), None)
+        }
+        .vk("vkCreateShaderModule")?;
+        ctx.name_object(module, name);
+
+        let bindings: Vec<vk::DescriptorSetLayoutBinding> = info
+            .bindings
+            .iter()
+            .map(|b| {
+                vk::DescriptorSetLayoutBinding::default()
+                    .binding(b.binding)
+                    .descriptor_count(1)
+                    .descriptor_type(match b.kind {
+                        BindingKind::UniformBuffer => vk::DescriptorType::UNIFORM_BUFFER,
+                        BindingKind::StorageImage => vk::DescriptorType::STORAGE_IMAGE,
+                        _ => vk::DescriptorType::STORAGE_BUFFER,
+                    })
+                    .stage_flags(vk::ShaderStageFlags::COMPUTE)
+            })
+            .collect();
+        let result = (|| {
+            let set_layout = unsafe {
+                device.create_descriptor_set_layout(
+                    &vk::DescriptorSetLayoutCreateInfo::default()
+                        .flags(vk::DescriptorSetLayoutCreateFlags::PUSH_DESCRIPTOR_KHR)
+                        .bindings(&bindings),
+                    None,
+                )
+            }
+            .vk("vkCreateDescriptorSetLayout")?;
+            ctx.name_object(set_layout, &format!("{name} set layout"));
+            let ranges = [vk::PushConstantRange::default()
+                .stage_flags(vk::ShaderStageFlags::COMPUTE)
+                .offset(0)
+                .size(info.push_constant_bytes)];
+            let set_layouts = [set_layout];
+            let mut layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts);
+            if info.push_constant_bytes > 0 {
+                layout_info = layout_info.push_constant_ranges(&ranges);
+            }
+            let layout = match unsafe { device.create_pipeline_layout(&layout_info, None) } {
+                Ok(l) => l,
+                Err(e) => {
+                    unsafe { device.destroy_descriptor_set_layout(set_layout, None) };
+                    return Err(Error::vk("vkCreatePipelineLayout", e));
+                }
+            };
+            ctx.name_object(layout, &format!("{name} layout"));
+
+            let entries: Vec<vk::SpecializationMapEntry> = specialization
+                .iter()
+                .enumerate()
+                .map(|(i, (id, _))| {
+                    vk::SpecializationMapEntry::default()
+                        .constant_id(*id)
+                        .offset(4 * i as u32)
+                        .size(4)
+                })
+                .collect();
+            let data: Vec<u8> = specialization
+                .iter()
+                .flat_map(|(_, v)| v.to_ne_bytes())
+                .collect();
+            let spec = vk::SpecializationInfo::default()
+                .map_entries(&entries)
+                .data(&data);
+            let mut stage = vk::PipelineShaderStageCreateInfo::default()
+                .stage(vk::ShaderStageFlags::COMPUTE)
+                .module(module)
+                .name(c"main");
+            // Full subgroups keep scan_rank() a permutation; only possible where the
+            // workgroup's x size is a multiple of the largest subgroup size.
+            if ctx.info().full_subgroups
+                && info.workgroup_size[0] % ctx.info().max_subgroup_size.max(1) == 0
+            {
+                stage = stage.flags(vk::PipelineShaderStageCreateFlags::REQUIRE_FULL_SUBGROUPS_EXT);
+            }
+            if !specialization.is_empty() {
+                stage = stage.specialization_info(&spec);
+            }
+            let pipeline_info = vk::ComputePipelineCreateInfo::default()
+                .stage(stage)
+                .layout(layout);
+            let pipeline = match unsafe {
+                device.create_compute_pipelines(vk::PipelineCache::null(), &[pipeline_info], None)
+            } {
+                Ok(p) => p[0],
+                Err((_, e)) => {
+                    unsafe {
+                        device.destroy_pipeline_layout(layout, None);
+                        device.destroy_descriptor_set_layout(set_layout, None);
+                    }
+                    return Err(Error::vk("vkCreateComputePipelines", e));
+                }
+            };
+            ctx.name_object(pipeline, name);
+            Ok((pipeline, layout, set_layout))
+        })();
+        unsafe { device.destroy_shader_module(module, None) };
+        let (pipeline, layout, set_layout) = result?;
+        Ok(ComputeStage {
+            info,
+            pipeline,
+            layout,
+            set_layout,
+            shared: ctx.shared.clone(),
+        })
+    }
+
+    /// Binds the pipeline, pushes `buffers[i]` as binding i
+    /// and the push constants, and dispatches `groups` workgroups. Overwrites
+    /// the compute pipeline, descriptor set 0 and push-constant state.
+    pub fn dispatch(
+        &self,
+        cmd: vk::CommandBuffer,
+        buffers: &[&Buffer],
+        push: &[u8],
+        groups: [u32; 3],
+    ) {
+        self.bind(cmd, buffers, push);
+        if groups.iter().all(|g| *g > 0) {
+            unsafe {
+                self.shared
+                    .device
+                    .cmd_dispatch(cmd, groups[0], groups[1], groups[2])
+            };
+        }
+    }
+
+    /// As [`dispatch`](Self::dispatch), with the group counts read from
+    /// `args` (a `VkDispatchIndirectCommand` at `offset`).
+    pub fn dispatch_indirect(
+        &self,
+        cmd: vk::CommandBuffer,
+        buffers: &[&Buffer],
+        push: &[u8],
+        args: &Buffer,
+        offset: u64,
+    ) {
+        self.bind(cmd, buffers, push);
+        unsafe {
+            self.shared
+                .device
+                .cmd_dispatch_indirect(cmd, args.raw, offset)
+        };
+    }
+
+    fn bind(&self, cmd: vk::CommandBuffer, buffers: &[&Buffer], push: &[u8]) {
+        // buffers[i] is binding i; bindings the compiler removed as unused are skipped.
+        let infos: Vec<[vk::DescriptorBufferInfo; 1]> = self
+            .info
+            .bindings
+            .iter()
+            .map(|binding| {
+                let buffer = buffers.get(binding.binding as usize).unwrap_or_else(|| {
+                    panic!(
+                        "{}: no buffer given for binding {} ({})",
+                        self.info.name, binding.binding, binding.name
+                    )
+                });
+                [vk::DescriptorBufferInfo::default()
+                    .buffer(buffer.raw)
+                    .offset(0)
+                    .range(vk::WHOLE_SIZE)]
+            })
+            .collect();
+        let writes: Vec<vk::WriteDescriptorSet> = self
+            .info
+            .bindings
+            .iter()
+            .zip(infos.iter())
+            .map(|(binding, info)| {
+                vk::WriteDescriptorSet::default()
+                    .dst_binding(binding.binding)
+                    .descriptor_type(match binding.kind {
+                        BindingKind::UniformBuffer => vk::DescriptorType::UNIFORM_BUFFER,
+                        _ => vk::DescriptorType::STORAGE_BUFFER,
+                    })
+                    .buffer_info(info)
+            })
+            .collect();
+        let device = &self.shared.device;
+        unsafe {
+            device.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.pipeline);
+            self.shared.push_descriptor.cmd_push_descriptor_set(
+                cmd,
+                vk::PipelineBindPoint::COMPUTE,
+                self.layout,
+                0,
+                &writes,
+            );
+            if !push.is_empty() {
+                let mut bytes = push.to_vec();
+                bytes.resize(self.info.push_constant_bytes as usize, 0);
+                device.cmd_push_constants(
+                    cmd,
+                    self.layout,
+                    vk::ShaderStageFlags::COMPUTE,
+                    0,
+                    &bytes,
+                );
+            }
+        }
+    }
+
+    /// Workgroups needed to cover `n` invocations along x.
+    pub fn groups_for(&self, n: u32) -> u32 {
+        n.div_ceil(self.info.workgroup_size[0].max(1))
+    }
+}
+
+impl Drop for ComputeStage {
+    fn drop(&mut self) {
+        unsafe {
+            let device = &self.shared.device;
+            device.destroy_pipeline(self.pipeline, None);
+            device.destroy_pipeline_layout(self.layout, None);
+            device.destroy_descriptor_set_layout(self.set_layout, None);
+        }
+    }
+}

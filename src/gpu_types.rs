@@ -1,0 +1,92 @@
+//! `#[repr(C)]` twins of the structs in `glsl/shared/types.glsl`.
+//! `tests/layout.rs` checks sizes and offsets against the reflected SPIR-V.
+
+use bytemuck::{Pod, Zeroable};
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct Bounds {
+    /// xyz: min of p - h; w: largest h.
+    pub lo: [f32; 4],
+    /// xyz: max of p + h; w: smallest h.
+    pub hi: [f32; 4],
+    /// x: particles reduced.
+    pub count: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct GridParams {
+    pub origin_cell: [f32; 4],
+    pub dims_mask: [u32; 4],
+    pub flags: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct RenderParams {
+    pub eye: [f32; 4],
+    pub right: [f32; 4],
+    pub up: [f32; 4],
+    pub forward: [f32; 4],
+    pub tf_domain: [f32; 4],
+    pub image: [u32; 4],
+    pub limits: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
+pub struct Flags {
+    pub ray_steps_exceeded: u32,
+    pub gather_exceeded: u32,
+    pub reserved0: u32,
+    pub reserved1: u32,
+}
+
+/// (name, size, member offsets) of every twin, for the layout test.
+pub fn layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
+    use std::mem::{offset_of, size_of};
+    vec![
+        (
+            "Bounds",
+            size_of::<Bounds>(),
+            vec![
+                ("lo", offset_of!(Bounds, lo)),
+                ("hi", offset_of!(Bounds, hi)),
+                ("count", offset_of!(Bounds, count)),
+            ],
+        ),
+        (
+            "GridParams",
+            size_of::<GridParams>(),
+            vec![
+                ("origin_cell", offset_of!(GridParams, origin_cell)),
+                ("dims_mask", offset_of!(GridParams, dims_mask)),
+                ("flags", offset_of!(GridParams, flags)),
+            ],
+        ),
+        (
+            "RenderParams",
+            size_of::<RenderParams>(),
+            vec![
+                ("eye", offset_of!(RenderParams, eye)),
+                ("right", offset_of!(RenderParams, right)),
+                ("up", offset_of!(RenderParams, up)),
+                ("forward", offset_of!(RenderParams, forward)),
+                ("tf_domain", offset_of!(RenderParams, tf_domain)),
+                ("image", offset_of!(RenderParams, image)),
+                ("limits", offset_of!(RenderParams, limits)),
+            ],
+        ),
+        (
+            "Flags",
+            size_of::<Flags>(),
+            vec![
+                ("ray_steps_exceeded", offset_of!(Flags, ray_steps_exceeded)),
+                ("gather_exceeded", offset_of!(Flags, gather_exceeded)),
+                ("reserved0", offset_of!(Flags, reserved0)),
+                ("reserved1", offset_of!(Flags, reserved1)),
+            ],
+        ),
+    ]
+}

@@ -1,0 +1,450 @@
+//! The `topocast` command line.
+
+use clap::{Args, Parser, Subcommand};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use topocast::render::{
+    basic::BasicRenderer, reference, Image, Method, RenderReport, RenderSettings,
+};
+use topocast::stats::{RenderStats, Timings};
+use topocast::{
+    metrics, scenes, Camera, Context, Error, Interpolant, Kernel, ParticleSet, Result,
+    TransferFunction,
+};
+
+#[derive(Parser)]
+#[command(
+    name = "topocast",
+    version,
+    about = "Topology-cached volume raycasting of SPH particles on the GPU (Vulkan)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render a scene or a particle file to a PNG.
+    Render(RenderArgs),
+    /// Evaluate the field of eq. (1) at points (one line per point).
+    Sample(SampleArgs),
+    /// Describe the Vulkan adapter topocast would use.
+    Info {
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Args, Clone)]
+struct SourceArgs {
+    /// A built-in scene: dam, fountain or tsensor.
+    #[arg(long, conflicts_with = "input", required_unless_present = "input")]
+    scene: Option<String>,
+    /// A particle file: CSV (x,y,z,h + fields) or topocast binary.
+    #[arg(long)]
+    input: Option<PathBuf>,
+    /// Seed of the built-in scene.
+    #[arg(long, default_value_t = scenes::DEFAULT_SEED)]
+    seed: u64,
+    /// Scalar field to render (default: the scene's, or the file's first).
+    #[arg(long)]
+    field: Option<String>,
+    #[arg(long, value_enum, default_value_t = Kernel::WendlandC2)]
+    kernel: Kernel,
+    #[arg(long, value_enum, default_value_t = Interpolant::Shepard)]
+    interpolant: Interpolant,
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    #[command(flatten)]
+    source: SourceArgs,
+    #[arg(long, value_enum, default_value_t = Method::Basic)]
+    method: Method,
+    /// Image size WIDTHxHEIGHT.
+    #[arg(long, default_value = "800x600", value_parser = parse_size)]
+    size: (u32, u32),
+    /// Output PNG (default: <scene>-<method>.png).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Write the stats JSON here.
+    #[arg(long)]
+    stats: Option<PathBuf>,
+    /// Also render with this method and report the error against it.
+    #[arg(long, value_enum)]
+    compare_to: Option<Method>,
+    /// Sample spacing along the ray (default: a quarter of the mean support radius).
+    #[arg(long)]
+    step: Option<f32>,
+    /// Transfer function: a preset name or a file (see README).
+    #[arg(long)]
+    tf: Option<String>,
+    /// Write the reference image of --compare-to here too.
+    #[arg(long)]
+    compare_out: Option<PathBuf>,
+}
+
+#[derive(Args)]
+struct SampleArgs {
+    #[command(flatten)]
+    source: SourceArgs,
+    /// CSV with header x,y,z.
+    #[arg(long)]
+    points: PathBuf,
+    #[arg(long, value_enum, default_value_t = Method::Reference)]
+    method: Method,
+}
+
+fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("'{s}' is not WIDTHxHEIGHT"))?;
+    let w: u32 = w
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{w}' is not a width"))?;
+    let h: u32 = h
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{h}' is not a height"))?;
+    if w == 0 || h == 0 || w > 16384 || h > 16384 {
+        return Err(format!("{w}x{h}: each side must lie within 1..=16384"));
+    }
+    Ok((w, h))
+}
+
+/// Particles plus the view that shows them.
+struct Loaded {
+    label: String,
+    particles: ParticleSet,
+    field: String,
+    camera: Camera,
+    transfer: TransferFunction,
+}
+
+fn load_source(src: &SourceArgs) -> Result<Loaded> {
+    if let Some(name) = &src.scene {
+        let scene = scenes::by_name(name, src.seed)?;
+        let field = src.field.clone().unwrap_or(scene.field.clone());
+        scene.particles.select_field(Some(&field))?;
+        return Ok(Loaded {
+            label: scene.name,
+            particles: scene.particles,
+            field,
+            camera: scene.camera,
+            transfer: scene.transfer,
+        });
+    }
+    let path = src
+        .input
+        .as_ref()
+        .ok_or_else(|| Error::Invalid("give --scene NAME or --input FILE".into()))?;
+    let particles = ParticleSet::load(path)?;
+    let (field, values) = particles.select_field(src.field.as_deref())?;
+    let field = field.to_string();
+    let domain = ParticleSet::field_range(values);
+    let camera = default_camera(&particles);
+    Ok(Loaded {
+        label: path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "input".into()),
+        particles,
+        field,
+        camera,
+        transfer: TransferFunction::preset("coolwarm", domain)?,
+    })
+}
+
+/// A three-quarter view of the particles' bounds.
+fn default_camera(p: &ParticleSet) -> Camera {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for (x, h) in p.positions.iter().zip(&p.support) {
+        for a in 0..3 {
+            lo[a] = lo[a].min((x[a] - h) as f64);
+            hi[a] = hi[a].max((x[a] + h) as f64);
+        }
+    }
+    if p.is_empty() {
+        lo = [-1.0; 3];
+        hi = [1.0; 3];
+    }
+    let c = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
+    let r = (0..3)
+        .map(|a| (hi[a] - lo[a]).powi(2))
+        .sum::<f64>()
+        .sqrt()
+        .max(1e-6)
+        * 0.5;
+    let dir =
+        glam::DVec3::new(1.0, 0.55, 1.25).normalize() * (r / (20f64.to_radians()).sin() * 1.05);
+    Camera {
+        position: [c[0] + dir.x, c[1] + dir.y, c[2] + dir.z],
+        target: c,
+        up: [0.0, 1.0, 0.0],
+        fov_y_deg: 40.0,
+    }
+}
+
+fn render_with(
+    method: Method,
+    ctx: Option<&Context>,
+    loaded: &Loaded,
+    settings: &RenderSettings,
+) -> Result<(Image, RenderReport)> {
+    let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
+    match method {
+        Method::Reference => reference::render(&loaded.particles, values, settings),
+        Method::Basic => {
+            let ctx = ctx.ok_or_else(|| Error::Unsupported("no GPU context".into()))?;
+            BasicRenderer::new(ctx)?.render(ctx, &loaded.particles, values, settings)
+        }
+    }
+}
+
+fn needs_gpu(m: Method) -> bool {
+    m != Method::Reference
+}
+
+fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| Error::Invalid(e.to_string()))?;
+    // Write to a temporary file first so that a failure leaves nothing half-written.
+    let tmp = path.with_extension("json.partial");
+    std::fs::write(&tmp, text + "\n").map_err(|e| Error::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+}
+
+fn cmd_render(args: RenderArgs) -> Result<()> {
+    let loaded = load_source(&args.source)?;
+    let (width, height) = args.size;
+    let mut transfer = loaded.transfer.clone();
+    if let Some(tf) = &args.tf {
+        transfer = if Path::new(tf).exists() {
+            TransferFunction::load(Path::new(tf), transfer.domain)?
+        } else {
+            TransferFunction::preset(tf, transfer.domain)?
+        };
+    }
+    let mut settings =
+        RenderSettings::for_particles(&loaded.particles, loaded.camera, transfer, width, height);
+    settings.kernel = args.source.kernel;
+    settings.interpolant = args.source.interpolant;
+    if let Some(step) = args.step {
+        settings.step = step;
+    }
+    settings.validate(&loaded.particles)?;
+    let ctx = if needs_gpu(args.method) || args.compare_to.map(needs_gpu).unwrap_or(false) {
+        Some(Context::new()?)
+    } else {
+        None
+    };
+    let device = ctx
+        .as_ref()
+        .map(|c| (c.info().name.clone(), c.info().driver_info.clone()))
+        .unwrap_or(("CPU".into(), String::new()));
+    let (image, report) = render_with(args.method, ctx.as_ref(), &loaded, &settings)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("{}-{}.png", loaded.label, args.method.name())));
+    image.save_png(&out)?;
+    let mut error = None;
+    if let Some(other) = args.compare_to {
+        let (ref_image, _) = render_with(other, ctx.as_ref(), &loaded, &settings)?;
+        if let Some(p) = &args.compare_out {
+            ref_image.save_png(p)?;
+        }
+        error = Some(metrics::compare(&image, &ref_image)?);
+    }
+    let stats = RenderStats {
+        method: args.method.name().into(),
+        scene: loaded.label.clone(),
+        particles: loaded.particles.len(),
+        width,
+        height,
+        device: if args.method == Method::Reference {
+            "CPU (reference, f64)".into()
+        } else {
+            device.0
+        },
+        driver: device.1,
+        field: loaded.field.clone(),
+        kernel: settings.kernel,
+        interpolant: settings.interpolant,
+        step: settings.step,
+        timing_source: if args.method == Method::Reference {
+            "CPU wall clock".into()
+        } else {
+            "GPU timestamps".into()
+        },
+        timings_ms: Timings::from_stages(&report.timings_ms),
+        memory_bytes: report.memory_bytes,
+        fallbacks: report.fallbacks.clone(),
+        error,
+        compared_to: args.compare_to.map(|m| m.name().to_string()),
+    };
+    if let Some(p) = &args.stats {
+        write_json(p, &stats)?;
+    }
+    print!(
+        "{}: {} particles, {}x{}, method {}: build {:.2} ms, cast {:.2} ms -> {}",
+        stats.scene,
+        stats.particles,
+        width,
+        height,
+        stats.method,
+        stats.timings_ms.build,
+        stats.timings_ms.cast,
+        out.display()
+    );
+    if let Some(e) = &stats.error {
+        print!(
+            " | vs {}: rmse {:.3e}, max_abs {:.3e}, psnr {:.1} dB, {:.3}% pixels over 3%",
+            stats.compared_to.as_deref().unwrap_or("?"),
+            e.rmse,
+            e.max_abs,
+            e.psnr_db,
+            100.0 * e.frac_pixels_over_3pct
+        );
+    }
+    println!();
+    for f in &stats.fallbacks {
+        println!("fallback: {f}");
+    }
+    if let Some(ctx) = &ctx {
+        let messages = ctx.validation_messages();
+        if !messages.is_empty() {
+            return Err(Error::Unsupported(format!(
+                "{} Vulkan validation message(s) were reported",
+                messages.len()
+            )));
+        }
+    }
+    Ok(())
+}
+
+fn cmd_sample(args: SampleArgs) -> Result<()> {
+    let loaded = load_source(&args.source)?;
+    let points = topocast::particles::load_points(&args.points)?;
+    let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
+    let (kernel, interpolant) = (args.source.kernel, args.source.interpolant);
+    if interpolant == Interpolant::Sph && loaded.particles.volumes().is_none() {
+        return Err(Error::Invalid(
+            "the SPH interpolant needs 'mass' and 'density' fields".into(),
+        ));
+    }
+    let results: Vec<Option<f64>> = match args.method {
+        Method::Reference => {
+            let f = reference::ReferenceField::new(&loaded.particles, values, kernel, interpolant);
+            points
+                .iter()
+                .map(|p| f.value(glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)))
+                .collect()
+        }
+        Method::Basic => {
+            let ctx = Context::new()?;
+            let sums = BasicRenderer::new(&ctx)?.sample(
+                &ctx,
+                &loaded.particles,
+                values,
+                &points,
+                kernel,
+                interpolant,
+            )?;
+            sums.iter()
+                .map(|s| {
+                    topocast::field::FieldSum {
+                        numerator: s[0] as f64,
+                        denominator: s[1] as f64,
+                    }
+                    .value(interpolant)
+                })
+                .collect()
+        }
+    };
+    let mut out = String::with_capacity(results.len() * 16);
+    for r in results {
+        match r {
+            Some(v) => out.push_str(&format!("{v:.9e}\n")),
+            None => out.push_str("none\n"),
+        }
+    }
+    print!("{out}");
+    Ok(())
+}
+
+fn cmd_info(json: bool) -> Result<()> {
+    let ctx = Context::new()?;
+    let info = ctx.info();
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(info).map_err(|e| Error::Invalid(e.to_string()))?
+        );
+        return Ok(());
+    }
+    println!("adapter:            {} ({})", info.name, info.device_type);
+    println!(
+        "driver:             {} {}",
+        info.driver_name, info.driver_info
+    );
+    println!("Vulkan API:         {}", info.api_version);
+    println!(
+        "subgroup size:      {} (min {}, max {}; full subgroups: {})",
+        info.subgroup_size, info.min_subgroup_size, info.max_subgroup_size, info.full_subgroups
+    );
+    println!(
+        "shared memory:      {} bytes per workgroup",
+        info.max_shared_memory_bytes
+    );
+    println!(
+        "workgroup:          {} invocations, counts {:?}",
+        info.max_workgroup_invocations, info.max_workgroup_count
+    );
+    println!(
+        "storage buffer:     {} bytes max range",
+        info.max_storage_buffer_range
+    );
+    println!("push constants:     {} bytes", info.max_push_constant_bytes);
+    println!(
+        "timestamps:         {} (period {} ns)",
+        if info.timestamps { "yes" } else { "no" },
+        info.timestamp_period_ns
+    );
+    println!(
+        "pipeline executable properties (registers): {}",
+        if info.pipeline_executable_properties {
+            "yes"
+        } else {
+            "not reported by this driver"
+        }
+    );
+    println!(
+        "validation:         {}",
+        if ctx.validation_enabled() {
+            "on"
+        } else {
+            "off (TOPOCAST_VALIDATION=1 turns it on)"
+        }
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Render(a) => cmd_render(a),
+        Command::Sample(a) => cmd_sample(a),
+        Command::Info { json } => cmd_info(json),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,503 @@
+//! Particle data: positions, per-particle support radius h, named scalar
+//! fields, optional mass and density; the CSV and binary formats.
+//!
+//! CSV: a header row; columns `x,y,z,h` required, in any order; every other
+//! column is a named scalar field (`mass` and `density` are recognised by name
+//! and enable the SPH interpolant). Values are decimal numbers; `#` lines are
+//! comments.
+//!
+//! Binary (`.tpc`), little-endian: `b"TPCS"`, `u32` version (1), `u64` count N,
+//! `u32` field count F, then F times (`u16` name length, UTF-8 name), then the
+//! columns as `f32`: x[N], y[N], z[N], h[N], then each field[N] in order.
+
+use crate::error::{Error, Result};
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ParticleSet {
+    pub positions: Vec<[f32; 3]>,
+    /// Support radius h of each particle: its kernel is zero beyond h.
+    pub support: Vec<f32>,
+    /// Named scalar fields, one value per particle (mass and density among them when present).
+    pub fields: Vec<(String, Vec<f32>)>,
+}
+
+const REQUIRED: [&str; 4] = ["x", "y", "z", "h"];
+const MAGIC: &[u8; 4] = b"TPCS";
+const VERSION: u32 = 1;
+
+impl ParticleSet {
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    pub fn field(&self, name: &str) -> Option<&[f32]> {
+        self.fields
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, v)| v.as_slice())
+    }
+
+    pub fn field_names(&self) -> Vec<&str> {
+        self.fields.iter().map(|(n, _)| n.as_str()).collect()
+    }
+
+    pub fn mass(&self) -> Option<&[f32]> {
+        self.field("mass")
+    }
+
+    pub fn density(&self) -> Option<&[f32]> {
+        self.field("density")
+    }
+
+    /// Per-particle volume m / rho for the SPH interpolant, if both exist.
+    pub fn volumes(&self) -> Option<Vec<f32>> {
+        let (m, rho) = (self.mass()?, self.density()?);
+        Some(m.iter().zip(rho).map(|(m, r)| m / r).collect())
+    }
+
+    /// The field to render: `name`, or the first field when `None`.
+    pub fn select_field(&self, name: Option<&str>) -> Result<(&str, &[f32])> {
+        match name {
+            Some(n) => self
+                .fields
+                .iter()
+                .find(|(f, _)| f == n)
+                .map(|(f, v)| (f.as_str(), v.as_slice()))
+                .ok_or_else(|| {
+                    Error::Invalid(format!(
+                        "no field '{n}'; the particles have: {}",
+                        self.field_names().join(", ")
+                    ))
+                }),
+            None => self
+                .fields
+                .first()
+                .map(|(f, v)| (f.as_str(), v.as_slice()))
+                .ok_or_else(|| {
+                    Error::Invalid("the particles carry no scalar field to render".into())
+                }),
+        }
+    }
+
+    /// Checks every value: finite positions and fields, 0 < h < inf, equal
+    /// column lengths. Names the first bad record.
+    pub fn validate(&self) -> Result<()> {
+        let n = self.positions.len();
+        if self.support.len() != n {
+            return Err(Error::Invalid(format!(
+                "{} positions but {} support radii",
+                n,
+                self.support.len()
+            )));
+        }
+        for (name, v) in &self.fields {
+            if v.len() != n {
+                return Err(Error::Invalid(format!(
+                    "field '{name}' has {} values for {n} particles",
+                    v.len()
+                )));
+            }
+        }
+        for (i, (p, h)) in self.positions.iter().zip(&self.support).enumerate() {
+            if !p.iter().all(|c| c.is_finite()) {
+                return Err(Error::Invalid(format!(
+                    "particle {i}: position {p:?} is not finite; remove or fix that record"
+                )));
+            }
+            if !(h.is_finite() && *h > 0.0) {
+                return Err(Error::Invalid(format!(
+                    "particle {i}: support radius h = {h} must be positive and finite; give it a radius or drop the particle"
+                )));
+            }
+        }
+        for (name, v) in &self.fields {
+            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                return Err(Error::Invalid(format!(
+                    "particle {i}: field '{name}' = {} is not finite",
+                    v[i]
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Mean support radius (0 for an empty set).
+    pub fn mean_support(&self) -> f64 {
+        if self.support.is_empty() {
+            return 0.0;
+        }
+        self.support.iter().map(|h| *h as f64).sum::<f64>() / self.support.len() as f64
+    }
+
+    /// Smallest and largest value of a field.
+    pub fn field_range(values: &[f32]) -> [f32; 2] {
+        let lo = values.iter().copied().fold(f32::INFINITY, f32::min);
+        let hi = values.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        if lo.is_finite() && hi > lo {
+            [lo, hi]
+        } else if lo.is_finite() {
+            [lo - 0.5, lo + 0.5]
+        } else {
+            [0.0, 1.0]
+        }
+    }
+
+    /// Loads CSV (`.csv`) or binary (anything else whose first bytes are
+    /// `TPCS`). The set is validated; on any error nothing is returned.
+    pub fn load(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let set = if bytes.starts_with(MAGIC) {
+            Self::from_binary(&bytes, path)?
+        } else {
+            Self::from_csv(&bytes, path)?
+        };
+        set.validate().map_err(|e| match e {
+            Error::Invalid(m) => Error::Invalid(format!("{}: {m}", path.display())),
+            other => other,
+        })?;
+        Ok(set)
+    }
+
+    pub fn from_csv(bytes: &[u8], path: &Path) -> Result<Self> {
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(true)
+            .comment(Some(b'#'))
+            .trim(csv::Trim::All)
+            .flexible(true)
+            .from_reader(bytes);
+        let parse_err = |line: usize, column: usize, message: String| Error::Parse {
+            path: path.to_path_buf(),
+            line,
+            column,
+            message,
+        };
+        let headers = reader
+            .headers()
+            .map_err(|e| parse_err(1, 1, format!("cannot read the header row: {e}")))?
+            .clone();
+        let names: Vec<String> = headers.iter().map(|s| s.to_string()).collect();
+        let mut column_of = [usize::MAX; 4];
+        for (k, req) in REQUIRED.iter().enumerate() {
+            match names.iter().position(|n| n == req) {
+                Some(c) => column_of[k] = c,
+                None => {
+                    return Err(parse_err(
+                        1,
+                        1,
+                        format!(
+                            "the header row lacks column '{req}' (required: x,y,z,h; found: {})",
+                            names.join(",")
+                        ),
+                    ))
+                }
+            }
+        }
+        for (c, n) in names.iter().enumerate() {
+            if n.is_empty() {
+                return Err(parse_err(
+                    1,
+                    c + 1,
+                    "empty column name in the header row".into(),
+                ));
+            }
+            if names[..c].contains(n) {
+                return Err(parse_err(1, c + 1, format!("column '{n}' appears twice")));
+            }
+        }
+        let field_cols: Vec<usize> = (0..names.len())
+            .filter(|c| !column_of.contains(c))
+            .collect();
+        let mut set = ParticleSet {
+            fields: field_cols
+                .iter()
+                .map(|c| (names[*c].clone(), Vec::new()))
+                .collect(),
+            ..Default::default()
+        };
+        for record in reader.records() {
+            let record = record.map_err(|e| {
+                let line = e.position().map(|p| p.line() as usize).unwrap_or(0);
+                parse_err(line, 1, format!("malformed CSV: {e}"))
+            })?;
+            let line = record.position().map(|p| p.line() as usize).unwrap_or(0);
+            if record.len() != names.len() {
+                return Err(parse_err(
+                    line,
+                    record.len().min(names.len()) + 1,
+                    format!(
+                        "expected {} columns as in the header, found {}",
+                        names.len(),
+                        record.len()
+                    ),
+                ));
+            }
+            let num = |c: usize| -> Result<f32> {
+                let text = &record[c];
+                text.parse::<f32>().map_err(|_| {
+                    parse_err(
+                        line,
+                        c + 1,
+                        format!("column '{}': '{text}' is not a number", names[c]),
+                    )
+                })
+            };
+            set.positions
+                .push([num(column_of[0])?, num(column_of[1])?, num(column_of[2])?]);
+            set.support.push(num(column_of[3])?);
+            for (k, c) in field_cols.iter().enumerate() {
+                let v = num(*c)?;
+                set.fields[k].1.push(v);
+            }
+        }
+        Ok(set)
+    }
+
+    pub fn to_csv(&self) -> String {
+        let mut out = String::from("x,y,z,h");
+        for (n, _) in &self.fields {
+            out.push(',');
+            out.push_str(n);
+        }
+        out.push('\n');
+        for i in 0..self.len() {
+            let p = self.positions[i];
+            out.push_str(&format!("{},{},{},{}", p[0], p[1], p[2], self.support[i]));
+            for (_, v) in &self.fields {
+                out.push_str(&format!(",{}", v[i]));
+            }
+            out.push('\n');
+        }
+        out
+    }
+
+    pub fn to_binary(&self) -> Vec<u8> {
+        let n = self.len();
+        let mut out = Vec::with_capacity(24 + n * 4 * (4 + self.fields.len()));
+        out.extend_from_slice(MAGIC);
+        out.extend_from_slice(&VERSION.to_le_bytes());
+        out.extend_from_slice(&(n as u64).to_le_bytes());
+        out.extend_from_slice(&(self.fields.len() as u32).to_le_bytes());
+        for (name, _) in &self.fields {
+            out.extend_from_slice(&(name.len() as u16).to_le_bytes());
+            out.extend_from_slice(name.as_bytes());
+        }
+        for axis in 0..3 {
+            for p in &self.positions {
+                out.extend_from_slice(&p[axis].to_le_bytes());
+            }
+        }
+        for h in &self.support {
+            out.extend_from_slice(&h.to_le_bytes());
+        }
+        for (_, v) in &self.fields {
+            for x in v {
+                out.extend_from_slice(&x.to_le_bytes());
+            }
+        }
+        out
+    }
+
+    pub fn from_binary(bytes: &[u8], path: &Path) -> Result<Self> {
+        let mut r = ByteReader {
+            bytes,
+            offset: 0,
+            path: path.to_path_buf(),
+        };
+        let magic = r.take(4, "the magic bytes TPCS")?;
+        if magic != MAGIC {
+            return Err(r.error(0, "not a topocast binary file (magic TPCS missing)".into()));
+        }
+        let version = r.u32("the version")?;
+        if version != VERSION {
+            return Err(r.error(
+                4,
+                format!("version {version} is not supported (this build reads version {VERSION})"),
+            ));
+        }
+        let n = r.u64("the particle count")?;
+        let field_count = r.u32("the field count")? as usize;
+        if field_count > 4096 {
+            return Err(r.error(
+                16,
+                format!("{field_count} fields is implausible; the file is corrupt"),
+            ));
+        }
+        let mut names = Vec::with_capacity(field_count);
+        for k in 0..field_count {
+            let len = r.u16(&format!("the length of field name {k}"))? as usize;
+            let at = r.offset;
+            let name = std::str::from_utf8(r.take(len, &format!("field name {k}"))?)
+                .map_err(|_| r.error(at as u64, format!("field name {k} is not UTF-8")))?
+                .to_string();
+            if REQUIRED.contains(&name.as_str()) || names.contains(&name) || name.is_empty() {
+                return Err(r.error(
+                    at as u64,
+                    format!("field name '{name}' is empty, repeated or reserved"),
+                ));
+            }
+            names.push(name);
+        }
+        let columns = 4u64 + field_count as u64;
+        let expected =
+            (r.offset as u64).checked_add(n.checked_mul(4 * columns).unwrap_or(u64::MAX));
+        match expected {
+            Some(e) if e == bytes.len() as u64 => {}
+            Some(e) if e > bytes.len() as u64 => {
+                return Err(r.error(
+                    bytes.len() as u64,
+                    format!("truncated: {n} particles with {columns} columns need {e} bytes, the file has {}", bytes.len()),
+                ))
+            }
+            Some(e) => return Err(r.error(e, format!("{} trailing bytes after the last column", bytes.len() as u64 - e))),
+            None => return Err(r.error(8, format!("particle count {n} is implausible; the file is corrupt"))),
+        }
+        let n = n as usize;
+        let mut column = |what: &str| -> Result<Vec<f32>> {
+            let raw = r.take(n * 4, what)?;
+            Ok(raw
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect())
+        };
+        let x = column("column x")?;
+        let y = column("column y")?;
+        let z = column("column z")?;
+        let support = column("column h")?;
+        let mut fields = Vec::with_capacity(field_count);
+        for name in names {
+            let v = column(&format!("field {name}"))?;
+            fields.push((name, v));
+        }
+        let positions = (0..n).map(|i| [x[i], y[i], z[i]]).collect();
+        Ok(ParticleSet {
+            positions,
+            support,
+            fields,
+        })
+    }
+}
+
+struct ByteReader<'a> {
+    bytes: &'a [u8],
+    offset: usize,
+    path: PathBuf,
+}
+
+impl<'a> ByteReader<'a> {
+    fn error(&self, offset: u64, message: String) -> Error {
+        Error::Binary {
+            path: self.path.clone(),
+            offset,
+            message,
+        }
+    }
+
+    fn take(&mut self, len: usize, what: &str) -> Result<&'a [u8]> {
+        let end = self
+            .offset
+            .checked_add(len)
+            .filter(|e| *e <= self.bytes.len());
+        match end {
+            Some(end) => {
+                let s = &self.bytes[self.offset..end];
+                self.offset = end;
+                Ok(s)
+            }
+            None => Err(self.error(
+                self.offset as u64,
+                format!("truncated: the file ends before {what}"),
+            )),
+        }
+    }
+
+    fn u16(&mut self, what: &str) -> Result<u16> {
+        let b = self.take(2, what)?;
+        Ok(u16::from_le_bytes([b[0], b[1]]))
+    }
+
+    fn u32(&mut self, what: &str) -> Result<u32> {
+        let b = self.take(4, what)?;
+        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    fn u64(&mut self, what: &str) -> Result<u64> {
+        let b = self.take(8, what)?;
+        let mut a = [0u8; 8];
+        a.copy_from_slice(b);
+        Ok(u64::from_le_bytes(a))
+    }
+}
+
+/// Loads a points file for `topocast sample`: header `x,y,z`.
+pub fn load_points(path: &Path) -> Result<Vec<[f32; 3]>> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .comment(Some(b'#'))
+        .trim(csv::Trim::All)
+        .flexible(true)
+        .from_reader(bytes.as_slice());
+    let parse_err = |line: usize, column: usize, message: String| Error::Parse {
+        path: path.to_path_buf(),
+        line,
+        column,
+        message,
+    };
+    let headers = reader
+        .headers()
+        .map_err(|e| parse_err(1, 1, format!("cannot read the header row: {e}")))?
+        .clone();
+    let names: Vec<&str> = headers.iter().collect();
+    let cols: Vec<usize> = ["x", "y", "z"]
+        .iter()
+        .map(|c| {
+            names.iter().position(|n| n == c).ok_or_else(|| {
+                parse_err(
+                    1,
+                    1,
+                    format!("the header row lacks column '{c}' (expected x,y,z)"),
+                )
+            })
+        })
+        .collect::<Result<_>>()?;
+    let mut points = Vec::new();
+    for record in reader.records() {
+        let record = record.map_err(|e| {
+            parse_err(
+                e.position().map(|p| p.line() as usize).unwrap_or(0),
+                1,
+                format!("malformed CSV: {e}"),
+            )
+        })?;
+        let line = record.position().map(|p| p.line() as usize).unwrap_or(0);
+        if record.len() != names.len() {
+            return Err(parse_err(
+                line,
+                record.len().min(names.len()) + 1,
+                format!("expected {} columns, found {}", names.len(), record.len()),
+            ));
+        }
+        let mut p = [0f32; 3];
+        for (k, c) in cols.iter().enumerate() {
+            let text = &record[*c];
+            p[k] = text
+                .parse::<f32>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| {
+                    parse_err(
+                        line,
+                        c + 1,
+                        format!("column '{}': '{text}' is not a finite number", names[*c]),
+                    )
+                })?;
+        }
+        points.push(p);
+    }
+    Ok(points)
+}

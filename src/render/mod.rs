@@ -1,0 +1,169 @@
+//! Rendering: one model (`model.rs`, twin of `glsl/shared/ray.glsl`) shared by
+//! every method; `reference` (CPU, f64, ground truth) and `basic` (GPU, one
+//! invocation per ray through a uniform grid).
+
+pub mod basic;
+pub mod model;
+pub mod reference;
+
+use crate::camera::Camera;
+use crate::error::{Error, Result};
+use crate::field::{Interpolant, Kernel};
+use crate::particles::ParticleSet;
+use crate::transfer::TransferFunction;
+use std::path::Path;
+
+/// Largest number of samples one ray may take; a ray that needs more is cut
+/// there and the cut is reported (`fallbacks` in the stats).
+pub const DEFAULT_MAX_STEPS: u32 = 1 << 16;
+pub const DEFAULT_ERT_ALPHA: f32 = 0.99;
+/// Default step along the ray, as a fraction of the mean support radius.
+pub const DEFAULT_STEP_FRACTION: f64 = 0.25;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// CPU, float64, exact eq. (1) at every sample: the ground truth.
+    Reference,
+    /// GPU, one invocation per ray, uniform-grid gather, no caches.
+    Basic,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Reference => "reference",
+            Method::Basic => "basic",
+        }
+    }
+}
+
+/// Everything that defines an image, identical for every method.
+#[derive(Clone, Debug)]
+pub struct RenderSettings {
+    pub width: u32,
+    pub height: u32,
+    pub camera: Camera,
+    pub transfer: TransferFunction,
+    pub kernel: Kernel,
+    pub interpolant: Interpolant,
+    /// Distance between samples along a ray; samples lie at t = k * step.
+    pub step: f32,
+    /// Step at which the transfer function's opacities hold as given.
+    pub reference_step: f32,
+    pub ert_alpha: f32,
+    pub max_steps: u32,
+}
+
+impl RenderSettings {
+    /// Defaults for a particle set: step a quarter of the mean support radius.
+    pub fn for_particles(
+        particles: &ParticleSet,
+        camera: Camera,
+        transfer: TransferFunction,
+        width: u32,
+        height: u32,
+    ) -> Self {
+        let step = (particles.mean_support() * DEFAULT_STEP_FRACTION).max(1e-12) as f32;
+        RenderSettings {
+            width,
+            height,
+            camera,
+            transfer,
+            kernel: Kernel::default(),
+            interpolant: Interpolant::default(),
+            step,
+            reference_step: step,
+            ert_alpha: DEFAULT_ERT_ALPHA,
+            max_steps: DEFAULT_MAX_STEPS,
+        }
+    }
+
+    pub fn validate(&self, particles: &ParticleSet) -> Result<()> {
+        if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
+            return Err(Error::Invalid(format!(
+                "image size {}x{} must lie within 1..=16384 on each side",
+                self.width, self.height
+            )));
+        }
+        if !(self.step.is_finite()
+            && self.step > 0.0
+            && self.reference_step.is_finite()
+            && self.reference_step > 0.0)
+        {
+            return Err(Error::Invalid(format!(
+                "step {} and reference step {} must be positive",
+                self.step, self.reference_step
+            )));
+        }
+        if self.interpolant == Interpolant::Sph
+            && particles.volumes().is_none()
+            && !particles.is_empty()
+        {
+            return Err(Error::Invalid(
+                "the SPH interpolant needs 'mass' and 'density' fields; these particles lack them (use --interpolant shepard)".into(),
+            ));
+        }
+        self.camera.basis()?;
+        Ok(())
+    }
+}
+
+/// Linear, premultiplied RGBA in [0, 1], row-major from the top-left.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image {
+    pub width: u32,
+    pub height: u32,
+    pub pixels: Vec<[f32; 4]>,
+}
+
+/// Background the PNG output composites over (linear RGB).
+pub const BACKGROUND: [f32; 3] = [0.02, 0.02, 0.03];
+
+fn linear_to_srgb(c: f32) -> f32 {
+    let c = c.clamp(0.0, 1.0);
+    if c <= 0.0031308 {
+        12.92 * c
+    } else {
+        1.055 * c.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+impl Image {
+    pub fn has_non_finite(&self) -> bool {
+        self.pixels.iter().any(|p| p.iter().any(|c| !c.is_finite()))
+    }
+
+    /// 8-bit sRGB, composited over [`BACKGROUND`].
+    pub fn to_rgba8(&self) -> image::RgbaImage {
+        let mut out = image::RgbaImage::new(self.width, self.height);
+        for (i, px) in out.pixels_mut().enumerate() {
+            let p = self.pixels[i];
+            let rgb = [0, 1, 2].map(|k| linear_to_srgb(p[k] + (1.0 - p[3]) * BACKGROUND[k]));
+            *px = image::Rgba([
+                (rgb[0] * 255.0).round() as u8,
+                (rgb[1] * 255.0).round() as u8,
+                (rgb[2] * 255.0).round() as u8,
+                255,
+            ]);
+        }
+        out
+    }
+
+    pub fn save_png(&self, path: &Path) -> Result<()> {
+        self.to_rgba8()
+            .save(path)
+            .map_err(|e| Error::io(path, std::io::Error::other(e.to_string())))
+    }
+}
+
+/// What a render produced besides the image.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct RenderReport {
+    /// GPU milliseconds per stage (grid build, cast), from timestamps; wall
+    /// time for the CPU reference.
+    pub timings_ms: Vec<(String, f64)>,
+    /// Paths taken because an assumption failed (a ray cut at the step bound, ...).
+    pub fallbacks: Vec<String>,
+    pub memory_bytes: u64,
+}

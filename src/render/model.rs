@@ -1,0 +1,60 @@
+//! CPU twin of `glsl/shared/ray.glsl`: the sample lattice, the box test, the
+//! transfer-function lookup and front-to-back compositing, in f64.
+
+use glam::DVec3;
+
+/// Entry and exit distance of a ray through the box `[lo, hi]`.
+pub fn ray_box(origin: DVec3, dir: DVec3, lo: DVec3, hi: DVec3) -> Option<(f64, f64)> {
+    if lo.x > hi.x {
+        return None;
+    }
+    let inv = DVec3::ONE / dir;
+    let t0 = (lo - origin) * inv;
+    let t1 = (hi - origin) * inv;
+    let tmin = t0.min(t1);
+    let tmax = t0.max(t1);
+    let enter = tmin.x.max(tmin.y).max(tmin.z.max(0.0));
+    let exit = tmax.x.min(tmax.y.min(tmax.z));
+    (exit >= enter).then_some((enter, exit))
+}
+
+/// Sample indices k (samples at t = k * step) inside `[enter, exit]`, at most `max_steps`.
+pub fn sample_range(enter: f64, exit: f64, step: f64, max_steps: u32) -> (i64, i64, bool) {
+    let k0 = (enter / step).ceil() as i64;
+    let mut k1 = (exit / step).floor() as i64;
+    let cut = k1 - k0 + 1 > max_steps as i64;
+    if cut {
+        k1 = k0 + max_steps as i64 - 1;
+    }
+    (k0, k1, cut)
+}
+
+/// The transfer-function table, the domain mapping and the step correction.
+pub struct Shading<'a> {
+    pub table: &'a [[f32; 4]],
+    pub domain_lo: f64,
+    pub inv_range: f64,
+    pub opacity_exponent: f64,
+}
+
+impl Shading<'_> {
+    pub fn lookup(&self, value: f64) -> [f64; 4] {
+        let n = self.table.len();
+        let u = ((value - self.domain_lo) * self.inv_range).clamp(0.0, 1.0) * (n - 1) as f64;
+        let i = (u as usize).min(n - 2);
+        let f = u - i as f64;
+        let (a, b) = (self.table[i], self.table[i + 1]);
+        [0, 1, 2, 3].map(|k| a[k] as f64 + (b[k] as f64 - a[k] as f64) * f)
+    }
+
+    /// Front-to-back "over" of one sample into `acc` (premultiplied).
+    pub fn composite(&self, value: f64, acc: &mut [f64; 4]) {
+        let c = self.lookup(value);
+        let alpha = 1.0 - (1.0 - c[3]).powf(self.opacity_exponent);
+        let w = (1.0 - acc[3]) * alpha;
+        acc[0] += w * c[0];
+        acc[1] += w * c[1];
+        acc[2] += w * c[2];
+        acc[3] += w;
+    }
+}

@@ -1,0 +1,232 @@
+//! The `reference` method: eq. (1) evaluated exactly in f64 at every sample,
+//! with a uniform-grid neighbour search on the CPU, multithreaded with rayon.
+//! It shares the rendering model (`model.rs`) with every GPU method and is
+//! the ground truth of every comparison.
+
+use super::model::{ray_box, sample_range, Shading};
+use super::{Image, RenderReport, RenderSettings};
+use crate::error::Result;
+use crate::field::{FieldSum, Interpolant, Kernel};
+use crate::particles::ParticleSet;
+use glam::DVec3;
+use rayon::prelude::*;
+
+/// Particles binned into cells of edge >= the largest support radius.
+pub struct ReferenceField {
+    pos: Vec<DVec3>,
+    h: Vec<f64>,
+    value: Vec<f64>,
+    volume: Vec<f64>,
+    origin: DVec3,
+    cell: f64,
+    dims: [i64; 3],
+    /// cell_start[c]..cell_start[c + 1] indexes `pos` (particles sorted by cell).
+    cell_start: Vec<u32>,
+    pub bounds: Option<(DVec3, DVec3)>,
+    pub kernel: Kernel,
+    pub interpolant: Interpolant,
+}
+
+impl ReferenceField {
+    pub fn new(
+        particles: &ParticleSet,
+        field: &[f32],
+        kernel: Kernel,
+        interpolant: Interpolant,
+    ) -> Self {
+        let n = particles.len();
+        let volumes = particles.volumes();
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        let mut h_max = 0.0f64;
+        for (p, h) in particles.positions.iter().zip(&particles.support) {
+            let p = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            let h = *h as f64;
+            lo = lo.min(p - h);
+            hi = hi.max(p + h);
+            h_max = h_max.max(h);
+        }
+        let bounds = (n > 0).then_some((lo, hi));
+        let extent = if n > 0 {
+            (hi - lo).max(DVec3::ZERO)
+        } else {
+            DVec3::ZERO
+        };
+        // Cells no smaller than the largest support, and no more of them than
+        // about 8 per particle (larger cells stay correct, only slower).
+        let budget = (8 * n).max(4096) as f64;
+        let mut cell = h_max.max(extent.max_element() / 1024.0).max(1e-30);
+        while (extent.x / cell).ceil().max(1.0)
+            * (extent.y / cell).ceil().max(1.0)
+            * (extent.z / cell).ceil().max(1.0)
+            > budget
+        {
+            cell *= 1.25;
+        }
+        let dims = [extent.x, extent.y, extent.z].map(|e| ((e / cell).ceil() as i64).max(1));
+        let cell_of = |p: DVec3| -> usize {
+            let c =
+                [0, 1, 2].map(|a| (((p[a] - lo[a]) / cell).floor() as i64).clamp(0, dims[a] - 1));
+            (c[0] + dims[0] * (c[1] + dims[1] * c[2])) as usize
+        };
+        let total = (dims[0] * dims[1] * dims[2]) as usize;
+        let mut counts = vec![0u32; total + 1];
+        let raw: Vec<DVec3> = particles
+            .positions
+            .iter()
+            .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .collect();
+        let cells: Vec<usize> = if n > 0 {
+            raw.iter().map(|p| cell_of(*p)).collect()
+        } else {
+            Vec::new()
+        };
+        for c in &cells {
+            counts[c + 1] += 1;
+        }
+        for i in 0..total {
+            counts[i + 1] += counts[i];
+        }
+        let mut fill = counts.clone();
+        let mut order = vec![0usize; n];
+        for (i, c) in cells.iter().enumerate() {
+            order[fill[*c] as usize] = i;
+            fill[*c] += 1;
+        }
+        ReferenceField {
+            pos: order.iter().map(|i| raw[*i]).collect(),
+            h: order.iter().map(|i| particles.support[*i] as f64).collect(),
+            value: order.iter().map(|i| field[*i] as f64).collect(),
+            volume: order
+                .iter()
+                .map(|i| volumes.as_ref().map(|v| v[*i] as f64).unwrap_or(1.0))
+                .collect(),
+            origin: lo,
+            cell,
+            dims,
+            cell_start: counts,
+            bounds,
+            kernel,
+            interpolant,
+        }
+    }
+
+    /// The sums of eq. (1) at `x`, exact over every particle whose support covers it.
+    pub fn sum(&self, x: DVec3) -> FieldSum {
+        let mut s = FieldSum::default();
+        if self.pos.is_empty() {
+            return s;
+        }
+        let c = [0, 1, 2].map(|a| ((x[a] - self.origin[a]) / self.cell).floor() as i64);
+        for dz in -1..=1 {
+            let z = c[2] + dz;
+            if z < 0 || z >= self.dims[2] {
+                continue;
+            }
+            for dy in -1..=1 {
+                let y = c[1] + dy;
+                if y < 0 || y >= self.dims[1] {
+                    continue;
+                }
+                for dx in -1..=1 {
+                    let xx = c[0] + dx;
+                    if xx < 0 || xx >= self.dims[0] {
+                        continue;
+                    }
+                    let cell = (xx + self.dims[0] * (y + self.dims[1] * z)) as usize;
+                    for j in self.cell_start[cell] as usize..self.cell_start[cell + 1] as usize {
+                        let d2 = (x - self.pos[j]).length_squared();
+                        let h = self.h[j];
+                        if d2 < h * h {
+                            let w = self.kernel.weight(d2.sqrt(), h);
+                            let q = self.value[j];
+                            s.numerator += match self.interpolant {
+                                Interpolant::Shepard => q * w,
+                                Interpolant::Sph => self.volume[j] * q * w,
+                            };
+                            s.denominator += w;
+                        }
+                    }
+                }
+            }
+        }
+        s
+    }
+
+    pub fn value(&self, x: DVec3) -> Option<f64> {
+        self.sum(x).value(self.interpolant)
+    }
+}
+
+/// Renders with the reference method.
+pub fn render(
+    particles: &ParticleSet,
+    field: &[f32],
+    settings: &RenderSettings,
+) -> Result<(Image, RenderReport)> {
+    settings.validate(particles)?;
+    let start = std::time::Instant::now();
+    let f = ReferenceField::new(particles, field, settings.kernel, settings.interpolant);
+    let build_ms = start.elapsed().as_secs_f64() * 1e3;
+    let basis = settings.camera.basis()?;
+    let table = settings.transfer.table();
+    let [lo, hi] = settings.transfer.domain;
+    let shading = Shading {
+        table: &table,
+        domain_lo: lo as f64,
+        inv_range: 1.0 / (hi as f64 - lo as f64),
+        opacity_exponent: settings.step as f64 / settings.reference_step as f64,
+    };
+    let (w, h) = (settings.width, settings.height);
+    let step = settings.step as f64;
+    let ert = settings.ert_alpha as f64;
+    let cut_rays = std::sync::atomic::AtomicU64::new(0);
+    let cast_start = std::time::Instant::now();
+    let pixels: Vec<[f32; 4]> = (0..h)
+        .into_par_iter()
+        .flat_map_iter(|y| {
+            let (f, shading, cut_rays) = (&f, &shading, &cut_rays);
+            (0..w).map(move |x| {
+                let mut acc = [0.0f64; 4];
+                let dir = basis.ray(x, y, w, h);
+                if let Some((blo, bhi)) = f.bounds {
+                    if let Some((enter, exit)) = ray_box(basis.eye, dir, blo, bhi) {
+                        let (k0, k1, cut) = sample_range(enter, exit, step, settings.max_steps);
+                        if cut {
+                            cut_rays.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        }
+                        for k in k0..=k1 {
+                            let p = basis.eye + (k as f64 * step) * dir;
+                            if let Some(v) = f.value(p) {
+                                shading.composite(v, &mut acc);
+                                if acc[3] >= ert {
+                                    break;
+                                }
+                            }
+                        }
+                    }
+                }
+                acc.map(|c| c as f32)
+            })
+        })
+        .collect();
+    let cast_ms = cast_start.elapsed().as_secs_f64() * 1e3;
+    let mut report = RenderReport {
+        timings_ms: vec![("build".into(), build_ms), ("cast".into(), cast_ms)],
+        ..Default::default()
+    };
+    let cut = cut_rays.into_inner();
+    if cut > 0 {
+        report
+            .fallbacks
+            .push(format!("{cut} rays cut at {} samples", settings.max_steps));
+    }
+    Ok((
+        Image {
+            width: w,
+            height: h,
+            pixels,
+        },
+        report,
+    ))
+}

@@ -1,0 +1,142 @@
+//! Stable LSD radix sort of u32 keys with u32 values on the GPU, 4 bits per
+//! pass: per-tile digit histograms (`glsl/sort/histogram.comp`), one
+//! exclusive scan of the digit-major histogram (`scan.rs`), and a stable
+//! scatter (`glsl/sort/scatter.comp`). Deterministic: equal keys keep their
+//! input order, so every run orders particles identically.
+
+use crate::error::Result;
+use crate::gpu::{Buffer, ComputeStage, Context};
+use crate::scan::{Scan, ScanScratch};
+use ash::vk;
+
+pub const TILE: u32 = 1024;
+pub const RADIX_BITS: u32 = 4;
+const RADIX: u32 = 1 << RADIX_BITS;
+
+pub struct RadixSort {
+    histogram: ComputeStage,
+    scatter: ComputeStage,
+    scan: Scan,
+}
+
+/// Scratch for sorting up to `capacity` pairs.
+pub struct SortScratch {
+    keys_alt: Buffer,
+    values_alt: Buffer,
+    histogram: Buffer,
+    scan: ScanScratch,
+    capacity: u32,
+}
+
+impl SortScratch {
+    pub fn new(ctx: &Context, name: &str, capacity: u32) -> Result<Self> {
+        let capacity = capacity.max(1);
+        let tiles = capacity.div_ceil(TILE);
+        Ok(SortScratch {
+            keys_alt: ctx.storage_buffer(
+                &format!("{name} sort keys (ping-pong)"),
+                capacity as u64 * 4,
+            )?,
+            values_alt: ctx.storage_buffer(
+                &format!("{name} sort values (ping-pong)"),
+                capacity as u64 * 4,
+            )?,
+            histogram: ctx.storage_buffer(
+                &format!("{name} sort histogram"),
+                (tiles * RADIX) as u64 * 4,
+            )?,
+            scan: ScanScratch::new(ctx, &format!("{name} sort"), tiles * RADIX)?,
+            capacity,
+        })
+    }
+
+    pub fn capacity(&self) -> u32 {
+        self.capacity
+    }
+
+    pub fn bytes(&self) -> u64 {
+        self.keys_alt.size() + self.values_alt.size() + self.histogram.size() + self.scan.bytes()
+    }
+}
+
+impl RadixSort {
+    pub fn new(ctx: &Context) -> Result<Self> {
+        Ok(RadixSort {
+            histogram: ComputeStage::new(ctx, "sort/histogram", &[])?,
+            scatter: ComputeStage::new(ctx, "sort/scatter", &[])?,
+            scan: Scan::new(ctx)?,
+        })
+    }
+
+    /// Records a sort of the first `count` (key, value) pairs by the low
+    /// `key_bits` bits of the key; the result is left in `keys` and `values`.
+    pub fn record(
+        &self,
+        ctx: &Context,
+        cmd: vk::CommandBuffer,
+        keys: &Buffer,
+        values: &Buffer,
+        count: u32,
+        key_bits: u32,
+        scratch: &SortScratch,
+    ) {
+        assert!(
+            count <= scratch.capacity,
+            "sort of {count} pairs with scratch for {}",
+            scratch.capacity
+        );
+        if count <= 1 || key_bits == 0 {
+            return;
+        }
+        let tiles = count.div_ceil(TILE);
+        let passes = key_bits.min(32).div_ceil(RADIX_BITS);
+        let mut src = (keys, values);
+        let mut dst = (&scratch.keys_alt, &scratch.values_alt);
+        for pass in 0..passes {
+            let push = [count, pass * RADIX_BITS, tiles];
+            self.histogram.dispatch(
+                cmd,
+                &[src.0, &scratch.histogram],
+                bytemuck::bytes_of(&push),
+                [tiles, 1, 1],
+            );
+            ctx.compute_barrier(cmd);
+            self.scan
+                .record(ctx, cmd, &scratch.histogram, tiles * RADIX, &scratch.scan);
+            self.scatter.dispatch(
+                cmd,
+                &[src.0, src.1, dst.0, dst.1, &scratch.histogram],
+                bytemuck::bytes_of(&push),
+                [tiles, 1, 1],
+            );
+            ctx.compute_barrier(cmd);
+            std::mem::swap(&mut src, &mut dst);
+        }
+        if passes % 2 == 1 {
+            let region = [vk::BufferCopy::default().size(count as u64 * 4)];
+            unsafe {
+                ctx.device()
+                    .cmd_copy_buffer(cmd, scratch.keys_alt.raw(), keys.raw(), &region);
+                ctx.device()
+                    .cmd_copy_buffer(cmd, scratch.values_alt.raw(), values.raw(), &region);
+            }
+            ctx.compute_barrier(cmd);
+        }
+    }
+}
+
+/// CPU twin: a stable sort by the low `key_bits` bits, which is what the LSD
+/// passes compute.
+pub fn radix_sort_cpu(keys: &mut [u32], values: &mut [u32], key_bits: u32) {
+    let mask = if key_bits >= 32 {
+        u32::MAX
+    } else {
+        (1u32 << key_bits) - 1
+    };
+    let mut pairs: Vec<(u32, u32)> = keys.iter().copied().zip(values.iter().copied()).collect();
+    pairs.sort_by_key(|(k, _)| k & mask);
+    for (i, (k, v)) in pairs.into_iter().enumerate() {
+        keys[i] = k;
+        values[i] = v;
+    }
+}

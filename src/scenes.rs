@@ -81,11 +81,11 @@ pub fn dam(seed: u64) -> Scene {
     let s = 0.01f32;
     let h = 2.0 * s;
     let height = |x: f32| -> f32 {
-        if x < 0.4 {
-            0.5
+        if x < 0.35 {
+            0.45
         } else {
-            let u = (x - 0.4) / 0.6;
-            0.5 - 0.38 * smooth_step01(u).powf(0.8)
+            let u = (x - 0.35) / 0.65;
+            0.45 - 0.37 * smooth_step01(u).powf(0.7)
         }
     };
     let particles = fill([0.0, 0.0, 0.0], [1.0, 0.5, 0.4], s, seed, |p| {
@@ -117,19 +117,19 @@ pub fn fountain(seed: u64) -> Scene {
     let s = 0.012f32;
     let pool_r = 0.45f32;
     let jet_r = 0.06f32;
-    // Parabolic jets from nozzles at x = -+0.55 meeting above the centre.
+    // Parabolic jets from nozzles on the pool's rim (x = -+0.5) arcing inward
+    // over an apex at y = 0.55 and landing together in the pool's centre.
     let jet_distance = |p: [f32; 3], side: f32| -> f32 {
-        // Trajectory: x(u) = side * 0.55 * (1 - u), y(u) = 0.1 + 0.9 u (1.6 - u), z = 0, u in [0, 1.15].
         let mut best = f32::INFINITY;
-        for k in 0..=46 {
+        for k in 0..=40 {
             let u = k as f32 / 40.0;
-            let q = [side * 0.55 * (1.0 - u), 0.1 + 0.9 * u * (1.6 - u), 0.0];
+            let q = [side * 0.5 * (1.0 - u), 0.1 + 1.8 * u * (1.0 - u), 0.0];
             let d = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
             best = best.min(d);
         }
         best
     };
-    let particles = fill([-0.6, 0.0, -0.46], [0.6, 0.75, 0.46], s, seed, |p| {
+    let particles = fill([-0.6, 0.0, -0.46], [0.6, 0.62, 0.46], s, seed, |p| {
         let r = (p[0] * p[0] + p[2] * p[2]).sqrt();
         if p[1] <= 0.1 && r <= pool_r {
             let c = 0.5 + 0.5 * (p[0] / 0.12).tanh() * (1.0 - (-(0.1 - p[1]) / 0.05).exp() * 0.6);
@@ -199,7 +199,7 @@ pub fn tsensor(seed: u64) -> Scene {
             up: [0.0, 1.0, 0.0],
             fov_y_deg: 40.0,
         },
-        transfer: TransferFunction::preset("viridis", [0.0, 1.0]).expect("built-in preset"),
+        transfer: TransferFunction::preset("coolwarm", [0.0, 1.0]).expect("built-in preset"),
         field: "concentration".into(),
     }
 }

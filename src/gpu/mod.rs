@@ -77,9 +77,11 @@ pub struct DeviceInfo {
 pub(crate) struct Shared {
     _entry: Option<ash::Entry>,
     pub instance: ash::Instance,
+    #[allow(dead_code)] // kept for embedders' diagnostics and later stages
     pub physical_device: vk::PhysicalDevice,
     pub device: ash::Device,
     pub queue: vk::Queue,
+    #[allow(dead_code)]
     pub queue_family: u32,
     pub allocator: ManuallyDrop<Mutex<Allocator>>,
     pub push_descriptor: ash::khr::push_descriptor::Device,
@@ -89,6 +91,8 @@ pub(crate) struct Shared {
         vk::DebugUtilsMessengerEXT,
         *const Mutex<Vec<String>>,
     )>,
+    /// Held while recording, submitting and waiting: Vulkan requires external
+    /// synchronisation of the pool and the queue.
     command_pool: Mutex<vk::CommandPool>,
     owns_device: bool,
     pub info: DeviceInfo,

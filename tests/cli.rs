@@ -1,0 +1,195 @@
+//! The command line: the names, flags and JSON keys other issues rely on.
+
+mod common;
+
+use std::process::Command;
+
+fn topocast() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_topocast"));
+    if std::env::var_os("TOPOCAST_VALIDATION").is_none() && common_layer_installed() {
+        c.env("TOPOCAST_VALIDATION", "1");
+    }
+    c
+}
+
+fn common_layer_installed() -> bool {
+    [
+        "/usr/share/vulkan/explicit_layer.d/VkLayer_khronos_validation.json",
+        "/etc/vulkan/explicit_layer.d/VkLayer_khronos_validation.json",
+    ]
+    .iter()
+    .any(|p| std::path::Path::new(p).exists())
+}
+
+fn scratch(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("topocast-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn render_writes_png_and_stats_with_error() {
+    let png = scratch("t.png");
+    let stats = scratch("t.json");
+    let out = topocast()
+        .args([
+            "render",
+            "--scene",
+            "tsensor",
+            "--method",
+            "basic",
+            "--size",
+            "64x48",
+            "--compare-to",
+            "reference",
+        ])
+        .arg("--out")
+        .arg(&png)
+        .arg("--stats")
+        .arg(&stats)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        !stderr.contains("validation"),
+        "validation output: {stderr}"
+    );
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (64, 48));
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    for key in [
+        "method",
+        "scene",
+        "particles",
+        "width",
+        "height",
+        "device",
+        "timings_ms",
+        "error",
+    ] {
+        assert!(json.get(key).is_some(), "stats lack '{key}': {json}");
+    }
+    for key in ["build", "cast", "total"] {
+        assert!(
+            json["timings_ms"][key].as_f64().unwrap() > 0.0,
+            "timings_ms.{key}"
+        );
+    }
+    for key in ["rmse", "max_abs", "psnr_db", "frac_pixels_over_3pct"] {
+        assert!(json["error"][key].is_number(), "error.{key}");
+    }
+    assert!(json["error"]["max_abs"].as_f64().unwrap() <= 2.0 / 255.0);
+    assert_eq!(json["method"], "basic");
+    assert_eq!(
+        json["particles"].as_u64().unwrap() as usize,
+        topocast::scenes::tsensor(topocast::scenes::DEFAULT_SEED)
+            .particles
+            .len()
+    );
+}
+
+#[test]
+fn sample_prints_one_line_per_point_and_none_outside() {
+    let points = scratch("points.csv");
+    std::fs::write(&points, "x,y,z\n0.0,-0.5,0.05\n5,5,5\n-0.3,0.05,0.05\n").unwrap();
+    let mut outputs = Vec::new();
+    for method in ["reference", "basic"] {
+        let out = topocast()
+            .args([
+                "sample", "--scene", "tsensor", "--method", method, "--points",
+            ])
+            .arg(&points)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let text = String::from_utf8(out.stdout).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 3, "{text}");
+        assert_eq!(lines[1], "none");
+        outputs.push(
+            lines
+                .iter()
+                .map(|l| l.parse::<f64>().ok())
+                .collect::<Vec<_>>(),
+        );
+    }
+    for (a, b) in outputs[0].iter().zip(&outputs[1]) {
+        match (a, b) {
+            (Some(a), Some(b)) => assert!((a - b).abs() <= 1e-4 * a.abs().max(1.0), "{a} vs {b}"),
+            (None, None) => {}
+            other => panic!("coverage differs: {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn input_csv_renders_and_bad_input_fails_clearly() {
+    let csv = scratch("p.csv");
+    std::fs::write(
+        &csv,
+        "x,y,z,h,temp\n0,0,0,0.5,1\n0.3,0,0,0.5,2\n0,0.3,0,0.5,3\n",
+    )
+    .unwrap();
+    let png = scratch("p.png");
+    let out = topocast()
+        .args(["render", "--method", "basic", "--size", "32x24", "--input"])
+        .arg(&csv)
+        .arg("--out")
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(png.exists());
+
+    let bad = scratch("bad.csv");
+    std::fs::write(&bad, "x,y,z,h\n0,0,0,0.5\n1,oops,0,0.5\n").unwrap();
+    let out = topocast()
+        .args([
+            "render",
+            "--method",
+            "reference",
+            "--size",
+            "8x8",
+            "--input",
+        ])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains(":3:2:") && stderr.contains("'oops' is not a number"),
+        "{stderr}"
+    );
+
+    let out = topocast()
+        .args(["render", "--scene", "nowhere"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown scene 'nowhere'"));
+}
+
+#[test]
+fn info_names_the_adapter() {
+    let out = topocast().args(["info", "--json"]).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(json["subgroup_size"].as_u64().unwrap() >= 1);
+    assert!(json["max_shared_memory_bytes"].as_u64().unwrap() >= 16384);
+    assert!(!json["name"].as_str().unwrap().is_empty());
+    let _ = common::gpu; // keep the shared helpers linked
+}

@@ -1,0 +1,162 @@
+//! GPU primitives against their CPU twins: scan, radix sort, bounds, grid.
+//! Sizes straddle the tile/block boundaries (1024) and the scan's levels.
+
+mod common;
+
+use rand::{Rng, SeedableRng};
+use topocast::bounds::{bounds_reduce, BoundsReduce};
+use topocast::gpu_types::{Bounds, GridParams};
+use topocast::grid::{
+    grid_cell_keys, grid_cell_ranges, grid_setup, GpuParticles, GridPipelines, UniformGrid,
+};
+use topocast::scan::{exclusive_scan_cpu, Scan, ScanScratch};
+use topocast::sort::{radix_sort_cpu, RadixSort, SortScratch};
+
+fn read_u32(ctx: &topocast::Context, b: &topocast::gpu::Buffer, n: usize) -> Vec<u32> {
+    bytemuck::cast_slice(&ctx.read_buffer(b, 0, n as u64 * 4).unwrap()).to_vec()
+}
+
+#[test]
+fn scan_matches_cpu_at_block_and_level_boundaries() {
+    let ctx = common::gpu();
+    let scan = Scan::new(&ctx).unwrap();
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
+    for n in [1usize, 2, 1023, 1024, 1025, 4096 + 7, 1024 * 1024 + 3] {
+        let data: Vec<u32> = (0..n).map(|_| rng.gen_range(0..100)).collect();
+        let buf = ctx
+            .upload_buffer("scan data", bytemuck::cast_slice(&data))
+            .unwrap();
+        let scratch = ScanScratch::new(&ctx, "test", n as u32).unwrap();
+        ctx.submit_and_wait("scan test", |cmd| {
+            scan.record(&ctx, cmd, &buf, n as u32, &scratch);
+            Ok(())
+        })
+        .unwrap();
+        let mut expected = data.clone();
+        exclusive_scan_cpu(&mut expected);
+        assert_eq!(read_u32(&ctx, &buf, n), expected, "scan of {n}");
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn radix_sort_is_stable_and_matches_cpu() {
+    let ctx = common::gpu();
+    let sort = RadixSort::new(&ctx).unwrap();
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(2);
+    for (n, bits) in [
+        (2usize, 4u32),
+        (1023, 7),
+        (1024, 17),
+        (1025, 12),
+        (5000, 3),
+        (70_001, 17),
+        (20_000, 32),
+    ] {
+        let mask = if bits == 32 {
+            u32::MAX
+        } else {
+            (1 << bits) - 1
+        };
+        // Few distinct keys for small `bits`, so stability is exercised.
+        let keys: Vec<u32> = (0..n).map(|_| rng.gen::<u32>() & mask).collect();
+        let values: Vec<u32> = (0..n as u32).collect();
+        let kb = ctx
+            .upload_buffer("keys", bytemuck::cast_slice(&keys))
+            .unwrap();
+        let vb = ctx
+            .upload_buffer("values", bytemuck::cast_slice(&values))
+            .unwrap();
+        let scratch = SortScratch::new(&ctx, "test", n as u32).unwrap();
+        ctx.submit_and_wait("sort test", |cmd| {
+            sort.record(&ctx, cmd, &kb, &vb, n as u32, bits, &scratch);
+            Ok(())
+        })
+        .unwrap();
+        let (mut ek, mut ev) = (keys.clone(), values.clone());
+        radix_sort_cpu(&mut ek, &mut ev, bits);
+        assert_eq!(read_u32(&ctx, &kb, n), ek, "keys, n = {n}, bits = {bits}");
+        assert_eq!(
+            read_u32(&ctx, &vb, n),
+            ev,
+            "values (stability), n = {n}, bits = {bits}"
+        );
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn grid_build_matches_its_cpu_twin_stage_by_stage() {
+    let ctx = common::gpu();
+    let pipelines = GridPipelines::new(&ctx).unwrap();
+    for (n, h_min, h_max, seed) in [
+        (1usize, 0.05, 0.05, 3u64),
+        (1500, 0.01, 0.08, 4),
+        (40_000, 0.002, 0.02, 5),
+        (3000, 1e-4, 0.5, 6),
+    ] {
+        let set = topocast::scenes::random_set(n, h_min, h_max, seed);
+        let field = set.field("value").unwrap().to_vec();
+        let gpu = GpuParticles::upload(&ctx, &set, &field).unwrap();
+        let grid = UniformGrid::new(&ctx, n as u32).unwrap();
+        ctx.submit_and_wait("grid test", |cmd| {
+            pipelines.record(&ctx, cmd, &gpu, &grid);
+            Ok(())
+        })
+        .unwrap();
+        let pos_h: Vec<[f32; 4]> = set
+            .positions
+            .iter()
+            .zip(&set.support)
+            .map(|(p, h)| [p[0], p[1], p[2], *h])
+            .collect();
+        let bounds: Bounds = *bytemuck::from_bytes(&ctx.read_buffer(&grid.bounds, 0, 48).unwrap());
+        assert_eq!(bounds, bounds_reduce(&pos_h), "bounds, n = {n}");
+        let params: GridParams =
+            *bytemuck::from_bytes(&ctx.read_buffer(&grid.params, 0, 48).unwrap());
+        assert_eq!(
+            params,
+            grid_setup(&bounds, grid.table_size),
+            "grid setup, n = {n}"
+        );
+        let (mut keys, mut order) = grid_cell_keys(&pos_h, &params);
+        radix_sort_cpu(&mut keys, &mut order, grid.table_size.trailing_zeros());
+        let (start, end) = grid_cell_ranges(&keys, grid.table_size);
+        assert_eq!(
+            read_u32(&ctx, &grid.cell_start, start.len()),
+            start,
+            "cell starts, n = {n}"
+        );
+        assert_eq!(
+            read_u32(&ctx, &grid.cell_end, end.len()),
+            end,
+            "cell ends, n = {n}"
+        );
+        let sorted: Vec<[f32; 4]> = bytemuck::cast_slice(
+            &ctx.read_buffer(&grid.sorted_pos_h, 0, n as u64 * 16)
+                .unwrap(),
+        )
+        .to_vec();
+        let expected: Vec<[f32; 4]> = order.iter().map(|i| pos_h[*i as usize]).collect();
+        assert_eq!(sorted, expected, "sorted particles, n = {n}");
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn bounds_of_an_empty_set_are_empty() {
+    let ctx = common::gpu();
+    let reduce = BoundsReduce::new(&ctx).unwrap();
+    let pos = ctx.storage_buffer("empty particles", 16).unwrap();
+    let partials = ctx.storage_buffer("partials", 48).unwrap();
+    let result = ctx.storage_buffer("bounds", 48).unwrap();
+    ctx.submit_and_wait("empty bounds", |cmd| {
+        reduce.record(&ctx, cmd, &pos, 0, &partials, &result);
+        Ok(())
+    })
+    .unwrap();
+    let b: Bounds = *bytemuck::from_bytes(&ctx.read_buffer(&result, 0, 48).unwrap());
+    assert_eq!(b.count[0], 0);
+    assert!(b.lo[0] > b.hi[0]);
+    common::assert_validation_clean(&ctx);
+}

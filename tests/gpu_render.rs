@@ -1,0 +1,256 @@
+//! The basic GPU raycaster against the f64 reference: images, samples, edge cases.
+
+mod common;
+
+use glam::DVec3;
+use rand::{Rng, SeedableRng};
+use topocast::field::FieldSum;
+use topocast::render::{basic::BasicRenderer, reference, RenderSettings};
+use topocast::{metrics, scenes, Interpolant, Kernel};
+
+const MAX_ABS: f64 = 2.0 / 255.0;
+
+#[test]
+fn basic_matches_reference_on_all_scenes() {
+    let ctx = common::gpu();
+    let renderer = BasicRenderer::new(&ctx).unwrap();
+    for name in scenes::SCENES {
+        let scene = scenes::by_name(name, scenes::DEFAULT_SEED).unwrap();
+        let field = scene.particles.field(&scene.field).unwrap();
+        let settings = RenderSettings::for_particles(
+            &scene.particles,
+            scene.camera,
+            scene.transfer.clone(),
+            96,
+            72,
+        );
+        let (gpu, report) = renderer
+            .render(&ctx, &scene.particles, field, &settings)
+            .unwrap();
+        let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
+        let err = metrics::compare(&gpu, &cpu).unwrap();
+        if err.max_abs > MAX_ABS {
+            common::keep_image(&format!("{name}-basic"), &gpu);
+            common::keep_image(&format!("{name}-reference"), &cpu);
+        }
+        assert!(err.max_abs <= MAX_ABS, "{name}: {err:?}");
+        assert!(
+            report.fallbacks.is_empty(),
+            "{name}: {:?}",
+            report.fallbacks
+        );
+        // The image is not empty: the scene's camera sees the fluid.
+        let covered = cpu.pixels.iter().filter(|p| p[3] > 0.1).count();
+        assert!(
+            covered > cpu.pixels.len() / 20,
+            "{name}: only {covered} covered pixels"
+        );
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn cubic_spline_and_sph_interpolant_also_match() {
+    let ctx = common::gpu();
+    let renderer = BasicRenderer::new(&ctx).unwrap();
+    let scene = scenes::tsensor(3);
+    let field = scene.particles.field("concentration").unwrap();
+    for (kernel, interpolant) in [
+        (Kernel::CubicSpline, Interpolant::Shepard),
+        (Kernel::WendlandC2, Interpolant::Sph),
+    ] {
+        let mut settings = RenderSettings::for_particles(
+            &scene.particles,
+            scene.camera,
+            scene.transfer.clone(),
+            64,
+            48,
+        );
+        settings.kernel = kernel;
+        settings.interpolant = interpolant;
+        let (gpu, _) = renderer
+            .render(&ctx, &scene.particles, field, &settings)
+            .unwrap();
+        let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
+        let err = metrics::compare(&gpu, &cpu).unwrap();
+        assert!(
+            err.max_abs <= MAX_ABS,
+            "{kernel:?}/{interpolant:?}: {err:?}"
+        );
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+/// Random points inside a set's bounds where the reference is well covered.
+fn covered_points(
+    set: &topocast::ParticleSet,
+    f: &reference::ReferenceField,
+    n: usize,
+    seed: u64,
+) -> Vec<[f32; 3]> {
+    let (lo, hi) = f.bounds.unwrap();
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+    let h = set.mean_support();
+    let floor = 1e-3 * Kernel::WendlandC2.weight(0.0, h);
+    let mut out = Vec::new();
+    for _ in 0..200 * n {
+        if out.len() == n {
+            break;
+        }
+        let p = [0, 1, 2].map(|a| rng.gen_range(lo[a]..hi[a]) as f32);
+        if f.sum(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .denominator
+            > floor
+        {
+            out.push(p);
+        }
+    }
+    assert_eq!(out.len(), n, "could not find {n} covered points");
+    out
+}
+
+fn assert_samples_agree(
+    name: &str,
+    set: &topocast::ParticleSet,
+    field: &[f32],
+    ctx: &topocast::Context,
+    renderer: &BasicRenderer,
+) {
+    let f = reference::ReferenceField::new(set, field, Kernel::WendlandC2, Interpolant::Shepard);
+    let points = covered_points(set, &f, 500, 11);
+    let sums = renderer
+        .sample(
+            ctx,
+            set,
+            field,
+            &points,
+            Kernel::WendlandC2,
+            Interpolant::Shepard,
+        )
+        .unwrap();
+    let range = topocast::ParticleSet::field_range(field);
+    let scale = (range[1] - range[0]).abs() as f64;
+    let mut worst = 0.0f64;
+    for (p, s) in points.iter().zip(&sums) {
+        let expected = f
+            .value(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .unwrap();
+        let got = FieldSum {
+            numerator: s[0] as f64,
+            denominator: s[1] as f64,
+        }
+        .value(Interpolant::Shepard)
+        .expect("covered on the GPU too");
+        // Relative to the value, with the field's range as the floor for values near zero.
+        let rel = (got - expected).abs() / expected.abs().max(scale);
+        worst = worst.max(rel);
+    }
+    assert!(worst <= 1e-4, "{name}: worst relative sample error {worst}");
+}
+
+#[test]
+fn basic_samples_agree_with_reference() {
+    let ctx = common::gpu();
+    let renderer = BasicRenderer::new(&ctx).unwrap();
+    for name in scenes::SCENES {
+        let scene = scenes::by_name(name, 9).unwrap();
+        let field = scene.particles.field(&scene.field).unwrap().to_vec();
+        assert_samples_agree(name, &scene.particles, &field, &ctx, &renderer);
+    }
+    // Supports spanning three orders of magnitude in one set.
+    let set = scenes::random_set(20_000, 0.0005, 0.5, 12);
+    let field = set.field("value").unwrap().to_vec();
+    assert_samples_agree("random 1e-3..1 supports", &set, &field, &ctx, &renderer);
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn lattice_constant_field_through_the_gpu() {
+    let ctx = common::gpu();
+    let renderer = BasicRenderer::new(&ctx).unwrap();
+    let s = 0.1f32;
+    let mut set = topocast::ParticleSet::default();
+    for k in 0..14 {
+        for j in 0..14 {
+            for i in 0..14 {
+                set.positions
+                    .push([i as f32 * s, j as f32 * s, k as f32 * s]);
+                set.support.push(4.0 * s);
+            }
+        }
+    }
+    let n = set.len();
+    set.fields.push(("q".into(), vec![2.5; n]));
+    set.fields.push(("mass".into(), vec![s * s * s; n]));
+    set.fields.push(("density".into(), vec![1.0; n]));
+    let points: Vec<[f32; 3]> = (0..50)
+        .map(|i| {
+            let t = i as f32 / 49.0;
+            [
+                0.45 + 0.4 * t,
+                0.45 + 0.4 * (1.0 - t),
+                0.45 + 0.4 * (t * 5.0).fract(),
+            ]
+        })
+        .collect();
+    for interpolant in [Interpolant::Shepard, Interpolant::Sph] {
+        let sums = renderer
+            .sample(
+                &ctx,
+                &set,
+                &vec![2.5; n],
+                &points,
+                Kernel::WendlandC2,
+                interpolant,
+            )
+            .unwrap();
+        for s in sums {
+            let v = FieldSum {
+                numerator: s[0] as f64,
+                denominator: s[1] as f64,
+            }
+            .value(interpolant)
+            .unwrap();
+            assert!((v - 2.5).abs() / 2.5 < 1e-3, "{interpolant:?}: {v}");
+        }
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn empty_set_and_single_particle_render_without_nan() {
+    let ctx = common::gpu();
+    let renderer = BasicRenderer::new(&ctx).unwrap();
+    let scene = scenes::dam(1);
+    let empty = topocast::ParticleSet {
+        fields: vec![("q".into(), vec![])],
+        ..Default::default()
+    };
+    let settings = RenderSettings {
+        step: 0.01,
+        reference_step: 0.01,
+        ..RenderSettings::for_particles(
+            &scene.particles,
+            scene.camera,
+            scene.transfer.clone(),
+            32,
+            24,
+        )
+    };
+    let (img, _) = renderer.render(&ctx, &empty, &[], &settings).unwrap();
+    assert!(img.pixels.iter().all(|p| *p == [0.0; 4]));
+    let one = topocast::ParticleSet {
+        positions: vec![[0.5, 0.2, 0.2]],
+        support: vec![0.3],
+        fields: vec![("q".into(), vec![0.5])],
+    };
+    let (gpu, _) = renderer.render(&ctx, &one, &[0.5], &settings).unwrap();
+    let (cpu, _) = reference::render(&one, &[0.5], &settings).unwrap();
+    assert!(!gpu.has_non_finite());
+    assert!(metrics::compare(&gpu, &cpu).unwrap().max_abs <= MAX_ABS);
+    assert!(
+        cpu.pixels.iter().any(|p| p[3] > 0.0),
+        "the particle is visible"
+    );
+    common::assert_validation_clean(&ctx);
+}

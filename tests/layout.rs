@@ -1,0 +1,37 @@
+//! The Rust twins of glsl/shared/types.glsl have the layout glslang gave the
+//! GLSL structs (reflected from the SPIR-V of glsl/probe/layout.comp).
+
+#[test]
+fn rust_and_glsl_struct_layouts_agree() {
+    let probe = topocast::shaders::find("probe/layout").expect("probe shader in the manifest");
+    let reflected = probe.reflect_with(&[]).expect("reflect probe");
+    for (name, size, members) in topocast::gpu_types::layouts() {
+        let glsl = reflected
+            .structs
+            .iter()
+            .find(|s| s.name == name)
+            .unwrap_or_else(|| panic!("struct {name} not reflected"));
+        assert_eq!(glsl.size as usize, size, "size of {name}");
+        assert_eq!(glsl.members.len(), members.len(), "member count of {name}");
+        for ((gname, goff), (rname, roff)) in glsl.members.iter().zip(&members) {
+            assert_eq!(gname, rname, "member order of {name}");
+            assert_eq!(*goff as usize, *roff, "offset of {name}.{rname}");
+        }
+    }
+}
+
+#[test]
+fn manifest_reflects_workgroups_bindings_and_shared_memory() {
+    let scan = topocast::shaders::find("scan/scan_blocks").unwrap();
+    assert_eq!(scan.workgroup_size, [256, 1, 1]);
+    assert_eq!(scan.bindings.len(), 2);
+    assert_eq!(scan.push_constant_bytes, 4);
+    // 128 uvec4 subgroup totals in glsl/shared/subgroup_scan.glsl.
+    assert_eq!(scan.shared_bytes, 128 * 16);
+    let hist = topocast::shaders::find("sort/histogram").unwrap();
+    assert_eq!(hist.shared_bytes, 16 * 4);
+    let raycast = topocast::shaders::find("raycast/basic").unwrap();
+    assert_eq!(raycast.workgroup_size, [8, 8, 1]);
+    assert_eq!(raycast.bindings.len(), 11);
+    assert!(topocast::shaders::MANIFEST_JSON.contains("\"raycast/basic\""));
+}

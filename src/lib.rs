@@ -2,6 +2,7 @@
 //! raw Vulkan, after Orthmann, Keller and Kolb, *Topology-Caching for Dynamic
 //! Particle Volume Raycasting*. See ARCHITECTURE.md for the pipeline.
 
+pub mod bench;
 pub mod bounds;
 pub mod camera;
 pub mod error;

@@ -4,7 +4,7 @@ use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use topocast::render::{
-    basic::BasicRenderer, reference, Image, Method, RenderReport, RenderSettings,
+    basic::BasicRenderer, reference, Edge, Image, Method, RenderReport, RenderSettings,
 };
 use topocast::stats::{RenderStats, Timings};
 use topocast::{
@@ -29,6 +29,8 @@ enum Command {
     Render(RenderArgs),
     /// Evaluate the field of eq. (1) at points (one line per point).
     Sample(SampleArgs),
+    /// Time every method on every scene against the reference (writes results.json and table.md).
+    Bench(BenchArgs),
     /// Describe the Vulkan adapter topocast would use.
     Info {
         /// Print JSON instead of text.
@@ -55,6 +57,9 @@ struct SourceArgs {
     kernel: Kernel,
     #[arg(long, value_enum, default_value_t = Interpolant::Shepard)]
     interpolant: Interpolant,
+    /// Free-surface model: soft (opacity fades with the kernel-weight sum) or hard (plain eq. (1)).
+    #[arg(long, value_enum, default_value_t = Edge::Soft)]
+    edge: Edge,
 }
 
 #[derive(Args)]
@@ -95,6 +100,22 @@ struct SampleArgs {
     points: PathBuf,
     #[arg(long, value_enum, default_value_t = Method::Reference)]
     method: Method,
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// Comma-separated scene names.
+    #[arg(long, default_value = "dam,fountain,tsensor", value_delimiter = ',')]
+    scenes: Vec<String>,
+    #[arg(long, default_value = "800x600", value_parser = parse_size)]
+    size: (u32, u32),
+    /// Timed runs per method (after warm-up).
+    #[arg(long, default_value_t = 5)]
+    runs: usize,
+    #[arg(long, default_value_t = 2)]
+    warmup: usize,
+    #[arg(long, default_value = "bench-out")]
+    out_dir: PathBuf,
 }
 
 fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
@@ -232,6 +253,7 @@ fn cmd_render(args: RenderArgs) -> Result<()> {
         RenderSettings::for_particles(&loaded.particles, loaded.camera, transfer, width, height);
     settings.kernel = args.source.kernel;
     settings.interpolant = args.source.interpolant;
+    settings = settings.with_edge(args.source.edge, &loaded.particles);
     if let Some(step) = args.step {
         settings.step = step;
     }
@@ -433,11 +455,32 @@ fn cmd_info(json: bool) -> Result<()> {
     Ok(())
 }
 
+fn cmd_bench(args: BenchArgs) -> Result<()> {
+    let ctx = Context::new()?;
+    let options = topocast::bench::BenchOptions {
+        scenes: args.scenes,
+        width: args.size.0,
+        height: args.size.1,
+        runs: args.runs.max(1),
+        warmup: args.warmup,
+        out_dir: args.out_dir.clone(),
+    };
+    let results = topocast::bench::run(&ctx, &options)?;
+    print!("{}", topocast::bench::table_markdown(&results));
+    println!(
+        "\nwrote {}/results.json and {}/table.md",
+        args.out_dir.display(),
+        args.out_dir.display()
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Render(a) => cmd_render(a),
         Command::Sample(a) => cmd_sample(a),
+        Command::Bench(a) => cmd_bench(a),
         Command::Info { json } => cmd_info(json),
     };
     match result {

@@ -48,7 +48,7 @@ void main() {
             vec3 x = origin + (float(k) * step) * dir;
             vec2 s = grid_gather(x, g, p.image.z, p.image.w, pc.count);
             if (s.y > 0.0) {
-                composite(p, p.image.w == 1u ? s.x : s.x / s.y, acc);
+                composite(p, p.image.w == 1u ? s.x : s.x / s.y, s.y, acc);
                 if (acc.a >= p.tf_domain.z) break;
             }
         }

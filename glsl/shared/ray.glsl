@@ -30,10 +30,17 @@ vec4 transfer_lookup(RenderParams p, float value) {
     return mix(tf_table[i], tf_table[i + 1u], u - float(i));
 }
 
+// Opacity falls smoothly to zero where the kernel weights thin out (the free
+// surface), so the field's edge is continuous instead of a hard shell;
+// tf_domain.w is the weight sum at which the fade ends (0: hard edge).
+float edge_fade(RenderParams p, float weight_sum) {
+    return p.tf_domain.w > 0.0 ? smoothstep(0.0, 1.0, weight_sum / p.tf_domain.w) : 1.0;
+}
+
 // Front-to-back "over": colour is premultiplied, alpha corrected for the step.
-void composite(RenderParams p, float value, inout vec4 acc) {
+void composite(RenderParams p, float value, float weight_sum, inout vec4 acc) {
     vec4 c = transfer_lookup(p, value);
-    float alpha = 1.0 - pow(1.0 - c.a, p.forward.w);
+    float alpha = (1.0 - pow(1.0 - c.a, p.forward.w)) * edge_fade(p, weight_sum);
     float w = (1.0 - acc.a) * alpha;
     acc.rgb += w * c.rgb;
     acc.a += w;

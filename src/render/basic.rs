@@ -21,7 +21,12 @@ pub fn render_params(settings: &RenderSettings) -> Result<RenderParams> {
         right: v(b.right, settings.width as f32 / settings.height as f32),
         up: v(b.up, settings.step),
         forward: v(b.forward, settings.step / settings.reference_step),
-        tf_domain: [lo, 1.0 / (hi - lo), settings.ert_alpha, 0.0],
+        tf_domain: [
+            lo,
+            1.0 / (hi - lo),
+            settings.ert_alpha,
+            settings.edge_weight,
+        ],
         image: [
             settings.width,
             settings.height,

@@ -53,6 +53,25 @@ pub struct RenderSettings {
     pub reference_step: f32,
     pub ert_alpha: f32,
     pub max_steps: u32,
+    /// Kernel-weight sum at which a sample reaches full opacity; below it the
+    /// opacity fades smoothly to zero (the free surface). 0 gives the hard
+    /// edge of plain eq. (1), where opacity jumps at the last support.
+    pub edge_weight: f32,
+}
+
+/// Default edge fade: full opacity from half the peak weight of one particle
+/// of mean support, i.e. only the outermost half-support of a free surface fades.
+pub const DEFAULT_EDGE_FRACTION: f64 = 0.5;
+
+/// Which surface model to use at the fluid's edge.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Edge {
+    /// Opacity fades with the weight sum near the free surface (continuous).
+    #[default]
+    Soft,
+    /// Plain eq. (1): any covered sample is fully shaded (a hard shell).
+    Hard,
 }
 
 impl RenderSettings {
@@ -64,7 +83,13 @@ impl RenderSettings {
         width: u32,
         height: u32,
     ) -> Self {
-        let step = (particles.mean_support() * DEFAULT_STEP_FRACTION).max(1e-12) as f32;
+        let h = particles.mean_support();
+        let step = (h * DEFAULT_STEP_FRACTION).max(1e-12) as f32;
+        let edge_weight = if h > 0.0 {
+            (DEFAULT_EDGE_FRACTION * Kernel::default().weight(0.0, h)) as f32
+        } else {
+            0.0
+        };
         RenderSettings {
             width,
             height,
@@ -76,7 +101,19 @@ impl RenderSettings {
             reference_step: step,
             ert_alpha: DEFAULT_ERT_ALPHA,
             max_steps: DEFAULT_MAX_STEPS,
+            edge_weight,
         }
+    }
+
+    /// Switches between the soft (default) and the hard edge.
+    pub fn with_edge(mut self, edge: Edge, particles: &ParticleSet) -> Self {
+        let h = particles.mean_support();
+        self.edge_weight = match edge {
+            Edge::Hard => 0.0,
+            Edge::Soft if h > 0.0 => (DEFAULT_EDGE_FRACTION * self.kernel.weight(0.0, h)) as f32,
+            Edge::Soft => 0.0,
+        };
+        self
     }
 
     pub fn validate(&self, particles: &ParticleSet) -> Result<()> {

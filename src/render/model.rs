@@ -35,6 +35,14 @@ pub struct Shading<'a> {
     pub domain_lo: f64,
     pub inv_range: f64,
     pub opacity_exponent: f64,
+    /// Weight sum at which the edge fade reaches full opacity (0: hard edge).
+    pub edge_weight: f64,
+}
+
+/// Hermite smoothstep on [0, 1], as GLSL's `smoothstep(0, 1, x)`.
+fn smoothstep01(x: f64) -> f64 {
+    let t = x.clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
 }
 
 impl Shading<'_> {
@@ -47,10 +55,19 @@ impl Shading<'_> {
         [0, 1, 2, 3].map(|k| a[k] as f64 + (b[k] as f64 - a[k] as f64) * f)
     }
 
+    /// Opacity factor of the free surface: 0 where no weight, 1 from `edge_weight` on.
+    pub fn edge_fade(&self, weight_sum: f64) -> f64 {
+        if self.edge_weight > 0.0 {
+            smoothstep01(weight_sum / self.edge_weight)
+        } else {
+            1.0
+        }
+    }
+
     /// Front-to-back "over" of one sample into `acc` (premultiplied).
-    pub fn composite(&self, value: f64, acc: &mut [f64; 4]) {
+    pub fn composite(&self, value: f64, weight_sum: f64, acc: &mut [f64; 4]) {
         let c = self.lookup(value);
-        let alpha = 1.0 - (1.0 - c[3]).powf(self.opacity_exponent);
+        let alpha = (1.0 - (1.0 - c[3]).powf(self.opacity_exponent)) * self.edge_fade(weight_sum);
         let w = (1.0 - acc[3]) * alpha;
         acc[0] += w * c[0];
         acc[1] += w * c[1];

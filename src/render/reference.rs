@@ -176,6 +176,7 @@ pub fn render(
         domain_lo: lo as f64,
         inv_range: 1.0 / (hi as f64 - lo as f64),
         opacity_exponent: settings.step as f64 / settings.reference_step as f64,
+        edge_weight: settings.edge_weight as f64,
     };
     let (w, h) = (settings.width, settings.height);
     let step = settings.step as f64;
@@ -197,8 +198,9 @@ pub fn render(
                         }
                         for k in k0..=k1 {
                             let p = basis.eye + (k as f64 * step) * dir;
-                            if let Some(v) = f.value(p) {
-                                shading.composite(v, &mut acc);
+                            let sum = f.sum(p);
+                            if let Some(v) = sum.value(f.interpolant) {
+                                shading.composite(v, sum.denominator, &mut acc);
                                 if acc[3] >= ert {
                                     break;
                                 }

@@ -1,0 +1,260 @@
+//! `topocast bench`: every method on every scene in one process on one
+//! device, warm-up then the median and spread of N timed runs (GPU
+//! timestamps; CPU wall clock for the reference), each row with its error
+//! against the reference image of the same camera and transfer function.
+
+use crate::error::{Error, Result};
+use crate::gpu::{Context, GpuTimer};
+use crate::grid::{GpuParticles, UniformGrid};
+use crate::metrics::{self, ImageError};
+use crate::render::basic::{BasicRenderer, FrameTarget};
+use crate::render::{reference, RenderSettings};
+use crate::scenes;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+pub struct BenchOptions {
+    pub scenes: Vec<String>,
+    pub width: u32,
+    pub height: u32,
+    pub runs: usize,
+    pub warmup: usize,
+    pub out_dir: PathBuf,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Spread {
+    pub median_ms: f64,
+    pub min_ms: f64,
+    pub max_ms: f64,
+}
+
+impl Spread {
+    pub fn of(samples: &[f64]) -> Self {
+        let mut s = samples.to_vec();
+        s.sort_by(|a, b| a.total_cmp(b));
+        let n = s.len();
+        let median = if n == 0 {
+            f64::NAN
+        } else if n % 2 == 1 {
+            s[n / 2]
+        } else {
+            0.5 * (s[n / 2 - 1] + s[n / 2])
+        };
+        Spread {
+            median_ms: median,
+            min_ms: s.first().copied().unwrap_or(f64::NAN),
+            max_ms: s.last().copied().unwrap_or(f64::NAN),
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchRow {
+    pub scene: String,
+    pub method: String,
+    pub particles: usize,
+    pub runs: usize,
+    pub timing_source: String,
+    /// Median of the whole frame (build + cast).
+    pub median_ms: f64,
+    pub build: Spread,
+    pub cast: Spread,
+    pub total: Spread,
+    pub error: Option<ImageError>,
+    pub memory_bytes: u64,
+    pub fallbacks: Vec<String>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchResults {
+    pub device: String,
+    pub driver: String,
+    pub api_version: String,
+    pub date: String,
+    pub commit: String,
+    pub width: u32,
+    pub height: u32,
+    pub runs: usize,
+    pub warmup: usize,
+    pub rows: Vec<BenchRow>,
+}
+
+fn commit() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "--short=12", "HEAD"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
+    std::fs::create_dir_all(&options.out_dir).map_err(|e| Error::io(&options.out_dir, e))?;
+    let basic = BasicRenderer::new(ctx)?;
+    let total_steps = options.scenes.len() as u64 * (options.runs + options.warmup + 1) as u64 * 2;
+    let progress = indicatif::ProgressBar::new(total_steps);
+    progress.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let mut rows = Vec::new();
+    for name in &options.scenes {
+        let scene = scenes::by_name(name, scenes::DEFAULT_SEED)?;
+        let field = scene.particles.select_field(Some(&scene.field))?.1.to_vec();
+        let settings = RenderSettings::for_particles(
+            &scene.particles,
+            scene.camera,
+            scene.transfer.clone(),
+            options.width,
+            options.height,
+        );
+
+        // The reference: the ground truth of this scene and camera.
+        progress.set_message(format!("{name}: reference"));
+        let mut ref_times = Vec::new();
+        let mut ref_build = Vec::new();
+        let mut ref_cast = Vec::new();
+        let mut reference_image = None;
+        let ref_runs = options.runs.clamp(1, 3);
+        for _ in 0..ref_runs {
+            let (img, report) = reference::render(&scene.particles, &field, &settings)?;
+            let get = |k: &str| {
+                report
+                    .timings_ms
+                    .iter()
+                    .find(|(n, _)| n == k)
+                    .map(|(_, t)| *t)
+                    .unwrap_or(0.0)
+            };
+            ref_build.push(get("build"));
+            ref_cast.push(get("cast"));
+            ref_times.push(get("build") + get("cast"));
+            reference_image = Some(img);
+            progress.inc(((options.runs + options.warmup + 1) / ref_runs) as u64);
+        }
+        let reference_image = reference_image.expect("at least one reference run");
+        rows.push(BenchRow {
+            scene: name.clone(),
+            method: "reference".into(),
+            particles: scene.particles.len(),
+            runs: ref_runs,
+            timing_source: format!("CPU wall clock, {} threads", rayon::current_num_threads()),
+            median_ms: Spread::of(&ref_times).median_ms,
+            build: Spread::of(&ref_build),
+            cast: Spread::of(&ref_cast),
+            total: Spread::of(&ref_times),
+            error: Some(metrics::compare(&reference_image, &reference_image)?),
+            memory_bytes: 0,
+            fallbacks: Vec::new(),
+        });
+
+        // basic: buffers allocated once, warm-up frames, then timed frames.
+        progress.set_message(format!("{name}: basic"));
+        let gpu = GpuParticles::upload(ctx, &scene.particles, &field)?;
+        let grid = UniformGrid::new(ctx, gpu.count)?;
+        let target = FrameTarget::new(ctx, options.width, options.height)?;
+        let mut timer = GpuTimer::new(ctx, 8)?;
+        let (mut build, mut cast, mut total) = (Vec::new(), Vec::new(), Vec::new());
+        for run in 0..options.warmup + options.runs {
+            basic.render_frame(ctx, &gpu, &grid, &target, &settings, &mut timer)?;
+            let t = timer.read()?;
+            if run >= options.warmup {
+                let get = |k: &str| {
+                    t.iter()
+                        .find(|(n, _)| n == k)
+                        .map(|(_, v)| *v)
+                        .unwrap_or(0.0)
+                };
+                build.push(get("build"));
+                cast.push(get("cast"));
+                total.push(get("build") + get("cast"));
+            }
+            progress.inc(1);
+        }
+        let image = target.read_image(ctx)?;
+        let flags = target.read_flags(ctx)?;
+        let mut fallbacks = Vec::new();
+        if flags.ray_steps_exceeded > 0 {
+            fallbacks.push(format!(
+                "{} rays cut at {} samples",
+                flags.ray_steps_exceeded, settings.max_steps
+            ));
+        }
+        rows.push(BenchRow {
+            scene: name.clone(),
+            method: "basic".into(),
+            particles: scene.particles.len(),
+            runs: options.runs,
+            timing_source: "GPU timestamps".into(),
+            median_ms: Spread::of(&total).median_ms,
+            build: Spread::of(&build),
+            cast: Spread::of(&cast),
+            total: Spread::of(&total),
+            error: Some(metrics::compare(&image, &reference_image)?),
+            memory_bytes: gpu.bytes() + grid.bytes() + target.bytes(),
+            fallbacks,
+        });
+        progress.inc(1);
+    }
+    progress.finish_and_clear();
+    let info = ctx.info();
+    let results = BenchResults {
+        device: info.name.clone(),
+        driver: format!("{} {}", info.driver_name, info.driver_info),
+        api_version: info.api_version.clone(),
+        date: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
+        commit: commit(),
+        width: options.width,
+        height: options.height,
+        runs: options.runs,
+        warmup: options.warmup,
+        rows,
+    };
+    write_outputs(&results, &options.out_dir)?;
+    Ok(results)
+}
+
+fn write_outputs(results: &BenchResults, dir: &Path) -> Result<()> {
+    let json = serde_json::to_string_pretty(results).map_err(|e| Error::Invalid(e.to_string()))?;
+    let path = dir.join("results.json");
+    std::fs::write(&path, json + "\n").map_err(|e| Error::io(&path, e))?;
+    let path = dir.join("table.md");
+    std::fs::write(&path, table_markdown(results)).map_err(|e| Error::io(&path, e))
+}
+
+pub fn table_markdown(r: &BenchResults) -> String {
+    let mut s = format!(
+        "Device: {} ({}), Vulkan {}; {}x{}, median of {} runs after {} warm-up; commit {}; {}.\n\n",
+        r.device, r.driver, r.api_version, r.width, r.height, r.runs, r.warmup, r.commit, r.date
+    );
+    s.push_str("| scene | particles | method | build ms | cast ms | total ms (min-max) | RMSE | max abs | PSNR dB | px > 3 % |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
+    for row in &r.rows {
+        let e = row.error.as_ref();
+        s.push_str(&format!(
+            "| {} | {} | {} | {:.1} | {:.1} | {:.1} ({:.1}-{:.1}) | {} | {} | {} | {} |\n",
+            row.scene,
+            row.particles,
+            row.method,
+            row.build.median_ms,
+            row.cast.median_ms,
+            row.total.median_ms,
+            row.total.min_ms,
+            row.total.max_ms,
+            e.map(|e| format!("{:.2e}", e.rmse)).unwrap_or_default(),
+            e.map(|e| format!("{:.2e}", e.max_abs)).unwrap_or_default(),
+            e.map(|e| if e.psnr_db >= 200.0 {
+                "exact".to_string()
+            } else {
+                format!("{:.1}", e.psnr_db)
+            })
+            .unwrap_or_default(),
+            e.map(|e| format!("{:.3} %", 100.0 * e.frac_pixels_over_3pct))
+                .unwrap_or_default(),
+        ));
+    }
+    s
+}

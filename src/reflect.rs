@@ -374,7 +374,14 @@ pub fn reflect(words: &[u32], spec_overrides: &[(u32, u32)]) -> Result<Reflectio
                             (_, Some(Op::TypeSampledImage)) => ReflectedBindingKind::SampledImage,
                             _ => ReflectedBindingKind::Other,
                         };
-                        let name = ctx.names.get(&id).cloned().unwrap_or_default();
+                        // Blocks without an instance name are known by their block type's name.
+                        let name = ctx
+                            .names
+                            .get(&id)
+                            .filter(|n| !n.is_empty())
+                            .or_else(|| ctx.names.get(&ty))
+                            .cloned()
+                            .unwrap_or_default();
                         bindings.push(ReflectedBinding {
                             set,
                             binding,

@@ -6,7 +6,7 @@
 
 // (numerator, denominator) of eq. (1); x: sum of q_i w_i (Shepard) or of
 // V_i q_i w_i (SPH), y: sum of w_i. Visits each slot once even when cells
-// share a hashed slot, so no particle counts twice.
+// share a hashed slot, so no particle counts twice (dense slots are distinct).
 vec2 grid_gather(vec3 x, GridParams g, uint kernel, uint interpolant, uint count) {
     ivec3 c = grid_cell_unclamped(x, g);
     uint visited[27];
@@ -19,10 +19,12 @@ vec2 grid_gather(vec3 x, GridParams g, uint kernel, uint interpolant, uint count
         ivec3 nc = c + ivec3(dx, dy, dz);
         if (!grid_cell_valid(nc, g)) continue;
         uint slot = grid_slot(nc, g);
-        bool seen = false;
-        for (uint s = 0u; s < n_visited; ++s) seen = seen || visited[s] == slot;
-        if (seen) continue;
-        visited[n_visited++] = slot;
+        if (g.flags.x == 0u) {   // hashed: distinct cells may share a slot
+            bool seen = false;
+            for (uint s = 0u; s < n_visited; ++s) seen = seen || visited[s] == slot;
+            if (seen) continue;
+            visited[n_visited++] = slot;
+        }
         uint begin = cell_start[slot];
         uint end = min(cell_end[slot], count);   // bounded even for a corrupt table
         for (uint j = begin; j < end; ++j) {

@@ -43,6 +43,30 @@ pub struct Flags {
     pub reserved1: u32,
 }
 
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct OctreeParams {
+    /// xyz: root cube origin, w: root edge L (a power of two).
+    pub origin_edge: [f32; 4],
+    /// x: 1 / L.
+    pub inv_edge: [f32; 4],
+    /// x: leaf depth D, y: maximum depth, z: particle count.
+    pub depth: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq, Hash)]
+pub struct OctreeNode {
+    pub key: u32,
+    pub parent: u32,
+    pub first_child: u32,
+    pub level: u32,
+    pub own_start: u32,
+    pub own_count: u32,
+    pub lod_start: u32,
+    pub lod_count: u32,
+}
+
 /// (name, size, member offsets) of every twin, for the layout test.
 pub fn layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
     use std::mem::{offset_of, size_of};
@@ -76,6 +100,29 @@ pub fn layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
                 ("tf_domain", offset_of!(RenderParams, tf_domain)),
                 ("image", offset_of!(RenderParams, image)),
                 ("limits", offset_of!(RenderParams, limits)),
+            ],
+        ),
+        (
+            "OctreeParams",
+            size_of::<OctreeParams>(),
+            vec![
+                ("origin_edge", offset_of!(OctreeParams, origin_edge)),
+                ("inv_edge", offset_of!(OctreeParams, inv_edge)),
+                ("depth", offset_of!(OctreeParams, depth)),
+            ],
+        ),
+        (
+            "OctreeNode",
+            size_of::<OctreeNode>(),
+            vec![
+                ("key", offset_of!(OctreeNode, key)),
+                ("parent", offset_of!(OctreeNode, parent)),
+                ("first_child", offset_of!(OctreeNode, first_child)),
+                ("level", offset_of!(OctreeNode, level)),
+                ("own_start", offset_of!(OctreeNode, own_start)),
+                ("own_count", offset_of!(OctreeNode, own_count)),
+                ("lod_start", offset_of!(OctreeNode, lod_start)),
+                ("lod_count", offset_of!(OctreeNode, lod_count)),
             ],
         ),
         (

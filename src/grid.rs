@@ -9,6 +9,7 @@ use crate::bounds::BoundsReduce;
 use crate::error::Result;
 use crate::gpu::{Buffer, ComputeStage, Context};
 use crate::gpu_types::{Bounds, GridParams};
+use crate::scan::CountSource;
 use crate::sort::{RadixSort, SortScratch};
 use ash::vk;
 
@@ -21,6 +22,8 @@ pub struct GpuParticles {
     pub value: Buffer,
     /// m / rho per particle (ones when the set has no mass and density).
     pub volume: Buffer,
+    /// The weight of the LOD merge: mass, or h^3 (a volume) without mass.
+    pub mass: Buffer,
 }
 
 impl GpuParticles {
@@ -32,16 +35,21 @@ impl GpuParticles {
             .map(|(p, h)| [p[0], p[1], p[2], *h])
             .collect();
         let volume = set.volumes().unwrap_or_else(|| vec![1.0; set.len()]);
+        let mass = set
+            .mass()
+            .map(|m| m.to_vec())
+            .unwrap_or_else(|| set.support.iter().map(|h| h * h * h).collect());
         Ok(GpuParticles {
             count: set.len() as u32,
             pos_h: ctx.upload_buffer("particles pos_h", bytemuck::cast_slice(&pos_h))?,
             value: ctx.upload_buffer("particles value", bytemuck::cast_slice(field))?,
             volume: ctx.upload_buffer("particles volume", bytemuck::cast_slice(&volume))?,
+            mass: ctx.upload_buffer("particles mass", bytemuck::cast_slice(&mass))?,
         })
     }
 
     pub fn bytes(&self) -> u64 {
-        self.pos_h.size() + self.value.size() + self.volume.size()
+        self.pos_h.size() + self.value.size() + self.volume.size() + self.mass.size()
     }
 }
 
@@ -69,6 +77,8 @@ pub struct UniformGrid {
     pub sorted_value: Buffer,
     pub sorted_volume: Buffer,
     sort_scratch: SortScratch,
+    /// The particle count, for the count-driven sort.
+    counts: Buffer,
 }
 
 impl GridPipelines {
@@ -106,6 +116,7 @@ impl GridPipelines {
         );
         ctx.cmd_fill(cmd, &grid.cell_start, 0);
         ctx.cmd_fill(cmd, &grid.cell_end, 0);
+        ctx.cmd_write_u32(cmd, &grid.counts, 0, &[n]);
         ctx.compute_barrier(cmd);
         if n == 0 {
             return;
@@ -117,12 +128,16 @@ impl GridPipelines {
             [self.cell_keys.groups_for(n), 1, 1],
         );
         ctx.compute_barrier(cmd);
+        let count = CountSource {
+            buffer: &grid.counts,
+            index: 0,
+        };
         self.sort.record(
             ctx,
             cmd,
             &grid.keys,
             &grid.order,
-            n,
+            count,
             grid.table_size.trailing_zeros(),
             &grid.sort_scratch,
         );
@@ -169,6 +184,7 @@ impl UniformGrid {
             sorted_value: ctx.storage_buffer("grid sorted value", n * 4)?,
             sorted_volume: ctx.storage_buffer("grid sorted volume", n * 4)?,
             sort_scratch: SortScratch::new(ctx, "grid", capacity)?,
+            counts: ctx.storage_buffer("grid counts", 16)?,
         })
     }
 

@@ -11,6 +11,7 @@ pub mod gpu;
 pub mod gpu_types;
 pub mod grid;
 pub mod metrics;
+pub mod octree;
 pub mod particles;
 pub mod reflect;
 pub mod render;

@@ -29,6 +29,8 @@ enum Command {
     Render(RenderArgs),
     /// Evaluate the field of eq. (1) at points (one line per point).
     Sample(SampleArgs),
+    /// Build the octree on the GPU and report its shape, memory and stage timings.
+    Tree(TreeArgs),
     /// Time every method on every scene against the reference (writes results.json and table.md).
     Bench(BenchArgs),
     /// Describe the Vulkan adapter topocast would use.
@@ -42,11 +44,14 @@ enum Command {
 #[derive(Args, Clone)]
 struct SourceArgs {
     /// A built-in scene: dam, fountain or tsensor.
-    #[arg(long, conflicts_with = "input", required_unless_present = "input")]
+    #[arg(long, conflicts_with = "input", required_unless_present_any = ["input", "random"])]
     scene: Option<String>,
     /// A particle file: CSV (x,y,z,h + fields) or topocast binary.
     #[arg(long)]
     input: Option<PathBuf>,
+    /// N particles uniform in the unit cube (about 30 neighbours each), for scaling runs.
+    #[arg(long, conflicts_with_all = ["scene", "input"])]
+    random: Option<usize>,
     /// Seed of the built-in scene.
     #[arg(long, default_value_t = scenes::DEFAULT_SEED)]
     seed: u64,
@@ -98,8 +103,37 @@ struct SampleArgs {
     /// CSV with header x,y,z.
     #[arg(long)]
     points: PathBuf,
-    #[arg(long, value_enum, default_value_t = Method::Reference)]
-    method: Method,
+    #[arg(long, value_enum, default_value_t = SampleMethod::Reference)]
+    method: SampleMethod,
+    /// Deepest octree level for --method tc.
+    #[arg(long, default_value_t = topocast::octree::DEFAULT_MAX_DEPTH)]
+    max_depth: u32,
+}
+
+/// How `sample` evaluates eq. (1).
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum SampleMethod {
+    /// CPU, f64, exact.
+    Reference,
+    /// GPU, uniform-grid gather.
+    Basic,
+    /// GPU, through the octree's influence cache (full detail, no LOD).
+    Tc,
+}
+
+#[derive(Args)]
+struct TreeArgs {
+    #[command(flatten)]
+    source: SourceArgs,
+    /// Deepest octree level (at most 9; the paper used 8).
+    #[arg(long, default_value_t = topocast::octree::DEFAULT_MAX_DEPTH)]
+    max_depth: u32,
+    /// Write the tree stats JSON here.
+    #[arg(long)]
+    stats: Option<PathBuf>,
+    /// Timed builds after one warm-up build (the median is reported).
+    #[arg(long, default_value_t = 1)]
+    runs: usize,
 }
 
 #[derive(Args)]
@@ -146,6 +180,25 @@ struct Loaded {
 }
 
 fn load_source(src: &SourceArgs) -> Result<Loaded> {
+    if let Some(n) = src.random {
+        if n == 0 || n > 50_000_000 {
+            return Err(Error::Invalid(format!(
+                "--random {n}: give 1 to 50000000 particles"
+            )));
+        }
+        // Support radius for about 30 neighbours at this density.
+        let h = 2.0 * (1.0 / n as f32).cbrt();
+        let particles = scenes::random_set(n, h, h, src.seed);
+        let camera = default_camera(&particles);
+        let domain = ParticleSet::field_range(particles.field("value").unwrap_or(&[]));
+        return Ok(Loaded {
+            label: format!("random-{n}"),
+            particles,
+            field: "value".into(),
+            camera,
+            transfer: TransferFunction::preset("coolwarm", domain)?,
+        });
+    }
     if let Some(name) = &src.scene {
         let scene = scenes::by_name(name, src.seed)?;
         let field = src.field.clone().unwrap_or(scene.field.clone());
@@ -359,14 +412,42 @@ fn cmd_sample(args: SampleArgs) -> Result<()> {
         ));
     }
     let results: Vec<Option<f64>> = match args.method {
-        Method::Reference => {
+        SampleMethod::Tc => {
+            let ctx = Context::new()?;
+            let pipelines = topocast::octree::OctreePipelines::new(&ctx)?;
+            let built = topocast::octree::build_for(
+                &ctx,
+                &pipelines,
+                &loaded.particles,
+                values,
+                args.max_depth,
+            )?;
+            let sums = pipelines.sample(
+                &ctx,
+                &built.particles,
+                &built.tree,
+                &points,
+                kernel,
+                interpolant,
+            )?;
+            sums.iter()
+                .map(|s| {
+                    topocast::field::FieldSum {
+                        numerator: s[0] as f64,
+                        denominator: s[1] as f64,
+                    }
+                    .value(interpolant)
+                })
+                .collect()
+        }
+        SampleMethod::Reference => {
             let f = reference::ReferenceField::new(&loaded.particles, values, kernel, interpolant);
             points
                 .iter()
                 .map(|p| f.value(glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)))
                 .collect()
         }
-        Method::Basic => {
+        SampleMethod::Basic => {
             let ctx = Context::new()?;
             let sums = BasicRenderer::new(&ctx)?.sample(
                 &ctx,
@@ -455,6 +536,68 @@ fn cmd_info(json: bool) -> Result<()> {
     Ok(())
 }
 
+fn cmd_tree(args: TreeArgs) -> Result<()> {
+    let loaded = load_source(&args.source)?;
+    let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
+    let ctx = Context::new()?;
+    let pipelines = topocast::octree::OctreePipelines::new(&ctx)?;
+    let mut built =
+        topocast::octree::build_for(&ctx, &pipelines, &loaded.particles, values, args.max_depth)?;
+    // Timed rebuilds on the now right-sized buffers, as every frame of a simulation would.
+    let mut timer = topocast::gpu::GpuTimer::new(&ctx, 16)?;
+    let mut runs: Vec<Vec<(String, f64)>> = Vec::new();
+    for _ in 0..args.runs.max(1) {
+        built.stats = pipelines.build(&ctx, &built.particles, &mut built.tree, &mut timer)?;
+        runs.push(timer.read()?);
+    }
+    let stage_names: Vec<String> = runs[0].iter().map(|(n, _)| n.clone()).collect();
+    let mut timings = serde_json::Map::new();
+    let mut total = Vec::new();
+    for (k, name) in stage_names.iter().enumerate() {
+        let samples: Vec<f64> = runs.iter().map(|r| r[k].1).collect();
+        timings.insert(
+            name.clone(),
+            serde_json::json!(topocast::bench::Spread::of(&samples).median_ms),
+        );
+    }
+    for r in &runs {
+        total.push(r.iter().map(|(_, t)| t).sum::<f64>());
+    }
+    timings.insert(
+        "total".into(),
+        serde_json::json!(topocast::bench::Spread::of(&total).median_ms),
+    );
+    let s = &built.stats;
+    let json = serde_json::json!({
+        "scene": loaded.label,
+        "particles": loaded.particles.len(),
+        "device": ctx.info().name,
+        "depth": s.depth,
+        "max_depth": args.max_depth,
+        "root_edge": s.root_edge,
+        "nodes": s.nodes,
+        "nodes_per_level": s.nodes_per_level,
+        "leaf_nodes": s.leaf_nodes,
+        "occupied_nodes": s.occupied_nodes,
+        "influence_entries": s.influence_entries,
+        "lod_particles": s.lod_particles,
+        "lod_entries": s.lod_entries,
+        "memory_bytes": s.memory_bytes + built.particles.bytes(),
+        "octree_bytes": s.memory_bytes,
+        "particle_bytes": built.particles.bytes(),
+        "runs": runs.len(),
+        "timings_ms": timings,
+    });
+    if let Some(p) = &args.stats {
+        write_json(p, &json)?;
+    }
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&json).map_err(|e| Error::Invalid(e.to_string()))?
+    );
+    Ok(())
+}
+
 fn cmd_bench(args: BenchArgs) -> Result<()> {
     let ctx = Context::new()?;
     let options = topocast::bench::BenchOptions {
@@ -481,6 +624,7 @@ fn main() -> ExitCode {
         Command::Render(a) => cmd_render(a),
         Command::Sample(a) => cmd_sample(a),
         Command::Bench(a) => cmd_bench(a),
+        Command::Tree(a) => cmd_tree(a),
         Command::Info { json } => cmd_info(json),
     };
     match result {

@@ -2,22 +2,40 @@
 //! are scanned by single workgroups (subgroup scans combined through shared
 //! memory, `glsl/shared/subgroup_scan.glsl`), their totals scanned the same
 //! way one level up, and added back. No workgroup waits on another, so it
-//! needs no forward-progress guarantee (lavapipe gives none).
+//! needs no forward-progress guarantee (lavapipe has none). The element count
+//! is read on the GPU (`glsl/scan/setup.comp`), so a count computed by an
+//! earlier stage never travels to the host; every pass is an indirect dispatch.
 
 use crate::error::Result;
 use crate::gpu::{Buffer, ComputeStage, Context};
 use ash::vk;
 
 pub const BLOCK: u32 = 1024;
+/// Levels of the scan's hierarchy (1024^4 elements).
+pub const MAX_LEVELS: usize = 4;
+/// Byte offsets in the `ScanControl` block of glsl/shared/types.glsl.
+const LEVEL_BYTES: u64 = 48;
+const SCAN_GROUPS_OFFSET: u64 = 16 + 16;
+const ADD_GROUPS_OFFSET: u64 = 16 + 32;
+
+/// Where a GPU stage finds a count: `buffer` as u32 array, element `index`.
+#[derive(Clone, Copy)]
+pub struct CountSource<'a> {
+    pub buffer: &'a Buffer,
+    pub index: u32,
+}
 
 pub struct Scan {
+    setup: ComputeStage,
     blocks: ComputeStage,
     add: ComputeStage,
 }
 
-/// Scratch for scanning up to a given count: one totals buffer per level.
+/// Scratch for scanning up to a given count: one totals buffer per level and
+/// the control block (its first u32 is the grand total after the scan).
 pub struct ScanScratch {
     levels: Vec<Buffer>,
+    pub control: Buffer,
     capacity: u32,
 }
 
@@ -31,12 +49,20 @@ impl ScanScratch {
                 &format!("{name} scan totals level {}", levels.len()),
                 blocks as u64 * 4,
             )?);
-            if blocks <= 1 {
+            if blocks <= 1 || levels.len() == MAX_LEVELS {
                 break;
             }
             n = blocks;
         }
-        Ok(ScanScratch { levels, capacity })
+        let control = ctx.storage_buffer(
+            &format!("{name} scan control"),
+            16 + LEVEL_BYTES * MAX_LEVELS as u64,
+        )?;
+        Ok(ScanScratch {
+            levels,
+            control,
+            capacity,
+        })
     }
 
     pub fn capacity(&self) -> u32 {
@@ -44,63 +70,65 @@ impl ScanScratch {
     }
 
     pub fn bytes(&self) -> u64 {
-        self.levels.iter().map(|b| b.size()).sum()
+        self.levels.iter().map(|b| b.size()).sum::<u64>() + self.control.size()
     }
 }
 
 impl Scan {
     pub fn new(ctx: &Context) -> Result<Self> {
         Ok(Scan {
+            setup: ComputeStage::new(ctx, "scan/setup", &[])?,
             blocks: ComputeStage::new(ctx, "scan/scan_blocks", &[])?,
             add: ComputeStage::new(ctx, "scan/add_block_offsets", &[])?,
         })
     }
 
-    /// Records an in-place exclusive scan of the first `count` u32 of `data`.
+    /// Records an in-place exclusive scan of the first `count` u32 of `data`
+    /// (clamped to the scratch's capacity). The grand total lands in the
+    /// first u32 of `scratch.control`.
     pub fn record(
         &self,
         ctx: &Context,
         cmd: vk::CommandBuffer,
         data: &Buffer,
-        count: u32,
+        count: CountSource,
         scratch: &ScanScratch,
     ) {
-        assert!(
-            count <= scratch.capacity,
-            "scan of {count} elements with scratch for {}",
-            scratch.capacity
-        );
-        self.record_level(ctx, cmd, data, count, scratch, 0);
-    }
-
-    fn record_level(
-        &self,
-        ctx: &Context,
-        cmd: vk::CommandBuffer,
-        data: &Buffer,
-        count: u32,
-        scratch: &ScanScratch,
-        level: usize,
-    ) {
-        if count == 0 {
-            return;
-        }
-        let blocks = count.div_ceil(BLOCK);
-        let totals = &scratch.levels[level];
-        self.blocks.dispatch(
+        self.setup.dispatch(
             cmd,
-            &[data, totals],
-            bytemuck::bytes_of(&count),
-            [blocks, 1, 1],
+            &[count.buffer, &scratch.control],
+            bytemuck::bytes_of(&[count.index, scratch.capacity]),
+            [1, 1, 1],
         );
         ctx.compute_barrier(cmd);
-        if blocks > 1 {
-            self.record_level(ctx, cmd, totals, blocks, scratch, level + 1);
-            self.add.dispatch(
+        let levels = scratch.levels.len();
+        for level in 0..levels {
+            let input = if level == 0 {
+                data
+            } else {
+                &scratch.levels[level - 1]
+            };
+            self.blocks.dispatch_indirect(
                 cmd,
-                &[data, totals],
-                bytemuck::bytes_of(&count),
-                [blocks, 1, 1],
+                &[input, &scratch.levels[level], &scratch.control],
+                bytemuck::bytes_of(&(level as u32)),
+                &scratch.control,
+                SCAN_GROUPS_OFFSET + LEVEL_BYTES * level as u64,
+            );
+            ctx.compute_barrier(cmd);
+        }
+        for level in (0..levels.saturating_sub(1)).rev() {
+            let target = if level == 0 {
+                data
+            } else {
+                &scratch.levels[level - 1]
+            };
+            self.add.dispatch_indirect(
+                cmd,
+                &[target, &scratch.levels[level], &scratch.control],
+                bytemuck::bytes_of(&(level as u32)),
+                &scratch.control,
+                ADD_GROUPS_OFFSET + LEVEL_BYTES * level as u64,
             );
             ctx.compute_barrier(cmd);
         }
@@ -108,11 +136,12 @@ impl Scan {
 }
 
 /// CPU twin: the exclusive prefix sum (wrapping, as u32 arithmetic on the GPU).
-pub fn exclusive_scan_cpu(data: &mut [u32]) {
+pub fn exclusive_scan_cpu(data: &mut [u32]) -> u32 {
     let mut running = 0u32;
     for v in data.iter_mut() {
         let x = *v;
         *v = running;
         running = running.wrapping_add(x);
     }
+    running
 }

@@ -6,7 +6,7 @@
 
 use crate::error::Result;
 use crate::gpu::{Buffer, ComputeStage, Context};
-use crate::scan::{Scan, ScanScratch};
+use crate::scan::{CountSource, Scan, ScanScratch};
 use ash::vk;
 
 pub const TILE: u32 = 1024;
@@ -14,6 +14,7 @@ pub const RADIX_BITS: u32 = 4;
 const RADIX: u32 = 1 << RADIX_BITS;
 
 pub struct RadixSort {
+    setup: ComputeStage,
     histogram: ComputeStage,
     scatter: ComputeStage,
     scan: Scan,
@@ -25,6 +26,8 @@ pub struct SortScratch {
     values_alt: Buffer,
     histogram: Buffer,
     scan: ScanScratch,
+    /// `SortControl` of glsl/shared/types.glsl: counts and dispatch arguments.
+    control: Buffer,
     capacity: u32,
 }
 
@@ -46,6 +49,7 @@ impl SortScratch {
                 (tiles * RADIX) as u64 * 4,
             )?,
             scan: ScanScratch::new(ctx, &format!("{name} sort"), tiles * RADIX)?,
+            control: ctx.storage_buffer(&format!("{name} sort control"), 32)?,
             capacity,
         })
     }
@@ -55,65 +59,93 @@ impl SortScratch {
     }
 
     pub fn bytes(&self) -> u64 {
-        self.keys_alt.size() + self.values_alt.size() + self.histogram.size() + self.scan.bytes()
+        self.keys_alt.size()
+            + self.values_alt.size()
+            + self.histogram.size()
+            + self.scan.bytes()
+            + self.control.size()
     }
 }
 
 impl RadixSort {
     pub fn new(ctx: &Context) -> Result<Self> {
         Ok(RadixSort {
+            setup: ComputeStage::new(ctx, "sort/setup", &[])?,
             histogram: ComputeStage::new(ctx, "sort/histogram", &[])?,
             scatter: ComputeStage::new(ctx, "sort/scatter", &[])?,
             scan: Scan::new(ctx)?,
         })
     }
 
-    /// Records a sort of the first `count` (key, value) pairs by the low
-    /// `key_bits` bits of the key; the result is left in `keys` and `values`.
+    /// Records a sort of the first `count` (key, value) pairs, the count read
+    /// on the GPU (clamped to the scratch's capacity), by the low `key_bits`
+    /// bits of the key; the result is left in `keys` and `values`.
+    #[allow(clippy::too_many_arguments)]
     pub fn record(
         &self,
         ctx: &Context,
         cmd: vk::CommandBuffer,
         keys: &Buffer,
         values: &Buffer,
-        count: u32,
+        count: CountSource,
         key_bits: u32,
         scratch: &SortScratch,
     ) {
-        assert!(
-            count <= scratch.capacity,
-            "sort of {count} pairs with scratch for {}",
-            scratch.capacity
-        );
-        if count <= 1 || key_bits == 0 {
+        if key_bits == 0 {
             return;
         }
-        let tiles = count.div_ceil(TILE);
+        self.setup.dispatch(
+            cmd,
+            &[count.buffer, &scratch.control],
+            bytemuck::bytes_of(&[count.index, scratch.capacity]),
+            [1, 1, 1],
+        );
+        ctx.compute_barrier(cmd);
         let passes = key_bits.min(32).div_ceil(RADIX_BITS);
         let mut src = (keys, values);
         let mut dst = (&scratch.keys_alt, &scratch.values_alt);
         for pass in 0..passes {
-            let push = [count, pass * RADIX_BITS, tiles];
-            self.histogram.dispatch(
+            let shift = pass * RADIX_BITS;
+            self.histogram.dispatch_indirect(
                 cmd,
-                &[src.0, &scratch.histogram],
-                bytemuck::bytes_of(&push),
-                [tiles, 1, 1],
+                &[src.0, &scratch.histogram, &scratch.control],
+                bytemuck::bytes_of(&shift),
+                &scratch.control,
+                16,
             );
             ctx.compute_barrier(cmd);
-            self.scan
-                .record(ctx, cmd, &scratch.histogram, tiles * RADIX, &scratch.scan);
-            self.scatter.dispatch(
+            // The histogram holds 16 entries per tile: SortControl.count.z.
+            self.scan.record(
+                ctx,
                 cmd,
-                &[src.0, src.1, dst.0, dst.1, &scratch.histogram],
-                bytemuck::bytes_of(&push),
-                [tiles, 1, 1],
+                &scratch.histogram,
+                CountSource {
+                    buffer: &scratch.control,
+                    index: 2,
+                },
+                &scratch.scan,
+            );
+            self.scatter.dispatch_indirect(
+                cmd,
+                &[
+                    src.0,
+                    src.1,
+                    dst.0,
+                    dst.1,
+                    &scratch.histogram,
+                    &scratch.control,
+                ],
+                bytemuck::bytes_of(&shift),
+                &scratch.control,
+                16,
             );
             ctx.compute_barrier(cmd);
             std::mem::swap(&mut src, &mut dst);
         }
         if passes % 2 == 1 {
-            let region = [vk::BufferCopy::default().size(count as u64 * 4)];
+            // Odd pass count: the result sits in the ping-pong buffers.
+            let region = [vk::BufferCopy::default()
+                .size(scratch.keys_alt.size().min(keys.size()).min(values.size()))];
             unsafe {
                 ctx.device()
                     .cmd_copy_buffer(cmd, scratch.keys_alt.raw(), keys.raw(), &region);

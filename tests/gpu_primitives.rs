@@ -9,11 +9,11 @@ use topocast::gpu_types::{Bounds, GridParams};
 use topocast::grid::{
     grid_cell_keys, grid_cell_ranges, grid_setup, GpuParticles, GridPipelines, UniformGrid,
 };
-use topocast::scan::{exclusive_scan_cpu, Scan, ScanScratch};
+use topocast::scan::{exclusive_scan_cpu, CountSource, Scan, ScanScratch};
 use topocast::sort::{radix_sort_cpu, RadixSort, SortScratch};
 
 fn read_u32(ctx: &topocast::Context, b: &topocast::gpu::Buffer, n: usize) -> Vec<u32> {
-    bytemuck::cast_slice(&ctx.read_buffer(b, 0, n as u64 * 4).unwrap()).to_vec()
+    ctx.read_pod::<u32>(b, n).unwrap()
 }
 
 #[test]
@@ -27,14 +27,31 @@ fn scan_matches_cpu_at_block_and_level_boundaries() {
             .upload_buffer("scan data", bytemuck::cast_slice(&data))
             .unwrap();
         let scratch = ScanScratch::new(&ctx, "test", n as u32).unwrap();
+        let count = ctx
+            .upload_buffer("scan count", bytemuck::cast_slice(&[7u32, n as u32]))
+            .unwrap();
         ctx.submit_and_wait("scan test", |cmd| {
-            scan.record(&ctx, cmd, &buf, n as u32, &scratch);
+            scan.record(
+                &ctx,
+                cmd,
+                &buf,
+                CountSource {
+                    buffer: &count,
+                    index: 1,
+                },
+                &scratch,
+            );
             Ok(())
         })
         .unwrap();
         let mut expected = data.clone();
-        exclusive_scan_cpu(&mut expected);
+        let total = exclusive_scan_cpu(&mut expected);
         assert_eq!(read_u32(&ctx, &buf, n), expected, "scan of {n}");
+        assert_eq!(
+            read_u32(&ctx, &scratch.control, 1),
+            vec![total],
+            "grand total of {n}"
+        );
     }
     common::assert_validation_clean(&ctx);
 }
@@ -68,8 +85,22 @@ fn radix_sort_is_stable_and_matches_cpu() {
             .upload_buffer("values", bytemuck::cast_slice(&values))
             .unwrap();
         let scratch = SortScratch::new(&ctx, "test", n as u32).unwrap();
+        let count = ctx
+            .upload_buffer("sort count", bytemuck::cast_slice(&[n as u32]))
+            .unwrap();
         ctx.submit_and_wait("sort test", |cmd| {
-            sort.record(&ctx, cmd, &kb, &vb, n as u32, bits, &scratch);
+            sort.record(
+                &ctx,
+                cmd,
+                &kb,
+                &vb,
+                CountSource {
+                    buffer: &count,
+                    index: 0,
+                },
+                bits,
+                &scratch,
+            );
             Ok(())
         })
         .unwrap();
@@ -110,10 +141,9 @@ fn grid_build_matches_its_cpu_twin_stage_by_stage() {
             .zip(&set.support)
             .map(|(p, h)| [p[0], p[1], p[2], *h])
             .collect();
-        let bounds: Bounds = *bytemuck::from_bytes(&ctx.read_buffer(&grid.bounds, 0, 48).unwrap());
+        let bounds: Bounds = ctx.read_pod::<Bounds>(&grid.bounds, 1).unwrap()[0];
         assert_eq!(bounds, bounds_reduce(&pos_h), "bounds, n = {n}");
-        let params: GridParams =
-            *bytemuck::from_bytes(&ctx.read_buffer(&grid.params, 0, 48).unwrap());
+        let params: GridParams = ctx.read_pod::<GridParams>(&grid.params, 1).unwrap()[0];
         assert_eq!(
             params,
             grid_setup(&bounds, grid.table_size),
@@ -155,7 +185,7 @@ fn bounds_of_an_empty_set_are_empty() {
         Ok(())
     })
     .unwrap();
-    let b: Bounds = *bytemuck::from_bytes(&ctx.read_buffer(&result, 0, 48).unwrap());
+    let b: Bounds = ctx.read_pod::<Bounds>(&result, 1).unwrap()[0];
     assert_eq!(b.count[0], 0);
     assert!(b.lo[0] > b.hi[0]);
     common::assert_validation_clean(&ctx);

@@ -24,7 +24,7 @@ fn rust_and_glsl_struct_layouts_agree() {
 fn manifest_reflects_workgroups_bindings_and_shared_memory() {
     let scan = topocast::shaders::find("scan/scan_blocks").unwrap();
     assert_eq!(scan.workgroup_size, [256, 1, 1]);
-    assert_eq!(scan.bindings.len(), 2);
+    assert_eq!(scan.bindings.len(), 3);
     assert_eq!(scan.push_constant_bytes, 4);
     // 128 uvec4 subgroup totals in glsl/shared/subgroup_scan.glsl.
     assert_eq!(scan.shared_bytes, 128 * 16);

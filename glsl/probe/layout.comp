@@ -7,6 +7,9 @@ layout(std430, set = 0, binding = 0) buffer A { Bounds bounds[]; };
 layout(std430, set = 0, binding = 1) buffer B { GridParams grids[]; };
 layout(std430, set = 0, binding = 2) buffer C { RenderParams params[]; };
 layout(std430, set = 0, binding = 3) buffer D { Flags flags[]; };
+layout(std430, set = 0, binding = 4) buffer E { OctreeParams octree_params[]; };
+layout(std430, set = 0, binding = 5) buffer F { OctreeNode octree_nodes[]; };
 void main() {
-    bounds[0].count.x = grids[0].flags.x + params[0].image.x + flags[0].gather_exceeded;
+    bounds[0].count.x = grids[0].flags.x + params[0].image.x + flags[0].gather_exceeded
+        + octree_params[0].depth.x + octree_nodes[0].lod_count;
 }

@@ -37,4 +37,42 @@ struct Flags {
     uint reserved1;
 };
 
+// Control block of one exclusive scan (scan/setup.comp writes it): the count
+// of each level and the indirect dispatch arguments of its two passes.
+const uint SCAN_MAX_LEVELS = 4u;
+struct ScanLevel {
+    uvec4 count;        // x: elements at this level
+    uvec4 scan_groups;  // xyz: VkDispatchIndirectCommand of scan/scan_blocks.comp
+    uvec4 add_groups;   // xyz: VkDispatchIndirectCommand of scan/add_block_offsets.comp
+};
+struct ScanControl {
+    uvec4 total;        // x: sum of all elements (written by the single-block level)
+    ScanLevel levels[SCAN_MAX_LEVELS];
+};
+
+// Control block of one radix sort (sort/setup.comp writes it).
+struct SortControl {
+    uvec4 count;        // x: pairs to sort, y: tiles, z: histogram entries (16 per tile)
+    uvec4 groups;       // xyz: VkDispatchIndirectCommand of histogram and scatter
+};
+
+// The octree's frame (octree/setup.comp writes it).
+struct OctreeParams {
+    vec4 origin_edge;   // xyz: origin of the root cube (the supports' min corner), w: root edge L
+    vec4 inv_edge;      // x: 1 / L; yzw: unused
+    uvec4 depth;        // x: leaf depth D, y: maximum depth, z: particle count, w: unused
+};
+
+// One node of Zhou's node array. Children of a node are 8 consecutive nodes.
+struct OctreeNode {
+    uint key;           // level-prefixed shuffled xyz key: (1 << 3 level) | x1y1z1 ... xlylzl
+    uint parent;        // node index; NONE for the root
+    uint first_child;   // node index of child 0; NONE for a leaf
+    uint level;
+    uint own_start;     // influence cache: entries of original particles whose home level is this level
+    uint own_count;
+    uint lod_start;     // influence cache of the level-of-detail particles of this level
+    uint lod_count;
+};
+
 #endif

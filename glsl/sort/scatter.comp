@@ -6,6 +6,7 @@
 // into two uvec4 so that one subgroup scan serves eight digits.
 // CPU twin: src/sort.rs (radix_sort_cpu).
 #include "shared/subgroup_scan.glsl"
+#include "shared/types.glsl"
 
 layout(local_size_x = 256) in;
 const uint TILE = 1024u;
@@ -17,11 +18,10 @@ layout(std430, set = 0, binding = 1) readonly buffer ValuesIn { uint values_in[]
 layout(std430, set = 0, binding = 2) writeonly buffer KeysOut { uint keys_out[]; };
 layout(std430, set = 0, binding = 3) writeonly buffer ValuesOut { uint values_out[]; };
 layout(std430, set = 0, binding = 4) readonly buffer Offsets { uint offsets[]; };
+layout(std430, set = 0, binding = 5) readonly buffer Control { SortControl control; };
 
 layout(push_constant) uniform Push {
-    uint count;
     uint shift;
-    uint tile_count;
 } pc;
 
 shared uint s_base[RADIX];
@@ -34,14 +34,16 @@ uint packed_counter(uvec4 lo, uvec4 hi, uint digit) {
 }
 
 void main() {
+    uint count = control.count.x;
+    uint tile_count = control.count.y;
     uint tile = gl_WorkGroupID.x;
     if (gl_LocalInvocationIndex < RADIX)
-        s_base[gl_LocalInvocationIndex] = offsets[gl_LocalInvocationIndex * pc.tile_count + tile];
+        s_base[gl_LocalInvocationIndex] = offsets[gl_LocalInvocationIndex * tile_count + tile];
     barrier();
     uint rank = scan_rank();
     for (uint chunk = 0u; chunk < TILE / CHUNK; ++chunk) {
         uint i = tile * TILE + chunk * CHUNK + rank;
-        bool valid = i < pc.count;
+        bool valid = i < count;
         uint key = valid ? keys_in[i] : 0u;
         uint value = valid ? values_in[i] : 0u;
         uint digit = (key >> pc.shift) & (RADIX - 1u);

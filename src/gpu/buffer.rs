@@ -62,7 +62,8 @@ impl Drop for Buffer {
 const STORAGE: vk::BufferUsageFlags = vk::BufferUsageFlags::from_raw(
     vk::BufferUsageFlags::STORAGE_BUFFER.as_raw()
         | vk::BufferUsageFlags::TRANSFER_SRC.as_raw()
-        | vk::BufferUsageFlags::TRANSFER_DST.as_raw(),
+        | vk::BufferUsageFlags::TRANSFER_DST.as_raw()
+        | vk::BufferUsageFlags::INDIRECT_BUFFER.as_raw(),
 );
 
 impl Context {
@@ -205,6 +206,31 @@ impl Context {
             .ok_or_else(|| Error::Unsupported("readback buffer is not host visible".into()))?
             [..len as usize]
             .to_vec())
+    }
+
+    /// Reads `count` values of `T` from the start of `buffer` (copied into an
+    /// aligned vector, whatever the staging memory's alignment).
+    pub fn read_pod<T: bytemuck::Pod>(&self, buffer: &Buffer, count: usize) -> Result<Vec<T>> {
+        let bytes = self.read_buffer(buffer, 0, (count * std::mem::size_of::<T>()) as u64)?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes))
+    }
+
+    /// Records a write of `values` at u32 index `index` (`vkCmdUpdateBuffer`).
+    pub fn cmd_write_u32(
+        &self,
+        cmd: vk::CommandBuffer,
+        buffer: &Buffer,
+        index: u32,
+        values: &[u32],
+    ) {
+        unsafe {
+            self.shared.device.cmd_update_buffer(
+                cmd,
+                buffer.raw,
+                index as u64 * 4,
+                bytemuck::cast_slice(values),
+            )
+        };
     }
 
     /// Records a fill of the whole buffer with a 32-bit pattern.

@@ -111,8 +111,7 @@ impl FrameTarget {
     }
 
     pub fn read_flags(&self, ctx: &Context) -> Result<Flags> {
-        let bytes = ctx.read_buffer(&self.flags, 0, std::mem::size_of::<Flags>() as u64)?;
-        Ok(*bytemuck::from_bytes(&bytes))
+        Ok(ctx.read_pod::<Flags>(&self.flags, 1)?[0])
     }
 }
 
@@ -249,7 +248,6 @@ impl BasicRenderer {
             );
             Ok(())
         })?;
-        let bytes = ctx.read_buffer(&out, 0, points.len() as u64 * 8)?;
-        Ok(bytemuck::cast_slice(&bytes).to_vec())
+        ctx.read_pod::<[f32; 2]>(&out, points.len())
     }
 }

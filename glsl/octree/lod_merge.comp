@@ -1,0 +1,77 @@
+#version 460
+// Step 7 (listing 1): level-of-detail particles, bottom-up one level per
+// dispatch. Each internal node merges what its 8 children hold: their LOD
+// particles and the original particles whose home node they are (after Hong
+// et al.): weight m (mass, or h^3 without mass), position and value weighted
+// by m, volume summed, support grown to cover the merged supports but capped
+// at the node edge so that it still spreads into at most 8 nodes of its level.
+// CPU twin: src/octree/cpu.rs (lod_merge).
+#include "common.glsl"
+layout(local_size_x = 64) in;
+
+layout(std430, set = 0, binding = 0) readonly buffer ParamsBuf { OctreeParams params; };
+layout(std430, set = 0, binding = 1) readonly buffer Nodes { OctreeNode nodes[]; };
+layout(std430, set = 0, binding = 2) readonly buffer InternalNode { uint internal_node[]; };
+layout(std430, set = 0, binding = 3) readonly buffer EntryValues { uint entry_values[]; };
+layout(std430, set = 0, binding = 4) readonly buffer Particles { vec4 pos_h[]; };
+layout(std430, set = 0, binding = 5) readonly buffer Values { float value[]; };
+layout(std430, set = 0, binding = 6) readonly buffer Masses { float mass[]; };
+layout(std430, set = 0, binding = 7) readonly buffer Volumes { float volume[]; };
+layout(std430, set = 0, binding = 8) buffer LodParticles { vec4 lod_pos_h[]; };
+layout(std430, set = 0, binding = 9) buffer LodValues { float lod_value[]; };
+layout(std430, set = 0, binding = 10) buffer LodMasses { float lod_mass[]; };
+layout(std430, set = 0, binding = 11) buffer LodVolumes { float lod_volume[]; };
+layout(std430, set = 0, binding = 12) readonly buffer Counters { uint counters[]; };
+
+layout(push_constant) uniform Push {
+    uint level;
+} pc;
+
+void main() {
+    uint r = counters[C_LEVEL_BEGIN + pc.level] + gl_GlobalInvocationID.x;
+    if (r >= counters[C_LEVEL_BEGIN + pc.level + 1u] || r >= counters[C_INTERNAL]) return;
+    uint first_child = nodes[internal_node[r]].first_child;
+    float w_sum = 0.0, wq_sum = 0.0, v_sum = 0.0;
+    vec3 wp_sum = vec3(0.0);
+    // Pass 1: weighted sums.
+    for (uint c = 0u; c < 8u; ++c) {
+        OctreeNode child = nodes[first_child + c];
+        if (child.first_child != NONE) {
+            uint rc = (child.first_child - 1u) / 8u;
+            float w = lod_mass[rc];
+            w_sum += w; wp_sum += w * lod_pos_h[rc].xyz; wq_sum += w * lod_value[rc]; v_sum += lod_volume[rc];
+        }
+        for (uint e = child.own_start; e < child.own_start + child.own_count; ++e) {
+            uint v = entry_values[e];
+            if ((v & HOME_FLAG) == 0u) continue;
+            uint i = v & ~HOME_FLAG;
+            float w = mass[i];
+            w_sum += w; wp_sum += w * pos_h[i].xyz; wq_sum += w * value[i]; v_sum += volume[i];
+        }
+    }
+    if (!(w_sum > 0.0)) {   // only spilled-over supports below: no LOD particle
+        lod_pos_h[r] = vec4(0.0);
+        lod_value[r] = 0.0; lod_mass[r] = 0.0; lod_volume[r] = 0.0;
+        return;
+    }
+    vec3 centre = wp_sum / w_sum;
+    // Pass 2: the support that covers every merged support, capped at the node edge.
+    float reach = 0.0;
+    for (uint c = 0u; c < 8u; ++c) {
+        OctreeNode child = nodes[first_child + c];
+        if (child.first_child != NONE) {
+            vec4 q = lod_pos_h[(child.first_child - 1u) / 8u];
+            if (q.w > 0.0) reach = max(reach, distance(q.xyz, centre) + q.w);
+        }
+        for (uint e = child.own_start; e < child.own_start + child.own_count; ++e) {
+            uint v = entry_values[e];
+            if ((v & HOME_FLAG) == 0u) continue;
+            vec4 q = pos_h[v & ~HOME_FLAG];
+            reach = max(reach, distance(q.xyz, centre) + q.w);
+        }
+    }
+    lod_pos_h[r] = vec4(centre, min(reach, level_edge(params, pc.level)));
+    lod_value[r] = wq_sum / w_sum;
+    lod_mass[r] = w_sum;
+    lod_volume[r] = v_sum;
+}

@@ -1,0 +1,948 @@
+//! The data-parallel octree of Zhou et al., rebuilt on the GPU every frame,
+//! with the paper's influence cache and level-of-detail particles
+//! (sections 3, 4.3, 5, appendices A and B). Every stage is a compute shader
+//! under `glsl/octree/`, recorded here into one command buffer; counts the GPU
+//! computes drive the later stages through indirect dispatches and never
+//! travel to the host. `cpu.rs` is the stage-by-stage CPU twin.
+//!
+//! Stages: bounds (reduction) -> setup (root cube, leaf depth D) -> spread
+//! (each particle referenced by the up to 8 nodes of its home level that its
+//! support overlaps) -> radix sort of the references by node key -> unique
+//! occupied nodes -> their ancestors, sorted and unique: the internal nodes A
+//! -> node array (1 + 8 |A| nodes, siblings contiguous), parents, children,
+//! influence ranges -> Zhou's neighbour links, top-down -> LOD particles,
+//! bottom-up -> LOD spread, sort, unique, ranges.
+//!
+//! Home level: the deepest level <= D whose node edge is at least the
+//! particle's support diameter 2h, so that its support overlaps at most 2
+//! nodes per axis there (an edge of only h would allow 3 per axis, 27 nodes).
+//! D itself is the deepest level (at most `max_depth`) whose edge holds the
+//! smallest support's diameter; particles with larger supports live at
+//! coarser levels, and a sample gathers the references of its node and of its
+//! ancestors, so no particle is ever dropped. The root cube's edge is the
+//! largest extent of the supports rounded up to a power of two, which makes
+//! every node edge and its inverse exact in f32 (the CPU twin agrees bit for bit).
+
+pub mod cpu;
+
+use crate::bounds::BoundsReduce;
+use crate::error::{Error, Result};
+use crate::gpu::{Buffer, ComputeStage, Context, GpuTimer};
+use crate::gpu_types::{Bounds, OctreeNode, OctreeParams};
+use crate::grid::GpuParticles;
+use crate::scan::{CountSource, Scan, ScanScratch};
+use crate::sort::{RadixSort, SortScratch};
+use ash::vk;
+
+pub const DEFAULT_MAX_DEPTH: u32 = 8;
+/// Keys carry 3 bits per level plus a level prefix in 32 bits.
+pub const MAX_SUPPORTED_DEPTH: u32 = 9;
+pub const NONE: u32 = u32::MAX;
+pub const HOME_FLAG: u32 = 0x8000_0000;
+
+/// Indices into the counters buffer (glsl/octree/common.glsl).
+pub mod counter {
+    pub const PARTICLES: usize = 0;
+    pub const ENTRIES: usize = 1;
+    pub const OCCUPIED: usize = 2;
+    pub const ANCESTOR_SLOTS: usize = 3;
+    pub const INTERNAL: usize = 4;
+    pub const NODES: usize = 5;
+    pub const LOD_ENTRIES: usize = 6;
+    pub const LOD_OCCUPIED: usize = 7;
+    pub const OVERFLOW: usize = 8;
+    pub const LEVEL_BEGIN: usize = 16;
+    pub const RAW: usize = 32;
+    pub const COUNT: usize = 64;
+}
+
+/// Overflow bits (glsl/octree/common.glsl).
+pub mod overflow {
+    pub const ENTRIES: u32 = 1;
+    pub const OCCUPIED: u32 = 2;
+    pub const ANCESTORS: u32 = 4;
+    pub const NODES: u32 = 8;
+    pub const LOD_ENTRIES: u32 = 16;
+    pub const DEPTH: u32 = 32;
+}
+
+/// Slots of the indirect-arguments buffer: 16 levels of neighbour passes, 16
+/// of LOD merges, then one slot per data-dependent dispatch.
+const ARGS_NEIGHBOURS: u64 = 0;
+const ARGS_LOD: u64 = 64 * 4;
+const ARGS_GENERIC: u32 = 128;
+const ARGS_UINTS: u64 = 128 + 4 * 8;
+
+/// The octree's pipelines.
+pub struct OctreePipelines {
+    bounds: BoundsReduce,
+    setup: ComputeStage,
+    spread: ComputeStage,
+    publish: ComputeStage,
+    unique: ComputeStage,
+    ancestors: ComputeStage,
+    levels: ComputeStage,
+    nodes: ComputeStage,
+    neighbours: ComputeStage,
+    lod_merge: ComputeStage,
+    lod_ranges: ComputeStage,
+    groups: ComputeStage,
+    scan: Scan,
+    sort: RadixSort,
+    pub sample: ComputeStage,
+}
+
+/// How many elements each data-dependent buffer holds; grown after a build
+/// whose counts did not fit (the GPU raises an overflow bit and the host
+/// rebuilds), never sized for the worst case up front.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct Capacities {
+    pub particles: u32,
+    pub entries: u32,
+    pub occupied: u32,
+    pub internal: u32,
+    pub lod_entries: u32,
+    pub max_depth: u32,
+    /// Depth the sort passes are sized for (raised if the GPU finds a deeper tree).
+    pub expected_depth: u32,
+}
+
+impl Capacities {
+    /// A first guess from the particle count (4 references per particle, a
+    /// node per 8 particles); the first build corrects it.
+    pub fn initial(particles: u32, max_depth: u32) -> Self {
+        let n = particles.max(1);
+        let occupied = n.div_ceil(8).max(16);
+        let internal = occupied.div_ceil(4).max(8);
+        Capacities {
+            particles: n,
+            entries: 4 * n,
+            occupied,
+            internal,
+            lod_entries: 8 * internal,
+            max_depth,
+            expected_depth: max_depth,
+        }
+    }
+
+    /// Capacities that hold the counts of a finished build with 25 % to spare.
+    pub fn fitted(&self, counters: &[u32], depth: u32) -> Self {
+        let fit = |n: u32| n.saturating_add(n / 4).saturating_add(16);
+        Capacities {
+            particles: self.particles,
+            entries: fit(counters[counter::ENTRIES]),
+            occupied: fit(counters[counter::OCCUPIED]),
+            internal: fit(counters[counter::INTERNAL]),
+            lod_entries: fit(counters[counter::LOD_ENTRIES]),
+            max_depth: self.max_depth,
+            expected_depth: depth.max(1),
+        }
+    }
+
+    /// Whether any buffer holds more than twice what the build needed.
+    pub fn oversized(&self, fitted: &Capacities) -> bool {
+        self.entries > 2 * fitted.entries
+            || self.occupied > 2 * fitted.occupied
+            || self.internal > 2 * fitted.internal
+            || self.lod_entries > 2 * fitted.lod_entries
+    }
+
+    fn ancestor_slots(&self) -> u32 {
+        self.occupied * self.max_depth.max(1)
+    }
+
+    fn nodes(&self) -> u32 {
+        1 + 8 * self.internal
+    }
+
+    fn entry_key_bits(&self) -> u32 {
+        3 * self.expected_depth + 1
+    }
+}
+
+/// The octree's buffers.
+pub struct Octree {
+    pub capacities: Capacities,
+    pub params: Buffer,
+    pub counters: Buffer,
+    args: Buffer,
+    bounds_partials: Buffer,
+    pub bounds: Buffer,
+    spread_counts: Buffer,
+    pub entry_keys: Buffer,
+    pub entry_values: Buffer,
+    flags: Buffer,
+    pub occupied_keys: Buffer,
+    pub occupied_start: Buffer,
+    ancestor_keys: Buffer,
+    ancestor_values: Buffer,
+    pub internal_keys: Buffer,
+    internal_start: Buffer,
+    pub internal_node: Buffer,
+    pub nodes: Buffer,
+    pub neighbours: Buffer,
+    pub lod_pos_h: Buffer,
+    pub lod_value: Buffer,
+    pub lod_mass: Buffer,
+    pub lod_volume: Buffer,
+    lod_counts: Buffer,
+    pub lod_entry_keys: Buffer,
+    pub lod_entry_values: Buffer,
+    lod_occupied_keys: Buffer,
+    lod_occupied_start: Buffer,
+    scan_scratch: ScanScratch,
+    sort_scratch: SortScratch,
+}
+
+/// What a build produced, read back from the counters (a few hundred bytes).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct OctreeStats {
+    pub depth: u32,
+    pub nodes_per_level: Vec<u32>,
+    pub nodes: u32,
+    pub leaf_nodes: u32,
+    pub occupied_nodes: u32,
+    pub influence_entries: u32,
+    pub lod_particles: u32,
+    pub lod_entries: u32,
+    pub memory_bytes: u64,
+    /// Builds it took (more than one when a buffer had to grow).
+    pub attempts: u32,
+    pub root_edge: f32,
+}
+
+impl Octree {
+    pub fn new(ctx: &Context, capacities: Capacities) -> Result<Self> {
+        let c = capacities;
+        let b = |name: &str, elems: u64, bytes: u64| {
+            ctx.storage_buffer(&format!("octree {name}"), elems.max(1) * bytes)
+        };
+        let slots = c.ancestor_slots() as u64;
+        let nodes = c.nodes() as u64;
+        let biggest = [
+            c.entries,
+            c.ancestor_slots(),
+            c.lod_entries,
+            c.particles,
+            c.internal,
+        ]
+        .into_iter()
+        .max()
+        .unwrap_or(1);
+        Ok(Octree {
+            capacities,
+            params: b("params", 1, std::mem::size_of::<OctreeParams>() as u64)?,
+            counters: b("counters", counter::COUNT as u64, 4)?,
+            args: b("indirect args", ARGS_UINTS, 4)?,
+            bounds_partials: b(
+                "bounds partials",
+                BoundsReduce::partial_count(c.particles) as u64,
+                std::mem::size_of::<Bounds>() as u64,
+            )?,
+            bounds: b("bounds", 1, std::mem::size_of::<Bounds>() as u64)?,
+            spread_counts: b("spread counts", c.particles as u64, 4)?,
+            entry_keys: b("influence keys", c.entries as u64, 4)?,
+            entry_values: b("influence values", c.entries as u64, 4)?,
+            flags: b("unique flags", biggest as u64, 4)?,
+            occupied_keys: b("occupied keys", c.occupied as u64, 4)?,
+            occupied_start: b("occupied start", c.occupied as u64, 4)?,
+            ancestor_keys: b("ancestor keys", slots, 4)?,
+            ancestor_values: b("ancestor values", slots, 4)?,
+            internal_keys: b("internal keys", c.internal as u64, 4)?,
+            internal_start: b("internal start", c.internal as u64, 4)?,
+            internal_node: b("internal node index", c.internal as u64, 4)?,
+            nodes: b("nodes", nodes, std::mem::size_of::<OctreeNode>() as u64)?,
+            neighbours: b("neighbours", nodes * 27, 4)?,
+            lod_pos_h: b("lod pos_h", c.internal as u64, 16)?,
+            lod_value: b("lod value", c.internal as u64, 4)?,
+            lod_mass: b("lod mass", c.internal as u64, 4)?,
+            lod_volume: b("lod volume", c.internal as u64, 4)?,
+            lod_counts: b("lod spread counts", c.internal as u64, 4)?,
+            lod_entry_keys: b("lod influence keys", c.lod_entries as u64, 4)?,
+            lod_entry_values: b("lod influence values", c.lod_entries as u64, 4)?,
+            lod_occupied_keys: b("lod occupied keys", c.lod_entries as u64, 4)?,
+            lod_occupied_start: b("lod occupied start", c.lod_entries as u64, 4)?,
+            scan_scratch: ScanScratch::new(ctx, "octree", biggest)?,
+            sort_scratch: SortScratch::new(
+                ctx,
+                "octree",
+                [c.entries, c.ancestor_slots(), c.lod_entries]
+                    .into_iter()
+                    .max()
+                    .unwrap_or(1),
+            )?,
+        })
+    }
+
+    pub fn bytes(&self) -> u64 {
+        [
+            &self.params,
+            &self.counters,
+            &self.args,
+            &self.bounds_partials,
+            &self.bounds,
+            &self.spread_counts,
+            &self.entry_keys,
+            &self.entry_values,
+            &self.flags,
+            &self.occupied_keys,
+            &self.occupied_start,
+            &self.ancestor_keys,
+            &self.ancestor_values,
+            &self.internal_keys,
+            &self.internal_start,
+            &self.internal_node,
+            &self.nodes,
+            &self.neighbours,
+            &self.lod_pos_h,
+            &self.lod_value,
+            &self.lod_mass,
+            &self.lod_volume,
+            &self.lod_counts,
+            &self.lod_entry_keys,
+            &self.lod_entry_values,
+            &self.lod_occupied_keys,
+            &self.lod_occupied_start,
+        ]
+        .iter()
+        .map(|b| b.size())
+        .sum::<u64>()
+            + self.scan_scratch.bytes()
+            + self.sort_scratch.bytes()
+    }
+
+    pub fn read_counters(&self, ctx: &Context) -> Result<Vec<u32>> {
+        ctx.read_pod::<u32>(&self.counters, counter::COUNT)
+    }
+
+    pub fn read_params(&self, ctx: &Context) -> Result<OctreeParams> {
+        Ok(ctx.read_pod::<OctreeParams>(&self.params, 1)?[0])
+    }
+
+    /// Capacities that fit the counts of a build that overflowed.
+    fn grown(&self, counters: &[u32], depth: u32) -> Capacities {
+        let mut c = self.capacities;
+        let bits = counters[counter::OVERFLOW];
+        let fit =
+            |raw: u32, cap: u32| -> u32 { cap.max(raw.saturating_add(raw / 4).saturating_add(16)) };
+        if bits & overflow::ENTRIES != 0 {
+            c.entries = fit(counters[counter::RAW + counter::ENTRIES], c.entries);
+        }
+        if bits & overflow::OCCUPIED != 0 {
+            c.occupied = fit(counters[counter::RAW + counter::OCCUPIED], c.occupied);
+        }
+        if bits & overflow::ANCESTORS != 0 {
+            // Slots are occupied * depth; the occupied capacity sets them.
+            c.occupied = fit(
+                counters[counter::RAW + counter::ANCESTOR_SLOTS] / c.max_depth.max(1) + 1,
+                c.occupied,
+            );
+        }
+        if bits & overflow::NODES != 0 || counters[counter::RAW + counter::INTERNAL] > c.internal {
+            c.internal = fit(
+                counters[counter::RAW + counter::INTERNAL]
+                    .max(counters[counter::RAW + counter::NODES] / 8 + 1),
+                c.internal,
+            );
+        }
+        if bits & overflow::LOD_ENTRIES != 0 {
+            c.lod_entries = fit(counters[counter::RAW + counter::LOD_ENTRIES], c.lod_entries);
+        }
+        if bits & overflow::DEPTH != 0 {
+            c.expected_depth = depth.max(c.expected_depth);
+        }
+        c
+    }
+}
+
+fn push<T: bytemuck::Pod>(v: &T) -> &[u8] {
+    bytemuck::bytes_of(v)
+}
+
+impl OctreePipelines {
+    pub fn new(ctx: &Context) -> Result<Self> {
+        let s = |name: &str| ComputeStage::new(ctx, name, &[]);
+        Ok(OctreePipelines {
+            bounds: BoundsReduce::new(ctx)?,
+            setup: s("octree/setup")?,
+            spread: s("octree/spread")?,
+            publish: s("octree/publish")?,
+            unique: s("octree/unique")?,
+            ancestors: s("octree/ancestors")?,
+            levels: s("octree/levels")?,
+            nodes: s("octree/nodes")?,
+            neighbours: s("octree/neighbours")?,
+            lod_merge: s("octree/lod_merge")?,
+            lod_ranges: s("octree/lod_ranges")?,
+            groups: s("indirect/groups")?,
+            scan: Scan::new(ctx)?,
+            sort: RadixSort::new(ctx)?,
+            sample: s("field/sample_tree")?,
+        })
+    }
+
+    /// Records `groups` args for a count in the counters block; returns the args byte offset.
+    fn record_groups(
+        &self,
+        ctx: &Context,
+        cmd: vk::CommandBuffer,
+        tree: &Octree,
+        slot: u32,
+        counter: usize,
+        per_group: u32,
+    ) -> u64 {
+        let args_index = ARGS_GENERIC + 4 * slot;
+        self.groups.dispatch(
+            cmd,
+            &[&tree.counters, &tree.args],
+            push(&[counter as u32, per_group, args_index, u32::MAX]),
+            [1, 1, 1],
+        );
+        ctx.compute_barrier(cmd);
+        args_index as u64 * 4
+    }
+
+    /// Publishes a scan's grand total (or a counter times `multiplier`) as counter `target`.
+    #[allow(clippy::too_many_arguments)]
+    fn record_publish(
+        &self,
+        ctx: &Context,
+        cmd: vk::CommandBuffer,
+        tree: &Octree,
+        source: &Buffer,
+        source_index: u32,
+        target: usize,
+        multiplier: u32,
+        capacity: u32,
+        bit: u32,
+    ) {
+        self.publish.dispatch(
+            cmd,
+            &[source, &tree.counters],
+            push(&[source_index, target as u32, multiplier, capacity, bit]),
+            [1, 1, 1],
+        );
+        ctx.compute_barrier(cmd);
+    }
+
+    /// Unique keys of a sorted array of `count_counter` keys, into `keys`/`starts`; count into `target`.
+    #[allow(clippy::too_many_arguments)]
+    fn record_unique(
+        &self,
+        ctx: &Context,
+        cmd: vk::CommandBuffer,
+        tree: &Octree,
+        sorted: &Buffer,
+        count_counter: usize,
+        keys: &Buffer,
+        starts: &Buffer,
+        target: usize,
+        capacity: u32,
+        bit: u32,
+        slot: u32,
+    ) {
+        let args = self.record_groups(ctx, cmd, tree, slot, count_counter, 256);
+        let bufs = [sorted, &tree.flags, keys, starts, &tree.counters];
+        self.unique.dispatch_indirect(
+            cmd,
+            &bufs,
+            push(&[0u32, count_counter as u32, capacity]),
+            &tree.args,
+            args,
+        );
+        ctx.compute_barrier(cmd);
+        self.scan.record(
+            ctx,
+            cmd,
+            &tree.flags,
+            CountSource {
+                buffer: &tree.counters,
+                index: count_counter as u32,
+            },
+            &tree.scan_scratch,
+        );
+        self.record_publish(
+            ctx,
+            cmd,
+            tree,
+            &tree.scan_scratch.control,
+            0,
+            target,
+            1,
+            capacity,
+            bit,
+        );
+        self.unique.dispatch_indirect(
+            cmd,
+            &bufs,
+            push(&[1u32, count_counter as u32, capacity]),
+            &tree.args,
+            args,
+        );
+        ctx.compute_barrier(cmd);
+    }
+
+    /// Records the whole build for `particles` into `cmd`, with timestamps
+    /// between stages when `timer` is given.
+    pub fn record(
+        &self,
+        ctx: &Context,
+        cmd: vk::CommandBuffer,
+        particles: &GpuParticles,
+        tree: &Octree,
+        mut timer: Option<&mut GpuTimer>,
+    ) {
+        let c = tree.capacities;
+        let n = particles.count;
+        assert!(
+            n <= c.particles,
+            "octree sized for {} particles, given {n}",
+            c.particles
+        );
+        let mut mark = |cmd, label: &str| {
+            if let Some(t) = timer.as_deref_mut() {
+                t.mark(cmd, label)
+            }
+        };
+        ctx.cmd_fill(cmd, &tree.counters, 0);
+        ctx.compute_barrier(cmd);
+        self.bounds.record(
+            ctx,
+            cmd,
+            &particles.pos_h,
+            n,
+            &tree.bounds_partials,
+            &tree.bounds,
+        );
+        self.setup.dispatch(
+            cmd,
+            &[&tree.bounds, &tree.params, &tree.counters],
+            push(&[c.max_depth, c.expected_depth, n]),
+            [1, 1, 1],
+        );
+        ctx.compute_barrier(cmd);
+        mark(cmd, "bounds");
+
+        // Spread the original particles (count, scan, write).
+        let spread_bufs = [
+            &tree.params,
+            &particles.pos_h,
+            &tree.spread_counts,
+            &tree.entry_keys,
+            &tree.entry_values,
+            &tree.counters,
+            &tree.internal_keys,
+        ];
+        let groups = [n.div_ceil(256), 1, 1];
+        self.spread.dispatch(
+            cmd,
+            &spread_bufs,
+            push(&[0u32, 0, c.entries, counter::PARTICLES as u32]),
+            groups,
+        );
+        ctx.compute_barrier(cmd);
+        self.scan.record(
+            ctx,
+            cmd,
+            &tree.spread_counts,
+            CountSource {
+                buffer: &tree.counters,
+                index: counter::PARTICLES as u32,
+            },
+            &tree.scan_scratch,
+        );
+        self.record_publish(
+            ctx,
+            cmd,
+            tree,
+            &tree.scan_scratch.control,
+            0,
+            counter::ENTRIES,
+            1,
+            c.entries,
+            overflow::ENTRIES,
+        );
+        self.spread.dispatch(
+            cmd,
+            &spread_bufs,
+            push(&[1u32, 0, c.entries, counter::PARTICLES as u32]),
+            groups,
+        );
+        ctx.compute_barrier(cmd);
+        mark(cmd, "spread");
+
+        self.sort.record(
+            ctx,
+            cmd,
+            &tree.entry_keys,
+            &tree.entry_values,
+            CountSource {
+                buffer: &tree.counters,
+                index: counter::ENTRIES as u32,
+            },
+            c.entry_key_bits(),
+            &tree.sort_scratch,
+        );
+        mark(cmd, "sort");
+
+        self.record_unique(
+            ctx,
+            cmd,
+            tree,
+            &tree.entry_keys,
+            counter::ENTRIES,
+            &tree.occupied_keys,
+            &tree.occupied_start,
+            counter::OCCUPIED,
+            c.occupied,
+            overflow::OCCUPIED,
+            0,
+        );
+        mark(cmd, "unique");
+
+        // Internal nodes: every ancestor of an occupied node, sorted and unique.
+        let args = self.record_groups(ctx, cmd, tree, 1, counter::OCCUPIED, 256);
+        self.ancestors.dispatch_indirect(
+            cmd,
+            &[
+                &tree.occupied_keys,
+                &tree.ancestor_keys,
+                &tree.ancestor_values,
+                &tree.counters,
+            ],
+            push(&[c.max_depth, c.ancestor_slots()]),
+            &tree.args,
+            args,
+        );
+        ctx.compute_barrier(cmd);
+        self.record_publish(
+            ctx,
+            cmd,
+            tree,
+            &tree.counters,
+            counter::OCCUPIED as u32,
+            counter::ANCESTOR_SLOTS,
+            c.max_depth,
+            c.ancestor_slots(),
+            overflow::ANCESTORS,
+        );
+        self.sort.record(
+            ctx,
+            cmd,
+            &tree.ancestor_keys,
+            &tree.ancestor_values,
+            CountSource {
+                buffer: &tree.counters,
+                index: counter::ANCESTOR_SLOTS as u32,
+            },
+            c.entry_key_bits(),
+            &tree.sort_scratch,
+        );
+        self.record_unique(
+            ctx,
+            cmd,
+            tree,
+            &tree.ancestor_keys,
+            counter::ANCESTOR_SLOTS,
+            &tree.internal_keys,
+            &tree.internal_start,
+            counter::INTERNAL,
+            c.internal,
+            overflow::NODES,
+            2,
+        );
+        self.levels.dispatch(
+            cmd,
+            &[&tree.internal_keys, &tree.counters, &tree.args],
+            push(&c.nodes()),
+            [1, 1, 1],
+        );
+        ctx.compute_barrier(cmd);
+
+        // Node array, then neighbours top-down.
+        let node_bufs = [
+            &tree.internal_keys,
+            &tree.internal_node,
+            &tree.occupied_keys,
+            &tree.occupied_start,
+            &tree.nodes,
+            &tree.neighbours,
+            &tree.counters,
+        ];
+        let args = self.record_groups(ctx, cmd, tree, 3, counter::INTERNAL, 64);
+        self.nodes
+            .dispatch_indirect(cmd, &node_bufs, push(&0u32), &tree.args, args);
+        ctx.compute_barrier(cmd);
+        let node_args = self.record_groups(ctx, cmd, tree, 4, counter::NODES, 64);
+        self.nodes
+            .dispatch_indirect(cmd, &node_bufs, push(&1u32), &tree.args, node_args);
+        ctx.compute_barrier(cmd);
+        for level in 1..=c.max_depth {
+            self.neighbours.dispatch_indirect(
+                cmd,
+                &[&tree.nodes, &tree.neighbours, &tree.counters],
+                push(&level),
+                &tree.args,
+                ARGS_NEIGHBOURS + 16 * level as u64,
+            );
+            ctx.compute_barrier(cmd);
+        }
+        mark(cmd, "nodes");
+
+        // Level-of-detail particles, bottom-up, then their own influence cache.
+        for level in (0..c.max_depth).rev() {
+            self.lod_merge.dispatch_indirect(
+                cmd,
+                &[
+                    &tree.params,
+                    &tree.nodes,
+                    &tree.internal_node,
+                    &tree.entry_values,
+                    &particles.pos_h,
+                    &particles.value,
+                    &particles.mass,
+                    &particles.volume,
+                    &tree.lod_pos_h,
+                    &tree.lod_value,
+                    &tree.lod_mass,
+                    &tree.lod_volume,
+                    &tree.counters,
+                ],
+                push(&level),
+                &tree.args,
+                ARGS_LOD + 16 * level as u64,
+            );
+            ctx.compute_barrier(cmd);
+        }
+        let lod_spread_bufs = [
+            &tree.params,
+            &tree.lod_pos_h,
+            &tree.lod_counts,
+            &tree.lod_entry_keys,
+            &tree.lod_entry_values,
+            &tree.counters,
+            &tree.internal_keys,
+        ];
+        let args = self.record_groups(ctx, cmd, tree, 5, counter::INTERNAL, 256);
+        self.spread.dispatch_indirect(
+            cmd,
+            &lod_spread_bufs,
+            push(&[0u32, 1, c.lod_entries, counter::INTERNAL as u32]),
+            &tree.args,
+            args,
+        );
+        ctx.compute_barrier(cmd);
+        self.scan.record(
+            ctx,
+            cmd,
+            &tree.lod_counts,
+            CountSource {
+                buffer: &tree.counters,
+                index: counter::INTERNAL as u32,
+            },
+            &tree.scan_scratch,
+        );
+        self.record_publish(
+            ctx,
+            cmd,
+            tree,
+            &tree.scan_scratch.control,
+            0,
+            counter::LOD_ENTRIES,
+            1,
+            c.lod_entries,
+            overflow::LOD_ENTRIES,
+        );
+        self.spread.dispatch_indirect(
+            cmd,
+            &lod_spread_bufs,
+            push(&[1u32, 1, c.lod_entries, counter::INTERNAL as u32]),
+            &tree.args,
+            args,
+        );
+        ctx.compute_barrier(cmd);
+        self.sort.record(
+            ctx,
+            cmd,
+            &tree.lod_entry_keys,
+            &tree.lod_entry_values,
+            CountSource {
+                buffer: &tree.counters,
+                index: counter::LOD_ENTRIES as u32,
+            },
+            c.entry_key_bits(),
+            &tree.sort_scratch,
+        );
+        self.record_unique(
+            ctx,
+            cmd,
+            tree,
+            &tree.lod_entry_keys,
+            counter::LOD_ENTRIES,
+            &tree.lod_occupied_keys,
+            &tree.lod_occupied_start,
+            counter::LOD_OCCUPIED,
+            c.lod_entries,
+            overflow::LOD_ENTRIES,
+            6,
+        );
+        self.lod_ranges.dispatch_indirect(
+            cmd,
+            &[
+                &tree.nodes,
+                &tree.lod_occupied_keys,
+                &tree.lod_occupied_start,
+                &tree.counters,
+            ],
+            &[],
+            &tree.args,
+            node_args,
+        );
+        ctx.compute_barrier(cmd);
+        mark(cmd, "lod");
+    }
+
+    /// Builds the tree for `particles`, growing the buffers and rebuilding
+    /// when a count did not fit. `tree` is replaced when it grows.
+    pub fn build(
+        &self,
+        ctx: &Context,
+        particles: &GpuParticles,
+        tree: &mut Octree,
+        timer: &mut GpuTimer,
+    ) -> Result<OctreeStats> {
+        for attempt in 1..=6 {
+            ctx.submit_and_wait("octree build", |cmd| {
+                timer.begin(cmd);
+                timer.mark(cmd, "start");
+                self.record(ctx, cmd, particles, tree, Some(timer));
+                Ok(())
+            })?;
+            let counters = tree.read_counters(ctx)?;
+            let params = tree.read_params(ctx)?;
+            if counters[counter::OVERFLOW] == 0 {
+                let stats = stats_from(&counters, &params, tree, attempt);
+                // Later builds sort only the key bits this depth needs.
+                tree.capacities.expected_depth = params.depth[0].max(1);
+                return Ok(stats);
+            }
+            let grown = tree.grown(&counters, params.depth[0]);
+            *tree = Octree::new(ctx, grown)?;
+        }
+        Err(Error::Unsupported(
+            "the octree kept outgrowing its buffers after 6 builds; please report this input"
+                .into(),
+        ))
+    }
+}
+
+fn stats_from(
+    counters: &[u32],
+    params: &OctreeParams,
+    tree: &Octree,
+    attempts: u32,
+) -> OctreeStats {
+    let depth = params.depth[0];
+    let begin = |l: usize| counters[counter::LEVEL_BEGIN + l];
+    let mut nodes_per_level = vec![1u32];
+    for l in 1..=depth as usize {
+        nodes_per_level.push(8 * (begin(l) - begin(l - 1)));
+    }
+    let internal = counters[counter::INTERNAL];
+    OctreeStats {
+        depth,
+        nodes: counters[counter::NODES],
+        leaf_nodes: counters[counter::NODES] - internal,
+        nodes_per_level,
+        occupied_nodes: counters[counter::OCCUPIED],
+        influence_entries: counters[counter::ENTRIES],
+        lod_particles: internal,
+        lod_entries: counters[counter::LOD_ENTRIES],
+        memory_bytes: tree.bytes(),
+        attempts,
+        root_edge: params.origin_edge[3],
+    }
+}
+
+impl OctreePipelines {
+    /// Eq. (1) at `points` through a built tree, at full detail (no LOD):
+    /// (numerator, denominator) per point.
+    #[allow(clippy::too_many_arguments)]
+    pub fn sample(
+        &self,
+        ctx: &Context,
+        particles: &GpuParticles,
+        tree: &Octree,
+        points: &[[f32; 3]],
+        kernel: crate::Kernel,
+        interpolant: crate::Interpolant,
+    ) -> Result<Vec<[f32; 2]>> {
+        let pts: Vec<[f32; 4]> = points.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
+        let points_buf = ctx.upload_buffer("tree sample points", bytemuck::cast_slice(&pts))?;
+        let out = ctx.storage_buffer("tree sample results", points.len() as u64 * 8)?;
+        let n = points.len() as u32;
+        ctx.submit_and_wait("tree sample", |cmd| {
+            self.sample.dispatch(
+                cmd,
+                &[
+                    &tree.params,
+                    &tree.nodes,
+                    &tree.entry_values,
+                    &particles.pos_h,
+                    &particles.value,
+                    &particles.volume,
+                    &points_buf,
+                    &out,
+                    &tree.counters,
+                ],
+                push(&[n, kernel.gpu_id(), interpolant.gpu_id()]),
+                [n.div_ceil(64), 1, 1],
+            );
+            Ok(())
+        })?;
+        ctx.read_pod::<[f32; 2]>(&out, n as usize)
+    }
+}
+
+/// Uploads, builds and keeps everything a tree query needs.
+pub struct BuiltOctree {
+    pub particles: GpuParticles,
+    pub tree: Octree,
+    pub stats: OctreeStats,
+    pub timings_ms: Vec<(String, f64)>,
+}
+
+/// Uploads `set` (rendering `field`) and builds its octree once.
+pub fn build_for(
+    ctx: &Context,
+    pipelines: &OctreePipelines,
+    set: &crate::ParticleSet,
+    field: &[f32],
+    max_depth: u32,
+) -> Result<BuiltOctree> {
+    if max_depth > MAX_SUPPORTED_DEPTH {
+        return Err(Error::Invalid(format!("--max-depth {max_depth}: at most {MAX_SUPPORTED_DEPTH} levels fit the 32-bit shuffled keys")));
+    }
+    set.validate()?;
+    let particles = GpuParticles::upload(ctx, set, field)?;
+    let mut tree = Octree::new(ctx, Capacities::initial(particles.count, max_depth))?;
+    let mut timer = GpuTimer::new(ctx, 16)?;
+    let mut stats = pipelines.build(ctx, &particles, &mut tree, &mut timer)?;
+    // Right-size a first guess that was far too generous, and build again.
+    let fitted = tree
+        .capacities
+        .fitted(&tree.read_counters(ctx)?, stats.depth);
+    if tree.capacities.oversized(&fitted) {
+        tree = Octree::new(ctx, fitted)?;
+        let attempts = stats.attempts;
+        stats = pipelines.build(ctx, &particles, &mut tree, &mut timer)?;
+        stats.attempts += attempts;
+    }
+    let timings_ms = timer.read()?;
+    Ok(BuiltOctree {
+        particles,
+        tree,
+        stats,
+        timings_ms,
+    })
+}

@@ -1,0 +1,415 @@
+//! The GPU octree against its CPU twin, stage by stage, and the field through
+//! the octree against the f64 reference.
+
+mod common;
+
+use glam::DVec3;
+use rand::{Rng, SeedableRng};
+use std::collections::BTreeSet;
+use topocast::field::FieldSum;
+use topocast::gpu_types::{Bounds, OctreeNode, OctreeParams};
+use topocast::octree::{self, counter, cpu, Capacities, Octree, OctreePipelines, NONE};
+use topocast::render::reference::ReferenceField;
+use topocast::{scenes, Context, Interpolant, Kernel, ParticleSet};
+
+fn read<T: bytemuck::Pod>(ctx: &Context, b: &topocast::gpu::Buffer, n: usize) -> Vec<T> {
+    ctx.read_pod::<T>(b, n).unwrap()
+}
+
+fn pos_h(set: &ParticleSet) -> Vec<[f32; 4]> {
+    set.positions
+        .iter()
+        .zip(&set.support)
+        .map(|(p, h)| [p[0], p[1], p[2], *h])
+        .collect()
+}
+
+/// Builds on the GPU and checks every stage against the CPU twin.
+fn check_against_twin(
+    name: &str,
+    ctx: &Context,
+    pipelines: &OctreePipelines,
+    set: &ParticleSet,
+    field: &[f32],
+    max_depth: u32,
+) {
+    let built = octree::build_for(ctx, pipelines, set, field, max_depth).unwrap();
+    let tree = &built.tree;
+    let counters: Vec<u32> = tree.read_counters(ctx).unwrap();
+    let params: OctreeParams = tree.read_params(ctx).unwrap();
+    let ph = pos_h(set);
+
+    // Stage 1: bounds and frame.
+    let bounds: Bounds = read(ctx, &tree.bounds, 1)[0];
+    assert_eq!(
+        bounds,
+        topocast::bounds::bounds_reduce(&ph),
+        "{name}: bounds"
+    );
+    assert_eq!(
+        params,
+        cpu::octree_setup(&bounds, max_depth, set.len() as u32),
+        "{name}: octree frame"
+    );
+
+    let mass = set
+        .mass()
+        .map(|m| m.to_vec())
+        .unwrap_or_else(|| set.support.iter().map(|h| h * h * h).collect());
+    let volume = set.volumes().unwrap_or_else(|| vec![1.0; set.len()]);
+    let twin = cpu::build(params, &ph, field, &mass, &volume);
+
+    // Stage 2-3: the sorted influence cache, exactly.
+    let e = counters[counter::ENTRIES] as usize;
+    assert_eq!(e, twin.entries.len(), "{name}: influence entries");
+    let keys: Vec<u32> = read(ctx, &tree.entry_keys, e);
+    let values: Vec<u32> = read(ctx, &tree.entry_values, e);
+    let gpu_entries: Vec<(u32, u32)> = keys.into_iter().zip(values).collect();
+    assert_eq!(gpu_entries, twin.entries, "{name}: sorted influence cache");
+
+    // Stage 4-5: occupied and internal nodes.
+    let u = counters[counter::OCCUPIED] as usize;
+    assert_eq!(
+        read::<u32>(ctx, &tree.occupied_keys, u),
+        twin.occupied,
+        "{name}: occupied keys"
+    );
+    let a = counters[counter::INTERNAL] as usize;
+    assert_eq!(
+        read::<u32>(ctx, &tree.internal_keys, a),
+        twin.internal,
+        "{name}: internal keys"
+    );
+    assert_eq!(
+        read::<u32>(ctx, &tree.internal_node, a),
+        twin.internal_node,
+        "{name}: internal node index"
+    );
+
+    // Stage 6: nodes (keys per level, parent and child links, ranges) and neighbours.
+    let nodes_n = counters[counter::NODES] as usize;
+    assert_eq!(nodes_n, twin.nodes.len(), "{name}: node count");
+    let nodes: Vec<OctreeNode> = read(ctx, &tree.nodes, nodes_n);
+    for (i, (g, c)) in nodes.iter().zip(&twin.nodes).enumerate() {
+        assert_eq!(g, c, "{name}: node {i}");
+    }
+    let nbr: Vec<u32> = read(ctx, &tree.neighbours, 27 * nodes_n);
+    assert_eq!(nbr, twin.neighbours, "{name}: neighbour links");
+
+    // Influence lists as sets per node.
+    for (i, n) in nodes.iter().enumerate() {
+        let range = n.own_start as usize..(n.own_start + n.own_count) as usize;
+        let g: BTreeSet<u32> = gpu_entries[range.clone()].iter().map(|e| e.1).collect();
+        let c: BTreeSet<u32> = twin.entries[range].iter().map(|e| e.1).collect();
+        assert_eq!(g, c, "{name}: influence list of node {i}");
+    }
+
+    // Stage 7: LOD particles to 1e-5 relative.
+    let lod_pos: Vec<[f32; 4]> = read(ctx, &tree.lod_pos_h, a);
+    let lod_val: Vec<f32> = read(ctx, &tree.lod_value, a);
+    let lod_mass: Vec<f32> = read(ctx, &tree.lod_mass, a);
+    let edge = params.origin_edge[3];
+    let range = ParticleSet::field_range(field);
+    let scale = (range[1] - range[0])
+        .abs()
+        .max(range[0].abs())
+        .max(range[1].abs());
+    for r in 0..a {
+        let c = twin.lod[r];
+        let close = |x: f32, y: f32, s: f32| (x - y).abs() <= 1e-5 * s.max(y.abs());
+        for k in 0..3 {
+            assert!(
+                close(lod_pos[r][k], c.pos_h[k], edge),
+                "{name}: LOD {r} position {:?} vs {:?}",
+                lod_pos[r],
+                c.pos_h
+            );
+        }
+        assert!(
+            close(lod_pos[r][3], c.pos_h[3], 0.0),
+            "{name}: LOD {r} support {} vs {}",
+            lod_pos[r][3],
+            c.pos_h[3]
+        );
+        assert!(
+            close(lod_val[r], c.value, scale),
+            "{name}: LOD {r} value {} vs {}",
+            lod_val[r],
+            c.value
+        );
+        assert!(
+            close(lod_mass[r], c.mass, 0.0),
+            "{name}: LOD {r} mass {} vs {}",
+            lod_mass[r],
+            c.mass
+        );
+    }
+    // LOD influence cache: the CPU spread of the GPU's LOD particles, as sets.
+    let le = counters[counter::LOD_ENTRIES] as usize;
+    let mut lod_twin = cpu::spread(&params, &lod_pos, |r| cpu::key_level(twin.internal[r]));
+    cpu::sort(&mut lod_twin);
+    let lk: Vec<u32> = read(ctx, &tree.lod_entry_keys, le);
+    let lv: Vec<u32> = read(ctx, &tree.lod_entry_values, le);
+    let lod_gpu: BTreeSet<(u32, u32)> = lk.into_iter().zip(lv).collect();
+    assert_eq!(
+        lod_gpu,
+        lod_twin.into_iter().collect::<BTreeSet<_>>(),
+        "{name}: LOD influence cache"
+    );
+
+    // Structure: every particle is referenced by its home node, children are contiguous.
+    let homes = gpu_entries
+        .iter()
+        .filter(|e| e.1 & octree::HOME_FLAG != 0)
+        .count();
+    assert_eq!(
+        homes,
+        set.len(),
+        "{name}: every particle has exactly one home reference"
+    );
+    for n in &nodes {
+        if n.first_child != NONE {
+            for c in 0..8 {
+                let child = nodes[(n.first_child + c) as usize];
+                assert_eq!(child.key >> 3, n.key, "{name}: child key");
+                assert_eq!(child.level, n.level + 1);
+            }
+        }
+    }
+    assert_eq!(
+        built.stats.nodes_per_level.iter().sum::<u32>(),
+        nodes_n as u32,
+        "{name}: nodes per level"
+    );
+}
+
+#[test]
+fn zhou_lookup_tables_match_coordinates() {
+    for c in 0..8u32 {
+        for j in 0..27u32 {
+            let bits = [((c >> 2) & 1) as i32, ((c >> 1) & 1) as i32, (c & 1) as i32];
+            let d = cpu::neighbour_direction(j);
+            let u: Vec<i32> = (0..3).map(|a| bits[a] + d[a]).collect();
+            let parent_dir: Vec<i32> = u.iter().map(|v| v.div_euclid(2)).collect();
+            let child: Vec<i32> = u.iter().map(|v| v.rem_euclid(2)).collect();
+            assert_eq!(
+                cpu::lut_parent(c, j),
+                ((parent_dir[0] + 1) * 9 + (parent_dir[1] + 1) * 3 + parent_dir[2] + 1) as u32
+            );
+            assert_eq!(
+                cpu::lut_child(c, j),
+                (child[0] * 4 + child[1] * 2 + child[2]) as u32
+            );
+        }
+    }
+    assert_eq!(
+        cpu::lut_parent(0, 13),
+        13,
+        "a node is its own neighbour 13 under its own parent"
+    );
+}
+
+#[test]
+fn gpu_octree_equals_cpu_twin_on_scenes() {
+    let ctx = common::gpu();
+    let pipelines = OctreePipelines::new(&ctx).unwrap();
+    for name in scenes::SCENES {
+        let scene = scenes::by_name(name, 5).unwrap();
+        let field = scene.particles.field(&scene.field).unwrap().to_vec();
+        check_against_twin(
+            name,
+            &ctx,
+            &pipelines,
+            &scene.particles,
+            &field,
+            octree::DEFAULT_MAX_DEPTH,
+        );
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn gpu_octree_equals_cpu_twin_around_partition_boundaries() {
+    let ctx = common::gpu();
+    let pipelines = OctreePipelines::new(&ctx).unwrap();
+    // Sizes straddle the sort's 1024-key tiles and the scan's blocks; supports
+    // span three orders of magnitude in the last sets.
+    for (n, h_min, h_max, depth, seed) in [
+        (1usize, 0.1, 0.1, 8u32, 1u64),
+        (255, 0.05, 0.05, 8, 2),
+        (1023, 0.04, 0.06, 8, 3),
+        (1024, 0.04, 0.06, 6, 4),
+        (1025, 0.04, 0.06, 9, 5),
+        (4097, 0.01, 0.05, 8, 6),
+        (20_000, 0.001, 1.0, 8, 7),
+        (9_000, 0.0005, 0.5, 9, 8),
+    ] {
+        let set = scenes::random_set(n, h_min, h_max, seed);
+        let field = set.field("value").unwrap().to_vec();
+        check_against_twin(
+            &format!("random n={n}"),
+            &ctx,
+            &pipelines,
+            &set,
+            &field,
+            depth,
+        );
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn large_supports_live_at_coarser_levels_and_are_never_dropped() {
+    let ctx = common::gpu();
+    let pipelines = OctreePipelines::new(&ctx).unwrap();
+    let mut set = scenes::random_set(3000, 0.004, 0.006, 9);
+    // A few particles whose supports are far larger than a leaf.
+    for (k, h) in [0.9f32, 0.3, 0.12].iter().enumerate() {
+        set.positions.push([0.2 + 0.3 * k as f32, 0.5, 0.5]);
+        set.support.push(*h);
+        set.fields[0].1.push(10.0 + k as f32);
+    }
+    let field = set.field("value").unwrap().to_vec();
+    let built = octree::build_for(&ctx, &pipelines, &set, &field, 8).unwrap();
+    let params = built.tree.read_params(&ctx).unwrap();
+    let leaf_edge = cpu::level_edge(&params, params.depth[0]);
+    for h in [0.3f32, 0.12] {
+        assert!(
+            h > leaf_edge,
+            "test particle must exceed the leaf edge {leaf_edge}"
+        );
+        let level = cpu::home_level(&params, h);
+        assert!(level < params.depth[0], "h = {h} stays at the leaf level");
+        assert!(
+            cpu::level_edge(&params, level) >= 2.0 * h,
+            "home node edge holds the support's diameter"
+        );
+    }
+    // Each big particle is referenced by every node of its level its support overlaps.
+    let counters = built.tree.read_counters(&ctx).unwrap();
+    let values: Vec<u32> = read(
+        &ctx,
+        &built.tree.entry_values,
+        counters[counter::ENTRIES] as usize,
+    );
+    for i in 3000..3003u32 {
+        let refs = values
+            .iter()
+            .filter(|v| *v & !octree::HOME_FLAG == i)
+            .count();
+        assert!(refs >= 1 && refs <= 8, "particle {i}: {refs} references");
+    }
+    // And the field through the tree still matches the reference.
+    assert_tree_samples_agree("large supports", &ctx, &pipelines, &set, &field);
+    check_against_twin("large supports", &ctx, &pipelines, &set, &field, 8);
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn buffers_grow_when_a_build_overflows() {
+    let ctx = common::gpu();
+    let pipelines = OctreePipelines::new(&ctx).unwrap();
+    let scene = scenes::tsensor(2);
+    let field = scene.particles.field("concentration").unwrap().to_vec();
+    let particles = topocast::grid::GpuParticles::upload(&ctx, &scene.particles, &field).unwrap();
+    let mut caps = Capacities::initial(particles.count, 8);
+    caps.entries = 100;
+    caps.occupied = 10;
+    caps.internal = 2;
+    caps.lod_entries = 4;
+    caps.expected_depth = 1;
+    let mut tree = Octree::new(&ctx, caps).unwrap();
+    let small = tree.bytes();
+    let mut timer = topocast::gpu::GpuTimer::new(&ctx, 16).unwrap();
+    let stats = pipelines
+        .build(&ctx, &particles, &mut tree, &mut timer)
+        .unwrap();
+    assert!(stats.attempts > 1, "the tiny buffers must have overflowed");
+    assert!(tree.bytes() > small);
+    let reference = octree::build_for(&ctx, &pipelines, &scene.particles, &field, 8).unwrap();
+    assert_eq!(stats.influence_entries, reference.stats.influence_entries);
+    assert_eq!(stats.nodes, reference.stats.nodes);
+    assert_eq!(stats.lod_entries, reference.stats.lod_entries);
+    common::assert_validation_clean(&ctx);
+}
+
+fn assert_tree_samples_agree(
+    name: &str,
+    ctx: &Context,
+    pipelines: &OctreePipelines,
+    set: &ParticleSet,
+    field: &[f32],
+) {
+    let f = ReferenceField::new(set, field, Kernel::WendlandC2, Interpolant::Shepard);
+    let (lo, hi) = f.bounds.unwrap();
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(21);
+    let floor = 1e-3 * Kernel::WendlandC2.weight(0.0, set.mean_support());
+    let mut points = Vec::new();
+    for _ in 0..20_000 {
+        if points.len() == 500 {
+            break;
+        }
+        let p = [0, 1, 2].map(|a| rng.gen_range(lo[a]..hi[a]) as f32);
+        if f.sum(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .denominator
+            > floor
+        {
+            points.push(p);
+        }
+    }
+    // Sparse sets: fill up with points within half a support of a particle.
+    while points.len() < 500 {
+        let i = rng.gen_range(0..set.len());
+        let (p, h) = (set.positions[i], 0.5 * set.support[i]);
+        points.push([0, 1, 2].map(|a| p[a] + rng.gen_range(-h..h) / 3f32.sqrt()));
+    }
+    assert_eq!(points.len(), 500, "{name}: covered points");
+    let built = octree::build_for(ctx, pipelines, set, field, 8).unwrap();
+    let sums = pipelines
+        .sample(
+            ctx,
+            &built.particles,
+            &built.tree,
+            &points,
+            Kernel::WendlandC2,
+            Interpolant::Shepard,
+        )
+        .unwrap();
+    let range = ParticleSet::field_range(field);
+    let scale = (range[1] - range[0]).abs() as f64;
+    let mut worst = 0.0f64;
+    for (p, s) in points.iter().zip(&sums) {
+        let expected = f
+            .value(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .unwrap();
+        let got = FieldSum {
+            numerator: s[0] as f64,
+            denominator: s[1] as f64,
+        }
+        .value(Interpolant::Shepard)
+        .expect("covered through the tree");
+        worst = worst.max((got - expected).abs() / expected.abs().max(scale));
+    }
+    assert!(worst <= 1e-4, "{name}: worst relative error {worst}");
+}
+
+#[test]
+fn field_through_the_octree_agrees_with_reference() {
+    let ctx = common::gpu();
+    let pipelines = OctreePipelines::new(&ctx).unwrap();
+    for name in scenes::SCENES {
+        let scene = scenes::by_name(name, 13).unwrap();
+        let field = scene.particles.field(&scene.field).unwrap().to_vec();
+        assert_tree_samples_agree(name, &ctx, &pipelines, &scene.particles, &field);
+    }
+    let set = scenes::random_set(20_000, 0.0005, 0.5, 14);
+    let field = set.field("value").unwrap().to_vec();
+    assert_tree_samples_agree(
+        "supports over three orders of magnitude",
+        &ctx,
+        &pipelines,
+        &set,
+        &field,
+    );
+    common::assert_validation_clean(&ctx);
+}

@@ -193,3 +193,88 @@ fn info_names_the_adapter() {
     assert!(!json["name"].as_str().unwrap().is_empty());
     let _ = common::gpu; // keep the shared helpers linked
 }
+
+#[test]
+fn tree_reports_its_shape_and_stage_timings() {
+    let stats = scratch("tree.json");
+    let out = topocast()
+        .args(["tree", "--scene", "fountain", "--stats"])
+        .arg(&stats)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    for key in [
+        "depth",
+        "nodes_per_level",
+        "leaf_nodes",
+        "influence_entries",
+        "lod_particles",
+        "memory_bytes",
+        "timings_ms",
+    ] {
+        assert!(json.get(key).is_some(), "tree stats lack '{key}': {json}");
+    }
+    for stage in [
+        "bounds", "spread", "sort", "unique", "nodes", "lod", "total",
+    ] {
+        assert!(
+            json["timings_ms"][stage].as_f64().unwrap() > 0.0,
+            "timings_ms.{stage}"
+        );
+    }
+    let per_level: u64 = json["nodes_per_level"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(per_level, json["nodes"].as_u64().unwrap());
+    assert_eq!(
+        json["nodes_per_level"].as_array().unwrap().len() as u64,
+        json["depth"].as_u64().unwrap() + 1
+    );
+}
+
+#[test]
+fn sample_through_the_tree_matches_reference() {
+    let points = scratch("tree-points.csv");
+    std::fs::write(
+        &points,
+        "x,y,z\n0.0,-0.5,0.05\n5,5,5\n-0.3,0.05,0.05\n0.02,-0.9,0.03\n",
+    )
+    .unwrap();
+    let run = |method: &str| -> Vec<Option<f64>> {
+        let out = topocast()
+            .args([
+                "sample", "--scene", "tsensor", "--method", method, "--points",
+            ])
+            .arg(&points)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout)
+            .unwrap()
+            .lines()
+            .map(|l| l.parse::<f64>().ok())
+            .collect()
+    };
+    let (reference, tc) = (run("reference"), run("tc"));
+    assert_eq!(reference.len(), 4);
+    assert_eq!(tc[1], None);
+    for (a, b) in reference.iter().zip(&tc) {
+        match (a, b) {
+            (Some(a), Some(b)) => assert!((a - b).abs() <= 1e-4 * a.abs().max(1.0), "{a} vs {b}"),
+            (None, None) => {}
+            other => panic!("coverage differs: {other:?}"),
+        }
+    }
+}

@@ -39,8 +39,19 @@ pub struct RenderParams {
 pub struct Flags {
     pub ray_steps_exceeded: u32,
     pub gather_exceeded: u32,
-    pub reserved0: u32,
-    pub reserved1: u32,
+    pub walk_exceeded: u32,
+    pub slab_loop_exceeded: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct TcParams {
+    /// x: node cache, y: influence cache, z: slab cache, w: LOD (1 on, 0 off).
+    pub switches: [u32; 4],
+    /// x: 0 dvr, 1 iso, 2 mixed; y: packet stride in pixels.
+    pub mode: [u32; 4],
+    /// x: LOD bias in levels, y: iso value, z: iso opacity (mixed), w: pixel size at unit distance.
+    pub lod: [f32; 4],
 }
 
 #[repr(C)]
@@ -131,8 +142,17 @@ pub fn layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
             vec![
                 ("ray_steps_exceeded", offset_of!(Flags, ray_steps_exceeded)),
                 ("gather_exceeded", offset_of!(Flags, gather_exceeded)),
-                ("reserved0", offset_of!(Flags, reserved0)),
-                ("reserved1", offset_of!(Flags, reserved1)),
+                ("walk_exceeded", offset_of!(Flags, walk_exceeded)),
+                ("slab_loop_exceeded", offset_of!(Flags, slab_loop_exceeded)),
+            ],
+        ),
+        (
+            "TcParams",
+            size_of::<TcParams>(),
+            vec![
+                ("switches", offset_of!(TcParams, switches)),
+                ("mode", offset_of!(TcParams, mode)),
+                ("lod", offset_of!(TcParams, lod)),
             ],
         ),
     ]

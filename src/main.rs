@@ -94,6 +94,40 @@ struct RenderArgs {
     /// Write the reference image of --compare-to here too.
     #[arg(long)]
     compare_out: Option<PathBuf>,
+    #[command(flatten)]
+    tc: TcArgs,
+}
+
+/// The switches of `--method tc`, one per mechanism (Table 1's columns).
+#[derive(Args, Clone)]
+struct TcArgs {
+    /// tc: no node cache (every ray walks the tree for its own samples).
+    #[arg(long)]
+    no_node_cache: bool,
+    /// tc: no influence cache (particles are gathered from neighbouring nodes).
+    #[arg(long)]
+    no_influence_cache: bool,
+    /// tc: no slab cache (each sample gathers on its own).
+    #[arg(long)]
+    no_slab_cache: bool,
+    /// tc: no level of detail (always the finest particles).
+    #[arg(long)]
+    no_lod: bool,
+    /// tc: levels coarser (> 0) or finer (< 0) than the slab footprint asks for.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    lod_bias: f32,
+}
+
+impl TcArgs {
+    fn switches(&self) -> topocast::render::tc::TcSwitches {
+        topocast::render::tc::TcSwitches {
+            node_cache: !self.no_node_cache,
+            influence_cache: !self.no_influence_cache,
+            slab_cache: !self.no_slab_cache,
+            lod: !self.no_lod,
+            lod_bias: self.lod_bias,
+        }
+    }
 }
 
 #[derive(Args)]
@@ -268,6 +302,7 @@ fn render_with(
     ctx: Option<&Context>,
     loaded: &Loaded,
     settings: &RenderSettings,
+    switches: &topocast::render::tc::TcSwitches,
 ) -> Result<(Image, RenderReport)> {
     let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
     match method {
@@ -275,6 +310,16 @@ fn render_with(
         Method::Basic => {
             let ctx = ctx.ok_or_else(|| Error::Unsupported("no GPU context".into()))?;
             BasicRenderer::new(ctx)?.render(ctx, &loaded.particles, values, settings)
+        }
+        Method::Tc => {
+            let ctx = ctx.ok_or_else(|| Error::Unsupported("no GPU context".into()))?;
+            topocast::render::tc::TcRenderer::new(ctx)?.render(
+                ctx,
+                &loaded.particles,
+                values,
+                settings,
+                switches,
+            )
         }
     }
 }
@@ -320,7 +365,8 @@ fn cmd_render(args: RenderArgs) -> Result<()> {
         .as_ref()
         .map(|c| (c.info().name.clone(), c.info().driver_info.clone()))
         .unwrap_or(("CPU".into(), String::new()));
-    let (image, report) = render_with(args.method, ctx.as_ref(), &loaded, &settings)?;
+    let switches = args.tc.switches();
+    let (image, report) = render_with(args.method, ctx.as_ref(), &loaded, &settings, &switches)?;
     let out = args
         .out
         .clone()
@@ -328,14 +374,24 @@ fn cmd_render(args: RenderArgs) -> Result<()> {
     image.save_png(&out)?;
     let mut error = None;
     if let Some(other) = args.compare_to {
-        let (ref_image, _) = render_with(other, ctx.as_ref(), &loaded, &settings)?;
+        let (ref_image, _) = render_with(
+            other,
+            ctx.as_ref(),
+            &loaded,
+            &settings,
+            &topocast::render::tc::TcSwitches::default(),
+        )?;
         if let Some(p) = &args.compare_out {
             ref_image.save_png(p)?;
         }
         error = Some(metrics::compare(&image, &ref_image)?);
     }
     let stats = RenderStats {
-        method: args.method.name().into(),
+        method: if args.method == Method::Tc {
+            switches.label()
+        } else {
+            args.method.name().into()
+        },
         scene: loaded.label.clone(),
         particles: loaded.particles.len(),
         width,

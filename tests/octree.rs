@@ -108,6 +108,7 @@ fn check_against_twin(
     let lod_pos: Vec<[f32; 4]> = read(ctx, &tree.lod_pos_h, a);
     let lod_val: Vec<f32> = read(ctx, &tree.lod_value, a);
     let lod_mass: Vec<f32> = read(ctx, &tree.lod_mass, a);
+    let lod_count: Vec<f32> = read(ctx, &tree.lod_count, a);
     let edge = params.origin_edge[3];
     let range = ParticleSet::field_range(field);
     let scale = (range[1] - range[0])
@@ -412,4 +413,49 @@ fn field_through_the_octree_agrees_with_reference() {
         &field,
     );
     common::assert_validation_clean(&ctx);
+}
+
+fn key_coords(prefixed: u32) -> [i32; 3] {
+    let level = cpu::key_level(prefixed);
+    let key = prefixed ^ (1 << (3 * level));
+    let mut c = [0i32; 3];
+    for b in 0..level {
+        c[0] |= (((key >> (3 * b + 2)) & 1) as i32) << b;
+        c[1] |= (((key >> (3 * b + 1)) & 1) as i32) << b;
+        c[2] |= (((key >> (3 * b)) & 1) as i32) << b;
+    }
+    c
+}
+
+#[test]
+fn neighbour_links_point_at_the_adjacent_node_of_the_same_level() {
+    let set = scenes::random_set(3000, 0.01, 0.03, 17);
+    let ph = pos_h(&set);
+    let field = set.field("value").unwrap().to_vec();
+    let b = topocast::bounds::bounds_reduce(&ph);
+    let params = cpu::octree_setup(&b, 8, set.len() as u32);
+    let ones = vec![1.0; set.len()];
+    let tree = cpu::build(params, &ph, &field, &ones, &ones);
+    let by_key: std::collections::HashMap<u32, usize> = tree
+        .nodes
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.key, i))
+        .collect();
+    for (i, n) in tree.nodes.iter().enumerate() {
+        let c = key_coords(n.key);
+        for j in 0..27u32 {
+            let d = cpu::neighbour_direction(j);
+            let target = [c[0] + d[0], c[1] + d[1], c[2] + d[2]];
+            let q = tree.neighbours[27 * i + j as usize];
+            let inside = target.iter().all(|v| *v >= 0 && *v < (1 << n.level));
+            let expected = inside
+                .then(|| cpu::prefixed_key(cpu::shuffled_key(target, n.level), n.level))
+                .and_then(|k| by_key.get(&k).copied());
+            match expected {
+                Some(e) => assert_eq!(q as usize, e, "node {i} direction {d:?}"),
+                None => assert_eq!(q, NONE, "node {i} direction {d:?} points at {q}"),
+            }
+        }
+    }
 }

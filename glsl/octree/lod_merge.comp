@@ -22,6 +22,10 @@ layout(std430, set = 0, binding = 9) buffer LodValues { float lod_value[]; };
 layout(std430, set = 0, binding = 10) buffer LodMasses { float lod_mass[]; };
 layout(std430, set = 0, binding = 11) buffer LodVolumes { float lod_volume[]; };
 layout(std430, set = 0, binding = 12) readonly buffer Counters { uint counters[]; };
+// How many original particles each LOD particle stands for: its kernel weight
+// counts that many times, so the weight sums (and the edge fade) keep the
+// magnitude of the particles it replaces.
+layout(std430, set = 0, binding = 13) buffer LodCounts { float lod_count[]; };
 
 layout(push_constant) uniform Push {
     uint level;
@@ -31,7 +35,7 @@ void main() {
     uint r = counters[C_LEVEL_BEGIN + pc.level] + gl_GlobalInvocationID.x;
     if (r >= counters[C_LEVEL_BEGIN + pc.level + 1u] || r >= counters[C_INTERNAL]) return;
     uint first_child = nodes[internal_node[r]].first_child;
-    float w_sum = 0.0, wq_sum = 0.0, v_sum = 0.0;
+    float w_sum = 0.0, wq_sum = 0.0, v_sum = 0.0, n_sum = 0.0;
     vec3 wp_sum = vec3(0.0);
     // Pass 1: weighted sums.
     for (uint c = 0u; c < 8u; ++c) {
@@ -39,19 +43,19 @@ void main() {
         if (child.first_child != NONE) {
             uint rc = (child.first_child - 1u) / 8u;
             float w = lod_mass[rc];
-            w_sum += w; wp_sum += w * lod_pos_h[rc].xyz; wq_sum += w * lod_value[rc]; v_sum += lod_volume[rc];
+            w_sum += w; wp_sum += w * lod_pos_h[rc].xyz; wq_sum += w * lod_value[rc]; v_sum += lod_volume[rc]; n_sum += lod_count[rc];
         }
         for (uint e = child.own_start; e < child.own_start + child.own_count; ++e) {
             uint v = entry_values[e];
             if ((v & HOME_FLAG) == 0u) continue;
             uint i = v & ~HOME_FLAG;
             float w = mass[i];
-            w_sum += w; wp_sum += w * pos_h[i].xyz; wq_sum += w * value[i]; v_sum += volume[i];
+            w_sum += w; wp_sum += w * pos_h[i].xyz; wq_sum += w * value[i]; v_sum += volume[i]; n_sum += 1.0;
         }
     }
     if (!(w_sum > 0.0)) {   // only spilled-over supports below: no LOD particle
         lod_pos_h[r] = vec4(0.0);
-        lod_value[r] = 0.0; lod_mass[r] = 0.0; lod_volume[r] = 0.0;
+        lod_value[r] = 0.0; lod_mass[r] = 0.0; lod_volume[r] = 0.0; lod_count[r] = 0.0;
         return;
     }
     vec3 centre = wp_sum / w_sum;
@@ -74,4 +78,5 @@ void main() {
     lod_value[r] = wq_sum / w_sum;
     lod_mass[r] = w_sum;
     lod_volume[r] = v_sum;
+    lod_count[r] = n_sum;
 }

@@ -9,7 +9,8 @@ layout(std430, set = 0, binding = 2) buffer C { RenderParams params[]; };
 layout(std430, set = 0, binding = 3) buffer D { Flags flags[]; };
 layout(std430, set = 0, binding = 4) buffer E { OctreeParams octree_params[]; };
 layout(std430, set = 0, binding = 5) buffer F { OctreeNode octree_nodes[]; };
+layout(std430, set = 0, binding = 6) buffer G { TcParams tc_params[]; };
 void main() {
     bounds[0].count.x = grids[0].flags.x + params[0].image.x + flags[0].gather_exceeded
-        + octree_params[0].depth.x + octree_nodes[0].lod_count;
+        + octree_params[0].depth.x + octree_nodes[0].lod_count + tc_params[0].mode.x;
 }

@@ -29,12 +29,13 @@ struct RenderParams {
     uvec4 limits;       // x: max samples per ray, y: transfer-function entries, zw: unused
 };
 
-// Counters a kernel raises when a bounded loop hit its bound.
+// Counters a kernel raises when a bounded loop hit its bound or a fallback
+// path was taken; the host reports them under `fallbacks`.
 struct Flags {
-    uint ray_steps_exceeded;
-    uint gather_exceeded;
-    uint reserved0;
-    uint reserved1;
+    uint ray_steps_exceeded;   // rays cut at limits.x samples
+    uint gather_exceeded;      // slabs whose nodes did not fit the node cache (gathered per sample instead)
+    uint walk_exceeded;        // tree walks that hit their step bound (restarted from the root)
+    uint slab_loop_exceeded;   // packets that hit the slab-loop bound
 };
 
 // Control block of one exclusive scan (scan/setup.comp writes it): the count
@@ -73,6 +74,13 @@ struct OctreeNode {
     uint own_count;
     uint lod_start;     // influence cache of the level-of-detail particles of this level
     uint lod_count;
+};
+
+// Switches and settings of the topology-cached raycaster (raycast/tc.comp).
+struct TcParams {
+    uvec4 switches;     // x: node cache, y: influence cache, z: slab cache, w: LOD (1 on, 0 off)
+    uvec4 mode;         // x: 0 dvr, 1 iso, 2 mixed; y: packet stride in pixels; z: leaf depth override (unused); w: unused
+    vec4 lod;           // x: LOD bias (levels; > 0 coarser), y: iso value, z: iso opacity in mixed mode, w: pixel size at unit distance
 };
 
 #endif

@@ -293,6 +293,8 @@ pub struct LodParticle {
     pub value: f32,
     pub mass: f32,
     pub volume: f32,
+    /// Original particles it stands for.
+    pub count: f32,
 }
 
 fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
@@ -315,23 +317,25 @@ pub fn lod_merge(
         // Deeper levels have larger ranks, so reverse rank order is bottom-up.
         let level = key_level(internal[r]);
         let first_child = nodes[internal_node[r] as usize].first_child as usize;
-        let mut items: Vec<([f32; 4], f32, f32, f32)> = Vec::new();
+        let mut items: Vec<([f32; 4], f32, f32, f32, f32)> = Vec::new();
         for c in 0..8 {
             let child = nodes[first_child + c];
             if child.first_child != NONE {
                 let l = lod[(child.first_child as usize - 1) / 8];
-                items.push((l.pos_h, l.value, l.mass, l.volume));
+                items.push((l.pos_h, l.value, l.mass, l.volume, l.count));
             }
             for e in child.own_start..child.own_start + child.own_count {
                 let v = entry_values[e as usize];
                 if v & HOME_FLAG != 0 {
-                    items.push(particles((v & !HOME_FLAG) as usize));
+                    let (p, q, m, vol) = particles((v & !HOME_FLAG) as usize);
+                    items.push((p, q, m, vol, 1.0));
                 }
             }
         }
-        let (mut w_sum, mut wq_sum, mut v_sum) = (0.0f32, 0.0f32, 0.0f32);
+        let (mut w_sum, mut wq_sum, mut v_sum, mut n_sum) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
         let mut wp_sum = [0.0f32; 3];
-        for (p, q, w, v) in &items {
+        for (p, q, w, v, n) in &items {
+            n_sum += n;
             w_sum += w;
             for a in 0..3 {
                 wp_sum[a] += w * p[a];
@@ -344,7 +348,7 @@ pub fn lod_merge(
         }
         let centre = wp_sum.map(|s| s / w_sum);
         let mut reach = 0.0f32;
-        for (p, _, _, _) in &items {
+        for (p, _, _, _, _) in &items {
             if p[3] > 0.0 {
                 reach = reach.max(distance([p[0], p[1], p[2]], centre) + p[3]);
             }
@@ -359,6 +363,7 @@ pub fn lod_merge(
             value: wq_sum / w_sum,
             mass: w_sum,
             volume: v_sum,
+            count: n_sum,
         };
     }
     lod

@@ -5,6 +5,7 @@
 pub mod basic;
 pub mod model;
 pub mod reference;
+pub mod tc;
 
 use crate::camera::Camera;
 use crate::error::{Error, Result};
@@ -27,6 +28,8 @@ pub enum Method {
     Reference,
     /// GPU, one invocation per ray, uniform-grid gather, no caches.
     Basic,
+    /// GPU, topology-cached: octree, node cache, influence cache, slab cache, LOD.
+    Tc,
 }
 
 impl Method {
@@ -34,6 +37,7 @@ impl Method {
         match self {
             Method::Reference => "reference",
             Method::Basic => "basic",
+            Method::Tc => "tc",
         }
     }
 }

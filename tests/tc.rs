@@ -1,0 +1,141 @@
+//! The topology-cached raycaster against the f64 reference, and each switch.
+
+mod common;
+
+use topocast::render::tc::{TcRenderer, TcSwitches};
+use topocast::render::{reference, RenderSettings};
+use topocast::{metrics, scenes};
+
+const MAX_ABS: f64 = 2.0 / 255.0;
+
+fn no_lod() -> TcSwitches {
+    TcSwitches {
+        lod: false,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn tc_without_lod_matches_reference_on_all_scenes() {
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    for name in scenes::SCENES {
+        let scene = scenes::by_name(name, scenes::DEFAULT_SEED).unwrap();
+        let field = scene.particles.field(&scene.field).unwrap();
+        // At this size slabs both smaller and larger than a leaf occur (node cache and per-ray paths).
+        let settings = RenderSettings::for_particles(
+            &scene.particles,
+            scene.camera,
+            scene.transfer.clone(),
+            120,
+            90,
+        );
+        let (gpu, report) = tc
+            .render(&ctx, &scene.particles, field, &settings, &no_lod())
+            .unwrap();
+        let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
+        let err = metrics::compare(&gpu, &cpu).unwrap();
+        if err.max_abs > MAX_ABS {
+            common::keep_image(&format!("{name}-tc"), &gpu);
+            common::keep_image(&format!("{name}-tc-reference"), &cpu);
+        }
+        assert!(
+            err.max_abs <= MAX_ABS && err.psnr_db >= 45.0,
+            "{name}: {err:?}"
+        );
+        assert!(
+            report.fallbacks.iter().all(|f| !f.contains("cut")),
+            "{name}: {:?}",
+            report.fallbacks
+        );
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn every_switch_removes_a_mechanism_but_not_accuracy() {
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let scene = scenes::fountain(4);
+    let field = scene.particles.field("concentration").unwrap();
+    // A close view, so that slabs stay smaller than a leaf (the node-cache path).
+    let mut camera = scene.camera;
+    for a in 0..3 {
+        camera.position[a] = camera.target[a] + 0.35 * (camera.position[a] - camera.target[a]);
+    }
+    let settings =
+        RenderSettings::for_particles(&scene.particles, camera, scene.transfer.clone(), 96, 72);
+    let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
+    for switches in [
+        no_lod(),
+        TcSwitches {
+            node_cache: false,
+            ..no_lod()
+        },
+        TcSwitches {
+            influence_cache: false,
+            ..no_lod()
+        },
+        TcSwitches {
+            slab_cache: false,
+            ..no_lod()
+        },
+    ] {
+        let (gpu, report) = tc
+            .render(&ctx, &scene.particles, field, &settings, &switches)
+            .unwrap();
+        let err = metrics::compare(&gpu, &cpu).unwrap();
+        assert!(
+            err.max_abs <= MAX_ABS,
+            "{}: {err:?} {:?}",
+            switches.label(),
+            report.fallbacks
+        );
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn tc_renders_are_deterministic_and_finite() {
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let scene = scenes::tsensor(6);
+    let field = scene.particles.field("concentration").unwrap();
+    let settings = RenderSettings::for_particles(
+        &scene.particles,
+        scene.camera,
+        scene.transfer.clone(),
+        64,
+        48,
+    );
+    let (a, _) = tc
+        .render(
+            &ctx,
+            &scene.particles,
+            field,
+            &settings,
+            &TcSwitches::default(),
+        )
+        .unwrap();
+    let (b, _) = tc
+        .render(
+            &ctx,
+            &scene.particles,
+            field,
+            &settings,
+            &TcSwitches::default(),
+        )
+        .unwrap();
+    assert!(!a.has_non_finite());
+    assert_eq!(a.pixels, b.pixels, "two renders of the same input differ");
+    // An empty set renders empty.
+    let empty = topocast::ParticleSet {
+        fields: vec![("q".into(), vec![])],
+        ..Default::default()
+    };
+    let (e, _) = tc
+        .render(&ctx, &empty, &[], &settings, &TcSwitches::default())
+        .unwrap();
+    assert!(e.pixels.iter().all(|p| *p == [0.0; 4]));
+    common::assert_validation_clean(&ctx);
+}

@@ -8,6 +8,7 @@ use crate::gpu::{Context, GpuTimer};
 use crate::grid::{GpuParticles, UniformGrid};
 use crate::metrics::{self, ImageError};
 use crate::render::basic::{BasicRenderer, FrameTarget};
+use crate::render::tc::{TcRenderer, TcSwitches, TcTarget};
 use crate::render::{reference, RenderSettings};
 use crate::scenes;
 use serde::Serialize;
@@ -94,7 +95,30 @@ fn commit() -> String {
 pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
     std::fs::create_dir_all(&options.out_dir).map_err(|e| Error::io(&options.out_dir, e))?;
     let basic = BasicRenderer::new(ctx)?;
-    let total_steps = options.scenes.len() as u64 * (options.runs + options.warmup + 1) as u64 * 2;
+    let tc = TcRenderer::new(ctx)?;
+    // Table 1's columns: tc, then each mechanism removed on its own.
+    let tc_variants = [
+        TcSwitches::default(),
+        TcSwitches {
+            node_cache: false,
+            ..Default::default()
+        },
+        TcSwitches {
+            influence_cache: false,
+            ..Default::default()
+        },
+        TcSwitches {
+            slab_cache: false,
+            ..Default::default()
+        },
+        TcSwitches {
+            lod: false,
+            ..Default::default()
+        },
+    ];
+    let total_steps = options.scenes.len() as u64
+        * (options.runs + options.warmup + 1) as u64
+        * (2 + tc_variants.len() as u64);
     let progress = indicatif::ProgressBar::new(total_steps);
     progress.set_style(
         indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
@@ -198,6 +222,61 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
             fallbacks,
         });
         progress.inc(1);
+        drop((gpu, grid, target));
+
+        // tc and its switches: the octree is rebuilt inside every timed frame.
+        let built = crate::octree::build_for(
+            ctx,
+            &tc.octree,
+            &scene.particles,
+            &field,
+            crate::octree::DEFAULT_MAX_DEPTH,
+        )?;
+        let target = TcTarget::new(ctx, options.width, options.height, tc.shape.edge)?;
+        for switches in &tc_variants {
+            progress.set_message(format!("{name}: {}", switches.label()));
+            let (mut build, mut cast, mut total) = (Vec::new(), Vec::new(), Vec::new());
+            for run in 0..options.warmup + options.runs {
+                let t = tc.render_frame(
+                    ctx,
+                    &built.particles,
+                    &built.tree,
+                    &target,
+                    &settings,
+                    switches,
+                    &mut timer,
+                )?;
+                if run >= options.warmup {
+                    let get = |k: &str| {
+                        t.iter()
+                            .find(|(n, _)| n == k)
+                            .map(|(_, v)| *v)
+                            .unwrap_or(0.0)
+                    };
+                    build.push(get("build"));
+                    cast.push(get("cast"));
+                    total.push(get("build") + get("cast"));
+                }
+                progress.inc(1);
+            }
+            let image = target.frame.read_image(ctx)?;
+            let flags = target.frame.read_flags(ctx)?;
+            rows.push(BenchRow {
+                scene: name.clone(),
+                method: switches.label(),
+                particles: scene.particles.len(),
+                runs: options.runs,
+                timing_source: "GPU timestamps".into(),
+                median_ms: Spread::of(&total).median_ms,
+                build: Spread::of(&build),
+                cast: Spread::of(&cast),
+                total: Spread::of(&total),
+                error: Some(metrics::compare(&image, &reference_image)?),
+                memory_bytes: built.particles.bytes() + built.tree.bytes() + target.bytes(),
+                fallbacks: crate::render::tc::fallbacks(&flags, &settings),
+            });
+            progress.inc(1);
+        }
     }
     progress.finish_and_clear();
     let info = ctx.info();

@@ -81,6 +81,33 @@ pub struct BenchResults {
     pub rows: Vec<BenchRow>,
 }
 
+/// Runs `frame` `warmup + runs` times and returns the spread of the timed runs'
+/// build, cast and build + cast (stage names as the frame's timer reports them).
+fn timed_runs(
+    warmup: usize,
+    runs: usize,
+    progress: &indicatif::ProgressBar,
+    mut frame: impl FnMut() -> Result<Vec<(String, f64)>>,
+) -> Result<(Spread, Spread, Spread)> {
+    let (mut build, mut cast, mut total) = (Vec::new(), Vec::new(), Vec::new());
+    for run in 0..warmup + runs {
+        let t = frame()?;
+        if run >= warmup {
+            let get = |k: &str| {
+                t.iter()
+                    .find(|(n, _)| n == k)
+                    .map(|(_, v)| *v)
+                    .unwrap_or(0.0)
+            };
+            build.push(get("build"));
+            cast.push(get("cast"));
+            total.push(get("build") + get("cast"));
+        }
+        progress.inc(1);
+    }
+    Ok((Spread::of(&build), Spread::of(&cast), Spread::of(&total)))
+}
+
 fn commit() -> String {
     std::process::Command::new("git")
         .args(["rev-parse", "--short=12", "HEAD"])
@@ -181,42 +208,22 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
         let grid = UniformGrid::new(ctx, gpu.count)?;
         let target = FrameTarget::new(ctx, options.width, options.height)?;
         let mut timer = GpuTimer::new(ctx, 8)?;
-        let (mut build, mut cast, mut total) = (Vec::new(), Vec::new(), Vec::new());
-        for run in 0..options.warmup + options.runs {
+        let (build, cast, total) = timed_runs(options.warmup, options.runs, &progress, || {
             basic.render_frame(ctx, &gpu, &grid, &target, &settings, &mut timer)?;
-            let t = timer.read()?;
-            if run >= options.warmup {
-                let get = |k: &str| {
-                    t.iter()
-                        .find(|(n, _)| n == k)
-                        .map(|(_, v)| *v)
-                        .unwrap_or(0.0)
-                };
-                build.push(get("build"));
-                cast.push(get("cast"));
-                total.push(get("build") + get("cast"));
-            }
-            progress.inc(1);
-        }
+            timer.read()
+        })?;
         let image = target.read_image(ctx)?;
-        let flags = target.read_flags(ctx)?;
-        let mut fallbacks = Vec::new();
-        if flags.ray_steps_exceeded > 0 {
-            fallbacks.push(format!(
-                "{} rays cut at {} samples",
-                flags.ray_steps_exceeded, settings.max_steps
-            ));
-        }
+        let fallbacks = crate::render::flag_fallbacks(&target.read_flags(ctx)?, &settings);
         rows.push(BenchRow {
             scene: name.clone(),
             method: "basic".into(),
             particles: scene.particles.len(),
             runs: options.runs,
             timing_source: "GPU timestamps".into(),
-            median_ms: Spread::of(&total).median_ms,
-            build: Spread::of(&build),
-            cast: Spread::of(&cast),
-            total: Spread::of(&total),
+            median_ms: total.median_ms,
+            build,
+            cast,
+            total,
             error: Some(metrics::compare(&image, &reference_image)?),
             memory_bytes: gpu.bytes() + grid.bytes() + target.bytes(),
             fallbacks,
@@ -235,9 +242,8 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
         let target = TcTarget::new(ctx, options.width, options.height, tc.shape.edge)?;
         for switches in &tc_variants {
             progress.set_message(format!("{name}: {}", switches.label()));
-            let (mut build, mut cast, mut total) = (Vec::new(), Vec::new(), Vec::new());
-            for run in 0..options.warmup + options.runs {
-                let t = tc.render_frame(
+            let (build, cast, total) = timed_runs(options.warmup, options.runs, &progress, || {
+                tc.render_frame(
                     ctx,
                     &built.particles,
                     &built.tree,
@@ -245,20 +251,8 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
                     &settings,
                     switches,
                     &mut timer,
-                )?;
-                if run >= options.warmup {
-                    let get = |k: &str| {
-                        t.iter()
-                            .find(|(n, _)| n == k)
-                            .map(|(_, v)| *v)
-                            .unwrap_or(0.0)
-                    };
-                    build.push(get("build"));
-                    cast.push(get("cast"));
-                    total.push(get("build") + get("cast"));
-                }
-                progress.inc(1);
-            }
+                )
+            })?;
             let image = target.frame.read_image(ctx)?;
             let flags = target.frame.read_flags(ctx)?;
             rows.push(BenchRow {
@@ -267,13 +261,13 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
                 particles: scene.particles.len(),
                 runs: options.runs,
                 timing_source: "GPU timestamps".into(),
-                median_ms: Spread::of(&total).median_ms,
-                build: Spread::of(&build),
-                cast: Spread::of(&cast),
-                total: Spread::of(&total),
+                median_ms: total.median_ms,
+                build,
+                cast,
+                total,
                 error: Some(metrics::compare(&image, &reference_image)?),
                 memory_bytes: built.particles.bytes() + built.tree.bytes() + target.bytes(),
-                fallbacks: crate::render::tc::fallbacks(&flags, &settings),
+                fallbacks: crate::render::flag_fallbacks(&flags, &settings),
             });
             progress.inc(1);
         }

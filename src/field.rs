@@ -77,6 +77,14 @@ pub struct FieldSum {
 }
 
 impl FieldSum {
+    /// The (numerator, denominator) pair a GPU sampling kernel writes.
+    pub fn from_gpu(sum: [f32; 2]) -> Self {
+        FieldSum {
+            numerator: sum[0] as f64,
+            denominator: sum[1] as f64,
+        }
+    }
+
     /// The field value, or `None` where no particle's support covers the point.
     pub fn value(&self, interpolant: Interpolant) -> Option<f64> {
         if !(self.denominator > 0.0) {

@@ -487,13 +487,7 @@ fn cmd_sample(args: SampleArgs) -> Result<()> {
                 interpolant,
             )?;
             sums.iter()
-                .map(|s| {
-                    topocast::field::FieldSum {
-                        numerator: s[0] as f64,
-                        denominator: s[1] as f64,
-                    }
-                    .value(interpolant)
-                })
+                .map(|s| topocast::field::FieldSum::from_gpu(*s).value(interpolant))
                 .collect()
         }
         SampleMethod::Reference => {
@@ -514,13 +508,7 @@ fn cmd_sample(args: SampleArgs) -> Result<()> {
                 interpolant,
             )?;
             sums.iter()
-                .map(|s| {
-                    topocast::field::FieldSum {
-                        numerator: s[0] as f64,
-                        denominator: s[1] as f64,
-                    }
-                    .value(interpolant)
-                })
+                .map(|s| topocast::field::FieldSum::from_gpu(*s).value(interpolant))
                 .collect()
         }
     };

@@ -135,12 +135,9 @@ fn assert_samples_agree(
         let expected = f
             .value(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
             .unwrap();
-        let got = FieldSum {
-            numerator: s[0] as f64,
-            denominator: s[1] as f64,
-        }
-        .value(Interpolant::Shepard)
-        .expect("covered on the GPU too");
+        let got = FieldSum::from_gpu(*s)
+            .value(Interpolant::Shepard)
+            .expect("covered on the GPU too");
         // Relative to the value, with the field's range as the floor for values near zero.
         let rel = (got - expected).abs() / expected.abs().max(scale);
         worst = worst.max(rel);
@@ -205,12 +202,7 @@ fn lattice_constant_field_through_the_gpu() {
             )
             .unwrap();
         for s in sums {
-            let v = FieldSum {
-                numerator: s[0] as f64,
-                denominator: s[1] as f64,
-            }
-            .value(interpolant)
-            .unwrap();
+            let v = FieldSum::from_gpu(s).value(interpolant).unwrap();
             assert!((v - 2.5).abs() / 2.5 < 1e-3, "{interpolant:?}: {v}");
         }
     }

@@ -144,6 +144,7 @@ fn check_against_twin(
             lod_mass[r],
             c.mass
         );
+        assert_eq!(lod_count[r], c.count, "{name}: LOD {r} multiplicity");
     }
     // LOD influence cache: the CPU spread of the GPU's LOD particles, as sets.
     let le = counters[counter::LOD_ENTRIES] as usize;
@@ -383,12 +384,9 @@ fn assert_tree_samples_agree(
         let expected = f
             .value(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
             .unwrap();
-        let got = FieldSum {
-            numerator: s[0] as f64,
-            denominator: s[1] as f64,
-        }
-        .value(Interpolant::Shepard)
-        .expect("covered through the tree");
+        let got = FieldSum::from_gpu(*s)
+            .value(Interpolant::Shepard)
+            .expect("covered through the tree");
         worst = worst.max((got - expected).abs() / expected.abs().max(scale));
     }
     assert!(worst <= 1e-4, "{name}: worst relative error {worst}");

@@ -171,17 +171,11 @@ impl BasicRenderer {
         self.render_frame(ctx, &gpu, &grid, &target, settings, &mut timer)?;
         let image = target.read_image(ctx)?;
         let flags = target.read_flags(ctx)?;
-        let mut report = RenderReport {
+        let report = RenderReport {
             timings_ms: timer.read()?,
             memory_bytes: gpu.bytes() + grid.bytes() + target.bytes(),
-            ..Default::default()
+            fallbacks: super::flag_fallbacks(&flags, settings),
         };
-        if flags.ray_steps_exceeded > 0 {
-            report.fallbacks.push(format!(
-                "{} rays cut at {} samples",
-                flags.ray_steps_exceeded, settings.max_steps
-            ));
-        }
         if image.has_non_finite() {
             return Err(Error::Unsupported(
                 "the basic raycaster produced non-finite pixels; please report this input".into(),

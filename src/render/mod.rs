@@ -208,3 +208,33 @@ pub struct RenderReport {
     pub fallbacks: Vec<String>,
     pub memory_bytes: u64,
 }
+
+/// What the loop-bound flags say, in words.
+pub fn flag_fallbacks(flags: &crate::gpu_types::Flags, settings: &RenderSettings) -> Vec<String> {
+    let mut out = Vec::new();
+    if flags.ray_steps_exceeded > 0 {
+        out.push(format!(
+            "{} rays cut at {} samples",
+            flags.ray_steps_exceeded, settings.max_steps
+        ));
+    }
+    if flags.gather_exceeded > 0 {
+        out.push(format!(
+            "{} slabs whose nodes did not fit the node cache were gathered per sample",
+            flags.gather_exceeded
+        ));
+    }
+    if flags.walk_exceeded > 0 {
+        out.push(format!(
+            "{} tree walks hit their bound and restarted from the root",
+            flags.walk_exceeded
+        ));
+    }
+    if flags.slab_loop_exceeded > 0 {
+        out.push(format!(
+            "{} slabs needed more loop iterations than one pass allows (lavapipe cuts every loop after 65535); their pixels may be wrong",
+            flags.slab_loop_exceeded
+        ));
+    }
+    out
+}

@@ -6,7 +6,7 @@ use super::basic::FrameTarget;
 use super::{Image, RenderReport, RenderSettings};
 use crate::error::{Error, Result};
 use crate::gpu::{Buffer, ComputeStage, Context, GpuTimer};
-use crate::gpu_types::{Flags, TcParams};
+use crate::gpu_types::TcParams;
 use crate::grid::GpuParticles;
 use crate::octree::{self, Octree, OctreePipelines};
 use crate::particles::ParticleSet;
@@ -343,7 +343,7 @@ impl TcRenderer {
             memory_bytes: built.particles.bytes() + built.tree.bytes() + target.bytes(),
             ..Default::default()
         };
-        report.fallbacks = fallbacks(&flags, settings);
+        report.fallbacks = super::flag_fallbacks(&flags, settings);
         if image.has_non_finite() {
             return Err(Error::Unsupported(
                 "the tc raycaster produced non-finite pixels; please report this input".into(),
@@ -351,34 +351,4 @@ impl TcRenderer {
         }
         Ok((image, report))
     }
-}
-
-/// What the loop-bound flags say, in words.
-pub fn fallbacks(flags: &Flags, settings: &RenderSettings) -> Vec<String> {
-    let mut out = Vec::new();
-    if flags.ray_steps_exceeded > 0 {
-        out.push(format!(
-            "{} rays cut at {} samples",
-            flags.ray_steps_exceeded, settings.max_steps
-        ));
-    }
-    if flags.gather_exceeded > 0 {
-        out.push(format!(
-            "{} slabs whose nodes did not fit the node cache were gathered per sample",
-            flags.gather_exceeded
-        ));
-    }
-    if flags.walk_exceeded > 0 {
-        out.push(format!(
-            "{} tree walks hit their bound and restarted from the root",
-            flags.walk_exceeded
-        ));
-    }
-    if flags.slab_loop_exceeded > 0 {
-        out.push(format!(
-            "{} slabs needed more loop iterations than one pass allows (lavapipe cuts every loop after 65535); their pixels may be wrong",
-            flags.slab_loop_exceeded
-        ));
-    }
-    out
 }

@@ -246,3 +246,38 @@ fn empty_set_and_single_particle_render_without_nan() {
     );
     common::assert_validation_clean(&ctx);
 }
+
+#[test]
+fn a_ray_beyond_lavapipes_loop_budget_is_reported_not_hidden() {
+    let ctx = common::gpu();
+    let renderer = BasicRenderer::new(&ctx).unwrap();
+    // 70 000 particles inside one grid cell: every sample gathers all of them.
+    let set = scenes::random_set(70_000, 0.05, 0.05, 3);
+    let mut dense = set.clone();
+    for p in dense.positions.iter_mut() {
+        for c in p.iter_mut() {
+            *c = 0.5 + 0.01 * *c;
+        }
+    }
+    let field = dense.field("value").unwrap().to_vec();
+    let camera = topocast::Camera {
+        position: [0.505, 0.505, 1.5],
+        target: [0.505, 0.505, 0.5],
+        up: [0.0, 1.0, 0.0],
+        fov_y_deg: 5.0,
+    };
+    let tf = topocast::TransferFunction::preset("grey", [-1.0, 2.0]).unwrap();
+    let settings = RenderSettings::for_particles(&dense, camera, tf, 8, 8);
+    let (img, report) = renderer.render(&ctx, &dense, &field, &settings).unwrap();
+    assert!(!img.has_non_finite());
+    let alpha: Vec<f32> = img.pixels.iter().map(|p| p[3]).collect();
+    assert!(
+        report
+            .fallbacks
+            .iter()
+            .any(|f| f.contains("loop iterations")),
+        "{:?} {alpha:?}",
+        report.fallbacks
+    );
+    common::assert_validation_clean(&ctx);
+}

@@ -4,10 +4,13 @@
 #include "shared/kernels.glsl"
 #include "grid/cell.glsl"
 
+// Loop iterations one invocation may spend (lavapipe's limit is 65535 for all loops together).
+const uint GATHER_BUDGET = 60000u;
+
 // (numerator, denominator) of eq. (1); x: sum of q_i w_i (Shepard) or of
 // V_i q_i w_i (SPH), y: sum of w_i. Visits each slot once even when cells
 // share a hashed slot, so no particle counts twice (dense slots are distinct).
-vec2 grid_gather(vec3 x, GridParams g, uint kernel, uint interpolant, uint count) {
+vec2 grid_gather(vec3 x, GridParams g, uint kernel, uint interpolant, uint count, inout uint iterations) {
     ivec3 c = grid_cell_unclamped(x, g);
     uint visited[27];
     uint n_visited = 0u;
@@ -27,7 +30,12 @@ vec2 grid_gather(vec3 x, GridParams g, uint kernel, uint interpolant, uint count
         }
         uint begin = cell_start[slot];
         uint end = min(cell_end[slot], count);   // bounded even for a corrupt table
-        for (uint j = begin; j < end; ++j) {
+        // lavapipe stops a shader whose loops together pass 65535 iterations:
+        // stay below that, and let the caller report the shortfall.
+        iterations += 1u;
+        uint budget_end = iterations < GATHER_BUDGET ? min(end, begin + (GATHER_BUDGET - iterations)) : begin;
+        iterations += end - begin;
+        for (uint j = begin; j < budget_end; ++j) {
             vec4 p = sorted_pos_h[j];
             vec3 d = x - p.xyz;
             float d2 = dot(d, d);

@@ -26,5 +26,6 @@ layout(push_constant) uniform Push {
 void main() {
     uint i = gl_GlobalInvocationID.x;
     if (i >= pc.point_count) return;
-    samples[i] = grid_gather(points[i].xyz, grid, pc.kernel, pc.interpolant, pc.count);
+    uint iterations = 0u;
+    samples[i] = grid_gather(points[i].xyz, grid, pc.kernel, pc.interpolant, pc.count, iterations);
 }

@@ -44,14 +44,18 @@ void main() {
             k1 = k0 + max_steps - 1;
         }
         GridParams g = grid;
+        uint iterations = 0u;
         for (int k = k0; k <= k1; ++k) {
             vec3 x = origin + (float(k) * step) * dir;
-            vec2 s = grid_gather(x, g, p.image.z, p.image.w, pc.count);
+            vec2 s = grid_gather(x, g, p.image.z, p.image.w, pc.count, iterations);
+            if (iterations >= GATHER_BUDGET) break;
             if (s.y > 0.0) {
                 composite(p, p.image.w == 1u ? s.x : s.x / s.y, s.y, acc);
                 if (acc.a >= p.tf_domain.z) break;
             }
         }
+        // A ray that ran out of its loop budget is cut there, and reported.
+        if (iterations >= GATHER_BUDGET) atomicAdd(flags.slab_loop_exceeded, 1u);
     }
     image[pixel.y * p.image.x + pixel.x] = acc;
 }

@@ -35,7 +35,7 @@ struct Flags {
     uint ray_steps_exceeded;   // rays cut at limits.x samples
     uint gather_exceeded;      // slabs whose nodes did not fit the node cache (gathered per sample instead)
     uint walk_exceeded;        // tree walks that hit their step bound (restarted from the root)
-    uint slab_loop_exceeded;   // packets that hit the slab-loop bound
+    uint slab_loop_exceeded;   // rays or slabs whose loops ran past what lavapipe allows one dispatch (65535)
 };
 
 // Control block of one exclusive scan (scan/setup.comp writes it): the count

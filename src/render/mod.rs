@@ -232,7 +232,7 @@ pub fn flag_fallbacks(flags: &crate::gpu_types::Flags, settings: &RenderSettings
     }
     if flags.slab_loop_exceeded > 0 {
         out.push(format!(
-            "{} slabs needed more loop iterations than one pass allows (lavapipe cuts every loop after 65535); their pixels may be wrong",
+            "{} rays or slabs needed more loop iterations than one dispatch allows (lavapipe cuts every loop after 65535); their pixels may be wrong",
             flags.slab_loop_exceeded
         ));
     }

@@ -139,3 +139,68 @@ fn tc_renders_are_deterministic_and_finite() {
     assert!(e.pixels.iter().all(|p| *p == [0.0; 4]));
     common::assert_validation_clean(&ctx);
 }
+
+#[test]
+fn no_seam_between_packets() {
+    // A smooth field (a lattice with a linear ramp): the largest jump between
+    // neighbouring pixels across a packet (slab) border must be no larger
+    // than the largest jump inside packets.
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let s = 0.05f32;
+    let mut set = topocast::ParticleSet::default();
+    let mut q = Vec::new();
+    for k in 0..20 {
+        for j in 0..20 {
+            for i in 0..20 {
+                set.positions
+                    .push([i as f32 * s, j as f32 * s, k as f32 * s]);
+                set.support.push(2.5 * s);
+                q.push(i as f32 / 19.0);
+            }
+        }
+    }
+    set.fields.push(("ramp".into(), q.clone()));
+    let camera = topocast::Camera {
+        position: [1.9, 1.4, 2.2],
+        target: [0.475, 0.475, 0.475],
+        up: [0.0, 1.0, 0.0],
+        fov_y_deg: 30.0,
+    };
+    let tf = topocast::TransferFunction::preset("viridis", [0.0, 1.0]).unwrap();
+    let settings = RenderSettings::for_particles(&set, camera, tf, 96, 96);
+    let (img, _) = tc
+        .render(&ctx, &set, &q, &settings, &TcSwitches::default())
+        .unwrap();
+    let edge = tc.shape.edge as usize;
+    let px = |x: usize, y: usize| img.pixels[y * 96 + x];
+    let jump =
+        |a: [f32; 4], b: [f32; 4]| (0..4).map(|c| (a[c] - b[c]).abs()).fold(0.0f32, f32::max);
+    let (mut across, mut inside) = (0.0f32, 0.0f32);
+    for y in 0..96 {
+        for x in 0..95 {
+            let j = jump(px(x, y), px(x + 1, y));
+            if (x + 1) % edge == 0 {
+                across = across.max(j)
+            } else {
+                inside = inside.max(j)
+            }
+        }
+    }
+    for y in 0..95 {
+        for x in 0..96 {
+            let j = jump(px(x, y), px(x, y + 1));
+            if (y + 1) % edge == 0 {
+                across = across.max(j)
+            } else {
+                inside = inside.max(j)
+            }
+        }
+    }
+    assert!(inside > 0.0, "the ramp is visible");
+    assert!(
+        across <= inside,
+        "seam: {across} across packet borders, {inside} inside"
+    );
+    common::assert_validation_clean(&ctx);
+}

@@ -467,6 +467,12 @@ fn cmd_sample(args: SampleArgs) -> Result<()> {
             "the SPH interpolant needs 'mass' and 'density' fields".into(),
         ));
     }
+    // A GPU method's (numerator, denominator) pairs as field values.
+    let values_of = |sums: &[[f32; 2]]| -> Vec<Option<f64>> {
+        sums.iter()
+            .map(|s| topocast::field::FieldSum::from_gpu(*s).value(interpolant))
+            .collect()
+    };
     let results: Vec<Option<f64>> = match args.method {
         SampleMethod::Tc => {
             let ctx = Context::new()?;
@@ -486,9 +492,7 @@ fn cmd_sample(args: SampleArgs) -> Result<()> {
                 kernel,
                 interpolant,
             )?;
-            sums.iter()
-                .map(|s| topocast::field::FieldSum::from_gpu(*s).value(interpolant))
-                .collect()
+            values_of(&sums)
         }
         SampleMethod::Reference => {
             let f = reference::ReferenceField::new(&loaded.particles, values, kernel, interpolant);
@@ -507,9 +511,7 @@ fn cmd_sample(args: SampleArgs) -> Result<()> {
                 kernel,
                 interpolant,
             )?;
-            sums.iter()
-                .map(|s| topocast::field::FieldSum::from_gpu(*s).value(interpolant))
-                .collect()
+            values_of(&sums)
         }
     };
     let mut out = String::with_capacity(results.len() * 16);

@@ -2,8 +2,6 @@
 
 mod common;
 
-use glam::DVec3;
-use rand::{Rng, SeedableRng};
 use topocast::field::FieldSum;
 use topocast::render::{basic::BasicRenderer, reference, RenderSettings};
 use topocast::{metrics, scenes, Interpolant, Kernel};
@@ -81,34 +79,6 @@ fn cubic_spline_and_sph_interpolant_also_match() {
     common::assert_validation_clean(&ctx);
 }
 
-/// Random points inside a set's bounds where the reference is well covered.
-fn covered_points(
-    set: &topocast::ParticleSet,
-    f: &reference::ReferenceField,
-    n: usize,
-    seed: u64,
-) -> Vec<[f32; 3]> {
-    let (lo, hi) = f.bounds.unwrap();
-    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
-    let h = set.mean_support();
-    let floor = 1e-3 * Kernel::WendlandC2.weight(0.0, h);
-    let mut out = Vec::new();
-    for _ in 0..200 * n {
-        if out.len() == n {
-            break;
-        }
-        let p = [0, 1, 2].map(|a| rng.gen_range(lo[a]..hi[a]) as f32);
-        if f.sum(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-            .denominator
-            > floor
-        {
-            out.push(p);
-        }
-    }
-    assert_eq!(out.len(), n, "could not find {n} covered points");
-    out
-}
-
 fn assert_samples_agree(
     name: &str,
     set: &topocast::ParticleSet,
@@ -117,7 +87,7 @@ fn assert_samples_agree(
     renderer: &BasicRenderer,
 ) {
     let f = reference::ReferenceField::new(set, field, Kernel::WendlandC2, Interpolant::Shepard);
-    let points = covered_points(set, &f, 500, 11);
+    let points = common::covered_points(set, &f, 500, 11, 200 * 500, false);
     let sums = renderer
         .sample(
             ctx,
@@ -128,20 +98,7 @@ fn assert_samples_agree(
             Interpolant::Shepard,
         )
         .unwrap();
-    let range = topocast::ParticleSet::field_range(field);
-    let scale = (range[1] - range[0]).abs() as f64;
-    let mut worst = 0.0f64;
-    for (p, s) in points.iter().zip(&sums) {
-        let expected = f
-            .value(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-            .unwrap();
-        let got = FieldSum::from_gpu(*s)
-            .value(Interpolant::Shepard)
-            .expect("covered on the GPU too");
-        // Relative to the value, with the field's range as the floor for values near zero.
-        let rel = (got - expected).abs() / expected.abs().max(scale);
-        worst = worst.max(rel);
-    }
+    let worst = common::worst_sample_error(&f, field, &points, &sums);
     assert!(worst <= 1e-4, "{name}: worst relative sample error {worst}");
 }
 

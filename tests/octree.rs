@@ -3,10 +3,7 @@
 
 mod common;
 
-use glam::DVec3;
-use rand::{Rng, SeedableRng};
 use std::collections::BTreeSet;
-use topocast::field::FieldSum;
 use topocast::gpu_types::{Bounds, OctreeNode, OctreeParams};
 use topocast::octree::{self, counter, cpu, Capacities, Octree, OctreePipelines, NONE};
 use topocast::render::reference::ReferenceField;
@@ -343,29 +340,7 @@ fn assert_tree_samples_agree(
     field: &[f32],
 ) {
     let f = ReferenceField::new(set, field, Kernel::WendlandC2, Interpolant::Shepard);
-    let (lo, hi) = f.bounds.unwrap();
-    let mut rng = rand_pcg::Pcg64::seed_from_u64(21);
-    let floor = 1e-3 * Kernel::WendlandC2.weight(0.0, set.mean_support());
-    let mut points = Vec::new();
-    for _ in 0..20_000 {
-        if points.len() == 500 {
-            break;
-        }
-        let p = [0, 1, 2].map(|a| rng.gen_range(lo[a]..hi[a]) as f32);
-        if f.sum(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-            .denominator
-            > floor
-        {
-            points.push(p);
-        }
-    }
-    // Sparse sets: fill up with points within half a support of a particle.
-    while points.len() < 500 {
-        let i = rng.gen_range(0..set.len());
-        let (p, h) = (set.positions[i], 0.5 * set.support[i]);
-        points.push([0, 1, 2].map(|a| p[a] + rng.gen_range(-h..h) / 3f32.sqrt()));
-    }
-    assert_eq!(points.len(), 500, "{name}: covered points");
+    let points = common::covered_points(set, &f, 500, 21, 20_000, true);
     let built = octree::build_for(ctx, pipelines, set, field, 8).unwrap();
     let sums = pipelines
         .sample(
@@ -377,18 +352,7 @@ fn assert_tree_samples_agree(
             Interpolant::Shepard,
         )
         .unwrap();
-    let range = ParticleSet::field_range(field);
-    let scale = (range[1] - range[0]).abs() as f64;
-    let mut worst = 0.0f64;
-    for (p, s) in points.iter().zip(&sums) {
-        let expected = f
-            .value(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-            .unwrap();
-        let got = FieldSum::from_gpu(*s)
-            .value(Interpolant::Shepard)
-            .expect("covered through the tree");
-        worst = worst.max((got - expected).abs() / expected.abs().max(scale));
-    }
+    let worst = common::worst_sample_error(&f, field, &points, &sums);
     assert!(worst <= 1e-4, "{name}: worst relative error {worst}");
 }
 

@@ -45,3 +45,68 @@ pub fn keep_image(name: &str, image: &Image) {
     let _ = std::fs::create_dir_all(&dir);
     let _ = image.save_png(&dir.join(format!("{name}.png")));
 }
+
+/// `n` random points inside the set's support bounds where the reference's
+/// weight sum exceeds 1e-3 of one mean particle's peak weight, tried
+/// `attempts` times. With `fill_near_particles` a sparse set is topped up
+/// with points within half a support of a random particle; without it,
+/// finding fewer than `n` fails the test.
+pub fn covered_points(
+    set: &topocast::ParticleSet,
+    f: &topocast::render::reference::ReferenceField,
+    n: usize,
+    seed: u64,
+    attempts: usize,
+    fill_near_particles: bool,
+) -> Vec<[f32; 3]> {
+    use rand::{Rng, SeedableRng};
+    let (lo, hi) = f.bounds.expect("a non-empty set");
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+    let floor = 1e-3 * topocast::Kernel::WendlandC2.weight(0.0, set.mean_support());
+    let mut points = Vec::new();
+    for _ in 0..attempts {
+        if points.len() == n {
+            break;
+        }
+        let p = [0, 1, 2].map(|a| rng.gen_range(lo[a]..hi[a]) as f32);
+        if f.sum(glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .denominator
+            > floor
+        {
+            points.push(p);
+        }
+    }
+    if fill_near_particles {
+        while points.len() < n {
+            let i = rng.gen_range(0..set.len());
+            let (p, h) = (set.positions[i], 0.5 * set.support[i]);
+            points.push([0, 1, 2].map(|a| p[a] + rng.gen_range(-h..h) / 3f32.sqrt()));
+        }
+    }
+    assert_eq!(points.len(), n, "could not find {n} covered points");
+    points
+}
+
+/// The worst error of GPU (numerator, denominator) sums against the
+/// reference, relative to the value with the field's range as the floor for
+/// values near zero (Shepard interpolant).
+pub fn worst_sample_error(
+    f: &topocast::render::reference::ReferenceField,
+    field: &[f32],
+    points: &[[f32; 3]],
+    sums: &[[f32; 2]],
+) -> f64 {
+    let range = topocast::ParticleSet::field_range(field);
+    let scale = (range[1] - range[0]).abs() as f64;
+    let mut worst = 0.0f64;
+    for (p, s) in points.iter().zip(sums) {
+        let expected = f
+            .value(glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .expect("a covered point");
+        let got = topocast::field::FieldSum::from_gpu(*s)
+            .value(topocast::Interpolant::Shepard)
+            .expect("covered on the GPU too");
+        worst = worst.max((got - expected).abs() / expected.abs().max(scale));
+    }
+    worst
+}

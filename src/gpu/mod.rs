@@ -369,7 +369,12 @@ impl Context {
             instance_info = instance_info.push_next(&mut validation_features);
         }
         let instance =
-            unsafe { entry.create_instance(&instance_info, None) }.vk("vkCreateInstance")?;
+            unsafe { entry.create_instance(&instance_info, None) }.map_err(|e| match e {
+                vk::Result::ERROR_INCOMPATIBLE_DRIVER => {
+                    Error::NoDevice("the Vulkan loader found no driver".into())
+                }
+                other => Error::vk("vkCreateInstance", other),
+            })?;
 
         let mut messenger = None;
         if has_debug_utils && want_validation {

@@ -22,12 +22,21 @@
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_KHR_shader_subgroup_vote : require
+#extension GL_KHR_shader_subgroup_ballot : require
+#extension GL_KHR_shader_subgroup_shuffle : require
 #include "octree/common.glsl"
 #include "shared/kernels.glsl"
 
 layout(constant_id = 0) const uint SLAB_EDGE = 8u;
 layout(constant_id = 1) const uint SLICES = 3u;
 layout(constant_id = 2) const uint NODE_CACHE_SLOTS = 16u;
+// The switches of Table 1 and the render mode, as specialization constants:
+// each variant holds only its own code.
+layout(constant_id = 4) const bool NODE_CACHE = true;
+layout(constant_id = 5) const bool INFLUENCE_CACHE = true;
+layout(constant_id = 6) const bool SLAB_CACHE = true;
+layout(constant_id = 7) const bool LEVEL_OF_DETAIL = true;
+layout(constant_id = 8) const uint MODE = 0u;   // 0 dvr, 1 iso, 2 mixed
 // A 1-D workgroup of SLAB_EDGE^2 invocations (ray i is pixel (i % edge, i / edge)
 // of the packet): lavapipe numbers subgroups reliably only in 1-D workgroups.
 layout(local_size_x_id = 3) in;   // the host sets it to SLAB_EDGE * SLAB_EDGE
@@ -57,12 +66,16 @@ layout(std430, set = 0, binding = 17) readonly buffer Counters { uint counters[]
 // boundary when its work budget is spent, saves where it is, and the next
 // pass (another dispatch) resumes it. x: next k, y: node of interest, z: 1 while unfinished.
 layout(std430, set = 0, binding = 18) buffer PacketState { uvec4 packet_state[]; };
-layout(std430, set = 0, binding = 19) buffer Unfinished { uint unfinished[]; };
+// Per pass: (packets left unfinished, 1, 1, 0), the next pass's indirect dispatch.
+layout(std430, set = 0, binding = 19) buffer Unfinished { uvec4 unfinished[]; };
 layout(std430, set = 0, binding = 20) readonly buffer LodCounts { float lod_count[]; };   // multiplicity of a LOD particle's weight
+// Two lists of unfinished packets: pass p appends to list p % 2, and pass p + 1 runs that list.
+layout(std430, set = 0, binding = 21) buffer ActivePackets { uint active_packets[]; };
 
 layout(push_constant) uniform Push {
     uint pass;      // 0: first pass (initialises the packet), > 0: resume
     uint budget;    // loop iterations a pass may spend (below lavapipe's 65535)
+    uint packets_x; // packets per image row
 } pc;
 
 #include "shared/ray.glsl"
@@ -72,27 +85,45 @@ layout(push_constant) uniform Push {
 // Each round every invocation examines FETCH_PER_LANE references; a subgroup
 // compacts what it keeps into its own region, so a round needs no barrier
 // until its particles are read (two barriers per RAYS * FETCH_PER_LANE references).
-const uint FETCH_PER_LANE = 8u;
-const uint FETCH_CAPACITY = FETCH_PER_LANE * RAYS;
+const uint FETCH_PER_LANE = 4u;                       // references per invocation and fetch round
+const uint REGION_PER_LANE = 12u;                     // a subgroup's region: this many entries per invocation
+const uint FETCH_CAPACITY = REGION_PER_LANE * RAYS;
+// The slab cache's particles serve up to EPOCH_SLABS slabs: they are fetched
+// for the box of the next EPOCH_SLABS (or, where that box is too large for
+// the node cache, EPOCH_SLABS / 2) slabs' samples and kept while the packet's
+// slabs stay inside it (each slab still takes only its own samples).
+const uint EPOCH_SLABS = 4u;
 shared vec4 fetched_pos_h[FETCH_CAPACITY];
 shared float fetched_value[FETCH_CAPACITY];    // numerator factor (m q, or V q)
 shared float fetched_weight[FETCH_CAPACITY];   // denominator factor m
-shared uint fetched_slot[FETCH_CAPACITY];
+shared uint fetched_index[FETCH_CAPACITY];    // the particle (or LOD particle) index
 shared uint fetched_count[64];            // per subgroup
-shared uint cache_list_start[NODE_CACHE_SLOTS];   // references of each slot: own list then LOD list
-shared uint cache_list_own[NODE_CACHE_SLOTS];
-shared uint cache_list_len[NODE_CACHE_SLOTS];
-shared uint cache_list_lod[NODE_CACHE_SLOTS];
+// The cached lists as the slab cache reads them: slot c's own references are
+// numbers cache_own_start[c] .. cache_own_start[c + 1] of all slots' own lists
+// together, starting at entry cache_own_first[c]; likewise for the LOD lists.
+shared uint cache_own_start[NODE_CACHE_SLOTS + 1u];
+shared uint cache_lod_start[NODE_CACHE_SLOTS + 1u];
+shared uint cache_own_first[NODE_CACHE_SLOTS];
+shared uint cache_lod_first[NODE_CACHE_SLOTS];
 shared float slab_num[SLICES * RAYS];     // sum q_i W (or V_i q_i W) per slab sample
 shared float slab_den[SLICES * RAYS];     // sum W per slab sample
 shared uint cache_node[NODE_CACHE_SLOTS]; // node index of each cached node
 shared uint cache_use_lod[NODE_CACHE_SLOTS];
+shared ivec4 cache_key[NODE_CACHE_SLOTS];   // node coordinates (xyz) and level (w) of each cached node
 shared uint cache_count;
 shared uint cache_overflow;
 shared uint key_stack[16];                // shuffled key of the node holding the mid-point, per level
 shared uint interest_node;                // the current node of interest
-shared vec3 box_lo[32];
-shared vec3 box_hi[32];
+// What each subgroup publishes for the next slab, double-buffered by slab
+// parity (a subgroup may publish slab i + 1 before another has read slab i).
+shared vec3 box_lo[64];
+shared vec3 box_hi[64];
+shared vec3 epoch_box_lo[64];   // per subgroup: the box of the next EPOCH_SLABS slabs' samples
+shared vec3 epoch_box_hi[64];
+shared vec3 half_epoch_box_lo[64];
+shared vec3 half_epoch_box_hi[64];
+shared uint publish_stop[64];
+shared uint publish_cost[64];
 // Integers are exchanged through integer arrays: small integers punned into
 // floats are denormals, which drivers may flush to zero.
 shared uint xchg_a[32];
@@ -203,19 +234,192 @@ bool sample_uses(uint node, vec3 x, bool influence_cache) {
     return influence_cache ? all(equal(d, ivec3(0))) : all(lessThanEqual(abs(d), ivec3(1)));
 }
 
+// The samples of one ray in the slab at k that lie on its segment [k0, k1]:
+// whether there are any, and their box; cull_lo/cull_hi get the subgroup's box.
+void slab_box(uint k, int k0, int k1, bool done, vec3 origin, vec3 dir, float step,
+              out bool ray_live, out vec3 lane_lo, out vec3 lane_hi, out vec3 epoch_lo, out vec3 epoch_hi,
+              out vec3 half_lo, out vec3 half_hi) {
+    ray_live = !done && int(k + SLICES) > k0 && int(k) <= k1;
+    vec3 lo = vec3(3.0e38), hi = vec3(-3.0e38);
+    for (uint s = 0u; s < SLICES; ++s) {
+        if (!ray_live || int(k + s) < k0 || int(k + s) > k1) continue;
+        vec3 x = origin + (float(k + s) * step) * dir;
+        lo = min(lo, x); hi = max(hi, x);
+    }
+    lane_lo = lo; lane_hi = hi;
+    cull_lo = subgroupMin(lo); cull_hi = subgroupMax(hi);
+    // The segment's part in the next EPOCH_SLABS slabs: its two ends bound it.
+    int a = max(int(k), k0), b = min(int(k + EPOCH_SLABS * SLICES) - 1, k1);
+    vec3 elo = vec3(3.0e38), ehi = vec3(-3.0e38);
+    if (!done && a <= b) {
+        vec3 xa = origin + (float(a) * step) * dir, xb = origin + (float(b) * step) * dir;
+        elo = min(xa, xb); ehi = max(xa, xb);
+    }
+    epoch_lo = subgroupMin(elo); epoch_hi = subgroupMax(ehi);
+    b = min(int(k + EPOCH_SLABS / 2u * SLICES) - 1, k1);
+    elo = vec3(3.0e38); ehi = vec3(-3.0e38);
+    if (!done && a <= b) {
+        vec3 xa = origin + (float(a) * step) * dir, xb = origin + (float(b) * step) * dir;
+        elo = min(xa, xb); ehi = max(xa, xb);
+    }
+    half_lo = subgroupMin(elo); half_hi = subgroupMax(ehi);
+}
+
+// The slab cache's per-slab inputs.
+struct SlabGather {
+    uint kernel;
+    uint interpolant;
+    vec3 lo;            // the packet's box of live samples
+    vec3 hi;
+    bool influence;     // false: only home references count (the 27-neighbourhood is cached)
+};
+
+// One fetch round: each invocation examines FETCH_PER_LANE references of the
+// cached lists (own lists, or LOD lists when `lod`), and its subgroup keeps,
+// in its own region of shared memory and in reference order, the particles
+// whose support meets the slab and that no earlier cached node of their level
+// references too. Returns the loop iterations spent (for the pass budget).
+uint slab_fetch_round(const bool lod, uint base, uint total, inout uint slot, SlabGather g, inout uint fill) {
+    uint lid = gl_LocalInvocationIndex;
+    uint region = gl_SubgroupID * REGION_PER_LANE * gl_SubgroupSize;
+    uint fill_start = fill;
+    uint cost = FETCH_PER_LANE;
+    for (uint i = 0u; i < FETCH_PER_LANE; ++i) {
+        uint t = base + i * RAYS + lid;
+        bool keep = false;
+        vec4 pp = vec4(0.0);
+        uint j = 0u;
+        if (t < total) {
+            // This lane's references only increase, so its slot cursor only advances.
+            while (slot + 1u < cache_count && (lod ? cache_lod_start[slot + 1u] : cache_own_start[slot + 1u]) <= t) { ++slot; ++cost; }
+            uint e = t - (lod ? cache_lod_start[slot] : cache_own_start[slot]);
+            uint v = lod ? lod_entry_values[cache_lod_first[slot] + e] : entry_values[cache_own_first[slot] + e];
+            j = v & ~HOME_FLAG;
+            pp = lod ? lod_pos_h[j] : pos_h[j];
+            keep = (g.influence || (v & HOME_FLAG) != 0u) && pp.w > 0.0
+                && all(greaterThanEqual(pp.xyz + pp.w, g.lo)) && all(lessThanEqual(pp.xyz - pp.w, g.hi));
+            if (g.influence) {
+                // Referenced by an earlier cached node of its level too (the spread
+                // rule of the octree build)? Then it is kept from there.
+                uint level = uint(cache_key[slot].w);
+                ivec3 r_lo = node_coords(tree, pp.xyz - pp.w, level);
+                ivec3 r_hi = node_coords(tree, pp.xyz + pp.w, level);
+                for (uint c = 0u; c < slot; ++c) {
+                    ivec4 kc = cache_key[c];
+                    bool has_list = !lod || cache_use_lod[c] != 0u;
+                    if (uint(kc.w) == level && has_list && all(greaterThanEqual(kc.xyz, r_lo)) && all(lessThanEqual(kc.xyz, r_hi))) keep = false;
+                }
+                cost += slot;
+            }
+        }
+        uint rank = subgroupExclusiveAdd(keep ? 1u : 0u);
+        if (keep) {
+            fetched_pos_h[region + fill + rank] = pp;
+            fetched_index[region + fill + rank] = j;
+        }
+        fill += subgroupAdd(keep ? 1u : 0u);
+    }
+    subgroupMemoryBarrierShared();
+    subgroupBarrier();
+    // Only the kept particles' values are read.
+    for (uint c = fill_start + gl_SubgroupInvocationID; c < fill; c += gl_SubgroupSize) {
+        uint j = fetched_index[region + c];
+        float q = lod ? lod_value[j] : value[j];
+        float m = lod ? lod_count[j] : 1.0;   // a LOD particle's weight counts its multiplicity
+        // Shepard: sum m q W / sum m W; SPH: sum V q W (V of a LOD particle is already a sum).
+        fetched_value[region + c] = g.interpolant == 1u ? q * (lod ? lod_volume[j] : volume[j]) : q * m;
+        fetched_weight[region + c] = m;
+    }
+    cost += (fill - fill_start + gl_SubgroupSize - 1u) / gl_SubgroupSize;
+    if (subgroupElect()) fetched_count[gl_SubgroupID] = fill;
+    return cost;
+}
+
+// Adds the particles of the last fetch round to this ray's slab samples: the
+// subgroup takes, by ballot, the kept particles that meet its own box
+// (cull_lo/cull_hi), so its loop runs once per such particle. Returns the loop
+// iterations spent.
+uint slab_accumulate(vec3 xs[SLICES], uint live_mask, SlabGather g, inout float num[SLICES], inout float den[SLICES]) {
+    uint region_size = REGION_PER_LANE * gl_SubgroupSize;
+    uint kept = 0u;
+    for (uint r = 0u; r < gl_NumSubgroups; ++r) kept += fetched_count[r];
+    uint cost = gl_NumSubgroups;
+    // The regions read as one list: element e lies in region r at e - (counts before r).
+    uint r = 0u, before = 0u;
+    for (uint base = 0u; base < kept; base += gl_SubgroupSize) {
+        ++cost;
+        uint e = base + gl_SubgroupInvocationID;
+        bool hit = false;
+        uint index = 0u;
+        if (e < kept) {
+            while (r + 1u < gl_NumSubgroups && before + fetched_count[r] <= e) { before += fetched_count[r]; ++r; }
+            index = r * region_size + (e - before);
+            vec4 q4 = fetched_pos_h[index];
+            hit = all(greaterThanEqual(q4.xyz + q4.w, cull_lo)) && all(lessThanEqual(q4.xyz - q4.w, cull_hi));
+        }
+        cost += 1u;
+        uvec4 ballot = subgroupBallot(hit);
+        for (uint w = 0u; w < 4u && 32u * w < gl_SubgroupSize; ++w) {
+            uint bits = ballot[w];
+            for (uint guard = 0u; bits != 0u && guard < 32u; ++guard) {
+                uint i = subgroupShuffle(index, 32u * w + uint(findLSB(bits)));
+                bits &= bits - 1u;
+                ++cost;
+                vec4 q4 = fetched_pos_h[i];
+                float h2 = q4.w * q4.w;
+                float fq = fetched_value[i];
+                float fm = fetched_weight[i];
+                for (uint s = 0u; s < SLICES; ++s) {
+                    vec3 d = xs[s] - q4.xyz;
+                    float d2 = dot(d, d);
+                    if (d2 < h2 && (live_mask & (1u << s)) != 0u) {
+                        float wk = kernel_weight(g.kernel, d2, q4.w);
+                        num[s] += fq * wk;
+                        den[s] += fm * wk;
+                    }
+                }
+            }
+        }
+    }
+    return cost;
+}
+
+// Before a fetch round: when a region might overflow in it, adds what is
+// kept to this slab's samples now and empties the regions (the epoch then
+// serves this slab only). Uniform: every subgroup reads the same counts.
+uint slab_flush_if_full(vec3 xs[SLICES], uint live_mask, SlabGather g, inout float num[SLICES], inout float den[SLICES],
+                        inout uint fill, inout bool flushed) {
+    uint most = 0u;
+    for (uint r = 0u; r < gl_NumSubgroups; ++r) most = max(most, fetched_count[r]);
+    uint cost = gl_NumSubgroups;
+    if (most + FETCH_PER_LANE * gl_SubgroupSize > REGION_PER_LANE * gl_SubgroupSize) {
+        cost += slab_accumulate(xs, live_mask, g, num, den);
+        flushed = true;
+        fill = 0u;
+        barrier();
+    }
+    return cost;
+}
+
 void main() {
     RenderParams p = params;
     TcParams cfg = tc;
-    bool use_node_cache = cfg.switches.x != 0u;
-    bool use_influence = cfg.switches.y != 0u;
-    bool use_slab_cache = cfg.switches.z != 0u;
-    bool use_lod = cfg.switches.w != 0u;
-    uint mode = cfg.mode.x;
+    const bool use_node_cache = NODE_CACHE;
+    const bool use_influence = INFLUENCE_CACHE;
+    const bool use_slab_cache = SLAB_CACHE;
+    const bool use_lod = LEVEL_OF_DETAIL;
+    const uint mode = MODE;
     uint stride = cfg.mode.y;
     uint border = (SLAB_EDGE - stride) / 2u;
     uint lid = gl_LocalInvocationIndex;
     uvec2 local = uvec2(lid % SLAB_EDGE, lid / SLAB_EDGE);
-    ivec2 pixel_i = ivec2(gl_WorkGroupID.xy * stride + local) - int(border);
+    // Pass 0 runs every packet (a 2-D grid of workgroups); pass p > 0 the
+    // packets that pass p - 1 left unfinished, one workgroup each.
+    uint packet_count = pc.packets_x * ((p.image.y + stride - 1u) / stride);
+    uint packet = pc.pass == 0u ? gl_WorkGroupID.y * pc.packets_x + gl_WorkGroupID.x
+                                : active_packets[((pc.pass - 1u) & 1u) * packet_count + gl_WorkGroupID.x];
+    uvec2 packet_xy = uvec2(packet % pc.packets_x, packet / pc.packets_x);
+    ivec2 pixel_i = ivec2(packet_xy * stride + local) - int(border);
     bool in_image = pixel_i.x >= 0 && pixel_i.y >= 0 && pixel_i.x < int(p.image.x) && pixel_i.y < int(p.image.y);
     bool writes = in_image && local.x >= border && local.y >= border && local.x < border + stride && local.y < border + stride;
     uvec2 pixel = uvec2(clamp(pixel_i, ivec2(0), ivec2(p.image.xy) - 1));
@@ -235,7 +439,6 @@ void main() {
         atomicAdd(flags.ray_steps_exceeded, 1u);
         k1 = k0 + int(p.limits.x) - 1;
     }
-    uint packet = gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x;
     uvec4 state = pc.pass == 0u ? uvec4(0u, NONE, 1u, 0u) : packet_state[packet];
     if (state.z == 0u) return;   // this packet finished in an earlier pass (uniform)
     vec4 acc = (pc.pass == 0u || !in_image) ? vec4(0.0) : image[pixel.y * p.image.x + pixel.x];
@@ -258,25 +461,48 @@ void main() {
     if (pc.pass > 0u) done = done || int(k) > k1;
     uint spent = 0u;    // loop iterations spent in this pass (uniform over the packet)
 
-    // Ray traversal: one slab per iteration, bounded.
-    for (uint iteration = 0u; iteration < p.limits.x && packet_active && k <= k_end && spent < pc.budget; ++iteration) {
-        uint lane_cost = 64u;   // this slab's loop iterations in this lane (a bound)
-        bool ray_live = !done && int(k + SLICES) > k0 && int(k) <= k1;
-
-        // Slab extent: the box of every live sample of the packet.
-        vec3 lo = vec3(3.0e38), hi = vec3(-3.0e38);
-        if (ray_live) {
-            for (uint s = 0u; s < SLICES; ++s) {
-                vec3 x = origin + (float(k + s) * step) * dir;
-                lo = min(lo, x); hi = max(hi, x);
-            }
+    // Ray traversal: one slab per iteration, bounded. Each iteration ends by
+    // publishing the next slab's per-subgroup box with its stop flag and loop
+    // cost, so one barrier per slab serves both (the node-cache fill and every
+    // fetch round add one each).
+    bool ray_live;
+    vec3 lane_lo, lane_hi;
+    vec3 sg_epoch_lo, sg_epoch_hi, sg_half_lo, sg_half_hi;
+    slab_box(k, k0, k1, done, origin, dir, step, ray_live, lane_lo, lane_hi, sg_epoch_lo, sg_epoch_hi, sg_half_lo, sg_half_hi);
+    bool none_left = subgroupAll(done || int(k) > k1);
+    if (subgroupElect()) {
+        box_lo[gl_SubgroupID] = cull_lo; box_hi[gl_SubgroupID] = cull_hi;
+        epoch_box_lo[gl_SubgroupID] = sg_epoch_lo; epoch_box_hi[gl_SubgroupID] = sg_epoch_hi;
+        half_epoch_box_lo[gl_SubgroupID] = sg_half_lo; half_epoch_box_hi[gl_SubgroupID] = sg_half_hi;
+        publish_stop[gl_SubgroupID] = none_left ? 1u : 0u; publish_cost[gl_SubgroupID] = 0u;
+    }
+    barrier();
+    bool finished = false;
+    // The slab cache's current epoch (the same in every invocation).
+    bool epoch_valid = false;
+    vec3 epoch_lo = vec3(0.0), epoch_hi = vec3(0.0);
+    uint epoch_target = 0u, epoch_total = 0u;
+    for (uint iteration = 0u; ; ++iteration) {
+        // What every subgroup published: the packet's box, whether all rays are done, the last slab's cost.
+        vec3 lo = vec3(3.0e38), hi = vec3(-3.0e38), elo = lo, ehi = hi, hlo = lo, hhi = hi;
+        bool stop = true;
+        uint cost = 0u;
+        uint read_at = (iteration & 1u) * 32u;
+        for (uint s = 0u; s < gl_NumSubgroups; ++s) {
+            lo = min(lo, box_lo[read_at + s]); hi = max(hi, box_hi[read_at + s]);
+            elo = min(elo, epoch_box_lo[read_at + s]); ehi = max(ehi, epoch_box_hi[read_at + s]);
+            hlo = min(hlo, half_epoch_box_lo[read_at + s]); hhi = max(hhi, half_epoch_box_hi[read_at + s]);
+            stop = stop && publish_stop[read_at + s] != 0u;
+            cost = max(cost, publish_cost[read_at + s]);
         }
-        vec3 lane_lo = lo, lane_hi = hi;
-        lo = subgroupMin(lo); hi = subgroupMax(hi);
-        cull_lo = lo; cull_hi = hi;   // the subgroup's samples
-        if (subgroupElect()) { box_lo[gl_SubgroupID] = lo; box_hi[gl_SubgroupID] = hi; }
-        barrier();
-        for (uint s = 0u; s < gl_NumSubgroups; ++s) { lo = min(lo, box_lo[s]); hi = max(hi, box_hi[s]); }
+        spent += cost;
+        // A slab alone beyond lavapipe's 65535 loop iterations would have been cut short there.
+        if (cost > 60000u && lid == 0u) atomicAdd(flags.slab_loop_exceeded, 1u);
+        if (stop || k > k_end) { finished = true; break; }
+        if (iteration >= p.limits.x) { if (lid == 0u) atomicAdd(flags.slab_loop_exceeded, 1u); finished = true; break; }
+        if (spent >= pc.budget) break;   // resumed by the next pass
+
+        uint lane_cost = 64u;   // this slab's loop iterations in this lane (a bound)
         bool any_live = lo.x <= hi.x;
         vec3 extent = max(hi - lo, vec3(0.0));
         float slab_size = max(extent.x, max(extent.y, extent.z));
@@ -286,171 +512,155 @@ void main() {
             float want = slab_size * exp2(cfg.lod.x);
             while (target > 0u && level_edge(tree, target) < want) --target;
         }
+        // The slab cache reuses its particles while the slab stays in the epoch's
+        // box; otherwise it fetches for the next epoch's box (or the slab's
+        // alone where that box is too large for the node cache).
+        bool reuse = use_slab_cache && epoch_valid && target == epoch_target
+            && all(greaterThanEqual(lo, epoch_lo)) && all(lessThanEqual(hi, epoch_hi));
+        vec3 f_lo = lo, f_hi = hi;
+        if (use_slab_cache && !reuse) {
+            epoch_valid = false;
+            vec3 e_extent = max(ehi - elo, vec3(0.0));
+            vec3 h_extent = max(hhi - hlo, vec3(0.0));
+            float edge = level_edge(tree, target);
+            if (elo.x <= ehi.x && edge >= max(e_extent.x, max(e_extent.y, e_extent.z))) { f_lo = elo; f_hi = ehi; }
+            else if (hlo.x <= hhi.x && edge >= max(h_extent.x, max(h_extent.y, h_extent.z))) { f_lo = hlo; f_hi = hhi; }
+        }
+        vec3 f_extent = max(f_hi - f_lo, vec3(0.0));
         bool cache_ok = use_node_cache && any_live;
-        if (cache_ok && level_edge(tree, target) < slab_size) cache_ok = false;   // the slab spans more than 2 nodes per axis
-        vec3 mid = 0.5 * (lo + hi);
+        // The node cache holds 2 nodes per axis at most.
+        if (cache_ok && level_edge(tree, target) < max(f_extent.x, max(f_extent.y, f_extent.z))) cache_ok = false;
+        vec3 mid = 0.5 * (f_lo + f_hi);
 
-        // Appendix A: the stack of shuffled keys of the mid-point, one level per
-        // invocation, combined with a subgroup prefix sum (through shared memory).
-        uvec3 mc = uvec3(node_coords(tree, mid, depth));
-        uint code = 0u;
-        if (lid >= 1u && lid <= depth) {
-            uint bit = depth - lid;
-            code = (((mc.x >> bit) & 1u) << 2u | ((mc.y >> bit) & 1u) << 1u | ((mc.z >> bit) & 1u)) << (3u * (depth - lid));
-        }
-        uint inclusive = subgroupInclusiveAdd(code);
-        uint sub_total = subgroupAdd(code);
-        barrier();
-        if (subgroupElect()) xchg_a[gl_SubgroupID] = sub_total;
-        barrier();
-        uint before = 0u;
-        for (uint s = 0u; s < gl_SubgroupID; ++s) before += xchg_a[s];
-        if (lid <= depth && lid < 16u) {
-            uint prefix = before + inclusive;                  // the path bits of levels 1..lid
-            key_stack[lid] = (prefix >> (3u * (depth - lid))) & 7u;
-        }
-        if (lid == 0u) { cache_count = 0u; cache_overflow = 0u; fill_cost = 0u; }
-        barrier();
-
-        // Section 4.2: the node of interest, then the nodes of the slab's 8 corners.
-        if (cache_ok) {
-            if (lid == 0u) {
-                // First slab: descend along the key stack; later: walk from the previous node.
-                uint node = interest_node == NONE ? descend_key_stack(target) : walk(interest_node, mid, target);
-                if (node == NONE) { atomicAdd(flags.walk_exceeded, 1u); node = descend_key_stack(target); }
-                interest_node = node;
-            }
-            barrier();
-            if (lid < 8u) {
-                vec3 corner = vec3((lid & 4u) != 0u ? hi.x : lo.x, (lid & 2u) != 0u ? hi.y : lo.y, (lid & 1u) != 0u ? hi.z : lo.z);
-                uint node = walk(interest_node, corner, target);
-                if (node == NONE) { atomicAdd(flags.walk_exceeded, 1u); node = walk(0u, corner, target); }
-                xchg_b[lid] = node;
-            }
-            barrier();
-            if (lid == 0u) {
-                for (uint c = 0u; c < 8u; ++c) {
-                    uint node = xchg_b[c];
-                    if (node == NONE) { cache_overflow = 1u; continue; }
-                    uint lod_here = (use_lod && nodes[node].level == target && target < depth) ? 1u : 0u;
-                    if (use_influence) {
-                        cache_insert(node, lod_here);
-                        // Ancestors hold the references of larger particles.
-                        for (uint a = nodes[node].parent, up = 0u; a != NONE && up < 16u; a = nodes[a].parent, ++up)
-                            if (nodes[a].own_count > 0u) cache_insert(a, 0u);
-                    } else {
-                        // Without the influence cache: the 27-neighbourhood of every level's node.
-                        for (uint a = node, up = 0u; a != NONE && up < 16u; a = nodes[a].parent, ++up) {
-                            uint la = (a == node) ? lod_here : 0u;
-                            for (uint j = 0u; j < 27u; ++j) {
-                                uint q = neighbours[27u * a + j];
-                                if (q != NONE && (nodes[q].own_count > 0u || (la != 0u && nodes[q].lod_count > 0u))) cache_insert(q, la);
+        // Sections 4.1-4.2 and appendix A, by the first subgroup alone (so the
+        // other subgroups wait at one barrier): the key stack of the mid-point,
+        // the node of interest, the nodes of the slab's 8 corners, the cache.
+        if (cache_ok && !reuse) {
+            if (gl_SubgroupID == 0u) {
+                uint lane = gl_SubgroupInvocationID;
+                // Appendix A: one level per invocation, combined by a subgroup prefix sum.
+                uvec3 mc = uvec3(node_coords(tree, mid, depth));
+                uint carry = 0u;
+                for (uint first = 0u; first <= depth; first += gl_SubgroupSize) {
+                    uint level = first + lane;
+                    uint code = 0u;
+                    if (level >= 1u && level <= depth) {
+                        uint bit = depth - level;
+                        code = (((mc.x >> bit) & 1u) << 2u | ((mc.y >> bit) & 1u) << 1u | ((mc.z >> bit) & 1u)) << (3u * bit);
+                    }
+                    uint prefix = carry + subgroupInclusiveAdd(code);   // the path bits of levels 1..level
+                    if (level <= depth && level < 16u) key_stack[level] = (prefix >> (3u * (depth - level))) & 7u;
+                    carry += subgroupAdd(code);
+                }
+                if (lane == 0u) { cache_count = 0u; cache_overflow = 0u; fill_cost = 0u; }
+                subgroupMemoryBarrierShared();
+                subgroupBarrier();
+                if (lane == 0u) {
+                    // First slab: descend along the key stack; later: walk from the previous node.
+                    uint node = interest_node == NONE ? descend_key_stack(target) : walk(interest_node, mid, target);
+                    if (node == NONE) { atomicAdd(flags.walk_exceeded, 1u); node = descend_key_stack(target); }
+                    interest_node = node;
+                }
+                subgroupMemoryBarrierShared();
+                subgroupBarrier();
+                for (uint c = lane; c < 8u; c += gl_SubgroupSize) {
+                    vec3 corner = vec3((c & 4u) != 0u ? f_hi.x : f_lo.x, (c & 2u) != 0u ? f_hi.y : f_lo.y, (c & 1u) != 0u ? f_hi.z : f_lo.z);
+                    uint node = walk(interest_node, corner, target);
+                    if (node == NONE) { atomicAdd(flags.walk_exceeded, 1u); node = walk(0u, corner, target); }
+                    xchg_a[c] = node;
+                }
+                subgroupMemoryBarrierShared();
+                subgroupBarrier();
+                if (lane == 0u) {
+                    for (uint c = 0u; c < 8u; ++c) {
+                        uint node = xchg_a[c];
+                        if (node == NONE) { cache_overflow = 1u; continue; }
+                        uint lod_here = (use_lod && nodes[node].level == target && target < depth) ? 1u : 0u;
+                        if (use_influence) {
+                            cache_insert(node, lod_here);
+                            // Ancestors hold the references of larger particles.
+                            for (uint a = nodes[node].parent, up = 0u; a != NONE && up < 16u; a = nodes[a].parent, ++up)
+                                if (nodes[a].own_count > 0u) cache_insert(a, 0u);
+                        } else {
+                            // Without the influence cache: the 27-neighbourhood of every level's node.
+                            for (uint a = node, up = 0u; a != NONE && up < 16u; a = nodes[a].parent, ++up) {
+                                uint la = (a == node) ? lod_here : 0u;
+                                for (uint j = 0u; j < 27u; ++j) {
+                                    uint q = neighbours[27u * a + j];
+                                    if (q != NONE && (nodes[q].own_count > 0u || (la != 0u && nodes[q].lod_count > 0u))) cache_insert(q, la);
+                                }
                             }
                         }
                     }
+                    if (cache_overflow != 0u) atomicAdd(flags.gather_exceeded, 1u);
+                    // The slab cache's view of the cached lists: own lists first, then LOD lists.
+                    uint own = 0u, lod = 0u;
+                    for (uint c = 0u; c < cache_count; ++c) {
+                        OctreeNode n = nodes[cache_node[c]];
+                        cache_own_start[c] = own;
+                        cache_lod_start[c] = lod;
+                        cache_own_first[c] = n.own_start;
+                        cache_lod_first[c] = n.lod_start;
+                        cache_key[c] = ivec4(key_coords(n.key), int(n.level));
+                        own += n.own_count;
+                        lod += cache_use_lod[c] != 0u ? n.lod_count : 0u;
+                    }
+                    cache_own_start[cache_count] = own;
+                    cache_lod_start[cache_count] = lod;
                 }
-                if (cache_overflow != 0u) atomicAdd(flags.gather_exceeded, 1u);
             }
             barrier();
             if (cache_overflow != 0u) cache_ok = false;
             lane_cost += fill_cost + 256u;   // the walks and the fill, done by the first subgroup
         }
 
-        // Field reconstruction into the slab cache.
+        // Field reconstruction: every sample's weighted sums (eq. 1).
         float num[SLICES], den[SLICES];
         for (uint s = 0u; s < SLICES; ++s) { num[s] = 0.0; den[s] = 0.0; }
+        vec3 xs[SLICES];   // this ray's sample positions in the slab
+        for (uint s = 0u; s < SLICES; ++s) xs[s] = origin + (float(k + s) * step) * dir;
         uint live_mask = 0u;
         for (uint s = 0u; s < SLICES; ++s)
             if (ray_live && int(k + s) >= k0 && int(k + s) <= k1) live_mask |= 1u << s;
         bool all_empty = true;
         if (cache_ok && use_slab_cache) {
             // Slab cache: the packet fetches the references of every cached node
-            // together, keeps those whose support meets the slab (in shared
-            // memory, in a fixed order), and every ray then adds each kept
-            // particle to all of its samples that lie in that particle's node.
-            // Bit c of slots_lo/slots_hi[s]: sample s uses cached node c (two words for 64 slots).
-            uint slots_lo[SLICES], slots_hi[SLICES];
-            for (uint s = 0u; s < SLICES; ++s) { slots_lo[s] = 0u; slots_hi[s] = 0u; }
-            for (uint c = 0u; c < cache_count; ++c)
-                for (uint s = 0u; s < SLICES; ++s)
-                    if ((live_mask & (1u << s)) != 0u && sample_uses(cache_node[c], origin + (float(k + s) * step) * dir, use_influence)) {
-                        if (c < 32u) slots_lo[s] |= 1u << c; else slots_hi[s] |= 1u << (c - 32u);
-                    }
-            if (lid == 0u) {
-                uint off = 0u;
-                for (uint c = 0u; c < cache_count; ++c) {
-                    OctreeNode n = nodes[cache_node[c]];
-                    uint len = n.own_count + (cache_use_lod[c] != 0u ? n.lod_count : 0u);
-                    cache_list_start[c] = off;
-                    cache_list_own[c] = n.own_start;
-                    cache_list_lod[c] = n.lod_start;
-                    cache_list_len[c] = n.own_count;
-                    off += len;
+            // together and keeps, in shared memory and in a fixed order, each
+            // particle whose support meets the slab once (a particle referenced
+            // by several cached nodes of its level is kept from the first). Each
+            // subgroup then adds every kept particle that meets its own rays'
+            // samples to all of them: the union of the cached lists holds every
+            // particle within reach of any slab sample, and one farther away
+            // weighs zero. Subgroups pick their particles by ballot, so a
+            // particle outside a subgroup's box costs it no loop iteration
+            // (on CPU drivers a masked branch saves nothing; a shorter loop does).
+            if (!reuse) {
+                uint total_own = cache_own_start[cache_count];
+                uint total_lod = cache_lod_start[cache_count];
+                SlabGather g = SlabGather(kernel, interpolant, f_lo, f_hi, use_influence);
+                uint fill = 0u;   // this subgroup's region
+                bool flushed = false;
+                uint rounds = 0u;
+                uint slot = 0u;
+                for (uint base = 0u; base < total_own; base += FETCH_PER_LANE * RAYS) {
+                    if (rounds++ > 0u) lane_cost += slab_flush_if_full(xs, live_mask, g, num, den, fill, flushed);
+                    lane_cost += slab_fetch_round(false, base, total_own, slot, g, fill);
+                    barrier();
                 }
-                xchg_c[31] = off;
+                slot = 0u;
+                for (uint base = 0u; base < total_lod; base += FETCH_PER_LANE * RAYS) {
+                    if (rounds++ > 0u) lane_cost += slab_flush_if_full(xs, live_mask, g, num, den, fill, flushed);
+                    lane_cost += slab_fetch_round(true, base, total_lod, slot, g, fill);
+                    barrier();
+                }
+                epoch_valid = !flushed && rounds > 0u;
+                epoch_lo = f_lo; epoch_hi = f_hi;
+                epoch_target = target;
+                epoch_total = rounds > 0u ? total_own + total_lod : 0u;
             }
-            barrier();
-            uint total = xchg_c[31];
-            if (total > 0u) all_empty = false;
-            lane_cost += cache_count * SLICES * (depth + 4u);   // the membership tests above
-            uint region = gl_SubgroupID * FETCH_PER_LANE * gl_SubgroupSize;
-            for (uint base = 0u; base < total; base += FETCH_CAPACITY) {
-                uint fill = 0u;
-                for (uint i = 0u; i < FETCH_PER_LANE; ++i) {
-                    uint t = base + i * RAYS + lid;
-                    bool keep = false;
-                    vec4 pp = vec4(0.0);
-                    float pq = 0.0;
-                    float pm = 1.0;
-                    uint slot = 0u;
-                    if (t < total) {
-                        while (slot + 1u < cache_count && cache_list_start[slot + 1u] <= t) ++slot;
-                        uint e = t - cache_list_start[slot];
-                        bool lod = e >= cache_list_len[slot];
-                        uint v = lod ? lod_entry_values[cache_list_lod[slot] + e - cache_list_len[slot]] : entry_values[cache_list_own[slot] + e];
-                        uint j = v & ~HOME_FLAG;
-                        if (use_influence || (v & HOME_FLAG) != 0u) {
-                            pp = lod ? lod_pos_h[j] : pos_h[j];
-                            pq = lod ? lod_value[j] : value[j];
-                            pm = lod ? lod_count[j] : 1.0;
-                            pq = interpolant == 1u ? pq * (lod ? lod_volume[j] : volume[j]) : pq * pm;
-                            keep = pp.w > 0.0 && all(greaterThanEqual(pp.xyz + pp.w, lo)) && all(lessThanEqual(pp.xyz - pp.w, hi));
-                        }
-                    }
-                    uint rank = subgroupExclusiveAdd(keep ? 1u : 0u);
-                    if (keep) {
-                        fetched_pos_h[region + fill + rank] = pp;
-                        fetched_value[region + fill + rank] = pq;
-                        fetched_weight[region + fill + rank] = pm;
-                        fetched_slot[region + fill + rank] = slot;
-                    }
-                    fill += subgroupAdd(keep ? 1u : 0u);
-                }
-                if (subgroupElect()) fetched_count[gl_SubgroupID] = fill;
-                barrier();
-                uint read = 0u;
-                for (uint g = 0u; g < gl_NumSubgroups; ++g) {
-                    uint start = g * FETCH_PER_LANE * gl_SubgroupSize;
-                    uint count = fetched_count[g];
-                    read += count;
-                    for (uint i = start; i < start + count; ++i) {
-                        vec4 q4 = fetched_pos_h[i];
-                        uint c = fetched_slot[i];
-                        float h2 = q4.w * q4.w;
-                        for (uint s = 0u; s < SLICES; ++s) {
-                            if (((c < 32u ? slots_lo[s] >> c : slots_hi[s] >> (c - 32u)) & 1u) == 0u) continue;
-                            vec3 d = origin + (float(k + s) * step) * dir - q4.xyz;
-                            float d2 = dot(d, d);
-                            if (d2 < h2) {
-                                float w = kernel_weight(kernel, d2, q4.w);
-                                num[s] += fetched_value[i] * w;
-                                den[s] += fetched_weight[i] * w;
-                            }
-                        }
-                    }
-                }
-                lane_cost += read + FETCH_PER_LANE * (4u + cache_count) + 2u * gl_NumSubgroups;
-                barrier();
+            if (epoch_total > 0u) {
+                all_empty = false;
+                lane_cost += slab_accumulate(xs, live_mask, SlabGather(kernel, interpolant, lo, hi, use_influence), num, den);
             }
         } else if (cache_ok) {
             // No slab cache: each sample gathers on its own from its nodes.
@@ -513,21 +723,23 @@ void main() {
                 }
             }
         }
-        for (uint s = 0u; s < SLICES; ++s) {
-            slab_num[s * RAYS + lid] = num[s];
-            slab_den[s * RAYS + lid] = den[s];
+        if (mode != 0u) {
+            // The slab cache in shared memory, for the gradients of iso and mixed shading.
+            for (uint s = 0u; s < SLICES; ++s) {
+                slab_num[s * RAYS + lid] = num[s];
+                slab_den[s * RAYS + lid] = den[s];
+            }
+            barrier();
         }
-        barrier();
 
         // Compositing, front to back, slice by slice.
         if (ray_live) {
             for (uint s = 0u; s < SLICES && !done; ++s) {
                 int ks = int(k + s);
                 if (ks < k0 || ks > k1) continue;
-                float dsum = slab_den[s * RAYS + lid];
+                float dsum = den[s];
                 if (dsum > 0.0) {
-                    float nsum = slab_num[s * RAYS + lid];
-                    composite(p, interpolant == 1u ? nsum : nsum / dsum, dsum, acc);
+                    composite(p, interpolant == 1u ? num[s] : num[s] / dsum, dsum, acc);
                     if (acc.a >= p.tf_domain.z) done = true;
                 }
                 if (ks >= k1) done = true;
@@ -544,8 +756,7 @@ void main() {
             uint limit = 0xFFFFFFFFu;
             if (ray_live) {
                 uint s_last = uint(findMSB(live_mask | 1u));
-                vec3 x = origin + (float(k + s_last) * step) * dir;
-                uint node = walk(interest_node, x, target);
+                uint node = walk(interest_node, xs[s_last], target);
                 if (node != NONE) {
                     OctreeNode n = nodes[node];
                     float e = level_edge(tree, n.level);
@@ -559,33 +770,29 @@ void main() {
                 limit = uint(k0);
             }
             limit = subgroupMin(limit);
-            barrier();
             if (subgroupElect()) xchg_a[gl_SubgroupID] = limit;
             barrier();
             uint m = 0xFFFFFFFFu;
             for (uint s = 0u; s < gl_NumSubgroups; ++s) m = min(m, xchg_a[s]);
-            barrier();
             if (m != 0xFFFFFFFFu) next = max(next, m);
         }
-        bool all_done = subgroupAll(done || int(k + SLICES) > k1);
-        uint batch_cost = subgroupMax(lane_cost);
-        if (subgroupElect()) { xchg_b[gl_SubgroupID] = all_done ? 1u : 0u; xchg_c[gl_SubgroupID] = batch_cost; }
-        barrier();
-        bool stop = true;
-        uint cost = 0u;
-        for (uint s = 0u; s < gl_NumSubgroups; ++s) { stop = stop && xchg_b[s] != 0u; cost = max(cost, xchg_c[s]); }
-        barrier();
-        spent += cost;
-        // A slab alone beyond lavapipe's 65535 loop iterations would have been cut short there.
-        if (cost > 60000u && lid == 0u) atomicAdd(flags.slab_loop_exceeded, 1u);
         k = next;
-        if (stop) packet_active = false;
-        if (iteration + 1u == p.limits.x && lid == 0u) atomicAdd(flags.slab_loop_exceeded, 1u);
+        // Publish the next slab's box, whether every ray of this subgroup is done, and this slab's cost.
+        slab_box(k, k0, k1, done, origin, dir, step, ray_live, lane_lo, lane_hi, sg_epoch_lo, sg_epoch_hi, sg_half_lo, sg_half_hi);
+        bool all_done = subgroupAll(done || int(k) > k1);
+        uint batch_cost = subgroupMax(lane_cost);
+        if (subgroupElect()) {
+            uint write_at = ((iteration + 1u) & 1u) * 32u + gl_SubgroupID;
+            box_lo[write_at] = cull_lo; box_hi[write_at] = cull_hi;
+            epoch_box_lo[write_at] = sg_epoch_lo; epoch_box_hi[write_at] = sg_epoch_hi;
+            half_epoch_box_lo[write_at] = sg_half_lo; half_epoch_box_hi[write_at] = sg_half_hi;
+            publish_stop[write_at] = all_done ? 1u : 0u; publish_cost[write_at] = batch_cost;
+        }
+        barrier();
     }
-    bool finished = !packet_active || k > k_end;
     if (writes) image[pixel.y * p.image.x + pixel.x] = acc;
     if (lid == 0u) {
         packet_state[packet] = uvec4(k, interest_node, finished ? 0u : 1u, 0u);
-        if (!finished) atomicAdd(unfinished[pc.pass], 1u);
+        if (!finished) active_packets[(pc.pass & 1u) * packet_count + atomicAdd(unfinished[pc.pass].x, 1u)] = packet;
     }
 }

@@ -11,6 +11,8 @@ use crate::grid::GpuParticles;
 use crate::octree::{self, Octree, OctreePipelines};
 use crate::particles::ParticleSet;
 use ash::vk;
+use std::cell::RefCell;
+use std::rc::Rc;
 
 /// Which of the paper's mechanisms are on.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -78,8 +80,11 @@ pub const NODE_CACHE_SLOTS_NO_INFLUENCE: u32 = 64;
 
 pub struct TcRenderer {
     pub octree: OctreePipelines,
-    raycast: ComputeStage,
-    raycast_no_influence: ComputeStage,
+    /// One raycast pipeline per set of switches, compiled on first use: the
+    /// switches are specialization constants, so each variant holds only the
+    /// code of its own mechanisms (on a CPU driver a branch not taken still
+    /// costs its instructions).
+    variants: RefCell<Vec<(u32, Rc<ComputeStage>)>>,
     pub shape: SlabShape,
 }
 
@@ -97,8 +102,11 @@ pub struct TcTarget {
     pub params: Buffer,
     /// Per packet: where its traversal resumes (glsl/raycast/tc.comp).
     pub packet_state: Buffer,
-    /// Per pass: packets still unfinished after it.
+    /// Per pass p: `VkDispatchIndirectCommand` (x = packets still unfinished
+    /// after pass p, 1, 1) and a pad word; pass p + 1 dispatches that many.
     pub unfinished: Buffer,
+    /// Two lists of unfinished packets (pass p writes list p % 2, pass p + 1 reads it).
+    pub active: Buffer,
     pub packets: [u32; 2],
 }
 
@@ -113,23 +121,42 @@ impl TcTarget {
                 packets[0] as u64 * packets[1] as u64 * 16,
             )?,
             unfinished: ctx
-                .storage_buffer("tc unfinished packets per pass", MAX_PASSES as u64 * 4)?,
+                .storage_buffer("tc unfinished packets per pass", MAX_PASSES as u64 * 16)?,
+            active: ctx.storage_buffer(
+                "tc unfinished packet lists",
+                2 * packets[0] as u64 * packets[1] as u64 * 4,
+            )?,
             packets,
         })
     }
 
     pub fn bytes(&self) -> u64 {
-        self.frame.bytes() + self.params.size() + self.packet_state.size() + self.unfinished.size()
+        self.frame.bytes()
+            + self.params.size()
+            + self.packet_state.size()
+            + self.unfinished.size()
+            + self.active.size()
     }
 }
 
-/// Specialization constants (SpecId, value) of a raycast variant.
-pub fn specialization(shape: SlabShape, slots: u32) -> [(u32, u32); 4] {
+/// Specialization constants (SpecId, value) of a raycast variant: slab shape,
+/// node-cache slots, workgroup size, then the four switches and the render mode.
+pub fn specialization(shape: SlabShape, switches: &TcSwitches, mode: u32) -> [(u32, u32); 9] {
+    let slots = if switches.influence_cache {
+        NODE_CACHE_SLOTS
+    } else {
+        NODE_CACHE_SLOTS_NO_INFLUENCE
+    };
     [
         (0, shape.edge),
         (1, shape.slices),
         (2, slots),
         (3, shape.edge * shape.edge),
+        (4, switches.node_cache as u32),
+        (5, switches.influence_cache as u32),
+        (6, switches.slab_cache as u32),
+        (7, switches.lod as u32),
+        (8, mode),
     ]
 }
 
@@ -148,20 +175,33 @@ impl TcRenderer {
                 shape.edge, shape.edge, shape.slices
             )));
         }
-        Ok(TcRenderer {
+        let renderer = TcRenderer {
             octree: OctreePipelines::new(ctx)?,
-            raycast: ComputeStage::new(
-                ctx,
-                "raycast/tc",
-                &specialization(shape, NODE_CACHE_SLOTS),
-            )?,
-            raycast_no_influence: ComputeStage::new(
-                ctx,
-                "raycast/tc",
-                &specialization(shape, NODE_CACHE_SLOTS_NO_INFLUENCE),
-            )?,
+            variants: RefCell::new(Vec::new()),
             shape,
-        })
+        };
+        renderer.variant(ctx, &TcSwitches::default())?;
+        Ok(renderer)
+    }
+
+    /// The raycast pipeline of these switches (compiled on first use).
+    pub fn variant(&self, ctx: &Context, switches: &TcSwitches) -> Result<Rc<ComputeStage>> {
+        let mode = 0u32;
+        let key = switches.node_cache as u32
+            | (switches.influence_cache as u32) << 1
+            | (switches.slab_cache as u32) << 2
+            | (switches.lod as u32) << 3
+            | mode << 4;
+        if let Some((_, stage)) = self.variants.borrow().iter().find(|(k, _)| *k == key) {
+            return Ok(stage.clone());
+        }
+        let stage = Rc::new(ComputeStage::new(
+            ctx,
+            "raycast/tc",
+            &specialization(self.shape, switches, mode),
+        )?);
+        self.variants.borrow_mut().push((key, stage.clone()));
+        Ok(stage)
     }
 
     fn tc_params(&self, settings: &RenderSettings, switches: &TcSwitches) -> TcParams {
@@ -181,6 +221,10 @@ impl TcRenderer {
     }
 
     /// Records raycast passes `first..first + count` of a built tree into `cmd`.
+    /// Pass 0 runs every packet; each later pass only the packets the pass
+    /// before left unfinished (an indirect dispatch of its count), so finished
+    /// packets cost nothing. Pass `first` reads the count pass `first - 1`
+    /// wrote, which an earlier submission may have recorded.
     #[allow(clippy::too_many_arguments)]
     pub fn record_cast(
         &self,
@@ -189,16 +233,11 @@ impl TcRenderer {
         particles: &GpuParticles,
         tree: &Octree,
         target: &TcTarget,
-        switches: &TcSwitches,
+        stage: &ComputeStage,
         first: u32,
         count: u32,
     ) {
         let f = &target.frame;
-        let stage = if switches.influence_cache {
-            &self.raycast
-        } else {
-            &self.raycast_no_influence
-        };
         let buffers = [
             &tree.params,
             &tree.nodes,
@@ -221,14 +260,37 @@ impl TcRenderer {
             &target.packet_state,
             &target.unfinished,
             &tree.lod_count,
+            &target.active,
         ];
-        for pass in first..first + count {
-            stage.dispatch(
+        // This submission's passes start with no unfinished packet counted.
+        let reset: Vec<[u32; 4]> = (0..count).map(|_| [0, 1, 1, 0]).collect();
+        unsafe {
+            ctx.device().cmd_update_buffer(
                 cmd,
-                &buffers,
-                bytemuck::bytes_of(&[pass, PASS_BUDGET]),
-                [target.packets[0], target.packets[1], 1],
-            );
+                target.unfinished.raw(),
+                first as u64 * 16,
+                bytemuck::cast_slice(&reset),
+            )
+        };
+        ctx.compute_barrier(cmd);
+        for pass in first..first + count {
+            let push = [pass, PASS_BUDGET, target.packets[0]];
+            if pass == 0 {
+                stage.dispatch(
+                    cmd,
+                    &buffers,
+                    bytemuck::bytes_of(&push),
+                    [target.packets[0], target.packets[1], 1],
+                );
+            } else {
+                stage.dispatch_indirect(
+                    cmd,
+                    &buffers,
+                    bytemuck::bytes_of(&push),
+                    &target.unfinished,
+                    (pass as u64 - 1) * 16,
+                );
+            }
             ctx.compute_barrier(cmd);
         }
     }
@@ -248,13 +310,13 @@ impl TcRenderer {
         timer: &mut GpuTimer,
     ) -> Result<Vec<(String, f64)>> {
         let tc = self.tc_params(settings, switches);
+        let stage = self.variant(ctx, switches)?;
         ctx.submit_and_wait("tc frame", |cmd| {
             target.frame.record_update(ctx, cmd, settings)?;
             unsafe {
                 ctx.device()
                     .cmd_update_buffer(cmd, target.params.raw(), 0, bytemuck::bytes_of(&tc))
             };
-            ctx.cmd_fill(cmd, &target.unfinished, 0);
             ctx.compute_barrier(cmd);
             timer.begin(cmd);
             timer.mark(cmd, "start");
@@ -266,7 +328,7 @@ impl TcRenderer {
                 particles,
                 tree,
                 target,
-                switches,
+                &stage,
                 0,
                 PASSES_PER_SUBMIT,
             );
@@ -276,8 +338,8 @@ impl TcRenderer {
         let mut stages = timer.read()?;
         let mut passes = PASSES_PER_SUBMIT;
         loop {
-            let left =
-                ctx.read_pod::<u32>(&target.unfinished, passes as usize)?[passes as usize - 1];
+            let left = ctx.read_pod::<u32>(&target.unfinished, 4 * passes as usize)?
+                [4 * (passes as usize - 1)];
             if left == 0 {
                 break;
             }
@@ -295,7 +357,7 @@ impl TcRenderer {
                     particles,
                     tree,
                     target,
-                    switches,
+                    &stage,
                     passes,
                     PASSES_PER_SUBMIT,
                 );

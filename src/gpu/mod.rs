@@ -2,7 +2,7 @@
 //! allocator, validation, debug names, one-shot submissions and timestamps.
 //!
 //! Required of the device (own or borrowed): Vulkan 1.2, a compute queue,
-//! subgroup operations basic + arithmetic + ballot in compute shaders, and
+//! subgroup operations basic, vote, arithmetic, ballot and shuffle in compute shaders, and
 //! `VK_KHR_push_descriptor`. Optional: `VK_EXT_debug_utils` on the instance
 //! (object names, validation messages), subgroup size control (full
 //! subgroups are then requested for every pipeline).
@@ -282,14 +282,19 @@ fn check_requirements(
     let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup);
     unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
     let need = vk::SubgroupFeatureFlags::BASIC
+        | vk::SubgroupFeatureFlags::VOTE
         | vk::SubgroupFeatureFlags::ARITHMETIC
-        | vk::SubgroupFeatureFlags::BALLOT;
+        | vk::SubgroupFeatureFlags::BALLOT
+        | vk::SubgroupFeatureFlags::SHUFFLE;
     if !subgroup
         .supported_stages
         .contains(vk::ShaderStageFlags::COMPUTE)
         || !subgroup.supported_operations.contains(need)
     {
-        return Err("subgroup operations (basic, arithmetic, ballot) in compute shaders".into());
+        return Err(
+            "subgroup operations (basic, vote, arithmetic, ballot, shuffle) in compute shaders"
+                .into(),
+        );
     }
     if !has_device_extension(instance, pd, ash::khr::push_descriptor::NAME) {
         return Err("the extension VK_KHR_push_descriptor".into());

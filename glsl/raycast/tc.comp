@@ -109,7 +109,8 @@ shared float slab_num[SLICES * RAYS];     // sum q_i W (or V_i q_i W) per slab s
 shared float slab_den[SLICES * RAYS];     // sum W per slab sample
 shared uint cache_node[NODE_CACHE_SLOTS]; // node index of each cached node
 shared uint cache_use_lod[NODE_CACHE_SLOTS];
-shared ivec4 cache_key[NODE_CACHE_SLOTS];   // node coordinates (xyz) and level (w) of each cached node
+shared ivec4 cache_key[NODE_CACHE_SLOTS];
+shared ivec4 cache_box_lo[NODE_CACHE_SLOTS];   // node coordinates of the fetch box's low corner at each slot's level   // node coordinates (xyz) and level (w) of each cached node
 shared uint cache_count;
 shared uint cache_overflow;
 shared uint key_stack[16];                // shuffled key of the node holding the mid-point, per level
@@ -296,28 +297,24 @@ uint slab_fetch_round(const bool lod, uint base, uint total, inout uint slot, Sl
             uint v = lod ? lod_entry_values[cache_lod_first[slot] + e] : entry_values[cache_own_first[slot] + e];
             j = v & ~HOME_FLAG;
             pp = lod ? lod_pos_h[j] : pos_h[j];
-            keep = (g.influence || (v & HOME_FLAG) != 0u) && pp.w > 0.0
-                && all(greaterThanEqual(pp.xyz + pp.w, g.lo)) && all(lessThanEqual(pp.xyz - pp.w, g.hi));
+            keep = (g.influence || (v & HOME_FLAG) != 0u) && pp.w > 0.0 && support_meets_box(pp, g.lo, g.hi);
             if (g.influence) {
-                // Referenced by an earlier cached node of its level too (the spread
-                // rule of the octree build)? Then it is kept from there.
-                uint level = uint(cache_key[slot].w);
-                ivec3 r_lo = node_coords(tree, pp.xyz - pp.w, level);
-                ivec3 r_hi = node_coords(tree, pp.xyz + pp.w, level);
-                for (uint c = 0u; c < slot; ++c) {
-                    ivec4 kc = cache_key[c];
-                    bool has_list = !lod || cache_use_lod[c] != 0u;
-                    if (uint(kc.w) == level && has_list && all(greaterThanEqual(kc.xyz, r_lo)) && all(lessThanEqual(kc.xyz, r_hi))) keep = false;
-                }
-                cost += slot;
+                // The nodes of its level that reference it (the spread rule of the
+                // build) and that meet the box are all cached; it is kept from the
+                // first of them, the lowest coordinates of both ranges.
+                ivec4 kc = cache_key[slot];
+                ivec3 r_lo = node_coords(tree, pp.xyz - pp.w, uint(kc.w));
+                keep = keep && all(equal(kc.xyz, max(r_lo, cache_box_lo[slot].xyz)));
             }
         }
-        uint rank = subgroupExclusiveAdd(keep ? 1u : 0u);
+        uvec4 kept = subgroupBallot(keep);
+        uvec4 below = kept & gl_SubgroupLtMask;
+        uint rank = bitCount(below.x) + bitCount(below.y) + bitCount(below.z) + bitCount(below.w);
         if (keep) {
             fetched_pos_h[region + fill + rank] = pp;
             fetched_index[region + fill + rank] = j;
         }
-        fill += subgroupAdd(keep ? 1u : 0u);
+        fill += bitCount(kept.x) + bitCount(kept.y) + bitCount(kept.z) + bitCount(kept.w);
     }
     subgroupMemoryBarrierShared();
     subgroupBarrier();
@@ -355,7 +352,7 @@ uint slab_accumulate(vec3 xs[SLICES], uint live_mask, SlabGather g, inout float 
             while (r + 1u < gl_NumSubgroups && before + fetched_count[r] <= e) { before += fetched_count[r]; ++r; }
             index = r * region_size + (e - before);
             vec4 q4 = fetched_pos_h[index];
-            hit = all(greaterThanEqual(q4.xyz + q4.w, cull_lo)) && all(lessThanEqual(q4.xyz - q4.w, cull_hi));
+            hit = support_meets_box(q4, cull_lo, cull_hi);
         }
         cost += 1u;
         uvec4 ballot = subgroupBallot(hit);
@@ -366,17 +363,18 @@ uint slab_accumulate(vec3 xs[SLICES], uint live_mask, SlabGather g, inout float 
                 bits &= bits - 1u;
                 ++cost;
                 vec4 q4 = fetched_pos_h[i];
-                float h2 = q4.w * q4.w;
+                // One particle, all of this ray's samples: 1/h and 1/h^3 once,
+                // and no branch (a masked branch saves nothing on CPU drivers).
+                float inv_h = 1.0 / q4.w;
+                float inv_h3 = inv_h * inv_h * inv_h;
                 float fq = fetched_value[i];
                 float fm = fetched_weight[i];
                 for (uint s = 0u; s < SLICES; ++s) {
                     vec3 d = xs[s] - q4.xyz;
-                    float d2 = dot(d, d);
-                    if (d2 < h2 && (live_mask & (1u << s)) != 0u) {
-                        float wk = kernel_weight(g.kernel, d2, q4.w);
-                        num[s] += fq * wk;
-                        den[s] += fm * wk;
-                    }
+                    float q = sqrt(dot(d, d)) * inv_h;
+                    float wk = ((live_mask >> s) & 1u) != 0u ? kernel_weight_q(g.kernel, q, inv_h3) : 0.0;
+                    num[s] += fq * wk;
+                    den[s] += fm * wk;
                 }
             }
         }
@@ -482,6 +480,7 @@ void main() {
     bool epoch_valid = false;
     vec3 epoch_lo = vec3(0.0), epoch_hi = vec3(0.0);
     uint epoch_target = 0u, epoch_total = 0u;
+    uint epoch_slabs = EPOCH_SLABS;   // halves after an epoch that overflowed, doubles after one that held
     for (uint iteration = 0u; ; ++iteration) {
         // What every subgroup published: the packet's box, whether all rays are done, the last slab's cost.
         vec3 lo = vec3(3.0e38), hi = vec3(-3.0e38), elo = lo, ehi = hi, hlo = lo, hhi = hi;
@@ -523,8 +522,8 @@ void main() {
             vec3 e_extent = max(ehi - elo, vec3(0.0));
             vec3 h_extent = max(hhi - hlo, vec3(0.0));
             float edge = level_edge(tree, target);
-            if (elo.x <= ehi.x && edge >= max(e_extent.x, max(e_extent.y, e_extent.z))) { f_lo = elo; f_hi = ehi; }
-            else if (hlo.x <= hhi.x && edge >= max(h_extent.x, max(h_extent.y, h_extent.z))) { f_lo = hlo; f_hi = hhi; }
+            if (epoch_slabs >= EPOCH_SLABS && elo.x <= ehi.x && edge >= max(e_extent.x, max(e_extent.y, e_extent.z))) { f_lo = elo; f_hi = ehi; }
+            else if (epoch_slabs >= EPOCH_SLABS / 2u && hlo.x <= hhi.x && edge >= max(h_extent.x, max(h_extent.y, h_extent.z))) { f_lo = hlo; f_hi = hhi; }
         }
         vec3 f_extent = max(f_hi - f_lo, vec3(0.0));
         bool cache_ok = use_node_cache && any_live;
@@ -602,6 +601,7 @@ void main() {
                         cache_own_first[c] = n.own_start;
                         cache_lod_first[c] = n.lod_start;
                         cache_key[c] = ivec4(key_coords(n.key), int(n.level));
+                        cache_box_lo[c] = ivec4(node_coords(tree, f_lo, n.level), 0);
                         own += n.own_count;
                         lod += cache_use_lod[c] != 0u ? n.lod_count : 0u;
                     }
@@ -654,6 +654,7 @@ void main() {
                     barrier();
                 }
                 epoch_valid = !flushed && rounds > 0u;
+                epoch_slabs = flushed ? max(epoch_slabs / 2u, 1u) : min(epoch_slabs * 2u, EPOCH_SLABS);
                 epoch_lo = f_lo; epoch_hi = f_hi;
                 epoch_target = target;
                 epoch_total = rounds > 0u ? total_own + total_lod : 0u;

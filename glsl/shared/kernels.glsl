@@ -23,4 +23,20 @@ float kernel_weight(uint kernel, float d2, float h) {
     return 21.0 / (2.0 * PI) * inv_h3 * t2 * t2 * (1.0 + 4.0 * q);
 }
 
+// The same weight from q = r / h and 1 / h^3, for callers that evaluate one
+// particle at several points (zero for q >= 1, without a branch).
+float kernel_weight_q(uint kernel, float q, float inv_h3) {
+    float t = max(1.0 - q, 0.0);
+    float t2 = t * t;
+    float wendland = 21.0 / (2.0 * PI) * t2 * t2 * (1.0 + 4.0 * q);
+    float cubic = 8.0 / PI * (q < 0.5 ? 1.0 - 6.0 * q * q + 6.0 * q * q * q : 2.0 * t2 * t);
+    return (kernel == KERNEL_CUBIC_SPLINE ? cubic : wendland) * inv_h3;
+}
+
+// Whether a support (centre p.xyz, radius p.w) reaches into the box [lo, hi].
+bool support_meets_box(vec4 p, vec3 lo, vec3 hi) {
+    vec3 d = max(max(lo - p.xyz, p.xyz - hi), vec3(0.0));
+    return dot(d, d) < p.w * p.w;
+}
+
 #endif

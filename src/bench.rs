@@ -239,7 +239,13 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
             &field,
             crate::octree::DEFAULT_MAX_DEPTH,
         )?;
-        let target = TcTarget::new(ctx, options.width, options.height, tc.shape.edge)?;
+        let target = TcTarget::new(
+            ctx,
+            options.width,
+            options.height,
+            tc.shape.edge,
+            crate::render::RenderMode::Dvr,
+        )?;
         for switches in &tc_variants {
             progress.set_message(format!("{name}: {}", switches.label()));
             let (build, cast, total) = timed_runs(options.warmup, options.runs, &progress, || {

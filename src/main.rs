@@ -4,7 +4,7 @@ use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use topocast::render::{
-    basic::BasicRenderer, reference, Edge, Image, Method, RenderReport, RenderSettings,
+    basic::BasicRenderer, reference, Edge, Image, Method, RenderMode, RenderReport, RenderSettings,
 };
 use topocast::stats::{RenderStats, Timings};
 use topocast::{
@@ -94,6 +94,15 @@ struct RenderArgs {
     /// Write the reference image of --compare-to here too.
     #[arg(long)]
     compare_out: Option<PathBuf>,
+    /// What rays show: the volume (dvr), a shaded isosurface (iso), or both (mixed); iso and mixed need tc or reference.
+    #[arg(long, value_enum, default_value_t = RenderMode::Dvr)]
+    mode: RenderMode,
+    /// The isosurface's field value (default: the middle of the transfer domain).
+    #[arg(long)]
+    iso: Option<f32>,
+    /// The isosurface's opacity in mixed mode.
+    #[arg(long, default_value_t = topocast::render::DEFAULT_ISO_OPACITY)]
+    iso_opacity: f32,
     #[command(flatten)]
     tc: TcArgs,
 }
@@ -355,6 +364,8 @@ fn cmd_render(args: RenderArgs) -> Result<()> {
     if let Some(step) = args.step {
         settings.step = step;
     }
+    settings = settings.with_mode(args.mode, args.iso);
+    settings.iso_opacity = args.iso_opacity;
     settings.validate(&loaded.particles)?;
     let ctx = if needs_gpu(args.method) || args.compare_to.map(needs_gpu).unwrap_or(false) {
         Some(Context::new()?)
@@ -406,6 +417,8 @@ fn cmd_render(args: RenderArgs) -> Result<()> {
         kernel: settings.kernel,
         interpolant: settings.interpolant,
         step: settings.step,
+        mode: settings.mode,
+        iso_value: (settings.mode != RenderMode::Dvr).then_some(settings.iso_value),
         timing_source: if args.method == Method::Reference {
             "CPU wall clock".into()
         } else {

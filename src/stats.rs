@@ -26,6 +26,9 @@ pub struct RenderStats {
     pub kernel: crate::Kernel,
     pub interpolant: crate::Interpolant,
     pub step: f32,
+    pub mode: crate::render::RenderMode,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub iso_value: Option<f32>,
     /// Where the times come from: GPU timestamps or CPU wall clock.
     pub timing_source: String,
     pub timings_ms: Timings,

@@ -2,8 +2,8 @@
 
 mod common;
 
-use topocast::render::tc::{TcRenderer, TcSwitches};
-use topocast::render::{reference, RenderSettings};
+use topocast::render::tc::{packet_stride, TcRenderer, TcSwitches};
+use topocast::render::{reference, RenderMode, RenderSettings};
 use topocast::{metrics, scenes};
 
 const MAX_ABS: f64 = 2.0 / 255.0;
@@ -198,6 +198,134 @@ fn no_seam_between_packets() {
         }
     }
     assert!(inside > 0.0, "the ramp is visible");
+    assert!(
+        across <= inside,
+        "seam: {across} across packet borders, {inside} inside"
+    );
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn iso_and_mixed_match_the_reference_on_all_scenes() {
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    for name in scenes::SCENES {
+        let scene = scenes::by_name(name, scenes::DEFAULT_SEED).unwrap();
+        let field = scene.particles.field(&scene.field).unwrap();
+        for mode in [RenderMode::Iso, RenderMode::Mixed] {
+            let settings = RenderSettings::for_particles(
+                &scene.particles,
+                scene.camera,
+                scene.transfer.clone(),
+                120,
+                90,
+            )
+            .with_mode(mode, None);
+            let (gpu, _) = tc
+                .render(&ctx, &scene.particles, field, &settings, &no_lod())
+                .unwrap();
+            let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
+            let err = metrics::compare(&gpu, &cpu).unwrap();
+            if err.max_abs > MAX_ABS {
+                common::keep_image(&format!("{name}-{mode:?}-tc"), &gpu);
+                common::keep_image(&format!("{name}-{mode:?}-tc-reference"), &cpu);
+            }
+            assert!(
+                err.max_abs <= MAX_ABS && err.psnr_db >= 45.0,
+                "{name} {mode:?}: {err:?}"
+            );
+            // The surface is there: some pixels differ from the volume rendering.
+            let dvr = RenderSettings {
+                mode: RenderMode::Dvr,
+                ..settings.clone()
+            };
+            let (volume, _) = tc
+                .render(&ctx, &scene.particles, field, &dvr, &no_lod())
+                .unwrap();
+            let differ = gpu
+                .pixels
+                .iter()
+                .zip(&volume.pixels)
+                .filter(|(a, b)| (0..4).any(|c| (a[c] - b[c]).abs() > 0.05))
+                .count();
+            assert!(
+                differ > 50,
+                "{name} {mode:?}: only {differ} pixels show a surface"
+            );
+        }
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn no_seam_in_isosurface_shading() {
+    // A sphere as the isosurface of a radial field: its shading varies smoothly,
+    // and the gradients at packet borders come from the border rays that the
+    // packets share. Among pixels the opaque surface covers, the largest
+    // shading jump across a packet border must be no larger than inside packets.
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let s = 0.05f32;
+    let c = 0.475f32;
+    let mut set = topocast::ParticleSet::default();
+    let mut q = Vec::new();
+    for k in 0..20 {
+        for j in 0..20 {
+            for i in 0..20 {
+                let p = [i as f32 * s, j as f32 * s, k as f32 * s];
+                let d = ((p[0] - c).powi(2) + (p[1] - c).powi(2) + (p[2] - c).powi(2)).sqrt();
+                set.positions.push(p);
+                set.support.push(2.5 * s);
+                q.push(d / 0.5);
+            }
+        }
+    }
+    set.fields.push(("radius".into(), q.clone()));
+    let camera = topocast::Camera {
+        position: [1.9, 1.4, 2.2],
+        target: [c as f64, c as f64, c as f64],
+        up: [0.0, 1.0, 0.0],
+        fov_y_deg: 30.0,
+    };
+    let tf = topocast::TransferFunction::preset("viridis", [0.0, 1.0]).unwrap();
+    let size = 96usize;
+    let settings = RenderSettings::for_particles(&set, camera, tf, size as u32, size as u32)
+        .with_mode(RenderMode::Iso, Some(0.6));
+    let (img, _) = tc
+        .render(&ctx, &set, &q, &settings, &TcSwitches::default())
+        .unwrap();
+    let (cpu, _) = reference::render(&set, &q, &settings).unwrap();
+    let err = metrics::compare(&img, &cpu).unwrap();
+    assert!(err.max_abs <= MAX_ABS, "{err:?}");
+    let stride = packet_stride(tc.shape.edge, RenderMode::Iso) as usize;
+    let px = |x: usize, y: usize| img.pixels[y * size + x];
+    let jump =
+        |a: [f32; 4], b: [f32; 4]| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0f32, f32::max);
+    let (mut across, mut inside, mut covered) = (0.0f32, 0.0f32, 0usize);
+    for y in 0..size {
+        for x in 0..size {
+            for (nx, ny, border) in [
+                (x + 1, y, (x + 1) % stride == 0),
+                (x, y + 1, (y + 1) % stride == 0),
+            ] {
+                if nx >= size || ny >= size || px(x, y)[3] < 0.999 || px(nx, ny)[3] < 0.999 {
+                    continue;
+                }
+                covered += 1;
+                let j = jump(px(x, y), px(nx, ny));
+                if border {
+                    across = across.max(j)
+                } else {
+                    inside = inside.max(j)
+                }
+            }
+        }
+    }
+    assert!(
+        covered > 1000,
+        "the sphere covers the view: {covered} pixel pairs"
+    );
+    assert!(inside > 0.0, "the shading varies");
     assert!(
         across <= inside,
         "seam: {across} across packet borders, {inside} inside"

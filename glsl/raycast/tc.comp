@@ -71,6 +71,8 @@ layout(std430, set = 0, binding = 19) buffer Unfinished { uvec4 unfinished[]; };
 layout(std430, set = 0, binding = 20) readonly buffer LodCounts { float lod_count[]; };   // multiplicity of a LOD particle's weight
 // Two lists of unfinished packets: pass p appends to list p % 2, and pass p + 1 runs that list.
 layout(std430, set = 0, binding = 21) buffer ActivePackets { uint active_packets[]; };
+// Iso and mixed modes: per ray, the previous sample's value and whether it was covered.
+layout(std430, set = 0, binding = 22) buffer RayState { vec2 ray_state[]; };
 
 layout(push_constant) uniform Push {
     uint pass;      // 0: first pass (initialises the packet), > 0: resume
@@ -266,6 +268,12 @@ void slab_box(uint k, int k0, int k1, bool done, vec3 origin, vec3 dir, float st
     half_lo = subgroupMin(elo); half_hi = subgroupMax(ehi);
 }
 
+// The field at slab sample (slice s, ray) from the slab cache; `own` where it has no support.
+float slab_value(uint s, uint ray, uint interpolant, float own) {
+    float d = slab_den[s * RAYS + ray];
+    return d > 0.0 ? (interpolant == 1u ? slab_num[s * RAYS + ray] : slab_num[s * RAYS + ray] / d) : own;
+}
+
 // The slab cache's per-slab inputs.
 struct SlabGather {
     uint kernel;
@@ -439,8 +447,17 @@ void main() {
     }
     uvec4 state = pc.pass == 0u ? uvec4(0u, NONE, 1u, 0u) : packet_state[packet];
     if (state.z == 0u) return;   // this packet finished in an earlier pass (uniform)
-    vec4 acc = (pc.pass == 0u || !in_image) ? vec4(0.0) : image[pixel.y * p.image.x + pixel.x];
+    vec4 acc = (pc.pass == 0u || !writes) ? vec4(0.0) : image[pixel.y * p.image.x + pixel.x];
     bool done = !hits || k1 < k0 || acc.a >= p.tf_domain.z;
+    // Iso and mixed modes: the previous sample's value along this ray (for the
+    // crossing and the gradient along the ray), kept between passes.
+    float prev_value = 0.0;
+    bool prev_covered = false;
+    if (mode != 0u && pc.pass > 0u) {
+        vec2 st = ray_state[packet * RAYS + lid];
+        prev_value = st.x;
+        prev_covered = st.y != 0.0;
+    }
 
     // The packet starts at the first sample any of its rays needs. Every
     // invocation derives the packet's loop state itself from the same shared
@@ -466,7 +483,9 @@ void main() {
     bool ray_live;
     vec3 lane_lo, lane_hi;
     vec3 sg_epoch_lo, sg_epoch_hi, sg_half_lo, sg_half_hi;
-    slab_box(k, k0, k1, done, origin, dir, step, ray_live, lane_lo, lane_hi, sg_epoch_lo, sg_epoch_hi, sg_half_lo, sg_half_hi);
+    // In iso and mixed modes a ray keeps sampling after its own early termination
+    // while the packet runs: its neighbours' gradients read its samples.
+    slab_box(k, k0, k1, mode == 0u ? done : !hits, origin, dir, step, ray_live, lane_lo, lane_hi, sg_epoch_lo, sg_epoch_hi, sg_half_lo, sg_half_hi);
     bool none_left = subgroupAll(done || int(k) > k1);
     if (subgroupElect()) {
         box_lo[gl_SubgroupID] = cull_lo; box_hi[gl_SubgroupID] = cull_hi;
@@ -739,10 +758,27 @@ void main() {
                 int ks = int(k + s);
                 if (ks < k0 || ks > k1) continue;
                 float dsum = den[s];
-                if (dsum > 0.0) {
-                    composite(p, interpolant == 1u ? num[s] : num[s] / dsum, dsum, acc);
-                    if (acc.a >= p.tf_domain.z) done = true;
+                bool covered = dsum > 0.0;
+                float value = covered ? (interpolant == 1u ? num[s] : num[s] / dsum) : 0.0;
+                if (mode != 0u) {
+                    float iso = cfg.lod.y;
+                    if (covered && prev_covered && ((prev_value < iso) != (value < iso))) {
+                        // Section 6: the eye-space gradient from the slab cache, central
+                        // differences with the neighbouring rays' samples k (spaced
+                        // t * pixel apart) and the backward difference along the ray.
+                        float right = local.x + 1u < SLAB_EDGE ? slab_value(s, lid + 1u, interpolant, value) : value;
+                        float left = local.x > 0u ? slab_value(s, lid - 1u, interpolant, value) : value;
+                        float below = local.y + 1u < SLAB_EDGE ? slab_value(s, lid + SLAB_EDGE, interpolant, value) : value;
+                        float above = local.y > 0u ? slab_value(s, lid - SLAB_EDGE, interpolant, value) : value;
+                        float spacing = max(float(ks) * step * cfg.lod.w, 1e-30);
+                        vec3 g = vec3((right - left) / (2.0 * spacing), (above - below) / (2.0 * spacing), (value - prev_value) / step);
+                        composite_surface(p, iso, view_alignment(g), mode == 1u ? 1.0 : cfg.lod.z, acc);
+                    }
+                    prev_value = value;
+                    prev_covered = covered;
                 }
+                if (covered && mode != 1u) composite(p, value, dsum, acc);
+                if (acc.a >= p.tf_domain.z && writes) done = true;
                 if (ks >= k1) done = true;
             }
         }
@@ -776,11 +812,13 @@ void main() {
             uint m = 0xFFFFFFFFu;
             for (uint s = 0u; s < gl_NumSubgroups; ++s) m = min(m, xchg_a[s]);
             if (m != 0xFFFFFFFFu) next = max(next, m);
+            if (next > k + SLICES) prev_covered = false;   // the samples skipped lie in empty nodes
         }
         k = next;
         // Publish the next slab's box, whether every ray of this subgroup is done, and this slab's cost.
-        slab_box(k, k0, k1, done, origin, dir, step, ray_live, lane_lo, lane_hi, sg_epoch_lo, sg_epoch_hi, sg_half_lo, sg_half_hi);
-        bool all_done = subgroupAll(done || int(k) > k1);
+        slab_box(k, k0, k1, mode == 0u ? done : !hits, origin, dir, step, ray_live, lane_lo, lane_hi, sg_epoch_lo, sg_epoch_hi, sg_half_lo, sg_half_hi);
+        // The packet stops when every ray that writes a pixel is done (border rays only serve gradients).
+        bool all_done = subgroupAll(!writes || done || int(k) > k1);
         uint batch_cost = subgroupMax(lane_cost);
         if (subgroupElect()) {
             uint write_at = ((iteration + 1u) & 1u) * 32u + gl_SubgroupID;
@@ -792,6 +830,7 @@ void main() {
         barrier();
     }
     if (writes) image[pixel.y * p.image.x + pixel.x] = acc;
+    if (mode != 0u) ray_state[packet * RAYS + lid] = vec2(prev_value, prev_covered ? 1.0 : 0.0);
     if (lid == 0u) {
         packet_state[packet] = uvec4(k, interest_node, finished ? 0u : 1u, 0u);
         if (!finished) active_packets[(pc.pass & 1u) * packet_count + atomicAdd(unfinished[pc.pass].x, 1u)] = packet;

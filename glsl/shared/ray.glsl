@@ -46,4 +46,26 @@ void composite(RenderParams p, float value, float weight_sum, inout vec4 acc) {
     acc.a += w;
 }
 
+// Isosurface shading with a headlight (CPU twin: src/render/model.rs): only
+// the share of the gradient along the view matters.
+const float ISO_AMBIENT = 0.3;
+const float ISO_SPECULAR = 0.25;
+const float ISO_SHININESS = 32.0;
+
+// |g_view| / |g| of an eye-space gradient (1 where it vanishes).
+float view_alignment(vec3 g) {
+    float n = length(g);
+    return n > 0.0 ? min(abs(g.z) / n, 1.0) : 1.0;
+}
+
+// Front-to-back "over" of an isosurface crossing with colour tf(iso).
+void composite_surface(RenderParams p, float iso, float alignment, float opacity, inout vec4 acc) {
+    vec4 c = transfer_lookup(p, iso);
+    float light = ISO_AMBIENT + (1.0 - ISO_AMBIENT) * alignment;
+    float spec = ISO_SPECULAR * pow(alignment, ISO_SHININESS);
+    float w = (1.0 - acc.a) * opacity;
+    acc.rgb += w * (c.rgb * light + spec);
+    acc.a += w;
+}
+
 #endif

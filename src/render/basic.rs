@@ -164,6 +164,11 @@ impl BasicRenderer {
         settings: &RenderSettings,
     ) -> Result<(Image, RenderReport)> {
         settings.validate(particles)?;
+        if settings.mode != super::RenderMode::Dvr {
+            return Err(Error::Unsupported(
+                "the basic raycaster renders dvr only; iso and mixed modes need --method tc or reference".into(),
+            ));
+        }
         let gpu = GpuParticles::upload(ctx, particles, field)?;
         let grid = UniformGrid::new(ctx, gpu.count)?;
         let target = FrameTarget::new(ctx, settings.width, settings.height)?;

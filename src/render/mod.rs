@@ -61,7 +61,40 @@ pub struct RenderSettings {
     /// opacity fades smoothly to zero (the free surface). 0 gives the hard
     /// edge of plain eq. (1), where opacity jumps at the last support.
     pub edge_weight: f32,
+    /// Direct volume rendering, a shaded isosurface, or both.
+    pub mode: RenderMode,
+    /// The isosurface's field value (iso and mixed modes).
+    pub iso_value: f32,
+    /// The isosurface's opacity in mixed mode (iso mode draws it opaque).
+    pub iso_opacity: f32,
 }
+
+/// What a ray shows (section 6): the volume, an isosurface, or both.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum RenderMode {
+    /// Direct volume rendering of eq. (1) through the transfer function.
+    #[default]
+    Dvr,
+    /// The isosurface at `--iso`, opaque, shaded with the field's gradient.
+    Iso,
+    /// Volume rendering with the shaded isosurface composited in.
+    Mixed,
+}
+
+impl RenderMode {
+    /// The shaders' code: 0 dvr, 1 iso, 2 mixed.
+    pub fn code(self) -> u32 {
+        match self {
+            RenderMode::Dvr => 0,
+            RenderMode::Iso => 1,
+            RenderMode::Mixed => 2,
+        }
+    }
+}
+
+/// Default isosurface opacity in mixed mode.
+pub const DEFAULT_ISO_OPACITY: f32 = 0.7;
 
 /// Default edge fade: full opacity from half the peak weight of one particle
 /// of mean support, i.e. only the outermost half-support of a free surface fades.
@@ -98,7 +131,6 @@ impl RenderSettings {
             width,
             height,
             camera,
-            transfer,
             kernel: Kernel::default(),
             interpolant: Interpolant::default(),
             step,
@@ -106,7 +138,20 @@ impl RenderSettings {
             ert_alpha: DEFAULT_ERT_ALPHA,
             max_steps: DEFAULT_MAX_STEPS,
             edge_weight,
+            mode: RenderMode::Dvr,
+            iso_value: 0.5 * (transfer.domain[0] + transfer.domain[1]),
+            iso_opacity: DEFAULT_ISO_OPACITY,
+            transfer,
         }
+    }
+
+    /// Renders `mode`; the isosurface at `iso` (default: the middle of the transfer domain).
+    pub fn with_mode(mut self, mode: RenderMode, iso: Option<f32>) -> Self {
+        self.mode = mode;
+        if let Some(v) = iso {
+            self.iso_value = v;
+        }
+        self
     }
 
     /// Switches between the soft (default) and the hard edge.
@@ -144,6 +189,12 @@ impl RenderSettings {
             return Err(Error::Invalid(
                 "the SPH interpolant needs 'mass' and 'density' fields; these particles lack them (use --interpolant shepard)".into(),
             ));
+        }
+        if !(self.iso_value.is_finite() && (0.0..=1.0).contains(&self.iso_opacity)) {
+            return Err(Error::Invalid(format!(
+                "iso value {} must be finite and iso opacity {} within 0..=1",
+                self.iso_value, self.iso_opacity
+            )));
         }
         self.camera.basis()?;
         Ok(())

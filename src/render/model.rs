@@ -75,3 +75,38 @@ impl Shading<'_> {
         acc[3] += w;
     }
 }
+
+/// Isosurface shading (CPU twin of `composite_surface` in `glsl/shared/ray.glsl`):
+/// a headlight, so only the share of the gradient along the view matters.
+pub const ISO_AMBIENT: f64 = 0.3;
+pub const ISO_SPECULAR: f64 = 0.25;
+pub const ISO_SHININESS: i32 = 32;
+
+/// |g_view| / |g| of an eye-space gradient (1 where the gradient vanishes).
+pub fn view_alignment(g: [f64; 3]) -> f64 {
+    let n = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+    if n > 0.0 {
+        (g[2].abs() / n).min(1.0)
+    } else {
+        1.0
+    }
+}
+
+impl Shading<'_> {
+    /// Front-to-back "over" of an isosurface crossing with colour tf(iso).
+    pub fn composite_surface(&self, iso: f64, alignment: f64, opacity: f64, acc: &mut [f64; 4]) {
+        let c = self.lookup(iso);
+        let light = ISO_AMBIENT + (1.0 - ISO_AMBIENT) * alignment;
+        let spec = ISO_SPECULAR * alignment.powi(ISO_SHININESS);
+        let w = (1.0 - acc[3]) * opacity;
+        for k in 0..3 {
+            acc[k] += w * (c[k] * light + spec);
+        }
+        acc[3] += w;
+    }
+}
+
+/// Whether the field crosses `iso` between two covered samples.
+pub fn crosses(prev: f64, value: f64, iso: f64) -> bool {
+    (prev < iso) != (value < iso)
+}

@@ -3,7 +3,8 @@
 //! It shares the rendering model (`model.rs`) with every GPU method and is
 //! the ground truth of every comparison.
 
-use super::model::{ray_box, sample_range, Shading};
+use super::model::{crosses, ray_box, sample_range, view_alignment, Shading};
+use super::RenderMode;
 use super::{Image, RenderReport, RenderSettings};
 use crate::error::Result;
 use crate::field::{FieldSum, Interpolant, Kernel};
@@ -158,6 +159,46 @@ impl ReferenceField {
     }
 }
 
+/// The eye-space gradient at sample k of pixel (x, y) (section 6): central
+/// differences with the neighbouring pixels' samples k across the view, spaced
+/// t * pixel apart, and the backward difference along the ray. A neighbour
+/// outside the image or without support counts as the sample's own value.
+/// CPU twin of the gradient in glsl/raycast/tc.comp.
+#[allow(clippy::too_many_arguments)]
+pub fn gradient(
+    f: &ReferenceField,
+    basis: &crate::camera::CameraBasis,
+    settings: &RenderSettings,
+    x: u32,
+    y: u32,
+    k: i64,
+    value: f64,
+    prev: f64,
+) -> [f64; 3] {
+    let (w, h) = (settings.width, settings.height);
+    let step = settings.step as f64;
+    let t = k as f64 * step;
+    let at = |px: i64, py: i64| -> f64 {
+        if px < 0 || py < 0 || px >= w as i64 || py >= h as i64 {
+            return value;
+        }
+        let p = basis.eye + t * basis.ray(px as u32, py as u32, w, h);
+        f.value(p).unwrap_or(value)
+    };
+    let (xi, yi) = (x as i64, y as i64);
+    let spacing = (t * pixel_angle(settings)).max(1e-30);
+    [
+        (at(xi + 1, yi) - at(xi - 1, yi)) / (2.0 * spacing),
+        (at(xi, yi - 1) - at(xi, yi + 1)) / (2.0 * spacing),
+        (value - prev) / step,
+    ]
+}
+
+/// Distance between neighbouring rays at unit distance from the eye.
+pub fn pixel_angle(settings: &RenderSettings) -> f64 {
+    2.0 * (settings.camera.fov_y_deg.to_radians() * 0.5).tan() / settings.height as f64
+}
+
 /// Renders with the reference method.
 pub fn render(
     particles: &ParticleSet,
@@ -181,6 +222,7 @@ pub fn render(
     let (w, h) = (settings.width, settings.height);
     let step = settings.step as f64;
     let ert = settings.ert_alpha as f64;
+    let iso = settings.iso_value as f64;
     let cut_rays = std::sync::atomic::AtomicU64::new(0);
     let cast_start = std::time::Instant::now();
     let pixels: Vec<[f32; 4]> = (0..h)
@@ -196,14 +238,37 @@ pub fn render(
                         if cut {
                             cut_rays.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                         }
+                        let mut prev: Option<f64> = None;
                         for k in k0..=k1 {
                             let p = basis.eye + (k as f64 * step) * dir;
                             let sum = f.sum(p);
-                            if let Some(v) = sum.value(f.interpolant) {
-                                shading.composite(v, sum.denominator, &mut acc);
-                                if acc[3] >= ert {
-                                    break;
+                            let value = sum.value(f.interpolant);
+                            if settings.mode != RenderMode::Dvr {
+                                if let (Some(v), Some(pv)) = (value, prev) {
+                                    if crosses(pv, v, iso) {
+                                        let g = gradient(f, &basis, settings, x, y, k, v, pv);
+                                        let opacity = if settings.mode == RenderMode::Iso {
+                                            1.0
+                                        } else {
+                                            settings.iso_opacity as f64
+                                        };
+                                        shading.composite_surface(
+                                            iso,
+                                            view_alignment(g),
+                                            opacity,
+                                            &mut acc,
+                                        );
+                                    }
                                 }
+                                prev = value;
+                            }
+                            if let Some(v) = value {
+                                if settings.mode != RenderMode::Iso {
+                                    shading.composite(v, sum.denominator, &mut acc);
+                                }
+                            }
+                            if acc[3] >= ert {
+                                break;
                             }
                         }
                     }

@@ -3,7 +3,7 @@
 //! mechanism, each removing exactly that one (Table 1's columns).
 
 use super::basic::FrameTarget;
-use super::{Image, RenderReport, RenderSettings};
+use super::{Image, RenderMode, RenderReport, RenderSettings};
 use crate::error::{Error, Result};
 use crate::gpu::{Buffer, ComputeStage, Context, GpuTimer};
 use crate::gpu_types::TcParams;
@@ -107,12 +107,34 @@ pub struct TcTarget {
     pub unfinished: Buffer,
     /// Two lists of unfinished packets (pass p writes list p % 2, pass p + 1 reads it).
     pub active: Buffer,
+    /// Iso and mixed modes: each ray's previous sample between passes (8 bytes per ray).
+    pub ray_state: Buffer,
     pub packets: [u32; 2],
+    /// Pixels between packets: the slab edge, or 2 fewer in iso and mixed
+    /// modes, whose border rays overlap the neighbouring packets for gradients.
+    pub stride: u32,
+}
+
+/// Packet stride of a render mode: iso and mixed packets overlap by one ray on each side.
+pub fn packet_stride(edge: u32, mode: RenderMode) -> u32 {
+    if mode == RenderMode::Dvr {
+        edge
+    } else {
+        edge - 2
+    }
 }
 
 impl TcTarget {
-    pub fn new(ctx: &Context, width: u32, height: u32, edge: u32) -> Result<Self> {
-        let packets = [width.div_ceil(edge), height.div_ceil(edge)];
+    pub fn new(
+        ctx: &Context,
+        width: u32,
+        height: u32,
+        edge: u32,
+        mode: RenderMode,
+    ) -> Result<Self> {
+        let stride = packet_stride(edge, mode);
+        let packets = [width.div_ceil(stride), height.div_ceil(stride)];
+        let rays = packets[0] as u64 * packets[1] as u64 * (edge * edge) as u64;
         Ok(TcTarget {
             frame: FrameTarget::new(ctx, width, height)?,
             params: ctx.storage_buffer("tc params", std::mem::size_of::<TcParams>() as u64)?,
@@ -126,7 +148,16 @@ impl TcTarget {
                 "tc unfinished packet lists",
                 2 * packets[0] as u64 * packets[1] as u64 * 4,
             )?,
+            ray_state: ctx.storage_buffer(
+                "tc ray state (iso, mixed)",
+                if mode == RenderMode::Dvr {
+                    16
+                } else {
+                    rays * 8
+                },
+            )?,
             packets,
+            stride,
         })
     }
 
@@ -136,12 +167,17 @@ impl TcTarget {
             + self.packet_state.size()
             + self.unfinished.size()
             + self.active.size()
+            + self.ray_state.size()
     }
 }
 
 /// Specialization constants (SpecId, value) of a raycast variant: slab shape,
 /// node-cache slots, workgroup size, then the four switches and the render mode.
-pub fn specialization(shape: SlabShape, switches: &TcSwitches, mode: u32) -> [(u32, u32); 9] {
+pub fn specialization(
+    shape: SlabShape,
+    switches: &TcSwitches,
+    mode: RenderMode,
+) -> [(u32, u32); 9] {
     let slots = if switches.influence_cache {
         NODE_CACHE_SLOTS
     } else {
@@ -156,7 +192,7 @@ pub fn specialization(shape: SlabShape, switches: &TcSwitches, mode: u32) -> [(u
         (5, switches.influence_cache as u32),
         (6, switches.slab_cache as u32),
         (7, switches.lod as u32),
-        (8, mode),
+        (8, mode.code()),
     ]
 }
 
@@ -180,18 +216,27 @@ impl TcRenderer {
             variants: RefCell::new(Vec::new()),
             shape,
         };
-        renderer.variant(ctx, &TcSwitches::default())?;
+        renderer.variant(ctx, &TcSwitches::default(), RenderMode::Dvr)?;
         Ok(renderer)
     }
 
     /// The raycast pipeline of these switches (compiled on first use).
-    pub fn variant(&self, ctx: &Context, switches: &TcSwitches) -> Result<Rc<ComputeStage>> {
-        let mode = 0u32;
+    pub fn variant(
+        &self,
+        ctx: &Context,
+        switches: &TcSwitches,
+        mode: RenderMode,
+    ) -> Result<Rc<ComputeStage>> {
+        if self.shape.edge < 4 && mode != RenderMode::Dvr {
+            return Err(Error::Invalid(
+                "iso and mixed modes need a slab edge of at least 4 rays".into(),
+            ));
+        }
         let key = switches.node_cache as u32
             | (switches.influence_cache as u32) << 1
             | (switches.slab_cache as u32) << 2
             | (switches.lod as u32) << 3
-            | mode << 4;
+            | mode.code() << 4;
         if let Some((_, stage)) = self.variants.borrow().iter().find(|(k, _)| *k == key) {
             return Ok(stage.clone());
         }
@@ -215,8 +260,18 @@ impl TcRenderer {
                 on(switches.slab_cache),
                 on(switches.lod),
             ],
-            mode: [0, self.shape.edge, 0, 0],
-            lod: [switches.lod_bias, 0.0, 0.0, pixel as f32],
+            mode: [
+                settings.mode.code(),
+                packet_stride(self.shape.edge, settings.mode),
+                0,
+                0,
+            ],
+            lod: [
+                switches.lod_bias,
+                settings.iso_value,
+                settings.iso_opacity,
+                pixel as f32,
+            ],
         }
     }
 
@@ -261,6 +316,7 @@ impl TcRenderer {
             &target.unfinished,
             &tree.lod_count,
             &target.active,
+            &target.ray_state,
         ];
         // This submission's passes start with no unfinished packet counted.
         let reset: Vec<[u32; 4]> = (0..count).map(|_| [0, 1, 1, 0]).collect();
@@ -310,7 +366,7 @@ impl TcRenderer {
         timer: &mut GpuTimer,
     ) -> Result<Vec<(String, f64)>> {
         let tc = self.tc_params(settings, switches);
-        let stage = self.variant(ctx, switches)?;
+        let stage = self.variant(ctx, switches, settings.mode)?;
         ctx.submit_and_wait("tc frame", |cmd| {
             target.frame.record_update(ctx, cmd, settings)?;
             unsafe {
@@ -386,7 +442,13 @@ impl TcRenderer {
     ) -> Result<(Image, RenderReport)> {
         settings.validate(set)?;
         let built = octree::build_for(ctx, &self.octree, set, field, octree::DEFAULT_MAX_DEPTH)?;
-        let target = TcTarget::new(ctx, settings.width, settings.height, self.shape.edge)?;
+        let target = TcTarget::new(
+            ctx,
+            settings.width,
+            settings.height,
+            self.shape.edge,
+            settings.mode,
+        )?;
         let mut timer = GpuTimer::new(ctx, 8)?;
         let mut stages = self.render_frame(
             ctx,

@@ -246,8 +246,16 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
             tc.shape.edge,
             crate::render::RenderMode::Dvr,
         )?;
+        let leaf_edge = built.stats.root_edge / (1u32 << built.stats.depth) as f32;
         for switches in &tc_variants {
             progress.set_message(format!("{name}: {}", switches.label()));
+            let lod_idle = crate::render::tc::lod_cannot_engage(
+                &scene.particles,
+                &settings,
+                switches,
+                tc.shape,
+                leaf_edge,
+            );
             let (build, cast, total) = timed_runs(options.warmup, options.runs, &progress, || {
                 tc.render_frame(
                     ctx,
@@ -256,6 +264,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
                     &target,
                     &settings,
                     switches,
+                    lod_idle,
                     &mut timer,
                 )
             })?;

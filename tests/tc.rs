@@ -332,3 +332,77 @@ fn no_seam_in_isosurface_shading() {
     );
     common::assert_validation_clean(&ctx);
 }
+
+#[test]
+fn lod_is_skipped_only_where_it_cannot_engage() {
+    // Where `lod_cannot_engage` says so, the LOD variant renders exactly what
+    // the variant without LOD renders (so tc may use the cheaper one); where
+    // slabs grow beyond a leaf (a small image), it says no.
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let scene = scenes::fountain(3);
+    let field = scene.particles.field(&scene.field).unwrap();
+    let built = topocast::octree::build_for(
+        &ctx,
+        &tc.octree,
+        &scene.particles,
+        field,
+        topocast::octree::DEFAULT_MAX_DEPTH,
+    )
+    .unwrap();
+    let leaf = built.stats.root_edge / (1u32 << built.stats.depth) as f32;
+    let lod = TcSwitches::default();
+    let small = RenderSettings::for_particles(
+        &scene.particles,
+        scene.camera,
+        scene.transfer.clone(),
+        40,
+        30,
+    );
+    assert!(!topocast::render::tc::lod_cannot_engage(
+        &scene.particles,
+        &small,
+        &lod,
+        tc.shape,
+        leaf
+    ));
+    let settings = RenderSettings::for_particles(
+        &scene.particles,
+        scene.camera,
+        scene.transfer.clone(),
+        800,
+        600,
+    );
+    assert!(topocast::render::tc::lod_cannot_engage(
+        &scene.particles,
+        &settings,
+        &lod,
+        tc.shape,
+        leaf
+    ));
+    let target =
+        topocast::render::tc::TcTarget::new(&ctx, 800, 600, tc.shape.edge, RenderMode::Dvr)
+            .unwrap();
+    let mut timer = topocast::gpu::GpuTimer::new(&ctx, 8).unwrap();
+    let mut image = |switches: &TcSwitches| {
+        tc.render_frame(
+            &ctx,
+            &built.particles,
+            &built.tree,
+            &target,
+            &settings,
+            switches,
+            false,
+            &mut timer,
+        )
+        .unwrap();
+        target.frame.read_image(&ctx).unwrap()
+    };
+    let with_lod = image(&lod);
+    let without = image(&no_lod());
+    assert_eq!(
+        with_lod.pixels, without.pixels,
+        "LOD engaged where it was said not to"
+    );
+    common::assert_validation_clean(&ctx);
+}

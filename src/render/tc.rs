@@ -196,6 +196,53 @@ pub fn specialization(
     ]
 }
 
+/// Whether LOD provably cannot engage for these particles and this camera:
+/// no slab's box (SLAB_EDGE rays wide at the farthest corner of the particles'
+/// box, SLICES samples deep) is larger than a leaf, so every slab's LOD level is the leaf level.
+/// The LOD variant would then render exactly what the variant without LOD
+/// renders, only paying for its LOD code (which a CPU driver runs masked).
+pub fn lod_cannot_engage(
+    set: &ParticleSet,
+    settings: &RenderSettings,
+    switches: &TcSwitches,
+    shape: SlabShape,
+    leaf_edge: f32,
+) -> bool {
+    if !switches.lod || set.is_empty() {
+        return true;
+    }
+    let Ok(basis) = settings.camera.basis() else {
+        return false;
+    };
+    // Samples lie inside the box of all supports; its farthest corner bounds t.
+    let mut lo = glam::DVec3::splat(f64::INFINITY);
+    let mut hi = glam::DVec3::splat(f64::NEG_INFINITY);
+    for (p, h) in set.positions.iter().zip(&set.support) {
+        let p = glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+        lo = lo.min(p - *h as f64);
+        hi = hi.max(p + *h as f64);
+    }
+    let far = (0..8)
+        .map(|c| {
+            let corner = glam::DVec3::new(
+                if c & 1 != 0 { hi.x } else { lo.x },
+                if c & 2 != 0 { hi.y } else { lo.y },
+                if c & 4 != 0 { hi.z } else { lo.z },
+            );
+            (corner - basis.eye).length()
+        })
+        .fold(0.0, f64::max);
+    let pixel = 2.0 * (settings.camera.fov_y_deg.to_radians() * 0.5).tan() / settings.height as f64;
+    // Neighbouring rays are at most t * pixel apart; a packet's square of rays,
+    // turned in the world, spans at most its diagonal along an axis.
+    let lateral = (shape.edge as f64 - 1.0) * far * pixel * std::f64::consts::SQRT_2;
+    let depth = (shape.slices as f64 - 1.0) * settings.step as f64;
+    let slab = lateral + depth;
+    let want = slab * 2f64.powf(switches.lod_bias as f64);
+    // A margin for f32 rounding in the shader's comparison.
+    (leaf_edge as f64) > 1.01 * want
+}
+
 impl TcRenderer {
     pub fn new(ctx: &Context) -> Result<Self> {
         Self::with_shape(ctx, SlabShape::default())
@@ -363,10 +410,16 @@ impl TcRenderer {
         target: &TcTarget,
         settings: &RenderSettings,
         switches: &TcSwitches,
+        lod_idle: bool,
         timer: &mut GpuTimer,
     ) -> Result<Vec<(String, f64)>> {
         let tc = self.tc_params(settings, switches);
-        let stage = self.variant(ctx, switches, settings.mode)?;
+        // Where LOD cannot engage (see `lod_cannot_engage`) the variant without it renders the same image.
+        let variant = TcSwitches {
+            lod: switches.lod && !lod_idle,
+            ..*switches
+        };
+        let stage = self.variant(ctx, &variant, settings.mode)?;
         ctx.submit_and_wait("tc frame", |cmd| {
             target.frame.record_update(ctx, cmd, settings)?;
             unsafe {
@@ -450,6 +503,8 @@ impl TcRenderer {
             settings.mode,
         )?;
         let mut timer = GpuTimer::new(ctx, 8)?;
+        let leaf_edge = built.stats.root_edge / (1u32 << built.stats.depth) as f32;
+        let lod_idle = lod_cannot_engage(set, settings, switches, self.shape, leaf_edge);
         let mut stages = self.render_frame(
             ctx,
             &built.particles,
@@ -457,6 +512,7 @@ impl TcRenderer {
             &target,
             settings,
             switches,
+            lod_idle,
             &mut timer,
         )?;
         stages.retain(|(n, _)| n != "passes");

@@ -67,6 +67,38 @@ pub struct BenchRow {
     pub fallbacks: Vec<String>,
 }
 
+/// What one method's timed runs on one scene gave, before it becomes a row.
+pub struct Measured {
+    pub method: String,
+    pub runs: usize,
+    pub timing_source: String,
+    pub build: Spread,
+    pub cast: Spread,
+    pub total: Spread,
+    pub error: ImageError,
+    pub memory_bytes: u64,
+    pub fallbacks: Vec<String>,
+}
+
+impl BenchRow {
+    pub fn new(scene: &str, particles: usize, m: Measured) -> Self {
+        BenchRow {
+            scene: scene.to_string(),
+            method: m.method,
+            particles,
+            runs: m.runs,
+            timing_source: m.timing_source,
+            median_ms: m.total.median_ms,
+            build: m.build,
+            cast: m.cast,
+            total: m.total,
+            error: Some(m.error),
+            memory_bytes: m.memory_bytes,
+            fallbacks: m.fallbacks,
+        }
+    }
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchResults {
     pub device: String,
@@ -187,20 +219,22 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
             progress.inc(((options.runs + options.warmup + 1) / ref_runs) as u64);
         }
         let reference_image = reference_image.expect("at least one reference run");
-        rows.push(BenchRow {
-            scene: name.clone(),
-            method: "reference".into(),
-            particles: scene.particles.len(),
-            runs: ref_runs,
-            timing_source: format!("CPU wall clock, {} threads", rayon::current_num_threads()),
-            median_ms: Spread::of(&ref_times).median_ms,
-            build: Spread::of(&ref_build),
-            cast: Spread::of(&ref_cast),
-            total: Spread::of(&ref_times),
-            error: Some(metrics::compare(&reference_image, &reference_image)?),
-            memory_bytes: 0,
-            fallbacks: Vec::new(),
-        });
+        let particles = scene.particles.len();
+        rows.push(BenchRow::new(
+            name,
+            particles,
+            Measured {
+                method: "reference".into(),
+                runs: ref_runs,
+                timing_source: format!("CPU wall clock, {} threads", rayon::current_num_threads()),
+                build: Spread::of(&ref_build),
+                cast: Spread::of(&ref_cast),
+                total: Spread::of(&ref_times),
+                error: metrics::compare(&reference_image, &reference_image)?,
+                memory_bytes: 0,
+                fallbacks: Vec::new(),
+            },
+        ));
 
         // basic: buffers allocated once, warm-up frames, then timed frames.
         progress.set_message(format!("{name}: basic"));
@@ -214,20 +248,21 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
         })?;
         let image = target.read_image(ctx)?;
         let fallbacks = crate::render::flag_fallbacks(&target.read_flags(ctx)?, &settings);
-        rows.push(BenchRow {
-            scene: name.clone(),
-            method: "basic".into(),
-            particles: scene.particles.len(),
-            runs: options.runs,
-            timing_source: "GPU timestamps".into(),
-            median_ms: total.median_ms,
-            build,
-            cast,
-            total,
-            error: Some(metrics::compare(&image, &reference_image)?),
-            memory_bytes: gpu.bytes() + grid.bytes() + target.bytes(),
-            fallbacks,
-        });
+        rows.push(BenchRow::new(
+            name,
+            particles,
+            Measured {
+                method: "basic".into(),
+                runs: options.runs,
+                timing_source: "GPU timestamps".into(),
+                build,
+                cast,
+                total,
+                error: metrics::compare(&image, &reference_image)?,
+                memory_bytes: gpu.bytes() + grid.bytes() + target.bytes(),
+                fallbacks,
+            },
+        ));
         progress.inc(1);
         drop((gpu, grid, target));
 
@@ -270,20 +305,21 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
             })?;
             let image = target.frame.read_image(ctx)?;
             let flags = target.frame.read_flags(ctx)?;
-            rows.push(BenchRow {
-                scene: name.clone(),
-                method: switches.label(),
-                particles: scene.particles.len(),
-                runs: options.runs,
-                timing_source: "GPU timestamps".into(),
-                median_ms: total.median_ms,
-                build,
-                cast,
-                total,
-                error: Some(metrics::compare(&image, &reference_image)?),
-                memory_bytes: built.particles.bytes() + built.tree.bytes() + target.bytes(),
-                fallbacks: crate::render::flag_fallbacks(&flags, &settings),
-            });
+            rows.push(BenchRow::new(
+                name,
+                particles,
+                Measured {
+                    method: switches.label(),
+                    runs: options.runs,
+                    timing_source: "GPU timestamps".into(),
+                    build,
+                    cast,
+                    total,
+                    error: metrics::compare(&image, &reference_image)?,
+                    memory_bytes: built.particles.bytes() + built.tree.bytes() + target.bytes(),
+                    fallbacks: crate::render::flag_fallbacks(&flags, &settings),
+                },
+            ));
             progress.inc(1);
         }
     }

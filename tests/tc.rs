@@ -140,6 +140,66 @@ fn tc_renders_are_deterministic_and_finite() {
     common::assert_validation_clean(&ctx);
 }
 
+/// A 20^3 lattice of spacing 0.05 (supports 2.5 spacings) carrying the field
+/// `f` of each position, and a camera looking at its centre.
+fn lattice(f: impl Fn([f32; 3]) -> f32) -> (topocast::ParticleSet, Vec<f32>, topocast::Camera) {
+    let s = 0.05f32;
+    let mut set = topocast::ParticleSet::default();
+    let mut q = Vec::new();
+    for k in 0..20 {
+        for j in 0..20 {
+            for i in 0..20 {
+                let p = [i as f32 * s, j as f32 * s, k as f32 * s];
+                set.positions.push(p);
+                set.support.push(2.5 * s);
+                q.push(f(p));
+            }
+        }
+    }
+    set.fields.push(("f".into(), q.clone()));
+    let camera = topocast::Camera {
+        position: [1.9, 1.4, 2.2],
+        target: [0.475, 0.475, 0.475],
+        up: [0.0, 1.0, 0.0],
+        fov_y_deg: 30.0,
+    };
+    (set, q, camera)
+}
+
+/// The largest colour jump between neighbouring pixels across packet borders
+/// (every `stride` pixels) and inside packets, over the pixel pairs `counts`
+/// accepts; and how many pairs it accepted.
+fn seam_jumps(
+    img: &topocast::render::Image,
+    stride: usize,
+    counts: impl Fn([f32; 4], [f32; 4]) -> bool,
+) -> (f32, f32, usize) {
+    let (w, h) = (img.width as usize, img.height as usize);
+    let px = |x: usize, y: usize| img.pixels[y * w + x];
+    let (mut across, mut inside, mut pairs) = (0.0f32, 0.0f32, 0usize);
+    for y in 0..h {
+        for x in 0..w {
+            for (nx, ny, border) in [
+                (x + 1, y, (x + 1) % stride == 0),
+                (x, y + 1, (y + 1) % stride == 0),
+            ] {
+                if nx >= w || ny >= h || !counts(px(x, y), px(nx, ny)) {
+                    continue;
+                }
+                pairs += 1;
+                let (a, b) = (px(x, y), px(nx, ny));
+                let j = (0..4).map(|c| (a[c] - b[c]).abs()).fold(0.0f32, f32::max);
+                if border {
+                    across = across.max(j)
+                } else {
+                    inside = inside.max(j)
+                }
+            }
+        }
+    }
+    (across, inside, pairs)
+}
+
 #[test]
 fn no_seam_between_packets() {
     // A smooth field (a lattice with a linear ramp): the largest jump between
@@ -147,57 +207,49 @@ fn no_seam_between_packets() {
     // than the largest jump inside packets.
     let ctx = common::gpu();
     let tc = TcRenderer::new(&ctx).unwrap();
-    let s = 0.05f32;
-    let mut set = topocast::ParticleSet::default();
-    let mut q = Vec::new();
-    for k in 0..20 {
-        for j in 0..20 {
-            for i in 0..20 {
-                set.positions
-                    .push([i as f32 * s, j as f32 * s, k as f32 * s]);
-                set.support.push(2.5 * s);
-                q.push(i as f32 / 19.0);
-            }
-        }
-    }
-    set.fields.push(("ramp".into(), q.clone()));
-    let camera = topocast::Camera {
-        position: [1.9, 1.4, 2.2],
-        target: [0.475, 0.475, 0.475],
-        up: [0.0, 1.0, 0.0],
-        fov_y_deg: 30.0,
-    };
+    let (set, q, camera) = lattice(|p| p[0] / 0.95);
     let tf = topocast::TransferFunction::preset("viridis", [0.0, 1.0]).unwrap();
     let settings = RenderSettings::for_particles(&set, camera, tf, 96, 96);
     let (img, _) = tc
         .render(&ctx, &set, &q, &settings, &TcSwitches::default())
         .unwrap();
-    let edge = tc.shape.edge as usize;
-    let px = |x: usize, y: usize| img.pixels[y * 96 + x];
-    let jump =
-        |a: [f32; 4], b: [f32; 4]| (0..4).map(|c| (a[c] - b[c]).abs()).fold(0.0f32, f32::max);
-    let (mut across, mut inside) = (0.0f32, 0.0f32);
-    for y in 0..96 {
-        for x in 0..95 {
-            let j = jump(px(x, y), px(x + 1, y));
-            if (x + 1) % edge == 0 {
-                across = across.max(j)
-            } else {
-                inside = inside.max(j)
-            }
-        }
-    }
-    for y in 0..95 {
-        for x in 0..96 {
-            let j = jump(px(x, y), px(x, y + 1));
-            if (y + 1) % edge == 0 {
-                across = across.max(j)
-            } else {
-                inside = inside.max(j)
-            }
-        }
-    }
+    let (across, inside, _) = seam_jumps(&img, tc.shape.edge as usize, |_, _| true);
     assert!(inside > 0.0, "the ramp is visible");
+    assert!(
+        across <= inside,
+        "seam: {across} across packet borders, {inside} inside"
+    );
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn no_seam_in_isosurface_shading() {
+    // A sphere as the isosurface of a radial field: its shading varies smoothly,
+    // and the gradients at packet borders come from the border rays that the
+    // packets share. Among pixels the opaque surface covers, the largest
+    // shading jump across a packet border must be no larger than inside packets.
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let (set, q, camera) = lattice(|p| {
+        let c = 0.475f32;
+        ((p[0] - c).powi(2) + (p[1] - c).powi(2) + (p[2] - c).powi(2)).sqrt() / 0.5
+    });
+    let tf = topocast::TransferFunction::preset("viridis", [0.0, 1.0]).unwrap();
+    let settings = RenderSettings::for_particles(&set, camera, tf, 96, 96)
+        .with_mode(RenderMode::Iso, Some(0.6));
+    let (img, _) = tc
+        .render(&ctx, &set, &q, &settings, &TcSwitches::default())
+        .unwrap();
+    let (cpu, _) = reference::render(&set, &q, &settings).unwrap();
+    let err = metrics::compare(&img, &cpu).unwrap();
+    assert!(err.max_abs <= MAX_ABS, "{err:?}");
+    let stride = packet_stride(tc.shape.edge, RenderMode::Iso) as usize;
+    let (across, inside, pairs) = seam_jumps(&img, stride, |a, b| a[3] >= 0.999 && b[3] >= 0.999);
+    assert!(
+        pairs > 1000,
+        "the sphere covers the view: {pairs} pixel pairs"
+    );
+    assert!(inside > 0.0, "the shading varies");
     assert!(
         across <= inside,
         "seam: {across} across packet borders, {inside} inside"
@@ -254,82 +306,6 @@ fn iso_and_mixed_match_the_reference_on_all_scenes() {
             );
         }
     }
-    common::assert_validation_clean(&ctx);
-}
-
-#[test]
-fn no_seam_in_isosurface_shading() {
-    // A sphere as the isosurface of a radial field: its shading varies smoothly,
-    // and the gradients at packet borders come from the border rays that the
-    // packets share. Among pixels the opaque surface covers, the largest
-    // shading jump across a packet border must be no larger than inside packets.
-    let ctx = common::gpu();
-    let tc = TcRenderer::new(&ctx).unwrap();
-    let s = 0.05f32;
-    let c = 0.475f32;
-    let mut set = topocast::ParticleSet::default();
-    let mut q = Vec::new();
-    for k in 0..20 {
-        for j in 0..20 {
-            for i in 0..20 {
-                let p = [i as f32 * s, j as f32 * s, k as f32 * s];
-                let d = ((p[0] - c).powi(2) + (p[1] - c).powi(2) + (p[2] - c).powi(2)).sqrt();
-                set.positions.push(p);
-                set.support.push(2.5 * s);
-                q.push(d / 0.5);
-            }
-        }
-    }
-    set.fields.push(("radius".into(), q.clone()));
-    let camera = topocast::Camera {
-        position: [1.9, 1.4, 2.2],
-        target: [c as f64, c as f64, c as f64],
-        up: [0.0, 1.0, 0.0],
-        fov_y_deg: 30.0,
-    };
-    let tf = topocast::TransferFunction::preset("viridis", [0.0, 1.0]).unwrap();
-    let size = 96usize;
-    let settings = RenderSettings::for_particles(&set, camera, tf, size as u32, size as u32)
-        .with_mode(RenderMode::Iso, Some(0.6));
-    let (img, _) = tc
-        .render(&ctx, &set, &q, &settings, &TcSwitches::default())
-        .unwrap();
-    let (cpu, _) = reference::render(&set, &q, &settings).unwrap();
-    let err = metrics::compare(&img, &cpu).unwrap();
-    assert!(err.max_abs <= MAX_ABS, "{err:?}");
-    let stride = packet_stride(tc.shape.edge, RenderMode::Iso) as usize;
-    let px = |x: usize, y: usize| img.pixels[y * size + x];
-    let jump =
-        |a: [f32; 4], b: [f32; 4]| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0f32, f32::max);
-    let (mut across, mut inside, mut covered) = (0.0f32, 0.0f32, 0usize);
-    for y in 0..size {
-        for x in 0..size {
-            for (nx, ny, border) in [
-                (x + 1, y, (x + 1) % stride == 0),
-                (x, y + 1, (y + 1) % stride == 0),
-            ] {
-                if nx >= size || ny >= size || px(x, y)[3] < 0.999 || px(nx, ny)[3] < 0.999 {
-                    continue;
-                }
-                covered += 1;
-                let j = jump(px(x, y), px(nx, ny));
-                if border {
-                    across = across.max(j)
-                } else {
-                    inside = inside.max(j)
-                }
-            }
-        }
-    }
-    assert!(
-        covered > 1000,
-        "the sphere covers the view: {covered} pixel pairs"
-    );
-    assert!(inside > 0.0, "the shading varies");
-    assert!(
-        across <= inside,
-        "seam: {across} across packet borders, {inside} inside"
-    );
     common::assert_validation_clean(&ctx);
 }
 

@@ -307,12 +307,25 @@ uint slab_fetch_round(const bool lod, uint base, uint total, inout uint slot, Sl
             pp = lod ? lod_pos_h[j] : pos_h[j];
             keep = (g.influence || (v & HOME_FLAG) != 0u) && pp.w > 0.0 && support_meets_box(pp, g.lo, g.hi);
             if (g.influence) {
-                // The nodes of its level that reference it (the spread rule of the
-                // build) and that meet the box are all cached; it is kept from the
-                // first of them, the lowest coordinates of both ranges.
                 ivec4 kc = cache_key[slot];
                 ivec3 r_lo = node_coords(tree, pp.xyz - pp.w, uint(kc.w));
-                keep = keep && all(equal(kc.xyz, max(r_lo, cache_box_lo[slot].xyz)));
+                if (!lod) {
+                    // Every node of its level that references it (the spread rule of
+                    // the build) is a tree node, and those that meet the box are
+                    // cached: it is kept from the first, the lowest coordinates of
+                    // both ranges.
+                    keep = keep && all(equal(kc.xyz, max(r_lo, cache_box_lo[slot].xyz)));
+                } else {
+                    // A LOD particle may also reference keys that are no tree node
+                    // (they are spread after the nodes exist): keep it from the first
+                    // cached node of its level whose LOD list holds it.
+                    ivec3 r_hi = node_coords(tree, pp.xyz + pp.w, uint(kc.w));
+                    for (uint c = 0u; c < slot; ++c) {
+                        ivec4 kp = cache_key[c];
+                        if (kp.w == kc.w && cache_use_lod[c] != 0u && all(greaterThanEqual(kp.xyz, r_lo)) && all(lessThanEqual(kp.xyz, r_hi))) keep = false;
+                    }
+                    cost += slot;
+                }
             }
         }
         uvec4 kept = subgroupBallot(keep);

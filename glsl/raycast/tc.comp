@@ -537,10 +537,16 @@ void main() {
         bool any_live = lo.x <= hi.x;
         vec3 extent = max(hi - lo, vec3(0.0));
         float slab_size = max(extent.x, max(extent.y, extent.z));
-        // Section 4.3: the level whose node edge matches the slab's footprint.
+        // Section 4.3: the level whose node edge matches the slab's footprint,
+        // taken as the packet's nominal width at the slab's distance (SLAB_EDGE
+        // rays t * pixel apart) or its depth, whichever is larger: it depends on
+        // the distance only, so neighbouring packets pick the same level (the
+        // box of live samples shrinks where rays enter late, and switched
+        // levels packet by packet).
         uint target = depth;
         if (use_lod) {
-            float want = slab_size * exp2(cfg.lod.x);
+            float footprint = max(float(SLAB_EDGE) * (float(k) + 0.5 * float(SLICES)) * step * cfg.lod.w, float(SLICES) * step);
+            float want = footprint * exp2(cfg.lod.x);
             while (target > 0u && level_edge(tree, target) < want) --target;
         }
         // The slab cache reuses its particles while the slab stays in the epoch's

@@ -197,8 +197,8 @@ pub fn specialization(
 }
 
 /// Whether LOD provably cannot engage for these particles and this camera:
-/// no slab's box (SLAB_EDGE rays wide at the farthest corner of the particles'
-/// box, SLICES samples deep) is larger than a leaf, so every slab's LOD level is the leaf level.
+/// no slab's footprint (SLAB_EDGE rays wide at the farthest corner of the
+/// particles' box, or SLICES samples deep) is larger than a leaf, so every slab's LOD level is the leaf level.
 /// The LOD variant would then render exactly what the variant without LOD
 /// renders, only paying for its LOD code (which a CPU driver runs masked).
 pub fn lod_cannot_engage(
@@ -233,11 +233,10 @@ pub fn lod_cannot_engage(
         })
         .fold(0.0, f64::max);
     let pixel = 2.0 * (settings.camera.fov_y_deg.to_radians() * 0.5).tan() / settings.height as f64;
-    // Neighbouring rays are at most t * pixel apart; a packet's square of rays,
-    // turned in the world, spans at most its diagonal along an axis.
-    let lateral = (shape.edge as f64 - 1.0) * far * pixel * std::f64::consts::SQRT_2;
-    let depth = (shape.slices as f64 - 1.0) * settings.step as f64;
-    let slab = lateral + depth;
+    // The shader's slab footprint: SLAB_EDGE rays t * pixel apart, or SLICES steps deep.
+    let lateral = shape.edge as f64 * far * pixel;
+    let depth = shape.slices as f64 * settings.step as f64;
+    let slab = lateral.max(depth);
     let want = slab * 2f64.powf(switches.lod_bias as f64);
     // A margin for f32 rounding in the shader's comparison.
     (leaf_edge as f64) > 1.01 * want

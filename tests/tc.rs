@@ -382,3 +382,70 @@ fn lod_is_skipped_only_where_it_cannot_engage() {
     );
     common::assert_validation_clean(&ctx);
 }
+
+#[test]
+fn lod_levels_agree_across_packets() {
+    // The LOD level follows the slab's distance only, so at one sample index
+    // every packet reads the same level and LOD leaves no packet-sized
+    // patchwork (as it did when each packet chose its level from the box of
+    // its live samples): where LOD engages, neighbouring pixels across packet
+    // borders differ on average no more than neighbours inside packets.
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let scene = scenes::fountain(scenes::DEFAULT_SEED);
+    let field = scene.particles.field(&scene.field).unwrap();
+    let settings = RenderSettings::for_particles(
+        &scene.particles,
+        scene.camera,
+        scene.transfer.clone(),
+        200,
+        150,
+    );
+    let (with_lod, _) = tc
+        .render(
+            &ctx,
+            &scene.particles,
+            field,
+            &settings,
+            &TcSwitches::default(),
+        )
+        .unwrap();
+    let (exact, _) = tc
+        .render(&ctx, &scene.particles, field, &settings, &no_lod())
+        .unwrap();
+    assert!(
+        metrics::compare(&with_lod, &exact).unwrap().max_abs > 1e-2,
+        "LOD engages at this size"
+    );
+    let edge = tc.shape.edge as usize;
+    let (w, h) = (200usize, 150usize);
+    let px = |x: usize, y: usize| with_lod.pixels[y * w + x];
+    let jump = |a: [f32; 4], b: [f32; 4]| {
+        (0..4).map(|c| (a[c] - b[c]).abs()).fold(0.0f32, f32::max) as f64
+    };
+    let (mut across, mut n_across, mut inside, mut n_inside) = (0.0f64, 0usize, 0.0f64, 0usize);
+    for y in 0..h - 1 {
+        for x in 0..w - 1 {
+            for (nx, ny, border) in [
+                (x + 1, y, (x + 1) % edge == 0),
+                (x, y + 1, (y + 1) % edge == 0),
+            ] {
+                let j = jump(px(x, y), px(nx, ny));
+                if border {
+                    across += j;
+                    n_across += 1;
+                } else {
+                    inside += j;
+                    n_inside += 1;
+                }
+            }
+        }
+    }
+    let (across, inside) = (across / n_across as f64, inside / n_inside as f64);
+    eprintln!("mean jump across packet borders {across}, inside {inside}");
+    assert!(
+        across <= 1.25 * inside,
+        "LOD patchwork: mean jump {across} across packet borders, {inside} inside"
+    );
+    common::assert_validation_clean(&ctx);
+}

@@ -278,3 +278,41 @@ fn sample_through_the_tree_matches_reference() {
         }
     }
 }
+
+#[test]
+fn render_modes_reach_the_stats_and_basic_refuses_iso() {
+    let png = scratch("iso.png");
+    let stats = scratch("iso.json");
+    let out = topocast()
+        .args([
+            "render", "--scene", "tsensor", "--method", "tc", "--mode", "iso", "--iso", "0.4",
+            "--size", "48x36",
+        ])
+        .arg("--out")
+        .arg(&png)
+        .arg("--stats")
+        .arg(&stats)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    assert_eq!(json["mode"], "iso");
+    let iso = json["iso_value"].as_f64().unwrap();
+    assert!((iso - 0.4).abs() < 1e-6, "{iso}");
+    let out = topocast()
+        .args([
+            "render", "--scene", "tsensor", "--method", "basic", "--mode", "mixed", "--size",
+            "48x36",
+        ])
+        .arg("--out")
+        .arg(scratch("basic-mixed.png"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("dvr only"), "{stderr}");
+}

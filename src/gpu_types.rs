@@ -46,7 +46,8 @@ pub struct Flags {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct TcParams {
-    /// x: node cache, y: influence cache, z: slab cache, w: LOD (1 on, 0 off).
+    /// x: node cache, y: influence cache, z: slab cache, w: LOD (1 on, 0 off); a
+    /// record only: the raycast takes the switches as specialization constants.
     pub switches: [u32; 4],
     /// x: 0 dvr, 1 iso, 2 mixed; y: packet stride in pixels.
     pub mode: [u32; 4],

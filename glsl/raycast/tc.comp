@@ -14,10 +14,10 @@
 //    the slab that lies in its node; the weighted sums (numerator and
 //    denominator of eq. 1) of all samples sit in shared memory, where the
 //    compositing (and the gradients of iso and mixed modes) read them.
-//  - LOD (section 4.3): the slab's extent picks the level whose node edge
+//  - LOD (section 4.3): the slab's footprint picks the level whose node edge
 //    matches it; there the merged particles replace the finer ones.
 //  - Empty-space skipping and early ray termination for the whole packet.
-// Each switch in TcParams.switches removes exactly one mechanism.
+// Each switch (specialization constants 4-7) removes exactly one mechanism.
 // CPU twin of the image: src/render/reference.rs (the same model, exact).
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
@@ -111,8 +111,8 @@ shared float slab_num[SLICES * RAYS];     // sum q_i W (or V_i q_i W) per slab s
 shared float slab_den[SLICES * RAYS];     // sum W per slab sample
 shared uint cache_node[NODE_CACHE_SLOTS]; // node index of each cached node
 shared uint cache_use_lod[NODE_CACHE_SLOTS];
-shared ivec4 cache_key[NODE_CACHE_SLOTS];
-shared ivec4 cache_box_lo[NODE_CACHE_SLOTS];   // node coordinates of the fetch box's low corner at each slot's level   // node coordinates (xyz) and level (w) of each cached node
+shared ivec4 cache_key[NODE_CACHE_SLOTS];      // node coordinates (xyz) and level (w) of each cached node
+shared ivec4 cache_box_lo[NODE_CACHE_SLOTS];   // node coordinates of the fetch box's low corner at each slot's level
 shared uint cache_count;
 shared uint cache_overflow;
 shared uint key_stack[16];                // shuffled key of the node holding the mid-point, per level
@@ -131,7 +131,6 @@ shared uint publish_cost[64];
 // floats are denormals, which drivers may flush to zero.
 shared uint xchg_a[32];
 shared uint xchg_b[32];
-shared uint xchg_c[32];
 
 ivec3 key_coords(uint prefixed) {
     uint level = key_level(prefixed);
@@ -237,6 +236,17 @@ bool sample_uses(uint node, vec3 x, bool influence_cache) {
     return influence_cache ? all(equal(d, ivec3(0))) : all(lessThanEqual(abs(d), ivec3(1)));
 }
 
+// The subgroup's box of its rays' samples a..b (none where !live or a > b):
+// a straight segment is bounded by its two ends.
+void segment_box(bool live, int a, int b, vec3 origin, vec3 dir, float step, out vec3 lo, out vec3 hi) {
+    vec3 l = vec3(3.0e38), h = vec3(-3.0e38);
+    if (live && a <= b) {
+        vec3 xa = origin + (float(a) * step) * dir, xb = origin + (float(b) * step) * dir;
+        l = min(xa, xb); h = max(xa, xb);
+    }
+    lo = subgroupMin(l); hi = subgroupMax(h);
+}
+
 // The samples of one ray in the slab at k that lie on its segment [k0, k1]:
 // whether there are any, and their box; cull_lo/cull_hi get the subgroup's box.
 void slab_box(uint k, int k0, int k1, bool done, vec3 origin, vec3 dir, float step,
@@ -251,21 +261,28 @@ void slab_box(uint k, int k0, int k1, bool done, vec3 origin, vec3 dir, float st
     }
     lane_lo = lo; lane_hi = hi;
     cull_lo = subgroupMin(lo); cull_hi = subgroupMax(hi);
-    // The segment's part in the next EPOCH_SLABS slabs: its two ends bound it.
-    int a = max(int(k), k0), b = min(int(k + EPOCH_SLABS * SLICES) - 1, k1);
-    vec3 elo = vec3(3.0e38), ehi = vec3(-3.0e38);
-    if (!done && a <= b) {
-        vec3 xa = origin + (float(a) * step) * dir, xb = origin + (float(b) * step) * dir;
-        elo = min(xa, xb); ehi = max(xa, xb);
+    int a = max(int(k), k0);
+    segment_box(!done, a, min(int(k + EPOCH_SLABS * SLICES) - 1, k1), origin, dir, step, epoch_lo, epoch_hi);
+    segment_box(!done, a, min(int(k + EPOCH_SLABS / 2u * SLICES) - 1, k1), origin, dir, step, half_lo, half_hi);
+}
+
+// Longest side of the box [lo, hi] (0 for an empty box).
+float box_size(vec3 lo, vec3 hi) {
+    vec3 e = max(hi - lo, vec3(0.0));
+    return max(e.x, max(e.y, e.z));
+}
+
+// What each subgroup publishes for a slab (at: slab parity 0 or 1): its
+// samples' boxes, whether every ray of it that writes a pixel is done, and
+// the loop cost of the slab before.
+void publish_slab(uint at, vec3 epoch_lo, vec3 epoch_hi, vec3 half_lo, vec3 half_hi, bool stop, uint cost) {
+    if (subgroupElect()) {
+        uint i = at * 32u + gl_SubgroupID;
+        box_lo[i] = cull_lo; box_hi[i] = cull_hi;
+        epoch_box_lo[i] = epoch_lo; epoch_box_hi[i] = epoch_hi;
+        half_epoch_box_lo[i] = half_lo; half_epoch_box_hi[i] = half_hi;
+        publish_stop[i] = stop ? 1u : 0u; publish_cost[i] = cost;
     }
-    epoch_lo = subgroupMin(elo); epoch_hi = subgroupMax(ehi);
-    b = min(int(k + EPOCH_SLABS / 2u * SLICES) - 1, k1);
-    elo = vec3(3.0e38); ehi = vec3(-3.0e38);
-    if (!done && a <= b) {
-        vec3 xa = origin + (float(a) * step) * dir, xb = origin + (float(b) * step) * dir;
-        elo = min(xa, xb); ehi = max(xa, xb);
-    }
-    half_lo = subgroupMin(elo); half_hi = subgroupMax(ehi);
 }
 
 // The field at slab sample (slice s, ray) from the slab cache; `own` where it has no support.
@@ -499,13 +516,8 @@ void main() {
     // In iso and mixed modes a ray keeps sampling after its own early termination
     // while the packet runs: its neighbours' gradients read its samples.
     slab_box(k, k0, k1, mode == 0u ? done : !hits, origin, dir, step, ray_live, lane_lo, lane_hi, sg_epoch_lo, sg_epoch_hi, sg_half_lo, sg_half_hi);
-    bool none_left = subgroupAll(done || int(k) > k1);
-    if (subgroupElect()) {
-        box_lo[gl_SubgroupID] = cull_lo; box_hi[gl_SubgroupID] = cull_hi;
-        epoch_box_lo[gl_SubgroupID] = sg_epoch_lo; epoch_box_hi[gl_SubgroupID] = sg_epoch_hi;
-        half_epoch_box_lo[gl_SubgroupID] = sg_half_lo; half_epoch_box_hi[gl_SubgroupID] = sg_half_hi;
-        publish_stop[gl_SubgroupID] = none_left ? 1u : 0u; publish_cost[gl_SubgroupID] = 0u;
-    }
+    // The packet stops when every ray that writes a pixel is done (border rays only serve gradients).
+    publish_slab(0u, sg_epoch_lo, sg_epoch_hi, sg_half_lo, sg_half_hi, subgroupAll(!writes || done || int(k) > k1), 0u);
     barrier();
     bool finished = false;
     // The slab cache's current epoch (the same in every invocation).
@@ -535,8 +547,6 @@ void main() {
 
         uint lane_cost = 64u;   // this slab's loop iterations in this lane (a bound)
         bool any_live = lo.x <= hi.x;
-        vec3 extent = max(hi - lo, vec3(0.0));
-        float slab_size = max(extent.x, max(extent.y, extent.z));
         // Section 4.3: the level whose node edge matches the slab's footprint,
         // taken as the packet's nominal width at the slab's distance (SLAB_EDGE
         // rays t * pixel apart) or its depth, whichever is larger: it depends on
@@ -557,16 +567,13 @@ void main() {
         vec3 f_lo = lo, f_hi = hi;
         if (use_slab_cache && !reuse) {
             epoch_valid = false;
-            vec3 e_extent = max(ehi - elo, vec3(0.0));
-            vec3 h_extent = max(hhi - hlo, vec3(0.0));
             float edge = level_edge(tree, target);
-            if (epoch_slabs >= EPOCH_SLABS && elo.x <= ehi.x && edge >= max(e_extent.x, max(e_extent.y, e_extent.z))) { f_lo = elo; f_hi = ehi; }
-            else if (epoch_slabs >= EPOCH_SLABS / 2u && hlo.x <= hhi.x && edge >= max(h_extent.x, max(h_extent.y, h_extent.z))) { f_lo = hlo; f_hi = hhi; }
+            if (epoch_slabs >= EPOCH_SLABS && elo.x <= ehi.x && edge >= box_size(elo, ehi)) { f_lo = elo; f_hi = ehi; }
+            else if (epoch_slabs >= EPOCH_SLABS / 2u && hlo.x <= hhi.x && edge >= box_size(hlo, hhi)) { f_lo = hlo; f_hi = hhi; }
         }
-        vec3 f_extent = max(f_hi - f_lo, vec3(0.0));
         bool cache_ok = use_node_cache && any_live;
         // The node cache holds 2 nodes per axis at most.
-        if (cache_ok && level_edge(tree, target) < max(f_extent.x, max(f_extent.y, f_extent.z))) cache_ok = false;
+        if (cache_ok && level_edge(tree, target) < box_size(f_lo, f_hi)) cache_ok = false;
         vec3 mid = 0.5 * (f_lo + f_hi);
 
         // Sections 4.1-4.2 and appendix A, by the first subgroup alone (so the
@@ -836,16 +843,8 @@ void main() {
         k = next;
         // Publish the next slab's box, whether every ray of this subgroup is done, and this slab's cost.
         slab_box(k, k0, k1, mode == 0u ? done : !hits, origin, dir, step, ray_live, lane_lo, lane_hi, sg_epoch_lo, sg_epoch_hi, sg_half_lo, sg_half_hi);
-        // The packet stops when every ray that writes a pixel is done (border rays only serve gradients).
-        bool all_done = subgroupAll(!writes || done || int(k) > k1);
-        uint batch_cost = subgroupMax(lane_cost);
-        if (subgroupElect()) {
-            uint write_at = ((iteration + 1u) & 1u) * 32u + gl_SubgroupID;
-            box_lo[write_at] = cull_lo; box_hi[write_at] = cull_hi;
-            epoch_box_lo[write_at] = sg_epoch_lo; epoch_box_hi[write_at] = sg_epoch_hi;
-            half_epoch_box_lo[write_at] = sg_half_lo; half_epoch_box_hi[write_at] = sg_half_hi;
-            publish_stop[write_at] = all_done ? 1u : 0u; publish_cost[write_at] = batch_cost;
-        }
+        publish_slab((iteration + 1u) & 1u, sg_epoch_lo, sg_epoch_hi, sg_half_lo, sg_half_hi,
+                     subgroupAll(!writes || done || int(k) > k1), subgroupMax(lane_cost));
         barrier();
     }
     if (writes) image[pixel.y * p.image.x + pixel.x] = acc;

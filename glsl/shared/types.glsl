@@ -78,7 +78,7 @@ struct OctreeNode {
 
 // Switches and settings of the topology-cached raycaster (raycast/tc.comp).
 struct TcParams {
-    uvec4 switches;     // x: node cache, y: influence cache, z: slab cache, w: LOD (1 on, 0 off)
+    uvec4 switches;     // x: node cache, y: influence cache, z: slab cache, w: LOD (1 on, 0 off); a record only: tc.comp takes them as specialization constants
     uvec4 mode;         // x: 0 dvr, 1 iso, 2 mixed; y: packet stride in pixels; z: leaf depth override (unused); w: unused
     vec4 lod;           // x: LOD bias (levels; > 0 coarser), y: iso value, z: iso opacity in mixed mode, w: pixel size at unit distance
 };

@@ -11,6 +11,7 @@ use crate::render::basic::{BasicRenderer, FrameTarget};
 use crate::render::tc::{TcRenderer, TcSwitches, TcTarget};
 use crate::render::{reference, RenderSettings};
 use crate::scenes;
+use crate::stats::stage_ms;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -125,12 +126,7 @@ fn timed_runs(
     for run in 0..warmup + runs {
         let t = frame()?;
         if run >= warmup {
-            let get = |k: &str| {
-                t.iter()
-                    .find(|(n, _)| n == k)
-                    .map(|(_, v)| *v)
-                    .unwrap_or(0.0)
-            };
+            let get = |k: &str| stage_ms(&t, k);
             build.push(get("build"));
             cast.push(get("cast"));
             total.push(get("build") + get("cast"));
@@ -204,14 +200,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
         let ref_runs = options.runs.clamp(1, 3);
         for _ in 0..ref_runs {
             let (img, report) = reference::render(&scene.particles, &field, &settings)?;
-            let get = |k: &str| {
-                report
-                    .timings_ms
-                    .iter()
-                    .find(|(n, _)| n == k)
-                    .map(|(_, t)| *t)
-                    .unwrap_or(0.0)
-            };
+            let get = |k: &str| stage_ms(&report.timings_ms, k);
             ref_build.push(get("build"));
             ref_cast.push(get("cast"));
             ref_times.push(get("build") + get("cast"));

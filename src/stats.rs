@@ -40,15 +40,18 @@ pub struct RenderStats {
     pub compared_to: Option<String>,
 }
 
+/// Milliseconds of the stages named `name` in a (name, ms) list (0 if none).
+pub fn stage_ms(stages: &[(String, f64)], name: &str) -> f64 {
+    stages
+        .iter()
+        .filter(|(n, _)| n == name)
+        .map(|(_, t)| t)
+        .sum()
+}
+
 impl Timings {
     pub fn from_stages(stages: &[(String, f64)]) -> Self {
-        let get = |name: &str| {
-            stages
-                .iter()
-                .filter(|(n, _)| n == name)
-                .map(|(_, t)| t)
-                .sum::<f64>()
-        };
+        let get = |name: &str| stage_ms(stages, name);
         let map: BTreeMap<String, f64> = stages.iter().cloned().collect();
         Timings {
             build: get("build"),

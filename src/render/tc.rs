@@ -446,8 +446,9 @@ impl TcRenderer {
         let mut stages = timer.read()?;
         let mut passes = PASSES_PER_SUBMIT;
         loop {
-            let left = ctx.read_pod::<u32>(&target.unfinished, 4 * passes as usize)?
-                [4 * (passes as usize - 1)];
+            // The last pass's count: the x of its indirect command.
+            let last = ctx.read_buffer(&target.unfinished, (passes as u64 - 1) * 16, 4)?;
+            let left: u32 = bytemuck::pod_read_unaligned(&last);
             if left == 0 {
                 break;
             }

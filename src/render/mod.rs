@@ -154,6 +154,12 @@ impl RenderSettings {
         self
     }
 
+    /// Distance between neighbouring rays at unit distance from the eye: the
+    /// spacing of iso gradients' lateral differences and of the LOD footprint.
+    pub fn pixel_angle(&self) -> f64 {
+        2.0 * (self.camera.fov_y_deg.to_radians() * 0.5).tan() / self.height as f64
+    }
+
     /// Switches between the soft (default) and the hard edge.
     pub fn with_edge(mut self, edge: Edge, particles: &ParticleSet) -> Self {
         let h = particles.mean_support();

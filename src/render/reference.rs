@@ -186,17 +186,12 @@ pub fn gradient(
         f.value(p).unwrap_or(value)
     };
     let (xi, yi) = (x as i64, y as i64);
-    let spacing = (t * pixel_angle(settings)).max(1e-30);
+    let spacing = (t * settings.pixel_angle()).max(1e-30);
     [
         (at(xi + 1, yi) - at(xi - 1, yi)) / (2.0 * spacing),
         (at(xi, yi - 1) - at(xi, yi + 1)) / (2.0 * spacing),
         (value - prev) / step,
     ]
-}
-
-/// Distance between neighbouring rays at unit distance from the eye.
-pub fn pixel_angle(settings: &RenderSettings) -> f64 {
-    2.0 * (settings.camera.fov_y_deg.to_radians() * 0.5).tan() / settings.height as f64
 }
 
 /// Renders with the reference method.

@@ -232,7 +232,7 @@ pub fn lod_cannot_engage(
             (corner - basis.eye).length()
         })
         .fold(0.0, f64::max);
-    let pixel = 2.0 * (settings.camera.fov_y_deg.to_radians() * 0.5).tan() / settings.height as f64;
+    let pixel = settings.pixel_angle();
     // The shader's slab footprint: SLAB_EDGE rays t * pixel apart, or SLICES steps deep.
     let lateral = shape.edge as f64 * far * pixel;
     let depth = shape.slices as f64 * settings.step as f64;
@@ -297,8 +297,7 @@ impl TcRenderer {
 
     fn tc_params(&self, settings: &RenderSettings, switches: &TcSwitches) -> TcParams {
         let on = |b: bool| b as u32;
-        let pixel =
-            2.0 * (settings.camera.fov_y_deg.to_radians() * 0.5).tan() / settings.height as f64;
+        let pixel = settings.pixel_angle();
         TcParams {
             switches: [
                 on(switches.node_cache),

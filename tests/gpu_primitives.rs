@@ -190,3 +190,20 @@ fn bounds_of_an_empty_set_are_empty() {
     assert!(b.lo[0] > b.hi[0]);
     common::assert_validation_clean(&ctx);
 }
+
+#[test]
+fn storage_buffers_beyond_the_device_range_are_refused_clearly() {
+    let ctx = common::gpu();
+    let limit = ctx.info().max_storage_buffer_range as u64;
+    let err = ctx
+        .storage_buffer("too large", limit + 4)
+        .err()
+        .expect("a buffer over maxStorageBufferRange is refused");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("too large") && msg.contains(&limit.to_string()),
+        "{msg}"
+    );
+    assert!(ctx.storage_buffer("just fits", limit.min(1 << 20)).is_ok());
+    common::assert_validation_clean(&ctx);
+}

@@ -138,6 +138,14 @@ impl Context {
 
     /// A device-local storage buffer (also a transfer source and destination).
     pub fn storage_buffer(&self, name: &str, size: u64) -> Result<Buffer> {
+        // Shaders bind every storage buffer whole; a larger one than the device
+        // can bind would be read out of range, not refused.
+        let limit = self.info().max_storage_buffer_range as u64;
+        if size > limit {
+            return Err(Error::Unsupported(format!(
+                "{name}: {size} bytes exceed the largest storage buffer this device binds ({limit} bytes); use a smaller image or fewer particles"
+            )));
+        }
         self.create_buffer(name, size, STORAGE, MemoryLocation::GpuOnly)
     }
 

@@ -22,6 +22,9 @@ pub struct BenchOptions {
     pub runs: usize,
     pub warmup: usize,
     pub out_dir: PathBuf,
+    /// Camera distances, as factors of each scene's own view distance (1 = the scene's camera);
+    /// the whole grid runs once per distance.
+    pub camera_distances: Vec<f64>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -55,6 +58,8 @@ impl Spread {
 pub struct BenchRow {
     pub scene: String,
     pub method: String,
+    /// The camera's distance as a factor of the scene's own view distance.
+    pub camera_distance: f64,
     pub particles: usize,
     pub runs: usize,
     pub timing_source: String,
@@ -82,10 +87,11 @@ pub struct Measured {
 }
 
 impl BenchRow {
-    pub fn new(scene: &str, particles: usize, m: Measured) -> Self {
+    pub fn new(scene: &str, camera_distance: f64, particles: usize, m: Measured) -> Self {
         BenchRow {
             scene: scene.to_string(),
             method: m.method,
+            camera_distance,
             particles,
             runs: m.runs,
             timing_source: m.timing_source,
@@ -171,7 +177,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
             ..Default::default()
         },
     ];
-    let total_steps = options.scenes.len() as u64
+    let total_steps = (options.scenes.len() * options.camera_distances.len()) as u64
         * (options.runs + options.warmup + 1) as u64
         * (2 + tc_variants.len() as u64);
     let progress = indicatif::ProgressBar::new(total_steps);
@@ -183,9 +189,61 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
     for name in &options.scenes {
         let scene = scenes::by_name(name, scenes::DEFAULT_SEED)?;
         let field = scene.particles.select_field(Some(&scene.field))?.1.to_vec();
+        for &distance in &options.camera_distances {
+            let camera = scene.camera.moved_away(distance)?;
+            bench_view(
+                ctx,
+                options,
+                &basic,
+                &tc,
+                &tc_variants,
+                &progress,
+                &scene,
+                &field,
+                camera,
+                distance,
+                &mut rows,
+            )?;
+        }
+    }
+    progress.finish_and_clear();
+    let info = ctx.info();
+    let results = BenchResults {
+        device: info.name.clone(),
+        driver: format!("{} {}", info.driver_name, info.driver_info),
+        api_version: info.api_version.clone(),
+        date: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
+        commit: commit(),
+        width: options.width,
+        height: options.height,
+        runs: options.runs,
+        warmup: options.warmup,
+        rows,
+    };
+    write_outputs(&results, &options.out_dir)?;
+    Ok(results)
+}
+
+/// Every method on one scene from one camera: the reference once, then basic, tc and its switches.
+#[allow(clippy::too_many_arguments)]
+fn bench_view(
+    ctx: &Context,
+    options: &BenchOptions,
+    basic: &BasicRenderer,
+    tc: &TcRenderer,
+    tc_variants: &[TcSwitches],
+    progress: &indicatif::ProgressBar,
+    scene: &scenes::Scene,
+    field: &[f32],
+    camera: crate::Camera,
+    distance: f64,
+    rows: &mut Vec<BenchRow>,
+) -> Result<()> {
+    let name = &scene.name;
+    {
         let settings = RenderSettings::for_particles(
             &scene.particles,
-            scene.camera,
+            camera,
             scene.transfer.clone(),
             options.width,
             options.height,
@@ -211,6 +269,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
         let particles = scene.particles.len();
         rows.push(BenchRow::new(
             name,
+            distance,
             particles,
             Measured {
                 method: "reference".into(),
@@ -239,6 +298,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
         let fallbacks = crate::render::flag_fallbacks(&target.read_flags(ctx)?, &settings);
         rows.push(BenchRow::new(
             name,
+            distance,
             particles,
             Measured {
                 method: "basic".into(),
@@ -271,7 +331,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
             crate::render::RenderMode::Dvr,
         )?;
         let leaf_edge = built.stats.root_edge / (1u32 << built.stats.depth) as f32;
-        for switches in &tc_variants {
+        for switches in tc_variants {
             progress.set_message(format!("{name}: {}", switches.label()));
             let lod_idle = crate::render::tc::lod_cannot_engage(
                 &scene.particles,
@@ -296,6 +356,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
             let flags = target.frame.read_flags(ctx)?;
             rows.push(BenchRow::new(
                 name,
+                distance,
                 particles,
                 Measured {
                     method: switches.label(),
@@ -312,22 +373,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
             progress.inc(1);
         }
     }
-    progress.finish_and_clear();
-    let info = ctx.info();
-    let results = BenchResults {
-        device: info.name.clone(),
-        driver: format!("{} {}", info.driver_name, info.driver_info),
-        api_version: info.api_version.clone(),
-        date: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
-        commit: commit(),
-        width: options.width,
-        height: options.height,
-        runs: options.runs,
-        warmup: options.warmup,
-        rows,
-    };
-    write_outputs(&results, &options.out_dir)?;
-    Ok(results)
+    Ok(())
 }
 
 fn write_outputs(results: &BenchResults, dir: &Path) -> Result<()> {
@@ -343,13 +389,14 @@ pub fn table_markdown(r: &BenchResults) -> String {
         "Device: {} ({}), Vulkan {}; {}x{}, median of {} runs after {} warm-up; commit {}; {}.\n\n",
         r.device, r.driver, r.api_version, r.width, r.height, r.runs, r.warmup, r.commit, r.date
     );
-    s.push_str("| scene | particles | method | build ms | cast ms | total ms (min-max) | RMSE | max abs | PSNR dB | px > 3 % |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str("| scene | camera | particles | method | build ms | cast ms | total ms (min-max) | RMSE | max abs | PSNR dB | px > 3 % | covered px > 3 % |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for row in &r.rows {
         let e = row.error.as_ref();
         s.push_str(&format!(
-            "| {} | {} | {} | {:.1} | {:.1} | {:.1} ({:.1}-{:.1}) | {} | {} | {} | {} |\n",
+            "| {} | {}x | {} | {} | {:.1} | {:.1} | {:.1} ({:.1}-{:.1}) | {} | {} | {} | {} | {} |\n",
             row.scene,
+            row.camera_distance,
             row.particles,
             row.method,
             row.build.median_ms,
@@ -366,6 +413,8 @@ pub fn table_markdown(r: &BenchResults) -> String {
             })
             .unwrap_or_default(),
             e.map(|e| format!("{:.3} %", 100.0 * e.frac_pixels_over_3pct))
+                .unwrap_or_default(),
+            e.map(|e| format!("{:.2} %", 100.0 * e.frac_covered_pixels_over_3pct))
                 .unwrap_or_default(),
         ));
     }

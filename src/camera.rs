@@ -22,6 +22,22 @@ pub struct CameraBasis {
 }
 
 impl Camera {
+    /// The same view from `factor` times as far away (target, direction and fov kept):
+    /// how a far camera is modelled, where the slabs' footprint outgrows the leaves and LOD engages.
+    pub fn moved_away(&self, factor: f64) -> crate::Result<Camera> {
+        if !(factor.is_finite() && factor > 0.0) {
+            return Err(crate::Error::Invalid(format!(
+                "camera distance factor {factor}: give a finite number > 0"
+            )));
+        }
+        let target = DVec3::from(self.target);
+        let eye = target + (DVec3::from(self.position) - target) * factor;
+        Ok(Camera {
+            position: eye.to_array(),
+            ..*self
+        })
+    }
+
     pub fn basis(&self) -> crate::Result<CameraBasis> {
         let eye = DVec3::from(self.position);
         let forward = (DVec3::from(self.target) - eye).normalize_or_zero();

@@ -65,6 +65,9 @@ struct SourceArgs {
     /// Free-surface model: soft (opacity fades with the kernel-weight sum) or hard (plain eq. (1)).
     #[arg(long, value_enum, default_value_t = Edge::Soft)]
     edge: Edge,
+    /// Place the camera this many times as far from its target as the scene's own view (same direction and field of view).
+    #[arg(long, default_value_t = 1.0)]
+    camera_distance: f64,
 }
 
 #[derive(Args)]
@@ -193,6 +196,10 @@ struct BenchArgs {
     warmup: usize,
     #[arg(long, default_value = "bench-out")]
     out_dir: PathBuf,
+    /// Camera distances as factors of each scene's view distance; the grid runs once per
+    /// distance (far cameras are where LOD engages).
+    #[arg(long, default_value = "1", value_delimiter = ',')]
+    camera_distances: Vec<f64>,
 }
 
 fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
@@ -223,6 +230,12 @@ struct Loaded {
 }
 
 fn load_source(src: &SourceArgs) -> Result<Loaded> {
+    let mut loaded = load_particles(src)?;
+    loaded.camera = loaded.camera.moved_away(src.camera_distance)?;
+    Ok(loaded)
+}
+
+fn load_particles(src: &SourceArgs) -> Result<Loaded> {
     if let Some(n) = src.random {
         if n == 0 || n > 50_000_000 {
             return Err(Error::Invalid(format!(
@@ -446,12 +459,14 @@ fn cmd_render(args: RenderArgs) -> Result<()> {
     );
     if let Some(e) = &stats.error {
         print!(
-            " | vs {}: rmse {:.3e}, max_abs {:.3e}, psnr {:.1} dB, {:.3}% pixels over 3%",
+            " | vs {}: rmse {:.3e}, max_abs {:.3e}, psnr {:.1} dB, {:.3}% pixels over 3% ({:.2}% of the {} covered)",
             stats.compared_to.as_deref().unwrap_or("?"),
             e.rmse,
             e.max_abs,
             e.psnr_db,
-            100.0 * e.frac_pixels_over_3pct
+            100.0 * e.frac_pixels_over_3pct,
+            100.0 * e.frac_covered_pixels_over_3pct,
+            e.covered_pixels
         );
     }
     println!();
@@ -666,6 +681,7 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
         runs: args.runs.max(1),
         warmup: args.warmup,
         out_dir: args.out_dir.clone(),
+        camera_distances: args.camera_distances,
     };
     let results = topocast::bench::run(&ctx, &options)?;
     print!("{}", topocast::bench::table_markdown(&results));

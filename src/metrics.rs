@@ -11,6 +11,12 @@ pub struct ImageError {
     pub psnr_db: f64,
     /// Share of pixels whose largest channel difference exceeds 0.03.
     pub frac_pixels_over_3pct: f64,
+    /// Pixels either image shows anything in (alpha above 1/255): the fluid's footprint.
+    pub covered_pixels: usize,
+    /// Share of the covered pixels whose largest channel difference exceeds 0.03. Unlike
+    /// `frac_pixels_over_3pct` it does not shrink when the fluid fills less of the image
+    /// (a far camera).
+    pub frac_covered_pixels_over_3pct: f64,
 }
 
 pub fn compare(image: &Image, reference: &Image) -> Result<ImageError> {
@@ -23,6 +29,7 @@ pub fn compare(image: &Image, reference: &Image) -> Result<ImageError> {
     let mut sum_sq = 0.0f64;
     let mut max_abs = 0.0f64;
     let mut over = 0usize;
+    let (mut covered, mut covered_over) = (0usize, 0usize);
     for (a, b) in image.pixels.iter().zip(&reference.pixels) {
         let mut pixel_max = 0.0f64;
         for k in 0..4 {
@@ -32,8 +39,11 @@ pub fn compare(image: &Image, reference: &Image) -> Result<ImageError> {
             pixel_max = pixel_max.max(d);
         }
         max_abs = max_abs.max(pixel_max);
+        let is_covered = a[3].max(b[3]) > 1.0 / 255.0;
+        covered += is_covered as usize;
         if pixel_max > 0.03 {
             over += 1;
+            covered_over += is_covered as usize;
         }
     }
     let n = image.pixels.len().max(1) as f64;
@@ -48,5 +58,35 @@ pub fn compare(image: &Image, reference: &Image) -> Result<ImageError> {
         max_abs,
         psnr_db,
         frac_pixels_over_3pct: over as f64 / n,
+        covered_pixels: covered,
+        frac_covered_pixels_over_3pct: covered_over as f64 / covered.max(1) as f64,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn image(pixels: Vec<[f32; 4]>) -> Image {
+        Image {
+            width: pixels.len() as u32,
+            height: 1,
+            pixels,
+        }
+    }
+
+    #[test]
+    fn covered_share_counts_only_pixels_either_image_shows() {
+        let empty = [0.0; 4];
+        let fluid = [0.5, 0.2, 0.1, 0.8];
+        let off = [0.6, 0.2, 0.1, 0.8];
+        // Reference: two fluid pixels, two empty. The image misses one fluid pixel by 0.1,
+        // and shows fluid in one pixel the reference leaves empty.
+        let reference = image(vec![fluid, fluid, empty, empty]);
+        let rendered = image(vec![fluid, off, fluid, empty]);
+        let e = compare(&rendered, &reference).unwrap();
+        assert_eq!(e.covered_pixels, 3);
+        assert!((e.frac_pixels_over_3pct - 0.5).abs() < 1e-12);
+        assert!((e.frac_covered_pixels_over_3pct - 2.0 / 3.0).abs() < 1e-12);
+    }
 }

@@ -76,7 +76,14 @@ fn render_writes_png_and_stats_with_error() {
             "timings_ms.{key}"
         );
     }
-    for key in ["rmse", "max_abs", "psnr_db", "frac_pixels_over_3pct"] {
+    for key in [
+        "rmse",
+        "max_abs",
+        "psnr_db",
+        "frac_pixels_over_3pct",
+        "covered_pixels",
+        "frac_covered_pixels_over_3pct",
+    ] {
         assert!(json["error"][key].is_number(), "error.{key}");
     }
     assert!(json["error"]["max_abs"].as_f64().unwrap() <= 2.0 / 255.0);

@@ -449,3 +449,40 @@ fn lod_levels_agree_across_packets() {
     );
     common::assert_validation_clean(&ctx);
 }
+
+#[test]
+fn far_camera_engages_lod_at_full_size() {
+    // Table 1's LOD column is measured from a camera 4x the scene's distance
+    // (BENCHMARKS.md): there slabs outgrow the leaves even at 800x600, so LOD
+    // must engage (the image differs from the full-detail one), while the
+    // full-detail variant still matches the reference.
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let scene = scenes::fountain(scenes::DEFAULT_SEED);
+    let field = scene.particles.field(&scene.field).unwrap();
+    let camera = scene.camera.moved_away(4.0).unwrap();
+    let settings =
+        RenderSettings::for_particles(&scene.particles, camera, scene.transfer.clone(), 800, 600);
+    let (with_lod, _) = tc
+        .render(
+            &ctx,
+            &scene.particles,
+            field,
+            &settings,
+            &TcSwitches::default(),
+        )
+        .unwrap();
+    let (exact, _) = tc
+        .render(&ctx, &scene.particles, field, &settings, &no_lod())
+        .unwrap();
+    let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
+    assert!(metrics::compare(&exact, &cpu).unwrap().max_abs <= MAX_ABS);
+    let lod_error = metrics::compare(&with_lod, &cpu).unwrap();
+    assert!(
+        lod_error.max_abs > 1e-2,
+        "LOD engages from afar: {lod_error:?}"
+    );
+    assert!(lod_error.covered_pixels > 0);
+    assert!(scene.camera.moved_away(0.0).is_err());
+    common::assert_validation_clean(&ctx);
+}

@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # Installs what topocast needs on Debian/Ubuntu: the Vulkan loader, lavapipe
 # (Mesa's CPU Vulkan driver, for machines without a GPU), the validation
-# layer, and cmake/g++/python3 to build glslang (shaderc's build-from-source).
+# layer, cmake/g++/python3 to build glslang (shaderc's build-from-source), and
+# a TrueType font for the labels of bench's charts.
 # As root it runs apt-get; otherwise it prints the exact command to run.
 set -euo pipefail
 
-packages=(libvulkan1 mesa-vulkan-drivers vulkan-validationlayers cmake g++ python3)
+packages=(libvulkan1 mesa-vulkan-drivers vulkan-validationlayers cmake g++ python3 fonts-dejavu-core)
 missing=()
 for p in "${packages[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
@@ -30,4 +31,4 @@ if ! command -v cargo >/dev/null 2>&1; then
     echo "setup: cargo not found; install Rust from https://rustup.rs" >&2
     exit 1
 fi
-echo "setup: ok (Vulkan loader, driver, validation layer, cmake, g++, python3)"
+echo "setup: ok (Vulkan loader, driver, validation layer, cmake, g++, python3, DejaVu font)"

@@ -1,19 +1,26 @@
-//! `topocast bench`: every method on every scene in one process on one
-//! device, warm-up then the median and spread of N timed runs (GPU
-//! timestamps; CPU wall clock for the reference), each row with its error
+//! `topocast bench`: Table 1's grid (every method on every scene) in one
+//! process on one device, warm-up then the median and spread of N timed runs
+//! (GPU timestamps; CPU wall clock for the reference), each row with its error
 //! against the reference image of the same camera and transfer function.
+//! Then, in the same run: a sweep of LOD bias and step size for the
+//! speed-versus-accuracy chart, scaling with particle count and image size,
+//! and the slab-size sweep of section 7.3 with modelled occupancy.
 
+use crate::charts::{self, ScalingSeries, TradeoffPoint};
 use crate::error::{Error, Result};
 use crate::gpu::{Context, GpuTimer};
 use crate::grid::{GpuParticles, UniformGrid};
 use crate::metrics::{self, ImageError};
+use crate::occupancy::{DeviceModel, KernelUse, Occupancy};
+use crate::octree::{BuiltOctree, OctreeStats, DEFAULT_MAX_DEPTH};
 use crate::render::basic::{BasicRenderer, FrameTarget};
-use crate::render::tc::{TcRenderer, TcSwitches, TcTarget};
-use crate::render::{reference, RenderSettings};
-use crate::scenes;
+use crate::render::tc::{lod_cannot_engage, SlabShape, TcRenderer, TcSwitches, TcTarget};
+use crate::render::{reference, Image, RenderMode, RenderSettings};
 use crate::stats::stage_ms;
+use crate::{scenes, Camera, ParticleSet, TransferFunction};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 
 pub struct BenchOptions {
     pub scenes: Vec<String>,
@@ -25,6 +32,41 @@ pub struct BenchOptions {
     /// Camera distances, as factors of each scene's own view distance (1 = the scene's camera);
     /// the whole grid runs once per distance.
     pub camera_distances: Vec<f64>,
+    /// LOD bias and step sweep of tc on every scene (the speed-versus-accuracy chart).
+    pub tradeoff: bool,
+    /// Time and memory against particle count and image size (the scaling chart).
+    pub scaling: bool,
+    /// The slab sweep on the first scene (edges x slices below).
+    pub slab_sweep: bool,
+    /// Particle counts of the random sets (at the bench size) and image sizes (first scene) of the scaling runs.
+    pub scaling_particles: Vec<usize>,
+    pub scaling_sizes: Vec<(u32, u32)>,
+    /// Slab edges and slice counts of the slab sweep.
+    pub slab_edges: Vec<u32>,
+    pub slab_slices: Vec<u32>,
+}
+
+impl BenchOptions {
+    /// The defaults: Table 1's scenes at 800x600, 10^4..10^6 particles,
+    /// 256x256..1920x1080, slab edges 4, 8, 16 with 1 to 8 slices.
+    pub fn new(out_dir: PathBuf) -> Self {
+        BenchOptions {
+            scenes: scenes::SCENES.iter().map(|s| s.to_string()).collect(),
+            width: 800,
+            height: 600,
+            runs: 5,
+            warmup: 2,
+            out_dir,
+            camera_distances: vec![1.0],
+            tradeoff: true,
+            scaling: true,
+            slab_sweep: true,
+            scaling_particles: SCALING_PARTICLES.to_vec(),
+            scaling_sizes: SCALING_SIZES.to_vec(),
+            slab_edges: SLAB_EDGES.to_vec(),
+            slab_slices: SLAB_SLICES.collect(),
+        }
+    }
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -54,6 +96,20 @@ impl Spread {
     }
 }
 
+/// One method's timed runs on one view, with its error.
+#[derive(Clone, Debug, Serialize)]
+pub struct Measured {
+    pub method: String,
+    pub runs: usize,
+    pub timing_source: String,
+    pub build: Spread,
+    pub cast: Spread,
+    pub total: Spread,
+    pub error: ImageError,
+    pub memory_bytes: u64,
+    pub fallbacks: Vec<String>,
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchRow {
     pub scene: String,
@@ -69,19 +125,6 @@ pub struct BenchRow {
     pub cast: Spread,
     pub total: Spread,
     pub error: Option<ImageError>,
-    pub memory_bytes: u64,
-    pub fallbacks: Vec<String>,
-}
-
-/// What one method's timed runs on one scene gave, before it becomes a row.
-pub struct Measured {
-    pub method: String,
-    pub runs: usize,
-    pub timing_source: String,
-    pub build: Spread,
-    pub cast: Spread,
-    pub total: Spread,
-    pub error: ImageError,
     pub memory_bytes: u64,
     pub fallbacks: Vec<String>,
 }
@@ -106,6 +149,72 @@ impl BenchRow {
     }
 }
 
+/// What Table 1 says of a scene besides times: steps per ray, particles, nodes.
+#[derive(Clone, Debug, Serialize)]
+pub struct SceneView {
+    pub scene: String,
+    pub camera_distance: f64,
+    pub particles: usize,
+    pub nodes: u32,
+    pub depth: u32,
+    pub leaf_edge: f32,
+    /// Samples along the diagonal of the particles' bounds (Table 1's #steps: reconstruction steps per ray, at most).
+    pub steps_per_ray: u32,
+    /// Whether some slab's footprint outgrows a leaf, so that LOD can engage.
+    pub lod_can_engage: bool,
+}
+
+/// One tc run of the LOD-bias or step sweep.
+#[derive(Clone, Debug, Serialize)]
+pub struct SweepPoint {
+    pub scene: String,
+    /// "LOD bias" or "step".
+    pub series: String,
+    /// The bias, or the step as a factor of the default step.
+    pub setting: f64,
+    pub method: String,
+    pub cast: Spread,
+    pub total: Spread,
+    /// Against the reference at the default step.
+    pub error: ImageError,
+}
+
+/// One point of the scaling runs.
+#[derive(Clone, Debug, Serialize)]
+pub struct ScalingPoint {
+    /// "particles" (random sets at the bench size) or "pixels" (the first scene).
+    pub axis: String,
+    pub scene: String,
+    pub method: String,
+    pub particles: usize,
+    pub width: u32,
+    pub height: u32,
+    pub median_ms: f64,
+    pub build: Spread,
+    pub cast: Spread,
+    pub memory_bytes: u64,
+    pub error: ImageError,
+}
+
+/// One slab shape of the slab sweep.
+#[derive(Clone, Debug, Serialize)]
+pub struct SlabPoint {
+    pub scene: String,
+    pub edge: u32,
+    pub slices: u32,
+    pub threads: u32,
+    /// Reflected from the SPIR-V under this shape's specialization constants.
+    pub shared_bytes: u32,
+    /// The slab cache's part of it: weighted sums of edge^2 * slices samples (2 x 4 bytes each).
+    pub slab_cache_bytes: u32,
+    pub fits_device: bool,
+    /// Modelled occupancy per device model (registers unknown: left out, an upper bound).
+    pub occupancy: Vec<Occupancy>,
+    pub cast: Option<Spread>,
+    pub error: Option<ImageError>,
+    pub note: String,
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchResults {
     pub device: String,
@@ -117,7 +226,11 @@ pub struct BenchResults {
     pub height: u32,
     pub runs: usize,
     pub warmup: usize,
+    pub views: Vec<SceneView>,
     pub rows: Vec<BenchRow>,
+    pub tradeoff: Vec<SweepPoint>,
+    pub scaling: Vec<ScalingPoint>,
+    pub slab_sweep: Vec<SlabPoint>,
 }
 
 /// Runs `frame` `warmup + runs` times and returns the spread of the timed runs'
@@ -153,12 +266,9 @@ fn commit() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
-pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
-    std::fs::create_dir_all(&options.out_dir).map_err(|e| Error::io(&options.out_dir, e))?;
-    let basic = BasicRenderer::new(ctx)?;
-    let tc = TcRenderer::new(ctx)?;
-    // Table 1's columns: tc, then each mechanism removed on its own.
-    let tc_variants = [
+/// Table 1's columns: tc, then each mechanism removed on its own.
+fn table_variants() -> [TcSwitches; 5] {
+    [
         TcSwitches::default(),
         TcSwitches {
             node_cache: false,
@@ -176,37 +286,348 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
             lod: false,
             ..Default::default()
         },
-    ];
-    let total_steps = (options.scenes.len() * options.camera_distances.len()) as u64
-        * (options.runs + options.warmup + 1) as u64
-        * (2 + tc_variants.len() as u64);
-    let progress = indicatif::ProgressBar::new(total_steps);
+    ]
+}
+
+const LOD_BIASES: [f32; 3] = [1.0, 2.0, 3.0];
+const STEP_FACTORS: [f32; 3] = [0.5, 2.0, 4.0];
+pub const SCALING_PARTICLES: [usize; 5] = [10_000, 30_000, 100_000, 300_000, 1_000_000];
+pub const SCALING_SIZES: [(u32, u32); 4] = [(256, 256), (640, 480), (1280, 720), (1920, 1080)];
+pub const SLAB_EDGES: [u32; 3] = [4, 8, 16];
+pub const SLAB_SLICES: std::ops::RangeInclusive<u32> = 1..=8;
+
+/// The renderers and buffers one bench run shares.
+struct Bench<'a> {
+    ctx: &'a Context,
+    options: &'a BenchOptions,
+    basic: BasicRenderer,
+    tc: TcRenderer,
+    timer: GpuTimer,
+    progress: indicatif::ProgressBar,
+}
+
+/// A scene with its field and transfer function, ready to render.
+struct Subject {
+    name: String,
+    particles: ParticleSet,
+    field: Vec<f32>,
+    camera: Camera,
+    transfer: TransferFunction,
+}
+
+impl Subject {
+    fn scene(name: &str) -> Result<Self> {
+        let scene = scenes::by_name(name, scenes::DEFAULT_SEED)?;
+        let field = scene.particles.select_field(Some(&scene.field))?.1.to_vec();
+        Ok(Subject {
+            name: scene.name,
+            particles: scene.particles,
+            field,
+            camera: scene.camera,
+            transfer: scene.transfer,
+        })
+    }
+
+    /// `n` particles uniform in the unit cube, about 30 neighbours each (as `--random`).
+    fn random(n: usize) -> Result<Self> {
+        let h = 2.0 * (1.0 / n as f32).cbrt();
+        let particles = scenes::random_set(n, h, h, scenes::DEFAULT_SEED);
+        let field = particles.select_field(Some("value"))?.1.to_vec();
+        let domain = ParticleSet::field_range(&field);
+        Ok(Subject {
+            name: format!("random-{n}"),
+            camera: Camera::three_quarter_view(&particles),
+            particles,
+            field,
+            transfer: TransferFunction::preset("coolwarm", domain)?,
+        })
+    }
+
+    fn settings(&self, camera: Camera, width: u32, height: u32) -> RenderSettings {
+        RenderSettings::for_particles(
+            &self.particles,
+            camera,
+            self.transfer.clone(),
+            width,
+            height,
+        )
+    }
+}
+
+fn leaf_edge(stats: &OctreeStats) -> f32 {
+    stats.root_edge / (1u32 << stats.depth) as f32
+}
+
+impl Bench<'_> {
+    fn reference(
+        &self,
+        s: &Subject,
+        settings: &RenderSettings,
+        runs: usize,
+    ) -> Result<(Measured, Image)> {
+        self.progress.set_message(format!("{}: reference", s.name));
+        let (mut build, mut cast, mut total) = (Vec::new(), Vec::new(), Vec::new());
+        let mut image = None;
+        for _ in 0..runs.max(1) {
+            let (img, report) = reference::render(&s.particles, &s.field, settings)?;
+            let get = |k: &str| stage_ms(&report.timings_ms, k);
+            build.push(get("build"));
+            cast.push(get("cast"));
+            total.push(get("build") + get("cast"));
+            image = Some(img);
+        }
+        let image = image.ok_or_else(|| Error::Invalid("no reference run".into()))?;
+        let m = Measured {
+            method: "reference".into(),
+            runs: runs.max(1),
+            timing_source: format!("CPU wall clock, {} threads", rayon::current_num_threads()),
+            build: Spread::of(&build),
+            cast: Spread::of(&cast),
+            total: Spread::of(&total),
+            error: metrics::compare(&image, &image)?,
+            memory_bytes: 0,
+            fallbacks: Vec::new(),
+        };
+        Ok((m, image))
+    }
+
+    /// basic: buffers allocated once, warm-up frames, then timed frames.
+    fn basic(
+        &mut self,
+        s: &Subject,
+        settings: &RenderSettings,
+        runs: usize,
+        truth: &Image,
+    ) -> Result<Measured> {
+        self.progress.set_message(format!("{}: basic", s.name));
+        let ctx = self.ctx;
+        let gpu = GpuParticles::upload(ctx, &s.particles, &s.field)?;
+        let grid = UniformGrid::new(ctx, gpu.count)?;
+        let target = FrameTarget::new(ctx, settings.width, settings.height)?;
+        let (basic, timer) = (&self.basic, &mut self.timer);
+        let (build, cast, total) = timed_runs(self.options.warmup, runs, &self.progress, || {
+            basic.render_frame(ctx, &gpu, &grid, &target, settings, timer)?;
+            timer.read()
+        })?;
+        let image = target.read_image(ctx)?;
+        Ok(Measured {
+            method: "basic".into(),
+            runs,
+            timing_source: "GPU timestamps".into(),
+            build,
+            cast,
+            total,
+            error: metrics::compare(&image, truth)?,
+            memory_bytes: gpu.bytes() + grid.bytes() + target.bytes(),
+            fallbacks: crate::render::flag_fallbacks(&target.read_flags(ctx)?, settings),
+        })
+    }
+
+    /// tc with `switches` on a built tree: the octree is rebuilt inside every timed frame.
+    #[allow(clippy::too_many_arguments)]
+    fn tc(
+        &mut self,
+        tc: Option<&TcRenderer>,
+        s: &Subject,
+        built: &BuiltOctree,
+        target: &TcTarget,
+        settings: &RenderSettings,
+        switches: &TcSwitches,
+        runs: usize,
+        truth: &Image,
+    ) -> Result<Measured> {
+        let ctx = self.ctx;
+        let tc = tc.unwrap_or(&self.tc);
+        self.progress
+            .set_message(format!("{}: {}", s.name, switches.label()));
+        let lod_idle = lod_cannot_engage(
+            &s.particles,
+            settings,
+            switches,
+            tc.shape,
+            leaf_edge(&built.stats),
+        );
+        let timer = &mut self.timer;
+        let (build, cast, total) = timed_runs(self.options.warmup, runs, &self.progress, || {
+            tc.render_frame(
+                ctx,
+                &built.particles,
+                &built.tree,
+                target,
+                settings,
+                switches,
+                lod_idle,
+                timer,
+            )
+        })?;
+        let image = target.frame.read_image(ctx)?;
+        let flags = target.frame.read_flags(ctx)?;
+        Ok(Measured {
+            method: switches.label(),
+            runs,
+            timing_source: "GPU timestamps".into(),
+            build,
+            cast,
+            total,
+            error: metrics::compare(&image, truth)?,
+            memory_bytes: built.particles.bytes() + built.tree.bytes() + target.bytes(),
+            fallbacks: crate::render::flag_fallbacks(&flags, settings),
+        })
+    }
+
+    fn build(&self, s: &Subject) -> Result<BuiltOctree> {
+        crate::octree::build_for(
+            self.ctx,
+            &self.tc.octree,
+            &s.particles,
+            &s.field,
+            DEFAULT_MAX_DEPTH,
+        )
+    }
+
+    fn target(&self, tc: &TcRenderer, width: u32, height: u32) -> Result<TcTarget> {
+        TcTarget::new(self.ctx, width, height, tc.shape.edge, RenderMode::Dvr)
+    }
+}
+
+/// Total progress steps of a run (each timed or warm-up frame, each reference).
+fn progress_steps(o: &BenchOptions) -> u64 {
+    let frames = (o.runs + o.warmup) as u64;
+    let views = (o.scenes.len() * o.camera_distances.len()) as u64;
+    let mut n = views * (1 + 6 * frames);
+    if o.tradeoff {
+        n += o.scenes.len() as u64 * (LOD_BIASES.len() + STEP_FACTORS.len()) as u64 * frames;
+    }
+    if o.scaling {
+        let few = (o.runs.min(2) + 1) as u64;
+        n += (o.scaling_particles.len() + o.scaling_sizes.len()) as u64 * 2 * few;
+    }
+    if o.slab_sweep {
+        n += (o.slab_edges.len() * o.slab_slices.len()) as u64 * frames;
+    }
+    n
+}
+
+pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
+    if options.scenes.is_empty() || options.camera_distances.is_empty() {
+        return Err(Error::Invalid(
+            "bench needs at least one scene and one camera distance".into(),
+        ));
+    }
+    std::fs::create_dir_all(&options.out_dir).map_err(|e| Error::io(&options.out_dir, e))?;
+    let progress = indicatif::ProgressBar::new(progress_steps(options));
     progress.set_style(
         indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let mut rows = Vec::new();
+    let mut bench = Bench {
+        ctx,
+        options,
+        basic: BasicRenderer::new(ctx)?,
+        tc: TcRenderer::new(ctx)?,
+        timer: GpuTimer::new(ctx, 8)?,
+        progress,
+    };
+    let (w, h, runs) = (options.width, options.height, options.runs);
+    let (mut views, mut rows, mut tradeoff, mut scaling, mut slab_sweep) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut first_truth = None;
+
     for name in &options.scenes {
-        let scene = scenes::by_name(name, scenes::DEFAULT_SEED)?;
-        let field = scene.particles.select_field(Some(&scene.field))?.1.to_vec();
+        let s = Subject::scene(name)?;
+        let built = bench.build(&s)?;
+        let target = bench.target(&bench.tc, w, h)?;
         for &distance in &options.camera_distances {
-            let camera = scene.camera.moved_away(distance)?;
-            bench_view(
-                ctx,
-                options,
-                &basic,
-                &tc,
-                &tc_variants,
-                &progress,
-                &scene,
-                &field,
-                camera,
-                distance,
-                &mut rows,
-            )?;
+            let camera = s.camera.moved_away(distance)?;
+            let settings = s.settings(camera, w, h);
+            let diagonal = {
+                let (lo, hi) = s.particles.support_bounds();
+                glam::Vec3::from(hi).distance(glam::Vec3::from(lo))
+            };
+            views.push(SceneView {
+                scene: s.name.clone(),
+                camera_distance: distance,
+                particles: s.particles.len(),
+                nodes: built.stats.nodes,
+                depth: built.stats.depth,
+                leaf_edge: leaf_edge(&built.stats),
+                steps_per_ray: (diagonal / settings.step).ceil() as u32,
+                lod_can_engage: !lod_cannot_engage(
+                    &s.particles,
+                    &settings,
+                    &TcSwitches::default(),
+                    bench.tc.shape,
+                    leaf_edge(&built.stats),
+                ),
+            });
+            let (m, truth) = bench.reference(&s, &settings, runs.clamp(1, 3))?;
+            bench.progress.inc(1);
+            let n = s.particles.len();
+            rows.push(BenchRow::new(&s.name, distance, n, m));
+            let m = bench.basic(&s, &settings, runs, &truth)?;
+            rows.push(BenchRow::new(&s.name, distance, n, m));
+            for switches in table_variants() {
+                let m = bench.tc(
+                    None, &s, &built, &target, &settings, &switches, runs, &truth,
+                )?;
+                rows.push(BenchRow::new(&s.name, distance, n, m));
+            }
+            if distance != options.camera_distances[0] {
+                continue;
+            }
+            // The trade-off sweep, from the first camera: LOD bias, then step size.
+            if options.tradeoff {
+                for bias in LOD_BIASES {
+                    let switches = TcSwitches {
+                        lod_bias: bias,
+                        ..Default::default()
+                    };
+                    let m = bench.tc(
+                        None, &s, &built, &target, &settings, &switches, runs, &truth,
+                    )?;
+                    tradeoff.push(SweepPoint {
+                        scene: s.name.clone(),
+                        series: "LOD bias".into(),
+                        setting: bias as f64,
+                        method: m.method,
+                        cast: m.cast,
+                        total: m.total,
+                        error: m.error,
+                    });
+                }
+                for factor in STEP_FACTORS {
+                    let mut stepped = settings.clone();
+                    stepped.step = settings.step * factor;
+                    let switches = TcSwitches::default();
+                    let m =
+                        bench.tc(None, &s, &built, &target, &stepped, &switches, runs, &truth)?;
+                    tradeoff.push(SweepPoint {
+                        scene: s.name.clone(),
+                        series: "step".into(),
+                        setting: factor as f64,
+                        method: format!("tc, step x{factor}"),
+                        cast: m.cast,
+                        total: m.total,
+                        error: m.error,
+                    });
+                }
+            }
+            if first_truth.is_none() {
+                first_truth = Some((truth, settings.clone()));
+            }
+        }
+        // The slab sweep on the first scene, from its first camera.
+        if options.slab_sweep && slab_sweep.is_empty() {
+            if let Some((truth, settings)) = &first_truth {
+                slab_sweep = run_slab_sweep(&mut bench, &s, &built, settings, truth)?;
+            }
         }
     }
-    progress.finish_and_clear();
+
+    if options.scaling {
+        scaling = run_scaling(&mut bench)?;
+    }
+    bench.progress.finish_and_clear();
     let info = ctx.info();
     let results = BenchResults {
         device: info.name.clone(),
@@ -214,166 +635,160 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
         api_version: info.api_version.clone(),
         date: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
         commit: commit(),
-        width: options.width,
-        height: options.height,
-        runs: options.runs,
+        width: w,
+        height: h,
+        runs,
         warmup: options.warmup,
+        views,
         rows,
+        tradeoff,
+        scaling,
+        slab_sweep,
     };
     write_outputs(&results, &options.out_dir)?;
     Ok(results)
 }
 
-/// Every method on one scene from one camera: the reference once, then basic, tc and its switches.
-#[allow(clippy::too_many_arguments)]
-fn bench_view(
-    ctx: &Context,
-    options: &BenchOptions,
-    basic: &BasicRenderer,
-    tc: &TcRenderer,
-    tc_variants: &[TcSwitches],
-    progress: &indicatif::ProgressBar,
-    scene: &scenes::Scene,
-    field: &[f32],
-    camera: crate::Camera,
-    distance: f64,
-    rows: &mut Vec<BenchRow>,
-) -> Result<()> {
-    let name = &scene.name;
-    {
-        let settings = RenderSettings::for_particles(
-            &scene.particles,
-            camera,
-            scene.transfer.clone(),
-            options.width,
-            options.height,
-        );
-
-        // The reference: the ground truth of this scene and camera.
-        progress.set_message(format!("{name}: reference"));
-        let mut ref_times = Vec::new();
-        let mut ref_build = Vec::new();
-        let mut ref_cast = Vec::new();
-        let mut reference_image = None;
-        let ref_runs = options.runs.clamp(1, 3);
-        for _ in 0..ref_runs {
-            let (img, report) = reference::render(&scene.particles, &field, &settings)?;
-            let get = |k: &str| stage_ms(&report.timings_ms, k);
-            ref_build.push(get("build"));
-            ref_cast.push(get("cast"));
-            ref_times.push(get("build") + get("cast"));
-            reference_image = Some(img);
-            progress.inc(((options.runs + options.warmup + 1) / ref_runs) as u64);
-        }
-        let reference_image = reference_image.expect("at least one reference run");
-        let particles = scene.particles.len();
-        rows.push(BenchRow::new(
-            name,
-            distance,
-            particles,
-            Measured {
-                method: "reference".into(),
-                runs: ref_runs,
-                timing_source: format!("CPU wall clock, {} threads", rayon::current_num_threads()),
-                build: Spread::of(&ref_build),
-                cast: Spread::of(&ref_cast),
-                total: Spread::of(&ref_times),
-                error: metrics::compare(&reference_image, &reference_image)?,
-                memory_bytes: 0,
-                fallbacks: Vec::new(),
-            },
-        ));
-
-        // basic: buffers allocated once, warm-up frames, then timed frames.
-        progress.set_message(format!("{name}: basic"));
-        let gpu = GpuParticles::upload(ctx, &scene.particles, &field)?;
-        let grid = UniformGrid::new(ctx, gpu.count)?;
-        let target = FrameTarget::new(ctx, options.width, options.height)?;
-        let mut timer = GpuTimer::new(ctx, 8)?;
-        let (build, cast, total) = timed_runs(options.warmup, options.runs, &progress, || {
-            basic.render_frame(ctx, &gpu, &grid, &target, &settings, &mut timer)?;
-            timer.read()
-        })?;
-        let image = target.read_image(ctx)?;
-        let fallbacks = crate::render::flag_fallbacks(&target.read_flags(ctx)?, &settings);
-        rows.push(BenchRow::new(
-            name,
-            distance,
-            particles,
-            Measured {
-                method: "basic".into(),
-                runs: options.runs,
-                timing_source: "GPU timestamps".into(),
-                build,
-                cast,
-                total,
-                error: metrics::compare(&image, &reference_image)?,
-                memory_bytes: gpu.bytes() + grid.bytes() + target.bytes(),
-                fallbacks,
-            },
-        ));
-        progress.inc(1);
-        drop((gpu, grid, target));
-
-        // tc and its switches: the octree is rebuilt inside every timed frame.
-        let built = crate::octree::build_for(
-            ctx,
-            &tc.octree,
-            &scene.particles,
-            &field,
-            crate::octree::DEFAULT_MAX_DEPTH,
-        )?;
-        let target = TcTarget::new(
-            ctx,
-            options.width,
-            options.height,
-            tc.shape.edge,
-            crate::render::RenderMode::Dvr,
-        )?;
-        let leaf_edge = built.stats.root_edge / (1u32 << built.stats.depth) as f32;
-        for switches in tc_variants {
-            progress.set_message(format!("{name}: {}", switches.label()));
-            let lod_idle = crate::render::tc::lod_cannot_engage(
-                &scene.particles,
-                &settings,
-                switches,
-                tc.shape,
-                leaf_edge,
-            );
-            let (build, cast, total) = timed_runs(options.warmup, options.runs, &progress, || {
-                tc.render_frame(
-                    ctx,
-                    &built.particles,
-                    &built.tree,
+fn run_slab_sweep(
+    bench: &mut Bench,
+    s: &Subject,
+    built: &BuiltOctree,
+    settings: &RenderSettings,
+    truth: &Image,
+) -> Result<Vec<SlabPoint>> {
+    let ctx = bench.ctx;
+    let info = ctx.info().clone();
+    let models = [
+        DeviceModel::gtx280(),
+        DeviceModel::gtx480(),
+        DeviceModel::h100(),
+        DeviceModel::vulkan_device(&info),
+    ];
+    let frames = (bench.options.runs + bench.options.warmup) as u64;
+    let mut points = Vec::new();
+    for &edge in &bench.options.slab_edges {
+        for &slices in &bench.options.slab_slices {
+            let shape = SlabShape { edge, slices };
+            let threads = edge * edge;
+            let slab_cache_bytes = 2 * 4 * threads * slices;
+            let spec =
+                crate::render::tc::specialization(shape, &TcSwitches::default(), RenderMode::Dvr);
+            let shared_bytes = crate::shaders::find("raycast/tc")
+                .ok_or_else(|| Error::Unsupported("raycast/tc is not in the manifest".into()))?
+                .reflect_with(&spec)
+                .map_err(Error::Unsupported)?
+                .shared_bytes;
+            let occupancy = models
+                .iter()
+                .filter_map(|m| {
+                    m.occupancy(&KernelUse {
+                        threads,
+                        registers: None,
+                        shared_bytes,
+                    })
+                    .ok()
+                })
+                .collect();
+            let mut point = SlabPoint {
+                scene: s.name.clone(),
+                edge,
+                slices,
+                threads,
+                shared_bytes,
+                slab_cache_bytes,
+                fits_device: shared_bytes <= info.max_shared_memory_bytes
+                    && threads <= info.max_workgroup_invocations,
+                occupancy,
+                cast: None,
+                error: None,
+                note: String::new(),
+            };
+            if !point.fits_device {
+                point.note = format!(
+                    "does not fit {}: {} bytes of shared memory (limit {}), {} invocations (limit {})",
+                    info.name, shared_bytes, info.max_shared_memory_bytes, threads, info.max_workgroup_invocations
+                );
+                bench.progress.inc(frames);
+                points.push(point);
+                continue;
+            }
+            let result = (|| -> Result<Measured> {
+                let tc =
+                    TcRenderer::with_shape_and_octree(ctx, shape, Rc::clone(&bench.tc.octree))?;
+                let target = bench.target(&tc, settings.width, settings.height)?;
+                let switches = TcSwitches::default();
+                let runs = bench.options.runs;
+                bench.tc(
+                    Some(&tc),
+                    s,
+                    built,
                     &target,
-                    &settings,
-                    switches,
-                    lod_idle,
-                    &mut timer,
+                    settings,
+                    &switches,
+                    runs,
+                    truth,
                 )
-            })?;
-            let image = target.frame.read_image(ctx)?;
-            let flags = target.frame.read_flags(ctx)?;
-            rows.push(BenchRow::new(
-                name,
-                distance,
-                particles,
-                Measured {
-                    method: switches.label(),
-                    runs: options.runs,
-                    timing_source: "GPU timestamps".into(),
-                    build,
-                    cast,
-                    total,
-                    error: metrics::compare(&image, &reference_image)?,
-                    memory_bytes: built.particles.bytes() + built.tree.bytes() + target.bytes(),
-                    fallbacks: crate::render::flag_fallbacks(&flags, &settings),
-                },
-            ));
-            progress.inc(1);
+            })();
+            match result {
+                Ok(m) => {
+                    point.cast = Some(m.cast);
+                    point.error = Some(m.error);
+                }
+                Err(e) => point.note = format!("failed: {e}"),
+            }
+            points.push(point);
         }
     }
-    Ok(())
+    Ok(points)
+}
+
+fn run_scaling(bench: &mut Bench) -> Result<Vec<ScalingPoint>> {
+    let o = bench.options;
+    let runs = o.runs.clamp(1, 2);
+    let mut points = Vec::new();
+    let mut measure = |bench: &mut Bench, axis: &str, s: &Subject, w: u32, h: u32| -> Result<()> {
+        let settings = s.settings(s.camera, w, h);
+        let (_, truth) = bench.reference(s, &settings, 1)?;
+        let built = bench.build(s)?;
+        let target = bench.target(&bench.tc, w, h)?;
+        // One warm-up frame is enough here: these runs show trends, not Table 1.
+        let point = |m: Measured| ScalingPoint {
+            axis: axis.into(),
+            scene: s.name.clone(),
+            method: m.method,
+            particles: s.particles.len(),
+            width: w,
+            height: h,
+            median_ms: m.total.median_ms,
+            build: m.build,
+            cast: m.cast,
+            memory_bytes: m.memory_bytes,
+            error: m.error,
+        };
+        let m = bench.basic(s, &settings, runs, &truth)?;
+        points.push(point(m));
+        let m = bench.tc(
+            None,
+            s,
+            &built,
+            &target,
+            &settings,
+            &TcSwitches::default(),
+            runs,
+            &truth,
+        )?;
+        points.push(point(m));
+        Ok(())
+    };
+    for &n in &o.scaling_particles {
+        let s = Subject::random(n)?;
+        measure(bench, "particles", &s, o.width, o.height)?;
+    }
+    let s = Subject::scene(&o.scenes[0])?;
+    for &(w, h) in &o.scaling_sizes {
+        measure(bench, "pixels", &s, w, h)?;
+    }
+    Ok(points)
 }
 
 fn write_outputs(results: &BenchResults, dir: &Path) -> Result<()> {
@@ -381,7 +796,158 @@ fn write_outputs(results: &BenchResults, dir: &Path) -> Result<()> {
     let path = dir.join("results.json");
     std::fs::write(&path, json + "\n").map_err(|e| Error::io(&path, e))?;
     let path = dir.join("table.md");
-    std::fs::write(&path, table_markdown(results)).map_err(|e| Error::io(&path, e))
+    std::fs::write(&path, table_markdown(results)).map_err(|e| Error::io(&path, e))?;
+    let title = format!(
+        "{}, {}x{}, median of {} runs",
+        results.device, results.width, results.height, results.runs
+    );
+    charts::speed_vs_accuracy(
+        &dir.join("speed-vs-accuracy.png"),
+        &format!("Cast time against error ({title})"),
+        &tradeoff_points(results),
+    )?;
+    let series = |axis: &str| -> Vec<ScalingSeries> {
+        let mut methods: Vec<&str> = results
+            .scaling
+            .iter()
+            .filter(|p| p.axis == axis)
+            .map(|p| p.method.as_str())
+            .collect();
+        methods.sort();
+        methods.dedup();
+        methods
+            .iter()
+            .map(|m| ScalingSeries {
+                label: m.to_string(),
+                points: results
+                    .scaling
+                    .iter()
+                    .filter(|p| p.axis == axis && p.method == *m)
+                    .map(|p| {
+                        let x = if axis == "particles" {
+                            p.particles as f64
+                        } else {
+                            (p.width * p.height) as f64
+                        };
+                        (x, p.median_ms, p.memory_bytes as f64)
+                    })
+                    .collect(),
+            })
+            .collect()
+    };
+    charts::scaling(
+        &dir.join("scaling.png"),
+        &format!("Scaling: {}", results.device),
+        &series("particles"),
+        &series("pixels"),
+    )
+}
+
+/// Every method (from the first camera) and every sweep point, for the chart.
+pub fn tradeoff_points(r: &BenchResults) -> Vec<TradeoffPoint> {
+    let first = r.rows.first().map(|row| row.camera_distance).unwrap_or(1.0);
+    let mut points: Vec<TradeoffPoint> = r
+        .rows
+        .iter()
+        .filter(|row| row.camera_distance == first && row.method != "reference")
+        .filter_map(|row| {
+            Some(TradeoffPoint {
+                scene: row.scene.clone(),
+                series: "methods".into(),
+                label: short_label(&row.method),
+                cast_ms: row.cast.median_ms,
+                rmse: row.error.as_ref()?.rmse,
+            })
+        })
+        .collect();
+    points.extend(r.tradeoff.iter().map(|p| TradeoffPoint {
+        scene: p.scene.clone(),
+        series: p.series.clone(),
+        label: if p.series == "step" {
+            format!("step x{}", p.setting)
+        } else {
+            format!("bias {}", p.setting)
+        },
+        cast_ms: p.cast.median_ms,
+        rmse: p.error.rmse,
+    }));
+    points
+}
+
+fn short_label(method: &str) -> String {
+    match method {
+        "tc --no-node-cache" => "no_nc".into(),
+        "tc --no-influence-cache" => "no_ic".into(),
+        "tc --no-slab-cache" => "no_sc".into(),
+        "tc --no-lod" => "no_lod".into(),
+        m => m.into(),
+    }
+}
+
+/// The paper's Table 1 (GTX 280, GTX 480 in parentheses): #steps, #ptcls, #nodes, tree, tc_cast, no_nc, no_ic, no_sc, no_lod, basic.
+const PAPER: [(&str, [&str; 10]); 3] = [
+    (
+        "tsensor",
+        [
+            "2048",
+            "50k",
+            "10k",
+            "11 (7)",
+            "25 (4)",
+            "132 (27)",
+            "204 (57)",
+            "103 (16)",
+            "50 (11)",
+            "634 (201)",
+        ],
+    ),
+    (
+        "fountain",
+        [
+            "512",
+            "60k",
+            "6k",
+            "15 (5)",
+            "21 (4)",
+            "251 (31)",
+            "550 (51)",
+            "230 (9)",
+            "90 (9)",
+            "971 (205)",
+        ],
+    ),
+    (
+        "dam",
+        [
+            "512",
+            "130k",
+            "25k",
+            "20 (12)",
+            "45 (7)",
+            "274 (89)",
+            "510 (109)",
+            "256 (38)",
+            "88 (19)",
+            "1115 (530)",
+        ],
+    ),
+];
+
+const TABLE1_METHODS: [&str; 6] = [
+    "tc",
+    "tc --no-node-cache",
+    "tc --no-influence-cache",
+    "tc --no-slab-cache",
+    "tc --no-lod",
+    "basic",
+];
+
+fn thousands(n: f64) -> String {
+    if n >= 1000.0 {
+        format!("{:.0}k", n / 1000.0)
+    } else {
+        format!("{n:.0}")
+    }
 }
 
 pub fn table_markdown(r: &BenchResults) -> String {
@@ -389,12 +955,80 @@ pub fn table_markdown(r: &BenchResults) -> String {
         "Device: {} ({}), Vulkan {}; {}x{}, median of {} runs after {} warm-up; commit {}; {}.\n\n",
         r.device, r.driver, r.api_version, r.width, r.height, r.runs, r.warmup, r.commit, r.date
     );
+    let mut distances: Vec<f64> = r.views.iter().map(|v| v.camera_distance).collect();
+    distances.dedup();
+    distances.sort_by(f64::total_cmp);
+    distances.dedup();
+    for d in &distances {
+        s.push_str(&format!(
+            "### Table 1 layout, camera at {d}x the scene's distance: times in ms (this run), the paper's GTX 280 (GTX 480) below each scene\n\n"
+        ));
+        s.push_str("| Simulation | #steps | #ptcls | #nodes | tree | tc_cast | no_nc | no_ic | no_sc | no_lod | basic | LOD can engage |\n");
+        s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+        for v in r.views.iter().filter(|v| v.camera_distance == *d) {
+            let row = |m: &str| {
+                r.rows
+                    .iter()
+                    .find(|x| x.scene == v.scene && x.camera_distance == *d && x.method == m)
+            };
+            let tree = row("tc")
+                .map(|x| format!("{:.0}", x.build.median_ms))
+                .unwrap_or_default();
+            let cells: Vec<String> = TABLE1_METHODS
+                .iter()
+                .map(|m| {
+                    row(m)
+                        .map(|x| format!("{:.0}", x.cast.median_ms))
+                        .unwrap_or_default()
+                })
+                .collect();
+            s.push_str(&format!(
+                "| {} | {} | {} | {} | {} | {} | {} |\n",
+                v.scene,
+                v.steps_per_ray,
+                thousands(v.particles as f64),
+                thousands(v.nodes as f64),
+                tree,
+                cells.join(" | "),
+                if v.lod_can_engage { "yes" } else { "no" }
+            ));
+            if let Some((_, p)) = PAPER.iter().find(|(n, _)| *n == v.scene) {
+                s.push_str(&format!("| {} (paper) | {} | |\n", v.scene, p.join(" | ")));
+            }
+        }
+        s.push_str("\nError of each cell against the f64 reference: RMSE / share of covered pixels off by > 3 %\n\n");
+        s.push_str("| Simulation | tc_cast | no_nc | no_ic | no_sc | no_lod | basic |\n");
+        s.push_str("|---|---|---|---|---|---|---|\n");
+        for v in r.views.iter().filter(|v| v.camera_distance == *d) {
+            let cells: Vec<String> = TABLE1_METHODS
+                .iter()
+                .map(|m| {
+                    r.rows
+                        .iter()
+                        .find(|x| x.scene == v.scene && x.camera_distance == *d && x.method == *m)
+                        .and_then(|x| x.error.as_ref())
+                        .map(|e| {
+                            format!(
+                                "{:.1e} / {:.2} %",
+                                e.rmse,
+                                100.0 * e.frac_covered_pixels_over_3pct
+                            )
+                        })
+                        .unwrap_or_default()
+                })
+                .collect();
+            s.push_str(&format!("| {} | {} |\n", v.scene, cells.join(" | ")));
+        }
+        s.push('\n');
+    }
+
+    s.push_str("### Every row\n\n");
     s.push_str("| scene | camera | particles | method | build ms | cast ms | total ms (min-max) | RMSE | max abs | PSNR dB | px > 3 % | covered px > 3 % |\n");
     s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for row in &r.rows {
         let e = row.error.as_ref();
         s.push_str(&format!(
-            "| {} | {}x | {} | {} | {:.1} | {:.1} | {:.1} ({:.1}-{:.1}) | {} | {} | {} | {} | {} |\n",
+            "| {} | {}x | {} | {} | {:.1} | {:.1} | {:.1} ({:.1}-{:.1}) | {} |\n",
             row.scene,
             row.camera_distance,
             row.particles,
@@ -404,19 +1038,106 @@ pub fn table_markdown(r: &BenchResults) -> String {
             row.total.median_ms,
             row.total.min_ms,
             row.total.max_ms,
-            e.map(|e| format!("{:.2e}", e.rmse)).unwrap_or_default(),
-            e.map(|e| format!("{:.2e}", e.max_abs)).unwrap_or_default(),
-            e.map(|e| if e.psnr_db >= 200.0 {
-                "exact".to_string()
-            } else {
-                format!("{:.1}", e.psnr_db)
-            })
-            .unwrap_or_default(),
-            e.map(|e| format!("{:.3} %", 100.0 * e.frac_pixels_over_3pct))
-                .unwrap_or_default(),
-            e.map(|e| format!("{:.2} %", 100.0 * e.frac_covered_pixels_over_3pct))
-                .unwrap_or_default(),
+            e.map(error_cells).unwrap_or_else(|| " | | | | ".into()),
         ));
     }
+
+    if !r.tradeoff.is_empty() {
+        s.push_str("\n### LOD bias and step sweep (tc, first camera; error against the reference at the default step)\n\n");
+        s.push_str("| scene | setting | cast ms (min-max) | RMSE | max abs | PSNR dB | px > 3 % | covered px > 3 % |\n");
+        s.push_str("|---|---|---|---|---|---|---|---|\n");
+        for p in &r.tradeoff {
+            s.push_str(&format!(
+                "| {} | {} | {:.1} ({:.1}-{:.1}) | {} |\n",
+                p.scene,
+                p.method,
+                p.cast.median_ms,
+                p.cast.min_ms,
+                p.cast.max_ms,
+                error_cells(&p.error)
+            ));
+        }
+    }
+
+    if !r.slab_sweep.is_empty() {
+        s.push_str("\n### Slab sweep (tc, first scene and camera; occupancy modelled with registers left out, an upper bound)\n\n");
+        let models: Vec<&str> = r.slab_sweep[0].occupancy.iter().map(|o| o.model).collect();
+        s.push_str(&format!(
+            "| slab | threads | shared bytes | slab cache bytes | {} | cast ms | RMSE | covered px > 3 % | note |\n",
+            models.iter().map(|m| format!("occupancy {m}")).collect::<Vec<_>>().join(" | ")
+        ));
+        s.push_str(&format!(
+            "|---|---|---|---|{}---|---|---|---|\n",
+            "---|".repeat(models.len())
+        ));
+        for p in &r.slab_sweep {
+            let occ: Vec<String> = p
+                .occupancy
+                .iter()
+                .map(|o| format!("{:.3} ({})", o.occupancy, o.limited_by.name()))
+                .collect();
+            s.push_str(&format!(
+                "| {}x{}x{} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                p.edge,
+                p.edge,
+                p.slices,
+                p.threads,
+                p.shared_bytes,
+                p.slab_cache_bytes,
+                occ.join(" | "),
+                p.cast
+                    .as_ref()
+                    .map(|c| format!("{:.1}", c.median_ms))
+                    .unwrap_or_else(|| "—".into()),
+                p.error
+                    .as_ref()
+                    .map(|e| format!("{:.1e}", e.rmse))
+                    .unwrap_or_else(|| "—".into()),
+                p.error
+                    .as_ref()
+                    .map(|e| format!("{:.2} %", 100.0 * e.frac_covered_pixels_over_3pct))
+                    .unwrap_or_else(|| "—".into()),
+                p.note
+            ));
+        }
+    }
+
+    if !r.scaling.is_empty() {
+        s.push_str("\n### Scaling (one warm-up, median of at most 2 runs)\n\n");
+        s.push_str("| axis | scene | particles | size | method | build ms | cast ms | total ms | memory MiB | RMSE | covered px > 3 % |\n");
+        s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
+        for p in &r.scaling {
+            s.push_str(&format!(
+                "| {} | {} | {} | {}x{} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1e} | {:.2} % |\n",
+                p.axis,
+                p.scene,
+                p.particles,
+                p.width,
+                p.height,
+                p.method,
+                p.build.median_ms,
+                p.cast.median_ms,
+                p.median_ms,
+                p.memory_bytes as f64 / (1 << 20) as f64,
+                p.error.rmse,
+                100.0 * p.error.frac_covered_pixels_over_3pct
+            ));
+        }
+    }
     s
+}
+
+fn error_cells(e: &ImageError) -> String {
+    format!(
+        "{:.2e} | {:.2e} | {} | {:.3} % | {:.2} %",
+        e.rmse,
+        e.max_abs,
+        if e.psnr_db >= 200.0 {
+            "exact".to_string()
+        } else {
+            format!("{:.1}", e.psnr_db)
+        },
+        100.0 * e.frac_pixels_over_3pct,
+        100.0 * e.frac_covered_pixels_over_3pct
+    )
 }

@@ -22,6 +22,37 @@ pub struct CameraBasis {
 }
 
 impl Camera {
+    /// A three-quarter view of the particles' bounds (supports included), the
+    /// default camera for files and random sets.
+    pub fn three_quarter_view(p: &crate::ParticleSet) -> Camera {
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for (x, h) in p.positions.iter().zip(&p.support) {
+            for a in 0..3 {
+                lo[a] = lo[a].min((x[a] - h) as f64);
+                hi[a] = hi[a].max((x[a] + h) as f64);
+            }
+        }
+        if p.is_empty() {
+            lo = [-1.0; 3];
+            hi = [1.0; 3];
+        }
+        let c = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
+        let r = (0..3)
+            .map(|a| (hi[a] - lo[a]).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            .max(1e-6)
+            * 0.5;
+        let dir = DVec3::new(1.0, 0.55, 1.25).normalize() * (r / (20f64.to_radians()).sin() * 1.05);
+        Camera {
+            position: [c[0] + dir.x, c[1] + dir.y, c[2] + dir.z],
+            target: c,
+            up: [0.0, 1.0, 0.0],
+            fov_y_deg: 40.0,
+        }
+    }
+
     /// The same view from `factor` times as far away (target, direction and fov kept):
     /// how a far camera is modelled, where the slabs' footprint outgrows the leaves and LOD engages.
     pub fn moved_away(&self, factor: f64) -> crate::Result<Camera> {

@@ -5,12 +5,14 @@
 pub mod bench;
 pub mod bounds;
 pub mod camera;
+pub mod charts;
 pub mod error;
 pub mod field;
 pub mod gpu;
 pub mod gpu_types;
 pub mod grid;
 pub mod metrics;
+pub mod occupancy;
 pub mod octree;
 pub mod particles;
 pub mod reflect;

@@ -33,6 +33,8 @@ enum Command {
     Tree(TreeArgs),
     /// Time every method on every scene against the reference (writes results.json and table.md).
     Bench(BenchArgs),
+    /// Shared memory, workgroup and subgroup size of every pipeline, and modelled occupancy (section 7.3).
+    Occupancy(OccupancyArgs),
     /// Describe the Vulkan adapter topocast would use.
     Info {
         /// Print JSON instead of text.
@@ -200,6 +202,46 @@ struct BenchArgs {
     /// distance (far cameras are where LOD engages).
     #[arg(long, default_value = "1", value_delimiter = ',')]
     camera_distances: Vec<f64>,
+    /// Skip the LOD-bias and step sweep (the speed-versus-accuracy chart then shows the methods only).
+    #[arg(long)]
+    no_tradeoff: bool,
+    /// Skip the particle-count and image-size runs (the scaling chart is then empty).
+    #[arg(long)]
+    no_scaling: bool,
+    /// Skip the slab-size sweep.
+    #[arg(long)]
+    no_slab_sweep: bool,
+    /// Particle counts of the scaling runs (random sets at --size).
+    #[arg(long, value_delimiter = ',', default_values_t = topocast::bench::SCALING_PARTICLES)]
+    scaling_particles: Vec<usize>,
+    /// Image sizes of the scaling runs (the first scene).
+    #[arg(long, value_delimiter = ',', value_parser = parse_size, default_value = "256x256,640x480,1280x720,1920x1080")]
+    scaling_sizes: Vec<(u32, u32)>,
+    /// Slab edges (rays per packet side) of the slab sweep.
+    #[arg(long, value_delimiter = ',', default_values_t = topocast::bench::SLAB_EDGES)]
+    slab_edges: Vec<u32>,
+    /// Slices per slab of the slab sweep.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5,6,7,8")]
+    slab_slices: Vec<u32>,
+}
+
+#[derive(Args)]
+struct OccupancyArgs {
+    /// Model one kernel on this device model instead of reporting the pipelines: gtx280, gtx480, h100 or device.
+    #[arg(long)]
+    model: Option<String>,
+    /// Threads (invocations) per block, with --model.
+    #[arg(long, requires = "model")]
+    threads: Option<u32>,
+    /// Registers per thread, with --model (left out: occupancy ignores registers, an upper bound).
+    #[arg(long)]
+    registers: Option<u32>,
+    /// Shared-memory bytes per block, with --model.
+    #[arg(long, default_value_t = 0, requires = "model")]
+    shared_bytes: u32,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
 }
 
 fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
@@ -245,7 +287,7 @@ fn load_particles(src: &SourceArgs) -> Result<Loaded> {
         // Support radius for about 30 neighbours at this density.
         let h = 2.0 * (1.0 / n as f32).cbrt();
         let particles = scenes::random_set(n, h, h, src.seed);
-        let camera = default_camera(&particles);
+        let camera = Camera::three_quarter_view(&particles);
         let domain = ParticleSet::field_range(particles.field("value").unwrap_or(&[]));
         return Ok(Loaded {
             label: format!("random-{n}"),
@@ -275,7 +317,7 @@ fn load_particles(src: &SourceArgs) -> Result<Loaded> {
     let (field, values) = particles.select_field(src.field.as_deref())?;
     let field = field.to_string();
     let domain = ParticleSet::field_range(values);
-    let camera = default_camera(&particles);
+    let camera = Camera::three_quarter_view(&particles);
     Ok(Loaded {
         label: path
             .file_stem()
@@ -286,37 +328,6 @@ fn load_particles(src: &SourceArgs) -> Result<Loaded> {
         camera,
         transfer: TransferFunction::preset("coolwarm", domain)?,
     })
-}
-
-/// A three-quarter view of the particles' bounds.
-fn default_camera(p: &ParticleSet) -> Camera {
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for (x, h) in p.positions.iter().zip(&p.support) {
-        for a in 0..3 {
-            lo[a] = lo[a].min((x[a] - h) as f64);
-            hi[a] = hi[a].max((x[a] + h) as f64);
-        }
-    }
-    if p.is_empty() {
-        lo = [-1.0; 3];
-        hi = [1.0; 3];
-    }
-    let c = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
-    let r = (0..3)
-        .map(|a| (hi[a] - lo[a]).powi(2))
-        .sum::<f64>()
-        .sqrt()
-        .max(1e-6)
-        * 0.5;
-    let dir =
-        glam::DVec3::new(1.0, 0.55, 1.25).normalize() * (r / (20f64.to_radians()).sin() * 1.05);
-    Camera {
-        position: [c[0] + dir.x, c[1] + dir.y, c[2] + dir.z],
-        target: c,
-        up: [0.0, 1.0, 0.0],
-        fov_y_deg: 40.0,
-    }
 }
 
 fn render_with(
@@ -682,14 +693,83 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
         warmup: args.warmup,
         out_dir: args.out_dir.clone(),
         camera_distances: args.camera_distances,
+        tradeoff: !args.no_tradeoff,
+        scaling: !args.no_scaling,
+        slab_sweep: !args.no_slab_sweep,
+        scaling_particles: args.scaling_particles,
+        scaling_sizes: args.scaling_sizes,
+        slab_edges: args.slab_edges,
+        slab_slices: args.slab_slices,
     };
     let results = topocast::bench::run(&ctx, &options)?;
     print!("{}", topocast::bench::table_markdown(&results));
+    let dir = args.out_dir.display();
     println!(
-        "\nwrote {}/results.json and {}/table.md",
-        args.out_dir.display(),
-        args.out_dir.display()
+        "\nwrote {dir}/results.json, {dir}/table.md, {dir}/speed-vs-accuracy.png and {dir}/scaling.png"
     );
+    Ok(())
+}
+
+fn cmd_occupancy(args: OccupancyArgs) -> Result<()> {
+    use topocast::occupancy::{DeviceModel, KernelUse};
+    if let Some(model) = &args.model {
+        let threads = args
+            .threads
+            .ok_or_else(|| Error::Invalid("--model needs --threads".into()))?;
+        let device = if model == "device" {
+            DeviceModel::vulkan_device(Context::new()?.info())
+        } else {
+            DeviceModel::named(model)?
+        };
+        let kernel = KernelUse {
+            threads,
+            registers: args.registers,
+            shared_bytes: args.shared_bytes,
+        };
+        let o = device.occupancy(&kernel)?;
+        if args.json {
+            let json = serde_json::json!({
+                "model": device.name,
+                "description": device.description,
+                "threads": threads,
+                "registers": args.registers,
+                "shared_bytes": args.shared_bytes,
+                "occupancy": o.occupancy,
+                "limited_by": o.limited_by,
+                "blocks_per_multiprocessor": o.blocks_per_multiprocessor,
+                "active_threads": o.active_threads,
+                "limits": o.limits,
+                "registers_counted": o.registers_counted,
+            });
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&json).map_err(|e| Error::Invalid(e.to_string()))?
+            );
+        } else {
+            println!(
+                "{}: {} threads, {} registers, {} shared bytes -> occupancy {:.4} ({} blocks of {} threads per multiprocessor), limited by {}",
+                device.description,
+                threads,
+                args.registers.map(|r| r.to_string()).unwrap_or_else(|| "unknown".into()),
+                args.shared_bytes,
+                o.occupancy,
+                o.blocks_per_multiprocessor,
+                threads,
+                o.limited_by.name()
+            );
+        }
+        return Ok(());
+    }
+    let ctx = Context::new()?;
+    let report = topocast::occupancy::pipeline_report(&ctx, args.registers)?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| Error::Invalid(e.to_string()))?
+        );
+    } else {
+        print!("{}", report.text());
+    }
     Ok(())
 }
 
@@ -700,6 +780,7 @@ fn main() -> ExitCode {
         Command::Sample(a) => cmd_sample(a),
         Command::Bench(a) => cmd_bench(a),
         Command::Tree(a) => cmd_tree(a),
+        Command::Occupancy(a) => cmd_occupancy(a),
         Command::Info { json } => cmd_info(json),
     };
     match result {

@@ -126,6 +126,20 @@ impl ParticleSet {
         Ok(())
     }
 
+    /// The box of all supports (each position +- its support radius); an empty
+    /// set gives the inverted box (+inf, -inf).
+    pub fn support_bounds(&self) -> ([f32; 3], [f32; 3]) {
+        let mut lo = [f32::INFINITY; 3];
+        let mut hi = [f32::NEG_INFINITY; 3];
+        for (x, h) in self.positions.iter().zip(&self.support) {
+            for a in 0..3 {
+                lo[a] = lo[a].min(x[a] - h);
+                hi[a] = hi[a].max(x[a] + h);
+            }
+        }
+        (lo, hi)
+    }
+
     /// Mean support radius (0 for an empty set).
     pub fn mean_support(&self) -> f64 {
         if self.support.is_empty() {

@@ -46,6 +46,8 @@ pub struct Reflection {
     pub bindings: Vec<ReflectedBinding>,
     pub push_constant_bytes: u32,
     pub shared_bytes: u32,
+    /// Each `shared` variable's name and bytes, in declaration order (they sum to `shared_bytes`).
+    pub shared_variables: Vec<(String, u32)>,
     /// (SpecId, default value as the raw 32-bit word).
     pub spec_constants: Vec<(u32, u32)>,
     pub structs: Vec<ReflectedStruct>,
@@ -309,6 +311,7 @@ pub fn reflect(words: &[u32], spec_overrides: &[(u32, u32)]) -> Result<Reflectio
     let mut bindings = Vec::new();
     let mut push_constant_bytes = 0u32;
     let mut shared_bytes = 0u64;
+    let mut shared_variables = Vec::new();
     let mut spec_constants = Vec::new();
     for inst in module.types_global_values.iter() {
         let Some(id) = inst.result_id else { continue };
@@ -328,7 +331,16 @@ pub fn reflect(words: &[u32], spec_overrides: &[(u32, u32)]) -> Result<Reflectio
                 };
                 let pointee = inst.result_type.and_then(|t| ctx.pointee(t)).unwrap_or(0);
                 match class {
-                    StorageClass::Workgroup => shared_bytes += ctx.type_size(pointee, 0)?,
+                    StorageClass::Workgroup => {
+                        let bytes = ctx.type_size(pointee, 0)?;
+                        shared_bytes += bytes;
+                        let name = ctx
+                            .names
+                            .get(&id)
+                            .cloned()
+                            .unwrap_or_else(|| format!("%{id}"));
+                        shared_variables.push((name, bytes as u32));
+                    }
                     StorageClass::PushConstant => {
                         push_constant_bytes = ctx.type_size(pointee, 0)? as u32
                     }
@@ -450,6 +462,7 @@ pub fn reflect(words: &[u32], spec_overrides: &[(u32, u32)]) -> Result<Reflectio
         bindings,
         push_constant_bytes,
         shared_bytes: shared_bytes as u32,
+        shared_variables,
         spec_constants,
         structs,
     })

@@ -323,3 +323,222 @@ fn render_modes_reach_the_stats_and_basic_refuses_iso() {
     assert!(!out.status.success());
     assert!(stderr.contains("dvr only"), "{stderr}");
 }
+
+/// Runs topocast with `args`, asserts it succeeded and parses its stdout as JSON.
+fn run_json(args: &[&str]) -> serde_json::Value {
+    let out = topocast().args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "topocast {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("topocast {args:?}: stdout is not JSON ({e})"))
+}
+
+#[test]
+fn occupancy_model_gives_the_papers_figures() {
+    // Section 7.3: tc on a GTX 280 (64 threads, 45 registers, ~1900 bytes) runs
+    // at 31.3 %; basic (32 registers, no shared memory) at 50 %, limited by 8 blocks.
+    let tc = run_json(&[
+        "occupancy",
+        "--model",
+        "gtx280",
+        "--threads",
+        "64",
+        "--registers",
+        "45",
+        "--shared-bytes",
+        "1900",
+        "--json",
+    ]);
+    assert_eq!(tc["occupancy"].as_f64(), Some(0.3125), "{tc}");
+    assert_eq!(tc["limited_by"], "registers");
+    let basic = run_json(&[
+        "occupancy",
+        "--model",
+        "gtx280",
+        "--threads",
+        "64",
+        "--registers",
+        "32",
+        "--shared-bytes",
+        "0",
+        "--json",
+    ]);
+    assert_eq!(basic["occupancy"].as_f64(), Some(0.5), "{basic}");
+    assert_eq!(basic["limited_by"], "blocks");
+    let bad = topocast()
+        .args(["occupancy", "--model", "gtx9000", "--threads", "64"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("gtx280"));
+}
+
+#[test]
+fn occupancy_reports_every_pipeline_with_its_declared_shared_memory() {
+    let report = run_json(&["occupancy", "--json"]);
+    let pipelines = report["pipelines"].as_array().unwrap();
+    for shader in topocast::shaders::SHADERS {
+        let p = pipelines
+            .iter()
+            .find(|p| p["name"] == shader.name)
+            .unwrap_or_else(|| panic!("{} missing from the report", shader.name));
+        assert_eq!(
+            p["shared_bytes"].as_u64(),
+            Some(shader.shared_bytes as u64),
+            "{}",
+            shader.name
+        );
+        let declared: u64 = p["shared_variables"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v[1].as_u64().unwrap())
+            .sum();
+        assert_eq!(declared, shader.shared_bytes as u64, "{}", shader.name);
+        assert_eq!(p["models"].as_array().unwrap().len(), 4);
+    }
+    // tc's slab cache: the weighted sums of 8x8x3 samples, 2 x 768 bytes (section 7.3).
+    let tc = pipelines
+        .iter()
+        .find(|p| p["name"] == "raycast/tc")
+        .unwrap();
+    let var = |name: &str| {
+        tc["shared_variables"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|v| v[0] == name)
+            .and_then(|v| v[1].as_u64())
+            .unwrap_or_else(|| panic!("no shared {name} in tc"))
+    };
+    assert_eq!(var("slab_num") + var("slab_den"), 2 * 768);
+    // scan/scan_blocks declares 128 uvec4 subgroup totals.
+    let scan = pipelines
+        .iter()
+        .find(|p| p["name"] == "scan/scan_blocks")
+        .unwrap();
+    assert_eq!(scan["shared_bytes"].as_u64(), Some(128 * 16));
+    // The tc variants of Table 1 are listed too; without the influence cache the node cache holds 64 slots.
+    let no_ic = pipelines
+        .iter()
+        .find(|p| p["name"] == "raycast/tc --no-influence-cache")
+        .unwrap();
+    assert!(no_ic["shared_bytes"].as_u64() > tc["shared_bytes"].as_u64());
+    let note = report["registers_source"].as_str().unwrap();
+    if !topocast::Context::new()
+        .unwrap()
+        .info()
+        .pipeline_executable_properties
+    {
+        assert!(note.contains("not reported by this driver"), "{note}");
+    }
+}
+
+#[test]
+fn bench_writes_results_table_and_both_charts() {
+    let dir = scratch("bench");
+    let dir_s = dir.to_str().unwrap();
+    let out = topocast()
+        .args([
+            "bench",
+            "--scenes",
+            "fountain",
+            "--size",
+            "48x36",
+            "--runs",
+            "1",
+            "--warmup",
+            "0",
+            "--camera-distances",
+            "1,4",
+            "--scaling-particles",
+            "2000,8000",
+            "--scaling-sizes",
+            "32x24,64x48",
+            "--slab-edges",
+            "4,16",
+            "--slab-slices",
+            "1,3",
+            "--out-dir",
+            dir_s,
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "results.json",
+        "table.md",
+        "speed-vs-accuracy.png",
+        "scaling.png",
+    ] {
+        let len = std::fs::metadata(dir.join(f)).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 100, "{f} missing or empty");
+    }
+    let r: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("results.json")).unwrap()).unwrap();
+    let rows = r["rows"].as_array().unwrap();
+    for d in [1.0, 4.0] {
+        for m in [
+            "reference",
+            "basic",
+            "tc",
+            "tc --no-node-cache",
+            "tc --no-influence-cache",
+            "tc --no-slab-cache",
+            "tc --no-lod",
+        ] {
+            let row = rows
+                .iter()
+                .find(|x| x["scene"] == "fountain" && x["method"] == m && x["camera_distance"] == d)
+                .unwrap_or_else(|| panic!("no row for {m} at {d}x"));
+            assert!(row["median_ms"].as_f64().unwrap() > 0.0, "{m}");
+            assert!(row["error"]["rmse"].is_number(), "{m}");
+        }
+    }
+    // Exact methods agree with the reference; the sweep and scaling points carry errors too.
+    let tc = rows.iter().find(|x| x["method"] == "tc --no-lod").unwrap();
+    assert!(tc["error"]["max_abs"].as_f64().unwrap() <= 2.0 / 255.0);
+    assert_eq!(r["tradeoff"].as_array().unwrap().len(), 6);
+    assert_eq!(r["scaling"].as_array().unwrap().len(), 8);
+    assert!(r["scaling"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|p| p["error"]["rmse"].is_number()));
+    // Slab sweep: shared bytes as reflected for each shape; 16x16 packets do not fit lavapipe's 32 KiB.
+    let sweep = r["slab_sweep"].as_array().unwrap();
+    assert_eq!(sweep.len(), 4);
+    let tc_shader = topocast::shaders::find("raycast/tc").unwrap();
+    for p in sweep {
+        let shape = topocast::render::tc::SlabShape {
+            edge: p["edge"].as_u64().unwrap() as u32,
+            slices: p["slices"].as_u64().unwrap() as u32,
+        };
+        let spec = topocast::render::tc::specialization(
+            shape,
+            &Default::default(),
+            topocast::render::RenderMode::Dvr,
+        );
+        let reflected = tc_shader.reflect_with(&spec).unwrap().shared_bytes as u64;
+        assert_eq!(p["shared_bytes"].as_u64(), Some(reflected));
+        let fits = p["fits_device"].as_bool().unwrap();
+        assert_eq!(fits, p["cast"].is_object(), "{p}");
+        if fits {
+            assert!(p["error"]["rmse"].is_number(), "{p}");
+        } else {
+            assert!(p["note"].as_str().unwrap().contains("does not fit"), "{p}");
+        }
+    }
+    let table = std::fs::read_to_string(dir.join("table.md")).unwrap();
+    assert!(
+        table.contains("| fountain (paper) | 512 | 60k | 6k |"),
+        "{table}"
+    );
+}

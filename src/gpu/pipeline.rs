@@ -10,6 +10,10 @@ use std::sync::Arc;
 
 pub struct ComputeStage {
     pub info: &'static ShaderInfo,
+    /// Workgroup size and shared-memory bytes under this stage's specialization
+    /// constants (reflected from the SPIR-V; the manifest holds the defaults).
+    pub workgroup_size: [u32; 3],
+    pub shared_bytes: u32,
     pipeline: vk::Pipeline,
     layout: vk::PipelineLayout,
     set_layout: vk::DescriptorSetLayout,
@@ -22,6 +26,17 @@ impl ComputeStage {
     pub fn new(ctx: &Context, name: &str, specialization: &[(u32, u32)]) -> Result<Self> {
         let info = shaders::find(name)
             .ok_or_else(|| Error::Unsupported(format!("no shader named {name} in the manifest")))?;
+        let variant = info
+            .reflect_with(specialization)
+            .map_err(|e| Error::Unsupported(format!("shader {name}: {e}")))?;
+        let limit = ctx.info().max_shared_memory_bytes;
+        if variant.shared_bytes > limit {
+            return Err(Error::Unsupported(format!(
+                "shader {name} with specialization {specialization:?} needs {} bytes of shared memory; {} allows {limit} per workgroup",
+                variant.shared_bytes,
+                ctx.info().name
+            )));
+        }
         let device = &ctx.shared.device;
         let words = ash::util::read_spv(&mut std::io::Cursor::new(info.spirv))
             .map_err(|e| Error::Unsupported(format!("shader {name}: {e}")))?;
@@ -99,7 +114,7 @@ impl ComputeStage {
             // Full subgroups keep scan_rank() a permutation; only possible where the
             // workgroup's x size is a multiple of the largest subgroup size.
             if ctx.info().full_subgroups
-                && info.workgroup_size[0] % ctx.info().max_subgroup_size.max(1) == 0
+                && variant.workgroup_size[0] % ctx.info().max_subgroup_size.max(1) == 0
             {
                 stage = stage.flags(vk::PipelineShaderStageCreateFlags::REQUIRE_FULL_SUBGROUPS_EXT);
             }
@@ -128,6 +143,8 @@ impl ComputeStage {
         let (pipeline, layout, set_layout) = result?;
         Ok(ComputeStage {
             info,
+            workgroup_size: variant.workgroup_size,
+            shared_bytes: variant.shared_bytes,
             pipeline,
             layout,
             set_layout,

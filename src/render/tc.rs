@@ -79,7 +79,8 @@ pub const NODE_CACHE_SLOTS: u32 = 16;
 pub const NODE_CACHE_SLOTS_NO_INFLUENCE: u32 = 64;
 
 pub struct TcRenderer {
-    pub octree: OctreePipelines,
+    /// Shared between renderers of different slab shapes (the slab sweep).
+    pub octree: Rc<OctreePipelines>,
     /// One raycast pipeline per set of switches, compiled on first use: the
     /// switches are specialization constants, so each variant holds only the
     /// code of its own mechanisms (on a CPU driver a branch not taken still
@@ -248,6 +249,15 @@ impl TcRenderer {
     }
 
     pub fn with_shape(ctx: &Context, shape: SlabShape) -> Result<Self> {
+        Self::with_shape_and_octree(ctx, shape, Rc::new(OctreePipelines::new(ctx)?))
+    }
+
+    /// A renderer of another slab shape that reuses these octree pipelines.
+    pub fn with_shape_and_octree(
+        ctx: &Context,
+        shape: SlabShape,
+        octree: Rc<OctreePipelines>,
+    ) -> Result<Self> {
         if !(2..=16).contains(&shape.edge)
             || !(1..=16).contains(&shape.slices)
             || shape.edge * shape.edge > ctx.info().max_workgroup_invocations
@@ -258,7 +268,7 @@ impl TcRenderer {
             )));
         }
         let renderer = TcRenderer {
-            octree: OctreePipelines::new(ctx)?,
+            octree,
             variants: RefCell::new(Vec::new()),
             shape,
         };

@@ -1,0 +1,371 @@
+//! The charts `topocast bench` writes: speed against accuracy (with the Pareto
+//! front) and scaling with particle count and image size (with log-log
+//! slopes). Drawn by `plotters` into an RGB buffer, encoded by `image`; text
+//! needs a TrueType font from the system (fonts-dejavu-core, or `TOPOCAST_FONT`).
+
+use crate::error::{Error, Result};
+use plotters::prelude::*;
+use std::path::Path;
+use std::sync::OnceLock;
+
+const FAMILY: &str = "sans-serif";
+const FONT_PATHS: &[&str] = &[
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+];
+
+/// Registers the chart font once per process.
+fn ensure_font() -> Result<()> {
+    static REGISTERED: OnceLock<std::result::Result<(), String>> = OnceLock::new();
+    REGISTERED
+        .get_or_init(|| {
+            let candidates: Vec<String> = std::env::var("TOPOCAST_FONT")
+                .into_iter()
+                .chain(FONT_PATHS.iter().map(|s| s.to_string()))
+                .collect();
+            for path in &candidates {
+                if let Ok(bytes) = std::fs::read(path) {
+                    // plotters keeps fonts for the whole process: leak the bytes once.
+                    let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                    if plotters::style::register_font(FAMILY, FontStyle::Normal, bytes).is_ok() {
+                        return Ok(());
+                    }
+                }
+            }
+            Err(format!(
+                "no TrueType font for chart labels (looked for {}); install fonts-dejavu-core or set TOPOCAST_FONT to a .ttf",
+                candidates.join(", ")
+            ))
+        })
+        .clone()
+        .map_err(Error::Unsupported)
+}
+
+/// A log-axis tick with at most three significant digits (plotters prints the raw float).
+fn tick(v: &f64) -> String {
+    let v = *v;
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let magnitude = v.abs().log10().floor();
+    if !(-3.0..5.0).contains(&magnitude) {
+        return format!("{v:.0e}");
+    }
+    let decimals = (2.0 - magnitude).max(0.0) as usize;
+    let text = format!("{v:.decimals$}");
+    if text.contains('.') {
+        text.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        text
+    }
+}
+
+fn chart_error(e: impl std::fmt::Display) -> Error {
+    Error::Invalid(format!("chart: {e}"))
+}
+
+fn save_png(path: &Path, buffer: Vec<u8>, (w, h): (u32, u32)) -> Result<()> {
+    let img = image::RgbImage::from_raw(w, h, buffer)
+        .ok_or_else(|| Error::Invalid("chart buffer has the wrong size".into()))?;
+    img.save(path)
+        .map_err(|e| Error::io(path, std::io::Error::other(e.to_string())))
+}
+
+/// One point of the speed-versus-accuracy chart.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TradeoffPoint {
+    pub scene: String,
+    /// The series it belongs to (e.g. "methods", "LOD bias", "step"): one colour each.
+    pub series: String,
+    pub label: String,
+    pub cast_ms: f64,
+    pub rmse: f64,
+}
+
+/// The points no other point beats in both time and error (smaller is better in both).
+pub fn pareto_front(points: &[TradeoffPoint]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..points.len())
+        .filter(|&i| points[i].cast_ms.is_finite() && points[i].rmse.is_finite())
+        .collect();
+    order.sort_by(|&a, &b| {
+        points[a]
+            .rmse
+            .total_cmp(&points[b].rmse)
+            .then(points[a].cast_ms.total_cmp(&points[b].cast_ms))
+    });
+    let mut front = Vec::new();
+    let mut best = f64::INFINITY;
+    for i in order {
+        if points[i].cast_ms < best {
+            best = points[i].cast_ms;
+            front.push(i);
+        }
+    }
+    front
+}
+
+fn palette(i: usize) -> RGBColor {
+    const COLOURS: [RGBColor; 8] = [
+        RGBColor(31, 119, 180),
+        RGBColor(214, 39, 40),
+        RGBColor(44, 160, 44),
+        RGBColor(255, 127, 14),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(23, 190, 207),
+    ];
+    COLOURS[i % COLOURS.len()]
+}
+
+/// Log bounds around positive values, padded by a factor.
+fn log_bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if lo > hi {
+        return (1e-3, 1.0);
+    }
+    (lo / 2.0, hi * 2.0)
+}
+
+/// RMSE of an exact match is 0, which a log axis cannot show: such points sit at this floor.
+pub const RMSE_FLOOR: f64 = 1e-8;
+
+/// Cast time against RMSE, one panel per scene, log axes, Pareto front per scene.
+pub fn speed_vs_accuracy(path: &Path, title: &str, points: &[TradeoffPoint]) -> Result<()> {
+    ensure_font()?;
+    let mut scenes: Vec<&str> = points.iter().map(|p| p.scene.as_str()).collect();
+    scenes.dedup();
+    scenes.sort();
+    scenes.dedup();
+    let mut series: Vec<&str> = points.iter().map(|p| p.series.as_str()).collect();
+    series.sort();
+    series.dedup();
+    let panels = scenes.len().max(1) as u32;
+    let size = (560 * panels, 520);
+    let mut buffer = vec![0u8; (size.0 * size.1 * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buffer, size).into_drawing_area();
+        root.fill(&WHITE).map_err(chart_error)?;
+        let root = root.titled(title, (FAMILY, 20)).map_err(chart_error)?;
+        let areas = root.split_evenly((1, panels as usize));
+        for (scene, area) in scenes.iter().zip(areas.iter()) {
+            let mine: Vec<TradeoffPoint> = points
+                .iter()
+                .filter(|p| p.scene == *scene)
+                .map(|p| TradeoffPoint {
+                    rmse: p.rmse.max(RMSE_FLOOR),
+                    ..p.clone()
+                })
+                .collect();
+            let (x0, x1) = log_bounds(mine.iter().map(|p| p.rmse));
+            let (y0, y1) = log_bounds(mine.iter().map(|p| p.cast_ms));
+            let mut chart = ChartBuilder::on(area)
+                .caption(*scene, (FAMILY, 18))
+                .margin(12)
+                .x_label_area_size(40)
+                .y_label_area_size(60)
+                .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
+                .map_err(chart_error)?;
+            chart
+                .configure_mesh()
+                .x_desc("RMSE against the f64 reference")
+                .y_desc("cast ms (median)")
+                .x_label_formatter(&|v| format!("{v:.0e}"))
+                .y_label_formatter(&tick)
+                .label_style((FAMILY, 12))
+                .draw()
+                .map_err(chart_error)?;
+            let front = pareto_front(&mine);
+            let front_line: Vec<(f64, f64)> = front
+                .iter()
+                .map(|&i| (mine[i].rmse, mine[i].cast_ms))
+                .collect();
+            chart
+                .draw_series(LineSeries::new(front_line, BLACK.stroke_width(2)))
+                .map_err(chart_error)?
+                .label("Pareto front")
+                .legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2))
+                });
+            for (si, s) in series.iter().enumerate() {
+                let colour = palette(si);
+                let pts: Vec<&TradeoffPoint> = mine.iter().filter(|p| p.series == *s).collect();
+                if pts.is_empty() {
+                    continue;
+                }
+                chart
+                    .draw_series(pts.iter().map(|p| {
+                        EmptyElement::at((p.rmse, p.cast_ms))
+                            + Circle::new((0, 0), 4, colour.filled())
+                            + Text::new(p.label.clone(), (6, -6), (FAMILY, 11))
+                    }))
+                    .map_err(chart_error)?
+                    .label(s.to_string())
+                    .legend(move |(x, y)| Circle::new((x + 8, y), 4, colour.filled()));
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font((FAMILY, 12))
+                .draw()
+                .map_err(chart_error)?;
+        }
+        root.present().map_err(chart_error)?;
+    }
+    save_png(path, buffer, size)
+}
+
+/// One measured series of the scaling chart: (x, time ms, memory bytes) per point.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ScalingSeries {
+    pub label: String,
+    pub points: Vec<(f64, f64, f64)>,
+}
+
+/// Least-squares slope of log y against log x (the exponent of a power law).
+pub fn log_log_slope(points: &[(f64, f64)]) -> Option<f64> {
+    let logs: Vec<(f64, f64)> = points
+        .iter()
+        .filter(|(x, y)| *x > 0.0 && *y > 0.0 && x.is_finite() && y.is_finite())
+        .map(|(x, y)| (x.ln(), y.ln()))
+        .collect();
+    if logs.len() < 2 {
+        return None;
+    }
+    let n = logs.len() as f64;
+    let mx = logs.iter().map(|p| p.0).sum::<f64>() / n;
+    let my = logs.iter().map(|p| p.1).sum::<f64>() / n;
+    let sxx: f64 = logs.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    let sxy: f64 = logs.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    (sxx > 0.0).then(|| sxy / sxx)
+}
+
+/// Time and memory against particle count (left) and pixel count (right), log axes,
+/// each series' legend with its log-log slope.
+pub fn scaling(
+    path: &Path,
+    title: &str,
+    by_particles: &[ScalingSeries],
+    by_pixels: &[ScalingSeries],
+) -> Result<()> {
+    ensure_font()?;
+    let size = (1120u32, 900u32);
+    let mut buffer = vec![0u8; (size.0 * size.1 * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buffer, size).into_drawing_area();
+        root.fill(&WHITE).map_err(chart_error)?;
+        let root = root.titled(title, (FAMILY, 20)).map_err(chart_error)?;
+        let areas = root.split_evenly((2, 2));
+        let panels: [(&[ScalingSeries], &str, bool); 4] = [
+            (by_particles, "particles", false),
+            (by_pixels, "pixels", false),
+            (by_particles, "particles", true),
+            (by_pixels, "pixels", true),
+        ];
+        for ((series, x_name, memory), area) in panels.iter().zip(areas.iter()) {
+            let value = |p: &(f64, f64, f64)| if *memory { p.2 / (1 << 20) as f64 } else { p.1 };
+            let (x0, x1) = log_bounds(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
+            let (y0, y1) = log_bounds(series.iter().flat_map(|s| s.points.iter().map(value)));
+            let y_name = if *memory {
+                "GPU memory MiB"
+            } else {
+                "frame ms (build + cast, median)"
+            };
+            let mut chart = ChartBuilder::on(area)
+                .caption(format!("{y_name} against {x_name}"), (FAMILY, 16))
+                .margin(12)
+                .x_label_area_size(40)
+                .y_label_area_size(60)
+                .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
+                .map_err(chart_error)?;
+            chart
+                .configure_mesh()
+                .x_desc(*x_name)
+                .y_desc(y_name)
+                .x_label_formatter(&|v| format!("{v:.0e}"))
+                .y_label_formatter(&tick)
+                .label_style((FAMILY, 12))
+                .draw()
+                .map_err(chart_error)?;
+            for (si, s) in series.iter().enumerate() {
+                let colour = palette(si);
+                let pts: Vec<(f64, f64)> = s.points.iter().map(|p| (p.0, value(p))).collect();
+                let slope = log_log_slope(&pts)
+                    .map(|k| format!(" (slope {k:.2})"))
+                    .unwrap_or_default();
+                chart
+                    .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))
+                    .map_err(chart_error)?
+                    .label(format!("{}{slope}", s.label))
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
+                    });
+                chart
+                    .draw_series(pts.iter().map(|&p| Circle::new(p, 3, colour.filled())))
+                    .map_err(chart_error)?;
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperLeft)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font((FAMILY, 12))
+                .draw()
+                .map_err(chart_error)?;
+        }
+        root.present().map_err(chart_error)?;
+    }
+    save_png(path, buffer, size)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn point(cast_ms: f64, rmse: f64) -> TradeoffPoint {
+        TradeoffPoint {
+            scene: "s".into(),
+            series: "m".into(),
+            label: String::new(),
+            cast_ms,
+            rmse,
+        }
+    }
+
+    #[test]
+    fn pareto_front_keeps_only_undominated_points() {
+        let pts = [
+            point(10.0, 1e-3),
+            point(5.0, 1e-2),
+            point(12.0, 1e-2), // dominated by the second
+            point(20.0, 1e-6),
+            point(30.0, 1e-5), // dominated by the fourth
+        ];
+        assert_eq!(pareto_front(&pts), vec![3, 0, 1]);
+    }
+
+    #[test]
+    fn ticks_are_short() {
+        assert_eq!(tick(&0.6000000001), "0.6");
+        assert_eq!(tick(&1234.4), "1234");
+        assert_eq!(tick(&12.5), "12.5");
+        assert_eq!(tick(&1e-6), "1e-6");
+    }
+
+    #[test]
+    fn slope_of_a_power_law() {
+        let pts: Vec<(f64, f64)> = [1e4, 1e5, 1e6].iter().map(|&x| (x, 3.0 * x)).collect();
+        assert!((log_log_slope(&pts).unwrap() - 1.0).abs() < 1e-12);
+        let quad: Vec<(f64, f64)> = [2.0, 4.0, 8.0].iter().map(|&x| (x, x * x)).collect();
+        assert!((log_log_slope(&quad).unwrap() - 2.0).abs() < 1e-12);
+        assert!(log_log_slope(&[(1.0, 1.0)]).is_none());
+    }
+}

@@ -38,8 +38,9 @@ pub struct BenchOptions {
     pub scaling: bool,
     /// The slab sweep on the first scene (edges x slices below).
     pub slab_sweep: bool,
-    /// Particle counts of the random sets (at the bench size) and image sizes (first scene) of the scaling runs.
+    /// Particle counts of the random sets (rendered at `scaling_size`) and image sizes (first scene) of the scaling runs.
     pub scaling_particles: Vec<usize>,
+    pub scaling_size: (u32, u32),
     pub scaling_sizes: Vec<(u32, u32)>,
     /// Slab edges and slice counts of the slab sweep.
     pub slab_edges: Vec<u32>,
@@ -62,6 +63,7 @@ impl BenchOptions {
             scaling: true,
             slab_sweep: true,
             scaling_particles: SCALING_PARTICLES.to_vec(),
+            scaling_size: (320, 240),
             scaling_sizes: SCALING_SIZES.to_vec(),
             slab_edges: SLAB_EDGES.to_vec(),
             slab_slices: SLAB_SLICES.collect(),
@@ -182,7 +184,7 @@ pub struct SweepPoint {
 /// One point of the scaling runs.
 #[derive(Clone, Debug, Serialize)]
 pub struct ScalingPoint {
-    /// "particles" (random sets at the bench size) or "pixels" (the first scene).
+    /// "particles" (random sets at the scaling size) or "pixels" (the first scene).
     pub axis: String,
     pub scene: String,
     pub method: String,
@@ -782,7 +784,7 @@ fn run_scaling(bench: &mut Bench) -> Result<Vec<ScalingPoint>> {
     };
     for &n in &o.scaling_particles {
         let s = Subject::random(n)?;
-        measure(bench, "particles", &s, o.width, o.height)?;
+        measure(bench, "particles", &s, o.scaling_size.0, o.scaling_size.1)?;
     }
     let s = Subject::scene(&o.scenes[0])?;
     for &(w, h) in &o.scaling_sizes {

@@ -211,9 +211,12 @@ struct BenchArgs {
     /// Skip the slab-size sweep.
     #[arg(long)]
     no_slab_sweep: bool,
-    /// Particle counts of the scaling runs (random sets at --size).
+    /// Particle counts of the scaling runs (random sets at --scaling-size).
     #[arg(long, value_delimiter = ',', default_values_t = topocast::bench::SCALING_PARTICLES)]
     scaling_particles: Vec<usize>,
+    /// Image size of the particle-count scaling runs.
+    #[arg(long, default_value = "320x240", value_parser = parse_size)]
+    scaling_size: (u32, u32),
     /// Image sizes of the scaling runs (the first scene).
     #[arg(long, value_delimiter = ',', value_parser = parse_size, default_value = "256x256,640x480,1280x720,1920x1080")]
     scaling_sizes: Vec<(u32, u32)>,
@@ -697,6 +700,7 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
         scaling: !args.no_scaling,
         slab_sweep: !args.no_slab_sweep,
         scaling_particles: args.scaling_particles,
+        scaling_size: args.scaling_size,
         scaling_sizes: args.scaling_sizes,
         slab_edges: args.slab_edges,
         slab_slices: args.slab_slices,

@@ -26,6 +26,40 @@ fn collect_shaders(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
+/// `TOPOCAST_COMMIT`: the commit this binary is built from, "-dirty" when
+/// tracked files differ from it (bench results name it; asking git at run time
+/// would name whatever is checked out then).
+fn embed_commit(root: &Path) {
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .args(args)
+            .current_dir(root)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    let commit = match git(&["rev-parse", "--short=12", "HEAD"]) {
+        Some(c) => {
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
+                .map(|s| !s.is_empty())
+                .unwrap_or(false);
+            if dirty {
+                format!("{c}-dirty")
+            } else {
+                c
+            }
+        }
+        None => "unknown".into(),
+    };
+    println!("cargo:rustc-env=TOPOCAST_COMMIT={commit}");
+    for watched in [".git/HEAD", ".git/index", "src", "Cargo.toml", "build.rs"] {
+        if root.join(watched).exists() {
+            println!("cargo:rerun-if-changed={watched}");
+        }
+    }
+}
+
 fn main() {
     let root =
         PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
@@ -33,6 +67,7 @@ fn main() {
     let out_dir = PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
     println!("cargo:rerun-if-changed=glsl");
     println!("cargo:rerun-if-changed=src/reflect.rs");
+    embed_commit(&root);
 
     let mut shaders = Vec::new();
     collect_shaders(&glsl, &mut shaders);

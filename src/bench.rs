@@ -11,7 +11,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{Context, GpuTimer};
 use crate::grid::{GpuParticles, UniformGrid};
 use crate::metrics::{self, ImageError};
-use crate::occupancy::{DeviceModel, KernelUse, Occupancy};
+use crate::occupancy::{DeviceModel, KernelUse, ModelResult};
 use crate::octree::{BuiltOctree, OctreeStats, DEFAULT_MAX_DEPTH};
 use crate::render::basic::{BasicRenderer, FrameTarget};
 use crate::render::tc::{lod_cannot_engage, SlabShape, TcRenderer, TcSwitches, TcTarget};
@@ -196,6 +196,8 @@ pub struct ScalingPoint {
     pub cast: Spread,
     pub memory_bytes: u64,
     pub error: ImageError,
+    /// What the method reported instead of silently cutting work (basic's per-ray loop budget, say).
+    pub fallbacks: Vec<String>,
 }
 
 /// One slab shape of the slab sweep.
@@ -210,8 +212,9 @@ pub struct SlabPoint {
     /// The slab cache's part of it: weighted sums of edge^2 * slices samples (2 x 4 bytes each).
     pub slab_cache_bytes: u32,
     pub fits_device: bool,
-    /// Modelled occupancy per device model (registers unknown: left out, an upper bound).
-    pub occupancy: Vec<Occupancy>,
+    /// Modelled occupancy per device model (registers unknown: left out, an upper bound),
+    /// or why the shape does not fit that model.
+    pub occupancy: Vec<ModelResult>,
     pub cast: Option<Spread>,
     pub error: Option<ImageError>,
     pub note: String,
@@ -257,15 +260,9 @@ fn timed_runs(
     Ok((Spread::of(&build), Spread::of(&cast), Spread::of(&total)))
 }
 
+/// The commit the binary was built from (build.rs; "-dirty" with uncommitted changes).
 fn commit() -> String {
-    std::process::Command::new("git")
-        .args(["rev-parse", "--short=12", "HEAD"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-        .unwrap_or_else(|| "unknown".into())
+    env!("TOPOCAST_COMMIT").to_string()
 }
 
 /// Table 1's columns: tc, then each mechanism removed on its own.
@@ -680,17 +677,12 @@ fn run_slab_sweep(
                 .reflect_with(&spec)
                 .map_err(Error::Unsupported)?
                 .shared_bytes;
-            let occupancy = models
-                .iter()
-                .filter_map(|m| {
-                    m.occupancy(&KernelUse {
-                        threads,
-                        registers: None,
-                        shared_bytes,
-                    })
-                    .ok()
-                })
-                .collect();
+            let kernel = KernelUse {
+                threads,
+                registers: None,
+                shared_bytes,
+            };
+            let occupancy = models.iter().map(|m| ModelResult::of(m, &kernel)).collect();
             let mut point = SlabPoint {
                 scene: s.name.clone(),
                 edge,
@@ -766,6 +758,7 @@ fn run_scaling(bench: &mut Bench) -> Result<Vec<ScalingPoint>> {
             cast: m.cast,
             memory_bytes: m.memory_bytes,
             error: m.error,
+            fallbacks: m.fallbacks,
         };
         let m = bench.basic(s, &settings, runs, &truth)?;
         points.push(point(m));
@@ -1076,7 +1069,10 @@ pub fn table_markdown(r: &BenchResults) -> String {
             let occ: Vec<String> = p
                 .occupancy
                 .iter()
-                .map(|o| format!("{:.3} ({})", o.occupancy, o.limited_by.name()))
+                .map(|m| match &m.occupancy {
+                    Some(o) => format!("{:.3} ({})", o.occupancy, o.limited_by.name()),
+                    None => "does not fit".into(),
+                })
                 .collect();
             s.push_str(&format!(
                 "| {}x{}x{} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
@@ -1106,11 +1102,11 @@ pub fn table_markdown(r: &BenchResults) -> String {
 
     if !r.scaling.is_empty() {
         s.push_str("\n### Scaling (one warm-up, median of at most 2 runs)\n\n");
-        s.push_str("| axis | scene | particles | size | method | build ms | cast ms | total ms | memory MiB | RMSE | covered px > 3 % |\n");
-        s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
+        s.push_str("| axis | scene | particles | size | method | build ms | cast ms | total ms | memory MiB | RMSE | covered px > 3 % | fallbacks |\n");
+        s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
         for p in &r.scaling {
             s.push_str(&format!(
-                "| {} | {} | {} | {}x{} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1e} | {:.2} % |\n",
+                "| {} | {} | {} | {}x{} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1e} | {:.2} % | {} |\n",
                 p.axis,
                 p.scene,
                 p.particles,
@@ -1122,7 +1118,8 @@ pub fn table_markdown(r: &BenchResults) -> String {
                 p.median_ms,
                 p.memory_bytes as f64 / (1 << 20) as f64,
                 p.error.rmse,
-                100.0 * p.error.frac_covered_pixels_over_3pct
+                100.0 * p.error.frac_covered_pixels_over_3pct,
+                p.fallbacks.join("; ")
             ));
         }
     }

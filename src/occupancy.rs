@@ -278,6 +278,8 @@ pub struct PipelineUse {
     pub subgroup_size: u32,
     /// Registers per invocation, where the driver reports them.
     pub registers: Option<u32>,
+    /// Every statistic the driver reported for the pipeline (name, value).
+    pub statistics: Vec<(String, f64)>,
     pub registers_note: String,
     /// Per model: the occupancy, or why the pipeline does not fit it.
     pub models: Vec<ModelResult>,
@@ -288,6 +290,24 @@ pub struct ModelResult {
     pub model: &'static str,
     pub occupancy: Option<Occupancy>,
     pub note: String,
+}
+
+impl ModelResult {
+    /// The kernel's occupancy on `model`, or why it does not fit there.
+    pub fn of(model: &DeviceModel, kernel: &KernelUse) -> Self {
+        match model.occupancy(kernel) {
+            Ok(o) => ModelResult {
+                model: model.name,
+                occupancy: Some(o),
+                note: String::new(),
+            },
+            Err(e) => ModelResult {
+                model: model.name,
+                occupancy: None,
+                note: e.to_string(),
+            },
+        }
+    }
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -318,11 +338,13 @@ pub fn pipeline_report(
         DeviceModel::h100(),
         DeviceModel::vulkan_device(info),
     ];
-    // Reading registers needs VK_KHR_pipeline_executable_properties enabled at
-    // device creation and pipelines built to capture statistics; topocast does
-    // neither yet, so registers are reported only as "not reported".
-    let registers_source = if info.pipeline_executable_properties {
-        "the driver offers VK_KHR_pipeline_executable_properties, but topocast does not query it yet".to_string()
+    // Registers come from VK_KHR_pipeline_executable_properties, enabled at
+    // device creation where the driver has it (Context::new).
+    let registers_source = if info.pipeline_statistics {
+        "VK_KHR_pipeline_executable_properties (the statistic whose name mentions registers)"
+            .to_string()
+    } else if info.pipeline_executable_properties {
+        "not reported: the driver has VK_KHR_pipeline_executable_properties, but this device was created without it (a host's device)".to_string()
     } else {
         "not reported by this driver (no VK_KHR_pipeline_executable_properties)".to_string()
     };
@@ -360,27 +382,29 @@ pub fn pipeline_report(
     for (name, shader, spec) in entries {
         let r = shader.reflect_with(&spec).map_err(Error::Unsupported)?;
         let threads = r.workgroup_size.iter().product::<u32>();
-        let registers = assumed_registers;
+        let (statistics, reported) = if info.pipeline_statistics {
+            let stage = crate::gpu::ComputeStage::with_flags(
+                ctx,
+                shader.name,
+                &spec,
+                ash::vk::PipelineCreateFlags::CAPTURE_STATISTICS_KHR,
+            )?;
+            let stats = stage.executable_statistics(ctx)?;
+            let regs = stats
+                .iter()
+                .find(|(n, _)| n.to_ascii_lowercase().contains("register"))
+                .map(|(_, v)| *v as u32);
+            (stats, regs)
+        } else {
+            (Vec::new(), None)
+        };
+        let registers = reported.or(assumed_registers);
         let kernel = KernelUse {
             threads,
             registers,
             shared_bytes: r.shared_bytes,
         };
-        let results = models
-            .iter()
-            .map(|m| match m.occupancy(&kernel) {
-                Ok(o) => ModelResult {
-                    model: m.name,
-                    occupancy: Some(o),
-                    note: String::new(),
-                },
-                Err(e) => ModelResult {
-                    model: m.name,
-                    occupancy: None,
-                    note: e.to_string(),
-                },
-            })
-            .collect();
+        let results = models.iter().map(|m| ModelResult::of(m, &kernel)).collect();
         pipelines.push(PipelineUse {
             name,
             specialization: spec,
@@ -389,13 +413,17 @@ pub fn pipeline_report(
             shared_bytes: r.shared_bytes,
             shared_variables: r.shared_variables,
             subgroup_size: info.subgroup_size,
-            registers: None,
-            registers_note: match assumed_registers {
-                Some(n) => format!("{registers_source}; the model assumes {n} (--registers)"),
-                None => {
+            registers: reported,
+            registers_note: match (reported, assumed_registers) {
+                (Some(n), _) => format!("{n} reported by the driver"),
+                (None, Some(n)) => {
+                    format!("{registers_source}; the model assumes {n} (--registers)")
+                }
+                (None, None) => {
                     format!("{registers_source}; the model leaves registers out (an upper bound)")
                 }
             },
+            statistics,
             models: results,
         });
     }

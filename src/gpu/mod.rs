@@ -72,6 +72,9 @@ pub struct DeviceInfo {
     pub timestamp_period_ns: f32,
     pub timestamps: bool,
     pub pipeline_executable_properties: bool,
+    /// VK_KHR_pipeline_executable_properties is enabled on this device (only
+    /// on devices topocast creates itself), so pipelines can report registers.
+    pub pipeline_statistics: bool,
 }
 
 pub(crate) struct Shared {
@@ -226,7 +229,19 @@ fn query_info(instance: &ash::Instance, pd: vk::PhysicalDevice, queue_family: u3
             pd,
             ash::khr::pipeline_executable_properties::NAME,
         ),
+        pipeline_statistics: false,
     }
+}
+
+/// Whether the device can capture pipeline statistics (the extension and its feature).
+fn pipeline_executable_info_supported(instance: &ash::Instance, pd: vk::PhysicalDevice) -> bool {
+    if !has_device_extension(instance, pd, ash::khr::pipeline_executable_properties::NAME) {
+        return false;
+    }
+    let mut pe = vk::PhysicalDevicePipelineExecutablePropertiesFeaturesKHR::default();
+    let mut f2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut pe);
+    unsafe { instance.get_physical_device_features2(pd, &mut f2) };
+    pe.pipeline_executable_info == vk::TRUE
 }
 
 fn has_device_extension(instance: &ash::Instance, pd: vk::PhysicalDevice, name: &CStr) -> bool {
@@ -505,11 +520,21 @@ impl Context {
         let mut sc_features = vk::PhysicalDeviceSubgroupSizeControlFeatures::default()
             .subgroup_size_control(size_control)
             .compute_full_subgroups(full_subgroups);
+        // Registers per pipeline for `topocast occupancy`, where the driver can report them.
+        let statistics = pipeline_executable_info_supported(&instance, physical_device);
+        if statistics {
+            device_exts.push(ash::khr::pipeline_executable_properties::NAME.as_ptr());
+        }
+        let mut pe_features = vk::PhysicalDevicePipelineExecutablePropertiesFeaturesKHR::default()
+            .pipeline_executable_info(true);
         let mut device_info = vk::DeviceCreateInfo::default()
             .queue_create_infos(&queue_info)
             .enabled_extension_names(&device_exts);
         if size_control || full_subgroups {
             device_info = device_info.push_next(&mut sc_features);
+        }
+        if statistics {
+            device_info = device_info.push_next(&mut pe_features);
         }
         let device = match unsafe { instance.create_device(physical_device, &device_info, None) } {
             Ok(d) => d,
@@ -519,7 +544,8 @@ impl Context {
             }
         };
         let queue = unsafe { device.get_device_queue(queue_family, 0) };
-        let info = query_info(&instance, physical_device, queue_family);
+        let mut info = query_info(&instance, physical_device, queue_family);
+        info.pipeline_statistics = statistics;
         Self::finish(
             Some(entry),
             instance,

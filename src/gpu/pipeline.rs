@@ -24,6 +24,17 @@ impl ComputeStage {
     /// Builds the pipeline of shader `name` (its path under `glsl/` without
     /// `.comp`), with specialization constants `(id, value)`.
     pub fn new(ctx: &Context, name: &str, specialization: &[(u32, u32)]) -> Result<Self> {
+        Self::with_flags(ctx, name, specialization, vk::PipelineCreateFlags::empty())
+    }
+
+    /// As `new`, with pipeline creation flags (`CAPTURE_STATISTICS_KHR` for
+    /// [`ComputeStage::executable_statistics`]).
+    pub fn with_flags(
+        ctx: &Context,
+        name: &str,
+        specialization: &[(u32, u32)],
+        flags: vk::PipelineCreateFlags,
+    ) -> Result<Self> {
         let info = shaders::find(name)
             .ok_or_else(|| Error::Unsupported(format!("no shader named {name} in the manifest")))?;
         let variant = info
@@ -122,6 +133,7 @@ impl ComputeStage {
                 stage = stage.specialization_info(&spec);
             }
             let pipeline_info = vk::ComputePipelineCreateInfo::default()
+                .flags(flags)
                 .stage(stage)
                 .layout(layout);
             let pipeline = match unsafe {
@@ -150,6 +162,56 @@ impl ComputeStage {
             set_layout,
             shared: ctx.shared.clone(),
         })
+    }
+
+    /// The driver's statistics of this pipeline's executables (name, value), via
+    /// VK_KHR_pipeline_executable_properties. The pipeline must have been built
+    /// with `CAPTURE_STATISTICS_KHR` on a device with `pipeline_statistics`.
+    pub fn executable_statistics(&self, ctx: &Context) -> Result<Vec<(String, f64)>> {
+        if !ctx.info().pipeline_statistics {
+            return Err(Error::Unsupported(
+                "this device does not report pipeline statistics".into(),
+            ));
+        }
+        let ext = ash::khr::pipeline_executable_properties::Device::new(
+            &ctx.shared.instance,
+            &ctx.shared.device,
+        );
+        let executables = unsafe {
+            ext.get_pipeline_executable_properties(
+                &vk::PipelineInfoKHR::default().pipeline(self.pipeline),
+            )
+        }
+        .vk("vkGetPipelineExecutablePropertiesKHR")?;
+        let mut out = Vec::new();
+        for index in 0..executables.len() as u32 {
+            let stats = unsafe {
+                ext.get_pipeline_executable_statistics(
+                    &vk::PipelineExecutableInfoKHR::default()
+                        .pipeline(self.pipeline)
+                        .executable_index(index),
+                )
+            }
+            .vk("vkGetPipelineExecutableStatisticsKHR")?;
+            for st in stats {
+                let name = st
+                    .name_as_c_str()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                // SAFETY: `format` says which member of the union the driver wrote.
+                let value = unsafe {
+                    match st.format {
+                        vk::PipelineExecutableStatisticFormatKHR::BOOL32 => st.value.b32 as f64,
+                        vk::PipelineExecutableStatisticFormatKHR::INT64 => st.value.i64 as f64,
+                        vk::PipelineExecutableStatisticFormatKHR::UINT64 => st.value.u64 as f64,
+                        vk::PipelineExecutableStatisticFormatKHR::FLOAT64 => st.value.f64,
+                        _ => f64::NAN,
+                    }
+                };
+                out.push((name, value));
+            }
+        }
+        Ok(out)
     }
 
     /// Binds the pipeline, pushes `buffers[i]` as binding i

@@ -18,7 +18,7 @@ use crate::render::tc::{lod_cannot_engage, SlabShape, TcRenderer, TcSwitches, Tc
 use crate::render::{reference, Image, RenderMode, RenderSettings};
 use crate::stats::stage_ms;
 use crate::{scenes, Camera, ParticleSet, TransferFunction};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 
@@ -71,7 +71,7 @@ impl BenchOptions {
     }
 }
 
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Spread {
     pub median_ms: f64,
     pub min_ms: f64,
@@ -112,7 +112,7 @@ pub struct Measured {
     pub fallbacks: Vec<String>,
 }
 
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct BenchRow {
     pub scene: String,
     pub method: String,
@@ -167,7 +167,7 @@ pub struct SceneView {
 }
 
 /// One tc run of the LOD-bias or step sweep.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SweepPoint {
     pub scene: String,
     /// "LOD bias" or "step".
@@ -182,7 +182,7 @@ pub struct SweepPoint {
 }
 
 /// One point of the scaling runs.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ScalingPoint {
     /// "particles" (random sets at the scaling size) or "pixels" (the first scene).
     pub axis: String,
@@ -792,6 +792,48 @@ fn write_outputs(results: &BenchResults, dir: &Path) -> Result<()> {
     std::fs::write(&path, json + "\n").map_err(|e| Error::io(&path, e))?;
     let path = dir.join("table.md");
     std::fs::write(&path, table_markdown(results)).map_err(|e| Error::io(&path, e))?;
+    draw_charts(&PlotInput::of(results), dir)
+}
+
+/// What the charts need of a run: enough of results.json to draw them again
+/// (`topocast bench --replot DIR`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PlotInput {
+    pub device: String,
+    pub width: u32,
+    pub height: u32,
+    pub runs: usize,
+    pub rows: Vec<BenchRow>,
+    #[serde(default)]
+    pub tradeoff: Vec<SweepPoint>,
+    #[serde(default)]
+    pub scaling: Vec<ScalingPoint>,
+}
+
+impl PlotInput {
+    fn of(r: &BenchResults) -> Self {
+        PlotInput {
+            device: r.device.clone(),
+            width: r.width,
+            height: r.height,
+            runs: r.runs,
+            rows: r.rows.clone(),
+            tradeoff: r.tradeoff.clone(),
+            scaling: r.scaling.clone(),
+        }
+    }
+}
+
+/// Draws speed-vs-accuracy.png and scaling.png again from DIR/results.json.
+pub fn replot(dir: &Path) -> Result<()> {
+    let path = dir.join("results.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+    let input: PlotInput = serde_json::from_str(&text)
+        .map_err(|e| Error::Invalid(format!("{}: {e}", path.display())))?;
+    draw_charts(&input, dir)
+}
+
+fn draw_charts(results: &PlotInput, dir: &Path) -> Result<()> {
     let title = format!(
         "{}, {}x{}, median of {} runs",
         results.device, results.width, results.height, results.runs
@@ -839,7 +881,7 @@ fn write_outputs(results: &BenchResults, dir: &Path) -> Result<()> {
 }
 
 /// Every method (from the first camera) and every sweep point, for the chart.
-pub fn tradeoff_points(r: &BenchResults) -> Vec<TradeoffPoint> {
+pub fn tradeoff_points(r: &PlotInput) -> Vec<TradeoffPoint> {
     let first = r.rows.first().map(|row| row.camera_distance).unwrap_or(1.0);
     let mut points: Vec<TradeoffPoint> = r
         .rows

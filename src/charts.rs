@@ -84,15 +84,20 @@ pub struct TradeoffPoint {
     pub rmse: f64,
 }
 
-/// The points no other point beats in both time and error (smaller is better in both).
+/// Errors below this are one accuracy: f32 against f64 rounding (about 4e-7
+/// RMSE here), not a difference a method can be ranked by.
+pub const RMSE_TIE: f64 = 1e-5;
+
+/// The points no other point beats in both time and error (smaller is better
+/// in both; errors below [`RMSE_TIE`] count as equal).
 pub fn pareto_front(points: &[TradeoffPoint]) -> Vec<usize> {
+    let err = |i: usize| points[i].rmse.max(RMSE_TIE);
     let mut order: Vec<usize> = (0..points.len())
         .filter(|&i| points[i].cast_ms.is_finite() && points[i].rmse.is_finite())
         .collect();
     order.sort_by(|&a, &b| {
-        points[a]
-            .rmse
-            .total_cmp(&points[b].rmse)
+        err(a)
+            .total_cmp(&err(b))
             .then(points[a].cast_ms.total_cmp(&points[b].cast_ms))
     });
     let mut front = Vec::new();
@@ -350,6 +355,9 @@ mod tests {
             point(30.0, 1e-5), // dominated by the fourth
         ];
         assert_eq!(pareto_front(&pts), vec![3, 0, 1]);
+        // Exact methods tie: only the fastest of them is on the front.
+        let exact = [point(30.0, 3.71e-7), point(10.0, 3.72e-7), point(5.0, 1e-2)];
+        assert_eq!(pareto_front(&exact), vec![1, 2]);
     }
 
     #[test]

@@ -202,6 +202,9 @@ struct BenchArgs {
     /// distance (far cameras are where LOD engages).
     #[arg(long, default_value = "1", value_delimiter = ',')]
     camera_distances: Vec<f64>,
+    /// Draw DIR/speed-vs-accuracy.png and DIR/scaling.png again from DIR/results.json (no runs).
+    #[arg(long, value_name = "DIR")]
+    replot: Option<PathBuf>,
     /// Skip the LOD-bias and step sweep (the speed-versus-accuracy chart then shows the methods only).
     #[arg(long)]
     no_tradeoff: bool,
@@ -687,6 +690,14 @@ fn cmd_tree(args: TreeArgs) -> Result<()> {
 }
 
 fn cmd_bench(args: BenchArgs) -> Result<()> {
+    if let Some(dir) = &args.replot {
+        topocast::bench::replot(dir)?;
+        println!(
+            "redrew {0}/speed-vs-accuracy.png and {0}/scaling.png",
+            dir.display()
+        );
+        return Ok(());
+    }
     let ctx = Context::new()?;
     let options = topocast::bench::BenchOptions {
         scenes: args.scenes,

@@ -3,7 +3,7 @@
 use crate::render::Image;
 use crate::{Error, Result};
 
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ImageError {
     pub rmse: f64,
     pub max_abs: f64,

@@ -350,9 +350,22 @@ pub fn pipeline_report(
     };
     // (name, shader, specialization) of each pipeline to report.
     type Entry = (String, &'static crate::shaders::ShaderInfo, Vec<(u32, u32)>);
+    // tc's workgroup size is a specialization constant: report it as tc builds it.
+    let tc_default = specialization(
+        SlabShape::default(),
+        &TcSwitches::default(),
+        crate::render::RenderMode::Dvr,
+    );
     let mut entries: Vec<Entry> = crate::shaders::SHADERS
         .iter()
-        .map(|s| (s.name.to_string(), s, Vec::new()))
+        .map(|s| {
+            let spec = if s.name == "raycast/tc" {
+                tc_default.to_vec()
+            } else {
+                Vec::new()
+            };
+            (s.name.to_string(), s, spec)
+        })
         .collect();
     if let Some(tc) = crate::shaders::find("raycast/tc") {
         let variants = [

@@ -415,6 +415,8 @@ fn occupancy_reports_every_pipeline_with_its_declared_shared_memory() {
             .unwrap_or_else(|| panic!("no shared {name} in tc"))
     };
     assert_eq!(var("slab_num") + var("slab_den"), 2 * 768);
+    // As tc builds it: one 8x8 packet per workgroup.
+    assert_eq!(tc["threads"].as_u64(), Some(64));
     // scan/scan_blocks declares 128 uvec4 subgroup totals.
     let scan = pipelines
         .iter()

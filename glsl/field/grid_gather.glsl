@@ -23,6 +23,8 @@ vec2 grid_gather(vec3 x, GridParams g, uint kernel, uint interpolant, uint count
         if (!grid_cell_valid(nc, g)) continue;
         uint slot = grid_slot(nc, g);
         if (g.flags.x == 0u) {   // hashed: distinct cells may share a slot
+            // These iterations count toward lavapipe's limit too.
+            iterations += n_visited;
             bool seen = false;
             for (uint s = 0u; s < n_visited; ++s) seen = seen || visited[s] == slot;
             if (seen) continue;

@@ -46,6 +46,7 @@ void main() {
         GridParams g = grid;
         uint iterations = 0u;
         for (int k = k0; k <= k1; ++k) {
+            iterations += 1u;   // the sample loop's own iteration counts too
             vec3 x = origin + (float(k) * step) * dir;
             vec2 s = grid_gather(x, g, p.image.z, p.image.w, pc.count, iterations);
             if (iterations >= GATHER_BUDGET) break;

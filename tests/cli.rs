@@ -543,4 +543,20 @@ fn bench_writes_results_table_and_both_charts() {
         table.contains("| fountain (paper) | 512 | 60k | 6k |"),
         "{table}"
     );
+    // The charts can be drawn again from results.json alone.
+    for f in ["speed-vs-accuracy.png", "scaling.png"] {
+        std::fs::remove_file(dir.join(f)).unwrap();
+    }
+    let replot = topocast()
+        .args(["bench", "--replot", dir_s])
+        .output()
+        .unwrap();
+    assert!(
+        replot.status.success(),
+        "{}",
+        String::from_utf8_lossy(&replot.stderr)
+    );
+    for f in ["speed-vs-accuracy.png", "scaling.png"] {
+        assert!(dir.join(f).exists(), "{f} not redrawn");
+    }
 }

@@ -808,6 +808,28 @@ pub struct PlotInput {
     pub tradeoff: Vec<SweepPoint>,
     #[serde(default)]
     pub scaling: Vec<ScalingPoint>,
+    #[serde(default)]
+    pub slab_sweep: Vec<SlabPlot>,
+}
+
+/// The slab sweep's numbers the chart needs (read back from results.json).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SlabPlot {
+    pub edge: u32,
+    pub slices: u32,
+    pub cast: Option<Spread>,
+    pub occupancy: Vec<ModelPlot>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ModelPlot {
+    pub model: String,
+    pub occupancy: Option<OccupancyPlot>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct OccupancyPlot {
+    pub occupancy: f64,
 }
 
 impl PlotInput {
@@ -820,6 +842,25 @@ impl PlotInput {
             rows: r.rows.clone(),
             tradeoff: r.tradeoff.clone(),
             scaling: r.scaling.clone(),
+            slab_sweep: r
+                .slab_sweep
+                .iter()
+                .map(|p| SlabPlot {
+                    edge: p.edge,
+                    slices: p.slices,
+                    cast: p.cast.clone(),
+                    occupancy: p
+                        .occupancy
+                        .iter()
+                        .map(|m| ModelPlot {
+                            model: m.model.to_string(),
+                            occupancy: m.occupancy.as_ref().map(|o| OccupancyPlot {
+                                occupancy: o.occupancy,
+                            }),
+                        })
+                        .collect(),
+                })
+                .collect(),
         }
     }
 }
@@ -877,6 +918,32 @@ fn draw_charts(results: &PlotInput, dir: &Path) -> Result<()> {
         &format!("Scaling: {}", results.device),
         &series("particles"),
         &series("pixels"),
+    )?;
+    if results.slab_sweep.is_empty() {
+        return Ok(());
+    }
+    let shapes: Vec<charts::SlabShapePoint> = results
+        .slab_sweep
+        .iter()
+        .map(|p| charts::SlabShapePoint {
+            edge: p.edge,
+            slices: p.slices,
+            cast_ms: p.cast.as_ref().map(|c| c.median_ms),
+            occupancy: p
+                .occupancy
+                .iter()
+                .filter(|m| m.model != "device")
+                .filter_map(|m| Some((m.model.clone(), m.occupancy.as_ref()?.occupancy)))
+                .collect(),
+        })
+        .collect();
+    charts::slab_sweep(
+        &dir.join("slab-sweep.png"),
+        &format!(
+            "Slab sweep: {}, {}x{}",
+            results.device, results.width, results.height
+        ),
+        &shapes,
     )
 }
 

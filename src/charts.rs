@@ -331,6 +331,136 @@ pub fn scaling(
     save_png(path, buffer, size)
 }
 
+/// One slab shape of the slab sweep, as the chart needs it.
+#[derive(Clone, Debug)]
+pub struct SlabShapePoint {
+    pub edge: u32,
+    pub slices: u32,
+    /// None where the shape did not fit the device (not run).
+    pub cast_ms: Option<f64>,
+    /// (model, occupancy) for each model the shape fits.
+    pub occupancy: Vec<(String, f64)>,
+}
+
+/// Cast time (left) and modelled occupancy (right) against slices per slab,
+/// one line per slab edge (and per model on the right).
+pub fn slab_sweep(path: &Path, title: &str, points: &[SlabShapePoint]) -> Result<()> {
+    ensure_font()?;
+    let size = (1120u32, 480u32);
+    let mut buffer = vec![0u8; (size.0 * size.1 * 3) as usize];
+    let mut edges: Vec<u32> = points.iter().map(|p| p.edge).collect();
+    edges.sort();
+    edges.dedup();
+    let mut models: Vec<String> = points
+        .iter()
+        .flat_map(|p| p.occupancy.iter().map(|(m, _)| m.clone()))
+        .collect();
+    models.sort();
+    models.dedup();
+    let max_slices = points.iter().map(|p| p.slices).max().unwrap_or(1) as f64;
+    {
+        let root = BitMapBackend::with_buffer(&mut buffer, size).into_drawing_area();
+        root.fill(&WHITE).map_err(chart_error)?;
+        let root = root.titled(title, (FAMILY, 16)).map_err(chart_error)?;
+        let areas = root.split_evenly((1, 2));
+        let (y0, y1) = log_bounds(points.iter().filter_map(|p| p.cast_ms));
+        let mut chart = ChartBuilder::on(&areas[0])
+            .caption("cast ms against slices per slab", (FAMILY, 16))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.5..max_slices + 0.5, (y0..y1).log_scale())
+            .map_err(chart_error)?;
+        chart
+            .configure_mesh()
+            .x_desc("slices per slab")
+            .y_desc("cast ms (median)")
+            .y_label_formatter(&tick)
+            .label_style((FAMILY, 12))
+            .draw()
+            .map_err(chart_error)?;
+        for (ei, edge) in edges.iter().enumerate() {
+            let colour = palette(ei);
+            let line: Vec<(f64, f64)> = points
+                .iter()
+                .filter(|p| p.edge == *edge)
+                .filter_map(|p| Some((p.slices as f64, p.cast_ms?)))
+                .collect();
+            if line.is_empty() {
+                continue;
+            }
+            chart
+                .draw_series(LineSeries::new(line.clone(), colour.stroke_width(2)))
+                .map_err(chart_error)?
+                .label(format!("{edge}x{edge} rays"))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
+                });
+            chart
+                .draw_series(line.iter().map(|&p| Circle::new(p, 3, colour.filled())))
+                .map_err(chart_error)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font((FAMILY, 12))
+            .draw()
+            .map_err(chart_error)?;
+
+        let mut chart = ChartBuilder::on(&areas[1])
+            .caption("modelled occupancy (registers left out)", (FAMILY, 16))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.5..max_slices + 0.5, 0.0..1.0)
+            .map_err(chart_error)?;
+        chart
+            .configure_mesh()
+            .x_desc("slices per slab")
+            .y_desc("occupancy")
+            .label_style((FAMILY, 12))
+            .draw()
+            .map_err(chart_error)?;
+        let mut k = 0;
+        for model in &models {
+            for edge in &edges {
+                let line: Vec<(f64, f64)> = points
+                    .iter()
+                    .filter(|p| p.edge == *edge)
+                    .filter_map(|p| {
+                        let o = p.occupancy.iter().find(|(m, _)| m == model)?;
+                        Some((p.slices as f64, o.1))
+                    })
+                    .collect();
+                if line.is_empty() {
+                    continue;
+                }
+                let colour = palette(k);
+                k += 1;
+                chart
+                    .draw_series(LineSeries::new(line, colour.stroke_width(2)))
+                    .map_err(chart_error)?
+                    .label(format!("{model}, {edge}x{edge}"))
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
+                    });
+            }
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font((FAMILY, 11))
+            .draw()
+            .map_err(chart_error)?;
+        root.present().map_err(chart_error)?;
+    }
+    save_png(path, buffer, size)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

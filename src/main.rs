@@ -202,7 +202,7 @@ struct BenchArgs {
     /// distance (far cameras are where LOD engages).
     #[arg(long, default_value = "1", value_delimiter = ',')]
     camera_distances: Vec<f64>,
-    /// Draw DIR/speed-vs-accuracy.png and DIR/scaling.png again from DIR/results.json (no runs).
+    /// Draw DIR/speed-vs-accuracy.png, DIR/scaling.png and DIR/slab-sweep.png again from DIR/results.json (no runs).
     #[arg(long, value_name = "DIR")]
     replot: Option<PathBuf>,
     /// Skip the LOD-bias and step sweep (the speed-versus-accuracy chart then shows the methods only).
@@ -693,7 +693,7 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
     if let Some(dir) = &args.replot {
         topocast::bench::replot(dir)?;
         println!(
-            "redrew {0}/speed-vs-accuracy.png and {0}/scaling.png",
+            "redrew {0}/speed-vs-accuracy.png, {0}/scaling.png and {0}/slab-sweep.png",
             dir.display()
         );
         return Ok(());
@@ -720,7 +720,7 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
     print!("{}", topocast::bench::table_markdown(&results));
     let dir = args.out_dir.display();
     println!(
-        "\nwrote {dir}/results.json, {dir}/table.md, {dir}/speed-vs-accuracy.png and {dir}/scaling.png"
+        "\nwrote {dir}/results.json, {dir}/table.md, {dir}/speed-vs-accuracy.png, {dir}/scaling.png and (with the slab sweep) {dir}/slab-sweep.png"
     );
     Ok(())
 }

@@ -544,7 +544,7 @@ fn bench_writes_results_table_and_both_charts() {
         "{table}"
     );
     // The charts can be drawn again from results.json alone.
-    for f in ["speed-vs-accuracy.png", "scaling.png"] {
+    for f in ["speed-vs-accuracy.png", "scaling.png", "slab-sweep.png"] {
         std::fs::remove_file(dir.join(f)).unwrap();
     }
     let replot = topocast()
@@ -556,7 +556,7 @@ fn bench_writes_results_table_and_both_charts() {
         "{}",
         String::from_utf8_lossy(&replot.stderr)
     );
-    for f in ["speed-vs-accuracy.png", "scaling.png"] {
+    for f in ["speed-vs-accuracy.png", "scaling.png", "slab-sweep.png"] {
         assert!(dir.join(f).exists(), "{f} not redrawn");
     }
 }

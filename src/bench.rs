@@ -265,29 +265,6 @@ fn commit() -> String {
     env!("TOPOCAST_COMMIT").to_string()
 }
 
-/// Table 1's columns: tc, then each mechanism removed on its own.
-fn table_variants() -> [TcSwitches; 5] {
-    [
-        TcSwitches::default(),
-        TcSwitches {
-            node_cache: false,
-            ..Default::default()
-        },
-        TcSwitches {
-            influence_cache: false,
-            ..Default::default()
-        },
-        TcSwitches {
-            slab_cache: false,
-            ..Default::default()
-        },
-        TcSwitches {
-            lod: false,
-            ..Default::default()
-        },
-    ]
-}
-
 const LOD_BIASES: [f32; 3] = [1.0, 2.0, 3.0];
 const STEP_FACTORS: [f32; 3] = [0.5, 2.0, 4.0];
 pub const SCALING_PARTICLES: [usize; 5] = [10_000, 30_000, 100_000, 300_000, 1_000_000];
@@ -565,7 +542,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
             rows.push(BenchRow::new(&s.name, distance, n, m));
             let m = bench.basic(&s, &settings, runs, &truth)?;
             rows.push(BenchRow::new(&s.name, distance, n, m));
-            for switches in table_variants() {
+            for switches in TcSwitches::table1() {
                 let m = bench.tc(
                     None, &s, &built, &target, &settings, &switches, runs, &truth,
                 )?;

@@ -368,26 +368,8 @@ pub fn pipeline_report(
         })
         .collect();
     if let Some(tc) = crate::shaders::find("raycast/tc") {
-        let variants = [
-            TcSwitches {
-                node_cache: false,
-                ..Default::default()
-            },
-            TcSwitches {
-                influence_cache: false,
-                ..Default::default()
-            },
-            TcSwitches {
-                slab_cache: false,
-                ..Default::default()
-            },
-            TcSwitches {
-                lod: false,
-                ..Default::default()
-            },
-        ];
-        for v in variants {
-            let spec = specialization(SlabShape::default(), &v, crate::render::RenderMode::Dvr);
+        for v in &TcSwitches::table1()[1..] {
+            let spec = specialization(SlabShape::default(), v, crate::render::RenderMode::Dvr);
             entries.push((format!("raycast/{}", v.label()), tc, spec.to_vec()));
         }
     }

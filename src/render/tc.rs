@@ -38,6 +38,28 @@ impl Default for TcSwitches {
 }
 
 impl TcSwitches {
+    /// Table 1's columns: tc, then each mechanism removed on its own
+    /// (node cache, influence cache, slab cache, LOD).
+    pub fn table1() -> [TcSwitches; 5] {
+        let on = TcSwitches::default();
+        [
+            on,
+            TcSwitches {
+                node_cache: false,
+                ..on
+            },
+            TcSwitches {
+                influence_cache: false,
+                ..on
+            },
+            TcSwitches {
+                slab_cache: false,
+                ..on
+            },
+            TcSwitches { lod: false, ..on },
+        ]
+    }
+
     /// The method's name as Table 1 spells it: `tc`, `tc --no-node-cache`, ...
     pub fn label(&self) -> String {
         let mut s = String::from("tc");

@@ -62,6 +62,26 @@ fn tick(v: &f64) -> String {
     }
 }
 
+/// The series legend every chart draws, in one style.
+fn legend<'a, DB, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    font_size: u32,
+) -> Result<()>
+where
+    DB: DrawingBackend + 'a,
+    CT: plotters::coord::CoordTranslate,
+{
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FAMILY, font_size))
+        .draw()
+        .map_err(chart_error)
+}
+
 fn chart_error(e: impl std::fmt::Display) -> Error {
     Error::Invalid(format!("chart: {e}"))
 }
@@ -214,14 +234,7 @@ pub fn speed_vs_accuracy(path: &Path, title: &str, points: &[TradeoffPoint]) -> 
                     .label(s.to_string())
                     .legend(move |(x, y)| Circle::new((x + 8, y), 4, colour.filled()));
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font((FAMILY, 12))
-                .draw()
-                .map_err(chart_error)?;
+            legend(&mut chart, SeriesLabelPosition::UpperRight, 12)?;
         }
         root.present().map_err(chart_error)?;
     }
@@ -317,14 +330,7 @@ pub fn scaling(
                     .draw_series(pts.iter().map(|&p| Circle::new(p, 3, colour.filled())))
                     .map_err(chart_error)?;
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperLeft)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font((FAMILY, 12))
-                .draw()
-                .map_err(chart_error)?;
+            legend(&mut chart, SeriesLabelPosition::UpperLeft, 12)?;
         }
         root.present().map_err(chart_error)?;
     }
@@ -400,14 +406,7 @@ pub fn slab_sweep(path: &Path, title: &str, points: &[SlabShapePoint]) -> Result
                 .draw_series(line.iter().map(|&p| Circle::new(p, 3, colour.filled())))
                 .map_err(chart_error)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font((FAMILY, 12))
-            .draw()
-            .map_err(chart_error)?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight, 12)?;
 
         let mut chart = ChartBuilder::on(&areas[1])
             .caption("modelled occupancy (registers left out)", (FAMILY, 16))
@@ -448,14 +447,7 @@ pub fn slab_sweep(path: &Path, title: &str, points: &[SlabShapePoint]) -> Result
                     });
             }
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font((FAMILY, 11))
-            .draw()
-            .map_err(chart_error)?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight, 11)?;
         root.present().map_err(chart_error)?;
     }
     save_png(path, buffer, size)

@@ -62,6 +62,32 @@ fn tick(v: &f64) -> String {
     }
 }
 
+/// A line in the legend under `label`, with a dot at each point if `markers`.
+fn labelled_line<'a, DB, X, Y>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    points: Vec<(f64, f64)>,
+    colour: RGBColor,
+    label: String,
+    markers: bool,
+) -> Result<()>
+where
+    DB: DrawingBackend + 'a,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    chart
+        .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))
+        .map_err(chart_error)?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
+    if markers {
+        chart
+            .draw_series(points.iter().map(|&p| Circle::new(p, 3, colour.filled())))
+            .map_err(chart_error)?;
+    }
+    Ok(())
+}
+
 /// The series legend every chart draws, in one style.
 fn legend<'a, DB, CT>(
     chart: &mut ChartContext<'a, DB, CT>,
@@ -165,7 +191,6 @@ pub const RMSE_FLOOR: f64 = 1e-8;
 pub fn speed_vs_accuracy(path: &Path, title: &str, points: &[TradeoffPoint]) -> Result<()> {
     ensure_font()?;
     let mut scenes: Vec<&str> = points.iter().map(|p| p.scene.as_str()).collect();
-    scenes.dedup();
     scenes.sort();
     scenes.dedup();
     let mut series: Vec<&str> = points.iter().map(|p| p.series.as_str()).collect();
@@ -211,13 +236,7 @@ pub fn speed_vs_accuracy(path: &Path, title: &str, points: &[TradeoffPoint]) -> 
                 .iter()
                 .map(|&i| (mine[i].rmse, mine[i].cast_ms))
                 .collect();
-            chart
-                .draw_series(LineSeries::new(front_line, BLACK.stroke_width(2)))
-                .map_err(chart_error)?
-                .label("Pareto front")
-                .legend(|(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2))
-                });
+            labelled_line(&mut chart, front_line, BLACK, "Pareto front".into(), false)?;
             for (si, s) in series.iter().enumerate() {
                 let colour = palette(si);
                 let pts: Vec<&TradeoffPoint> = mine.iter().filter(|p| p.series == *s).collect();
@@ -319,16 +338,7 @@ pub fn scaling(
                 let slope = log_log_slope(&pts)
                     .map(|k| format!(" (slope {k:.2})"))
                     .unwrap_or_default();
-                chart
-                    .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))
-                    .map_err(chart_error)?
-                    .label(format!("{}{slope}", s.label))
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
-                    });
-                chart
-                    .draw_series(pts.iter().map(|&p| Circle::new(p, 3, colour.filled())))
-                    .map_err(chart_error)?;
+                labelled_line(&mut chart, pts, colour, format!("{}{slope}", s.label), true)?;
             }
             legend(&mut chart, SeriesLabelPosition::UpperLeft, 12)?;
         }
@@ -395,16 +405,13 @@ pub fn slab_sweep(path: &Path, title: &str, points: &[SlabShapePoint]) -> Result
             if line.is_empty() {
                 continue;
             }
-            chart
-                .draw_series(LineSeries::new(line.clone(), colour.stroke_width(2)))
-                .map_err(chart_error)?
-                .label(format!("{edge}x{edge} rays"))
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
-                });
-            chart
-                .draw_series(line.iter().map(|&p| Circle::new(p, 3, colour.filled())))
-                .map_err(chart_error)?;
+            labelled_line(
+                &mut chart,
+                line,
+                colour,
+                format!("{edge}x{edge} rays"),
+                true,
+            )?;
         }
         legend(&mut chart, SeriesLabelPosition::UpperRight, 12)?;
 
@@ -438,13 +445,13 @@ pub fn slab_sweep(path: &Path, title: &str, points: &[SlabShapePoint]) -> Result
                 }
                 let colour = palette(k);
                 k += 1;
-                chart
-                    .draw_series(LineSeries::new(line, colour.stroke_width(2)))
-                    .map_err(chart_error)?
-                    .label(format!("{model}, {edge}x{edge}"))
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
-                    });
+                labelled_line(
+                    &mut chart,
+                    line,
+                    colour,
+                    format!("{model}, {edge}x{edge}"),
+                    false,
+                )?;
             }
         }
         legend(&mut chart, SeriesLabelPosition::UpperRight, 11)?;

@@ -634,12 +634,7 @@ fn run_slab_sweep(
 ) -> Result<Vec<SlabPoint>> {
     let ctx = bench.ctx;
     let info = ctx.info().clone();
-    let models = [
-        DeviceModel::gtx280(),
-        DeviceModel::gtx480(),
-        DeviceModel::h100(),
-        DeviceModel::vulkan_device(&info),
-    ];
+    let models = DeviceModel::all(&info);
     let frames = (bench.options.runs + bench.options.warmup) as u64;
     let mut points = Vec::new();
     for &edge in &bench.options.slab_edges {

@@ -25,14 +25,9 @@ impl Camera {
     /// A three-quarter view of the particles' bounds (supports included), the
     /// default camera for files and random sets.
     pub fn three_quarter_view(p: &crate::ParticleSet) -> Camera {
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for (x, h) in p.positions.iter().zip(&p.support) {
-            for a in 0..3 {
-                lo[a] = lo[a].min((x[a] - h) as f64);
-                hi[a] = hi[a].max((x[a] + h) as f64);
-            }
-        }
+        let (lo, hi) = p.support_bounds();
+        let mut lo = lo.map(f64::from);
+        let mut hi = hi.map(f64::from);
         if p.is_empty() {
             lo = [-1.0; 3];
             hi = [1.0; 3];

@@ -177,6 +177,16 @@ impl DeviceModel {
         }
     }
 
+    /// Every model a report covers: gtx280, gtx480, h100 and the current device.
+    pub fn all(info: &crate::gpu::DeviceInfo) -> Vec<Self> {
+        vec![
+            Self::gtx280(),
+            Self::gtx480(),
+            Self::h100(),
+            Self::vulkan_device(info),
+        ]
+    }
+
     /// The fixed models by name: gtx280, gtx480, h100.
     pub fn named(name: &str) -> Result<Self> {
         match name {
@@ -332,12 +342,7 @@ pub fn pipeline_report(
 ) -> Result<PipelineReport> {
     use crate::render::tc::{specialization, SlabShape, TcSwitches};
     let info = ctx.info();
-    let models = vec![
-        DeviceModel::gtx280(),
-        DeviceModel::gtx480(),
-        DeviceModel::h100(),
-        DeviceModel::vulkan_device(info),
-    ];
+    let models = DeviceModel::all(info);
     // Registers come from VK_KHR_pipeline_executable_properties, enabled at
     // device creation where the driver has it (Context::new).
     let registers_source = if info.pipeline_statistics {

@@ -15,6 +15,21 @@ fn no_lod() -> TcSwitches {
     }
 }
 
+/// The same view rendered by tc with LOD (the default switches) and without it.
+fn with_and_without_lod(
+    ctx: &topocast::Context,
+    tc: &TcRenderer,
+    set: &topocast::ParticleSet,
+    field: &[f32],
+    settings: &RenderSettings,
+) -> (topocast::Image, topocast::Image) {
+    let (with_lod, _) = tc
+        .render(ctx, set, field, settings, &TcSwitches::default())
+        .unwrap();
+    let (exact, _) = tc.render(ctx, set, field, settings, &no_lod()).unwrap();
+    (with_lod, exact)
+}
+
 #[test]
 fn tc_without_lod_matches_reference_on_all_scenes() {
     let ctx = common::gpu();
@@ -401,18 +416,7 @@ fn lod_levels_agree_across_packets() {
         200,
         150,
     );
-    let (with_lod, _) = tc
-        .render(
-            &ctx,
-            &scene.particles,
-            field,
-            &settings,
-            &TcSwitches::default(),
-        )
-        .unwrap();
-    let (exact, _) = tc
-        .render(&ctx, &scene.particles, field, &settings, &no_lod())
-        .unwrap();
+    let (with_lod, exact) = with_and_without_lod(&ctx, &tc, &scene.particles, field, &settings);
     assert!(
         metrics::compare(&with_lod, &exact).unwrap().max_abs > 1e-2,
         "LOD engages at this size"
@@ -463,18 +467,7 @@ fn far_camera_engages_lod_at_full_size() {
     let camera = scene.camera.moved_away(4.0).unwrap();
     let settings =
         RenderSettings::for_particles(&scene.particles, camera, scene.transfer.clone(), 800, 600);
-    let (with_lod, _) = tc
-        .render(
-            &ctx,
-            &scene.particles,
-            field,
-            &settings,
-            &TcSwitches::default(),
-        )
-        .unwrap();
-    let (exact, _) = tc
-        .render(&ctx, &scene.particles, field, &settings, &no_lod())
-        .unwrap();
+    let (with_lod, exact) = with_and_without_lod(&ctx, &tc, &scene.particles, field, &settings);
     let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
     assert!(metrics::compare(&exact, &cpu).unwrap().max_abs <= MAX_ABS);
     let lod_error = metrics::compare(&with_lod, &cpu).unwrap();

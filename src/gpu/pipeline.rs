@@ -37,14 +37,21 @@ impl ComputeStage {
     ) -> Result<Self> {
         let info = shaders::find(name)
             .ok_or_else(|| Error::Unsupported(format!("no shader named {name} in the manifest")))?;
-        let variant = info
-            .reflect_with(specialization)
-            .map_err(|e| Error::Unsupported(format!("shader {name}: {e}")))?;
+        // The manifest holds the default specialization's sizes; only a
+        // specialized pipeline needs its SPIR-V reflected again.
+        let (workgroup_size, shared_bytes) = if specialization.is_empty() {
+            (info.workgroup_size, info.shared_bytes)
+        } else {
+            let r = info
+                .reflect_with(specialization)
+                .map_err(|e| Error::Unsupported(format!("shader {name}: {e}")))?;
+            (r.workgroup_size, r.shared_bytes)
+        };
         let limit = ctx.info().max_shared_memory_bytes;
-        if variant.shared_bytes > limit {
+        if shared_bytes > limit {
             return Err(Error::Unsupported(format!(
                 "shader {name} with specialization {specialization:?} needs {} bytes of shared memory; {} allows {limit} per workgroup",
-                variant.shared_bytes,
+                shared_bytes,
                 ctx.info().name
             )));
         }
@@ -125,7 +132,7 @@ impl ComputeStage {
             // Full subgroups keep scan_rank() a permutation; only possible where the
             // workgroup's x size is a multiple of the largest subgroup size.
             if ctx.info().full_subgroups
-                && variant.workgroup_size[0] % ctx.info().max_subgroup_size.max(1) == 0
+                && workgroup_size[0] % ctx.info().max_subgroup_size.max(1) == 0
             {
                 stage = stage.flags(vk::PipelineShaderStageCreateFlags::REQUIRE_FULL_SUBGROUPS_EXT);
             }
@@ -155,8 +162,8 @@ impl ComputeStage {
         let (pipeline, layout, set_layout) = result?;
         Ok(ComputeStage {
             info,
-            workgroup_size: variant.workgroup_size,
-            shared_bytes: variant.shared_bytes,
+            workgroup_size,
+            shared_bytes,
             pipeline,
             layout,
             set_layout,

@@ -68,7 +68,7 @@ struct SourceArgs {
     #[arg(long, value_enum, default_value_t = Edge::Soft)]
     edge: Edge,
     /// Place the camera this many times as far from its target as the scene's own view (same direction and field of view).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
     camera_distance: f64,
 }
 
@@ -200,7 +200,7 @@ struct BenchArgs {
     out_dir: PathBuf,
     /// Camera distances as factors of each scene's view distance; the grid runs once per
     /// distance (far cameras are where LOD engages).
-    #[arg(long, default_value = "1", value_delimiter = ',')]
+    #[arg(long, default_value = "1", value_delimiter = ',', allow_hyphen_values = true)]
     camera_distances: Vec<f64>,
     /// Draw DIR/speed-vs-accuracy.png, DIR/scaling.png and DIR/slab-sweep.png again from DIR/results.json (no runs).
     #[arg(long, value_name = "DIR")]

@@ -54,7 +54,8 @@ impl BoundsReduce {
     }
 }
 
-/// CPU twin of the two passes: the same min/max, exact in any order.
+/// CPU twin of the two passes: the same min/max, exact in any order; slots
+/// with h <= 0 (empty simulation slots) are skipped.
 pub fn bounds_reduce(pos_h: &[[f32; 4]]) -> Bounds {
     let big = 3.0e38f32;
     let mut b = Bounds {
@@ -62,7 +63,7 @@ pub fn bounds_reduce(pos_h: &[[f32; 4]]) -> Bounds {
         hi: [-big, -big, -big, big],
         count: [0; 4],
     };
-    for p in pos_h {
+    for p in pos_h.iter().filter(|p| p[3] > 0.0) {
         for a in 0..3 {
             b.lo[a] = b.lo[a].min(p[a] - p[3]);
             b.hi[a] = b.hi[a].max(p[a] + p[3]);

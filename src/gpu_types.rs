@@ -79,6 +79,52 @@ pub struct OctreeNode {
     pub lod_count: u32,
 }
 
+/// Constants of one SPH run (glsl/shared/types.glsl `SphParams`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct SphParams {
+    /// xyz: gravity, w: time step.
+    pub gravity_dt: [f32; 4],
+    /// x: rest density, y: constraint relaxation, z: XSPH viscosity, w: diffusion coefficient.
+    pub fluid: [f32; 4],
+    /// x: farthest move per step, y: gap kept from solids, z: tensile correction strength, w: constraint iterations.
+    pub limits: [f32; 4],
+    /// x: solids, y: zones, z: neighbour candidates per particle.
+    pub counts: [u32; 4],
+    pub domain_lo: [f32; 4],
+    pub domain_hi: [f32; 4],
+}
+
+/// A solid of the container (lo.w 0: box, 1: ring around a vertical axis).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct SphSolid {
+    pub lo: [f32; 4],
+    pub hi: [f32; 4],
+}
+
+/// An inflow (lo.w 0) or sink (lo.w 1) box.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct SphZone {
+    pub lo: [f32; 4],
+    pub hi: [f32; 4],
+    /// xyz: imposed velocity, w: imposed concentration (< 0: none).
+    pub velocity: [f32; 4],
+}
+
+/// What the solver reports (glsl/shared/types.glsl `SphStatus`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
+pub struct SphStatus {
+    /// x: first bad step (u32::MAX: none), y: reasons (1 non-finite, 2 too fast).
+    pub bad: [u32; 4],
+    /// x: lost through the domain's bounds, y: taken by sinks, z: neighbour loops cut.
+    pub removed: [u32; 4],
+    /// f32 bits: x: largest speed, y: largest compression.
+    pub maxima: [u32; 4],
+}
+
 /// (name, size, member offsets) of every twin, for the layout test.
 pub fn layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
     use std::mem::{offset_of, size_of};
@@ -154,6 +200,41 @@ pub fn layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
                 ("switches", offset_of!(TcParams, switches)),
                 ("mode", offset_of!(TcParams, mode)),
                 ("lod", offset_of!(TcParams, lod)),
+            ],
+        ),
+        (
+            "SphParams",
+            size_of::<SphParams>(),
+            vec![
+                ("gravity_dt", offset_of!(SphParams, gravity_dt)),
+                ("fluid", offset_of!(SphParams, fluid)),
+                ("limits", offset_of!(SphParams, limits)),
+                ("counts", offset_of!(SphParams, counts)),
+                ("domain_lo", offset_of!(SphParams, domain_lo)),
+                ("domain_hi", offset_of!(SphParams, domain_hi)),
+            ],
+        ),
+        (
+            "SphSolid",
+            size_of::<SphSolid>(),
+            vec![("lo", offset_of!(SphSolid, lo)), ("hi", offset_of!(SphSolid, hi))],
+        ),
+        (
+            "SphZone",
+            size_of::<SphZone>(),
+            vec![
+                ("lo", offset_of!(SphZone, lo)),
+                ("hi", offset_of!(SphZone, hi)),
+                ("velocity", offset_of!(SphZone, velocity)),
+            ],
+        ),
+        (
+            "SphStatus",
+            size_of::<SphStatus>(),
+            vec![
+                ("bad", offset_of!(SphStatus, bad)),
+                ("removed", offset_of!(SphStatus, removed)),
+                ("maxima", offset_of!(SphStatus, maxima)),
             ],
         ),
     ]

@@ -70,7 +70,8 @@ pub struct UniformGrid {
     pub bounds: Buffer,
     pub params: Buffer,
     keys: Buffer,
-    order: Buffer,
+    /// Particle index of each sorted position (cell order).
+    pub order: Buffer,
     pub cell_start: Buffer,
     pub cell_end: Buffer,
     pub sorted_pos_h: Buffer,
@@ -100,14 +101,32 @@ impl GridPipelines {
         particles: &GpuParticles,
         grid: &UniformGrid,
     ) {
-        let n = particles.count;
+        self.record_on(
+            ctx,
+            cmd,
+            [&particles.pos_h, &particles.value, &particles.volume],
+            particles.count,
+            grid,
+        );
+    }
+
+    /// The grid build over `n` particles given as (pos_h, value, volume)
+    /// buffers (the SPH solver builds it over its predicted positions).
+    pub fn record_on(
+        &self,
+        ctx: &Context,
+        cmd: vk::CommandBuffer,
+        [pos_h, value, volume]: [&Buffer; 3],
+        n: u32,
+        grid: &UniformGrid,
+    ) {
         assert!(
             n <= grid.capacity,
             "grid built for {} particles, given {n}",
             grid.capacity
         );
         self.bounds
-            .record(ctx, cmd, &particles.pos_h, n, &grid.partials, &grid.bounds);
+            .record(ctx, cmd, pos_h, n, &grid.partials, &grid.bounds);
         self.setup.dispatch(
             cmd,
             &[&grid.bounds, &grid.params],
@@ -123,7 +142,7 @@ impl GridPipelines {
         }
         self.cell_keys.dispatch(
             cmd,
-            &[&particles.pos_h, &grid.params, &grid.keys, &grid.order],
+            &[pos_h, &grid.params, &grid.keys, &grid.order],
             bytemuck::bytes_of(&n),
             [self.cell_keys.groups_for(n), 1, 1],
         );
@@ -138,7 +157,8 @@ impl GridPipelines {
             &grid.keys,
             &grid.order,
             count,
-            grid.table_size.trailing_zeros(),
+            // One bit above the slots: empty particles (h <= 0) sort last.
+            grid.table_size.trailing_zeros() + 1,
             &grid.sort_scratch,
         );
         self.cell_ranges.dispatch(
@@ -148,14 +168,14 @@ impl GridPipelines {
                 &grid.order,
                 &grid.cell_start,
                 &grid.cell_end,
-                &particles.pos_h,
-                &particles.value,
-                &particles.volume,
+                pos_h,
+                value,
+                volume,
                 &grid.sorted_pos_h,
                 &grid.sorted_value,
                 &grid.sorted_volume,
             ],
-            bytemuck::bytes_of(&n),
+            bytemuck::bytes_of(&[n, grid.table_size]),
             [self.cell_ranges.groups_for(n), 1, 1],
         );
         ctx.compute_barrier(cmd);
@@ -164,8 +184,14 @@ impl GridPipelines {
 
 impl UniformGrid {
     pub fn new(ctx: &Context, capacity: u32) -> Result<Self> {
+        Self::with_table(ctx, capacity, 0)
+    }
+
+    /// A grid whose table holds at least `min_table` slots (a caller that
+    /// knows how many cells its domain has keeps the grid dense).
+    pub fn with_table(ctx: &Context, capacity: u32, min_table: u32) -> Result<Self> {
         let capacity = capacity.max(1);
-        let table_size = capacity.next_power_of_two().max(2);
+        let table_size = capacity.max(min_table).next_power_of_two().max(2);
         let n = capacity as u64;
         Ok(UniformGrid {
             capacity,
@@ -263,7 +289,13 @@ pub fn grid_slot(c: [i32; 3], g: &GridParams) -> u32 {
 pub fn grid_cell_keys(pos_h: &[[f32; 4]], g: &GridParams) -> (Vec<u32>, Vec<u32>) {
     let keys = pos_h
         .iter()
-        .map(|p| grid_slot(grid_cell([p[0], p[1], p[2]], g), g))
+        .map(|p| {
+            if p[3] > 0.0 {
+                grid_slot(grid_cell([p[0], p[1], p[2]], g), g)
+            } else {
+                g.dims_mask[3] + 1
+            }
+        })
         .collect();
     (keys, (0..pos_h.len() as u32).collect())
 }
@@ -273,6 +305,9 @@ pub fn grid_cell_ranges(sorted_keys: &[u32], table_size: u32) -> (Vec<u32>, Vec<
     let mut start = vec![0u32; table_size as usize];
     let mut end = vec![0u32; table_size as usize];
     for (i, k) in sorted_keys.iter().enumerate() {
+        if *k >= table_size {
+            continue; // an empty particle's key
+        }
         if i == 0 || sorted_keys[i - 1] != *k {
             start[*k as usize] = i as u32;
         }

@@ -20,7 +20,9 @@ pub mod render;
 pub mod scan;
 pub mod scenes;
 pub mod shaders;
+pub mod simulate;
 pub mod sort;
+pub mod sph;
 pub mod stats;
 pub mod transfer;
 

@@ -35,6 +35,8 @@ enum Command {
     Bench(BenchArgs),
     /// Shared memory, workgroup and subgroup size of every pipeline, and modelled occupancy (section 7.3).
     Occupancy(OccupancyArgs),
+    /// Run a built-in scene with the GPU SPH solver, rendering every K steps (writes numbered PNGs and frames.json).
+    Simulate(SimulateArgs),
     /// Describe the Vulkan adapter topocast would use.
     Info {
         /// Print JSON instead of text.
@@ -70,6 +72,9 @@ struct SourceArgs {
     /// Place the camera this many times as far from its target as the scene's own view (same direction and field of view).
     #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
     camera_distance: f64,
+    /// Built-in scenes: simulate to this time (s) with the GPU solver first (0: the scene as built).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    time: f64,
 }
 
 #[derive(Args)]
@@ -232,6 +237,44 @@ struct BenchArgs {
 }
 
 #[derive(Args)]
+struct SimulateArgs {
+    /// A built-in scene: dam, fountain or tsensor.
+    #[arg(long)]
+    scene: String,
+    /// Steps to simulate.
+    #[arg(long, default_value_t = 200)]
+    steps: u32,
+    /// Render (and write) a frame every K steps.
+    #[arg(long, default_value_t = 50)]
+    render_every: u32,
+    /// Image size WIDTHxHEIGHT.
+    #[arg(long, default_value = "800x600", value_parser = parse_size)]
+    size: (u32, u32),
+    #[arg(long, value_enum, default_value_t = Method::Tc)]
+    method: Method,
+    /// Frames (frame_0001.png, ...), particles and frames.json go here.
+    #[arg(long, default_value = "sim-out")]
+    out_dir: PathBuf,
+    /// Also write each frame's particles (topocast binary, frame_0001.tpcs, ...).
+    #[arg(long)]
+    save_particles: bool,
+    /// Seed of the scene's lattice jitter.
+    #[arg(long, default_value_t = scenes::DEFAULT_SEED)]
+    seed: u64,
+    /// Time step in seconds (default: the scene's CFL step).
+    #[arg(long, allow_hyphen_values = true)]
+    dt: Option<f32>,
+    /// Lattice spacing as a multiple of the scene's (2: an eighth of the particles).
+    #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
+    coarsen: f32,
+    /// Camera distance as a factor of the scene's view distance.
+    #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
+    camera_distance: f64,
+    #[command(flatten)]
+    tc: TcArgs,
+}
+
+#[derive(Args)]
 struct OccupancyArgs {
     /// Model one kernel on this device model instead of reporting the pipelines: gtx280, gtx480, h100 or device.
     #[arg(long)]
@@ -303,8 +346,17 @@ fn load_particles(src: &SourceArgs) -> Result<Loaded> {
             transfer: TransferFunction::preset("coolwarm", domain)?,
         });
     }
+    if src.time != 0.0 && src.scene.is_none() {
+        return Err(Error::Invalid(
+            "--time simulates a built-in scene: give --scene NAME".into(),
+        ));
+    }
     if let Some(name) = &src.scene {
-        let scene = scenes::by_name(name, src.seed)?;
+        let mut scene = scenes::by_name(name, src.seed)?;
+        if src.time != 0.0 {
+            let ctx = Context::new()?;
+            scene = topocast::simulate::advance(&ctx, scene, src.time)?;
+        }
         let field = src.field.clone().unwrap_or(scene.field.clone());
         scene.particles.select_field(Some(&field))?;
         return Ok(Loaded {
@@ -725,6 +777,73 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
     Ok(())
 }
 
+fn cmd_simulate(args: SimulateArgs) -> Result<()> {
+    let ctx = Context::new()?;
+    let options = topocast::simulate::SimulateOptions {
+        scene: args.scene.clone(),
+        seed: args.seed,
+        coarsen: args.coarsen,
+        steps: args.steps,
+        render_every: args.render_every,
+        width: args.size.0,
+        height: args.size.1,
+        method: args.method,
+        switches: args.tc.switches(),
+        out_dir: Some(args.out_dir.clone()),
+        save_particles: args.save_particles,
+        dt: args.dt,
+        camera_distance: args.camera_distance,
+    };
+    let frames = args.steps.div_ceil(args.render_every.max(1)) as u64;
+    let progress = indicatif::ProgressBar::new(frames);
+    if !std::io::IsTerminal::is_terminal(&std::io::stdout()) {
+        progress.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    progress.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {msg} [{elapsed} < {eta}]")
+            .map_err(|e| Error::Invalid(e.to_string()))?,
+    );
+    let result = topocast::simulate::run(&ctx, &options, |f| {
+        progress.set_message(format!(
+            "step {} ({:.3} s): simulate {:.0} ms, tree {:.0} ms, cast {:.0} ms",
+            f.step, f.time, f.simulate, f.tree, f.cast
+        ));
+        progress.inc(1);
+    });
+    progress.finish_and_clear();
+    let result = result?;
+    for f in &result.frames {
+        println!(
+            "frame {:>4}: step {:>5}, t = {:.4} s, {} particles: simulate {:.1} ms, tree {:.1} ms, cast {:.1} ms (max speed {:.2} m/s, compression mean {:.2} % max {:.2} %)",
+            f.frame,
+            f.step,
+            f.time,
+            f.particles,
+            f.simulate,
+            f.tree,
+            f.cast,
+            f.max_speed,
+            100.0 * f.mean_compression,
+            100.0 * f.max_compression
+        );
+    }
+    println!(
+        "{} on {}: {} frames in {}/ (frames.json)",
+        result.scene,
+        result.device,
+        result.frames.len(),
+        args.out_dir.display()
+    );
+    let messages = ctx.validation_messages();
+    if !messages.is_empty() {
+        return Err(Error::Unsupported(format!(
+            "{} Vulkan validation message(s) were reported",
+            messages.len()
+        )));
+    }
+    Ok(())
+}
+
 fn cmd_occupancy(args: OccupancyArgs) -> Result<()> {
     use topocast::occupancy::{DeviceModel, KernelUse};
     if let Some(model) = &args.model {
@@ -796,6 +915,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => cmd_bench(a),
         Command::Tree(a) => cmd_tree(a),
         Command::Occupancy(a) => cmd_occupancy(a),
+        Command::Simulate(a) => cmd_simulate(a),
         Command::Info { json } => cmd_info(json),
     };
     match result {

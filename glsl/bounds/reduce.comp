@@ -1,7 +1,7 @@
 #version 460
 // Step 1 of the octree construction and of the basic grid: bounding box of the
 // particles' supports, a parallel reduction. Pass 1 of 2: one partial per
-// workgroup. CPU twin: src/bounds.rs (bounds_reduce).
+// workgroup. Slots with h <= 0 are empty and skipped. CPU twin: src/bounds.rs (bounds_reduce).
 #include "combine.glsl"
 
 layout(local_size_x = 256) in;
@@ -22,6 +22,8 @@ void main() {
     uint end = min(begin + pc.per_workgroup, pc.count);
     for (uint i = begin + gl_LocalInvocationIndex; i < end; i += gl_WorkGroupSize.x) {
         vec4 p = pos_h[i];
+        // h <= 0 marks an empty slot (a removed or not yet emitted simulation particle).
+        if (!(p.w > 0.0)) continue;
         lo = vec4(min(lo.xyz, p.xyz - p.w), max(lo.w, p.w));
         hi = vec4(max(hi.xyz, p.xyz + p.w), min(hi.w, p.w));
         n += 1u;

@@ -18,7 +18,9 @@ void main() {
     uint i = gl_GlobalInvocationID.x;
     if (i >= pc.count) return;
     GridParams g = grid;
-    ivec3 c = clamp(grid_cell_unclamped(pos_h[i].xyz, g), ivec3(0), ivec3(g.dims_mask.xyz) - 1);
-    keys[i] = grid_slot(c, g);
+    vec4 p = pos_h[i];
+    ivec3 c = clamp(grid_cell_unclamped(p.xyz, g), ivec3(0), ivec3(g.dims_mask.xyz) - 1);
+    // An empty slot (h <= 0) sorts behind every cell: key = table size, one bit above the slots.
+    keys[i] = p.w > 0.0 ? grid_slot(c, g) : g.dims_mask.w + 1u;
     values[i] = i;
 }

@@ -17,14 +17,17 @@ layout(std430, set = 0, binding = 9) writeonly buffer SortedVolumes { float sort
 
 layout(push_constant) uniform Push {
     uint count;
+    uint table_size;
 } pc;
 
 void main() {
     uint i = gl_GlobalInvocationID.x;
     if (i >= pc.count) return;
     uint key = keys[i];
-    if (i == 0u || keys[i - 1u] != key) cell_start[key] = i;
-    if (i + 1u == pc.count || keys[i + 1u] != key) cell_end[key] = i + 1u;
+    if (key < pc.table_size) {   // empty slots (key = table size) belong to no cell
+        if (i == 0u || keys[i - 1u] != key) cell_start[key] = i;
+        if (i + 1u == pc.count || keys[i + 1u] != key) cell_end[key] = i + 1u;
+    }
     uint src = order[i];
     sorted_pos_h[i] = pos_h[src];
     sorted_value[i] = value[src];

@@ -83,4 +83,38 @@ struct TcParams {
     vec4 lod;           // x: LOD bias (levels; > 0 coarser), y: iso value, z: iso opacity in mixed mode, w: pixel size at unit distance
 };
 
+// The SPH solver (src/sph.rs, glsl/sph/*.comp): constants of one run.
+struct SphParams {
+    vec4 gravity_dt;    // xyz: gravity (m/s^2), w: time step (s)
+    vec4 fluid;         // x: rest density, y: constraint relaxation (added to the gradients' squared sum), z: XSPH viscosity, w: diffusion coefficient of the concentration (m^2/s)
+    vec4 limits;        // x: farthest a particle may move in one step (the velocity check), y: gap kept from every solid, z: tensile correction strength (scaled to lambda's units), w: constraint iterations per step
+    uvec4 counts;       // x: solids, y: zones, z: neighbour candidates one particle may visit, w: neighbour-list entries per particle
+    vec4 domain_lo;     // xyz: the domain's min corner; a particle outside the domain is lost (removed and counted)
+    vec4 domain_hi;     // xyz: its max corner
+};
+
+// A solid the fluid is kept out of: lo.w = 0: the box [lo, hi]; lo.w = 1: the
+// ring of radii [hi.x, hi.z] around the vertical axis through (lo.x, lo.z),
+// for heights [lo.y, hi.y].
+struct SphSolid {
+    vec4 lo;
+    vec4 hi;
+};
+
+// A box region: lo.w = 0: inflow (particles in it move at velocity.xyz and,
+// when velocity.w >= 0, carry concentration velocity.w); lo.w = 1: sink
+// (particles in it are removed).
+struct SphZone {
+    vec4 lo;
+    vec4 hi;
+    vec4 velocity;
+};
+
+// What the solver reports back (a few bytes, read once per frame).
+struct SphStatus {
+    uvec4 bad;          // x: first step with a non-finite value or a too-fast particle (0xffffffff: none), y: reasons seen (1 non-finite, 2 too fast), zw: unused
+    uvec4 removed;      // x: lost (left the domain), y: taken by sinks, z: neighbour searches cut (candidates over budget or a full list), w: sum over particles of round(1e5 x compression) after the last iteration of the latest step
+    uvec4 maxima;       // float bits since the last reset: x: largest speed, y: largest compression rho / rho0 - 1 after the last iteration, zw: unused
+};
+
 #endif

@@ -324,7 +324,8 @@ impl Octree {
     }
 
     /// Capacities that fit the counts of a build that overflowed.
-    fn grown(&self, counters: &[u32], depth: u32) -> Capacities {
+    /// Capacities for the counts of a build that overflowed (the GPU's counters).
+    pub fn grown(&self, counters: &[u32], depth: u32) -> Capacities {
         let mut c = self.capacities;
         let bits = counters[counter::OVERFLOW];
         let fit =

@@ -199,10 +199,27 @@ impl BasicRenderer {
         settings: &RenderSettings,
         timer: &mut GpuTimer,
     ) -> Result<()> {
+        self.render_frame_after(ctx, gpu, grid, target, settings, timer, &mut |_, _| {})
+    }
+
+    /// As [`render_frame`](Self::render_frame), with `before` recorded into
+    /// the same submission ahead of the grid build (a simulation's steps).
+    #[allow(clippy::too_many_arguments)]
+    pub fn render_frame_after(
+        &self,
+        ctx: &Context,
+        gpu: &GpuParticles,
+        grid: &UniformGrid,
+        target: &FrameTarget,
+        settings: &RenderSettings,
+        timer: &mut GpuTimer,
+        before: &mut dyn FnMut(vk::CommandBuffer, &mut GpuTimer),
+    ) -> Result<()> {
         ctx.submit_and_wait("basic frame", |cmd| {
             target.record_update(ctx, cmd, settings)?;
             timer.begin(cmd);
             timer.mark(cmd, "start");
+            before(cmd, timer);
             self.grid.record(ctx, cmd, gpu, grid);
             timer.mark(cmd, "build");
             self.record_cast(ctx, cmd, gpu, grid, target);

@@ -443,6 +443,35 @@ impl TcRenderer {
         lod_idle: bool,
         timer: &mut GpuTimer,
     ) -> Result<Vec<(String, f64)>> {
+        self.render_frame_after(
+            ctx,
+            particles,
+            tree,
+            target,
+            settings,
+            switches,
+            lod_idle,
+            timer,
+            &mut |_, _| {},
+        )
+    }
+
+    /// As [`render_frame`](Self::render_frame), with `before` recorded into
+    /// the same submission ahead of the build (a simulation's steps, which
+    /// write `particles`; it may add its own timer marks).
+    #[allow(clippy::too_many_arguments)]
+    pub fn render_frame_after(
+        &self,
+        ctx: &Context,
+        particles: &GpuParticles,
+        tree: &Octree,
+        target: &TcTarget,
+        settings: &RenderSettings,
+        switches: &TcSwitches,
+        lod_idle: bool,
+        timer: &mut GpuTimer,
+        before: &mut dyn FnMut(vk::CommandBuffer, &mut GpuTimer),
+    ) -> Result<Vec<(String, f64)>> {
         let tc = self.tc_params(settings, switches);
         // Where LOD cannot engage (see `lod_cannot_engage`) the variant without it renders the same image.
         let variant = TcSwitches {
@@ -459,6 +488,7 @@ impl TcRenderer {
             ctx.compute_barrier(cmd);
             timer.begin(cmd);
             timer.mark(cmd, "start");
+            before(cmd, timer);
             self.octree.record(ctx, cmd, particles, tree, None);
             timer.mark(cmd, "build");
             self.record_cast(

@@ -45,6 +45,8 @@ pub struct BenchOptions {
     /// Slab edges and slice counts of the slab sweep.
     pub slab_edges: Vec<u32>,
     pub slab_slices: Vec<u32>,
+    /// Simulate each scene to this time (s) first: a frame of the running simulation (0: the scene as built).
+    pub time: f64,
 }
 
 impl BenchOptions {
@@ -67,6 +69,7 @@ impl BenchOptions {
             scaling_sizes: SCALING_SIZES.to_vec(),
             slab_edges: SLAB_EDGES.to_vec(),
             slab_slices: SLAB_SLICES.collect(),
+            time: 0.0,
         }
     }
 }
@@ -231,6 +234,9 @@ pub struct BenchResults {
     pub height: u32,
     pub runs: usize,
     pub warmup: usize,
+    /// Simulated time of the scenes (s; 0: as built).
+    #[serde(default)]
+    pub time: f64,
     pub views: Vec<SceneView>,
     pub rows: Vec<BenchRow>,
     pub tradeoff: Vec<SweepPoint>,
@@ -292,8 +298,8 @@ struct Subject {
 }
 
 impl Subject {
-    fn scene(name: &str) -> Result<Self> {
-        let scene = scenes::by_name(name, scenes::DEFAULT_SEED)?;
+    fn scene(ctx: &Context, name: &str, time: f64) -> Result<Self> {
+        let scene = crate::simulate::advance(ctx, scenes::by_name(name, scenes::DEFAULT_SEED)?, time)?;
         let field = scene.particles.select_field(Some(&scene.field))?.1.to_vec();
         Ok(Subject {
             name: scene.name,
@@ -510,7 +516,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
     let mut first_truth = None;
 
     for name in &options.scenes {
-        let s = Subject::scene(name)?;
+        let s = Subject::scene(ctx, name, options.time)?;
         let built = bench.build(&s)?;
         let target = bench.target(&bench.tc, w, h)?;
         for &distance in &options.camera_distances {
@@ -615,6 +621,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
         height: h,
         runs,
         warmup: options.warmup,
+        time: options.time,
         views,
         rows,
         tradeoff,
@@ -751,7 +758,7 @@ fn run_scaling(bench: &mut Bench) -> Result<Vec<ScalingPoint>> {
         let s = Subject::random(n)?;
         measure(bench, "particles", &s, o.scaling_size.0, o.scaling_size.1)?;
     }
-    let s = Subject::scene(&o.scenes[0])?;
+    let s = Subject::scene(bench.ctx, &o.scenes[0], o.time)?;
     for &(w, h) in &o.scaling_sizes {
         measure(bench, "pixels", &s, w, h)?;
     }

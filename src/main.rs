@@ -234,6 +234,9 @@ struct BenchArgs {
     /// Slices per slab of the slab sweep.
     #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5,6,7,8")]
     slab_slices: Vec<u32>,
+    /// Simulate each scene to this time (s) with the GPU solver first: a frame of the running simulation.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    time: f64,
 }
 
 #[derive(Args)]
@@ -270,6 +273,9 @@ struct SimulateArgs {
     /// Camera distance as a factor of the scene's view distance.
     #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
     camera_distance: f64,
+    /// First time the neighbour search through the uniform grid and through the octree on the initial particles, N runs (frames.json "neighbour_search").
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    measure_neighbour_search: usize,
     #[command(flatten)]
     tc: TcArgs,
 }
@@ -327,6 +333,11 @@ fn load_source(src: &SourceArgs) -> Result<Loaded> {
 }
 
 fn load_particles(src: &SourceArgs) -> Result<Loaded> {
+    if src.time != 0.0 && src.scene.is_none() {
+        return Err(Error::Invalid(
+            "--time simulates a built-in scene: give --scene NAME".into(),
+        ));
+    }
     if let Some(n) = src.random {
         if n == 0 || n > 50_000_000 {
             return Err(Error::Invalid(format!(
@@ -345,11 +356,6 @@ fn load_particles(src: &SourceArgs) -> Result<Loaded> {
             camera,
             transfer: TransferFunction::preset("coolwarm", domain)?,
         });
-    }
-    if src.time != 0.0 && src.scene.is_none() {
-        return Err(Error::Invalid(
-            "--time simulates a built-in scene: give --scene NAME".into(),
-        ));
     }
     if let Some(name) = &src.scene {
         let mut scene = scenes::by_name(name, src.seed)?;
@@ -767,6 +773,7 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
         scaling_sizes: args.scaling_sizes,
         slab_edges: args.slab_edges,
         slab_slices: args.slab_slices,
+        time: args.time,
     };
     let results = topocast::bench::run(&ctx, &options)?;
     print!("{}", topocast::bench::table_markdown(&results));
@@ -793,6 +800,7 @@ fn cmd_simulate(args: SimulateArgs) -> Result<()> {
         save_particles: args.save_particles,
         dt: args.dt,
         camera_distance: args.camera_distance,
+        neighbour_search_runs: args.measure_neighbour_search,
     };
     let frames = args.steps.div_ceil(args.render_every.max(1)) as u64;
     let progress = indicatif::ProgressBar::new(frames);
@@ -825,6 +833,12 @@ fn cmd_simulate(args: SimulateArgs) -> Result<()> {
             f.max_speed,
             100.0 * f.mean_compression,
             100.0 * f.max_compression
+        );
+    }
+    if let Some(n) = &result.neighbour_search {
+        println!(
+            "neighbour search on {} particles (median of {}): grid build {:.1} ms + query {:.1} ms, octree build {:.1} ms + query {:.1} ms (values agree to {:.1e})",
+            n.particles, n.runs, n.grid_build, n.grid_query, n.tree_build, n.tree_query, n.max_value_difference
         );
     }
     println!(

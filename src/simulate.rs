@@ -37,6 +37,9 @@ pub struct SimulateOptions {
     /// Time step override (default: the scene's CFL step).
     pub dt: Option<f32>,
     pub camera_distance: f64,
+    /// Before the run, time the neighbour search through the grid and through
+    /// the octree on the initial particles this many times (0: skip).
+    pub neighbour_search_runs: usize,
 }
 
 /// One rendered frame, as frames.json lists it.
@@ -88,8 +91,76 @@ pub struct SimulateResult {
     /// GPU memory of the solver, the tree or grid, and the frame.
     pub memory_bytes: u64,
     pub frames: Vec<FrameRecord>,
+    /// The grid against the octree for the solver's neighbour search, when asked.
+    pub neighbour_search: Option<NeighbourSearch>,
     /// Why the run stopped early, if it did (the frames before are intact).
     pub error: Option<String>,
+}
+
+/// The neighbour search measured both ways on one particle set: eq. (1) at
+/// every particle's position (a neighbour sum like the solver's density
+/// pass), through the uniform grid (the solver's choice) and through the
+/// octree's influence cache; GPU medians in ms.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct NeighbourSearch {
+    pub particles: usize,
+    pub runs: usize,
+    pub grid_build: f64,
+    pub grid_query: f64,
+    pub tree_build: f64,
+    pub tree_query: f64,
+    /// Largest |difference| of the two sums' field values (both exact eq. (1)).
+    pub max_value_difference: f64,
+}
+
+pub fn measure_neighbour_search(ctx: &Context, set: &ParticleSet, field: &[f32], runs: usize) -> Result<NeighbourSearch> {
+    let basic = BasicRenderer::new(ctx)?;
+    let pipelines = octree::OctreePipelines::new(ctx)?;
+    let mut built = octree::build_for(ctx, &pipelines, set, field, octree::DEFAULT_MAX_DEPTH)?;
+    let (kernel, interpolant) = (crate::Kernel::default(), crate::Interpolant::default());
+    let mut timer = GpuTimer::new(ctx, 16)?;
+    let (mut gb, mut gq, mut tb, mut tq) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut grid_sums, mut tree_sums) = (Vec::new(), Vec::new());
+    // One warm-up round (first dispatches include the driver's compile).
+    for run in 0..=runs {
+        grid_sums = basic.sample_timed(ctx, set, field, &set.positions, kernel, interpolant, Some(&mut timer))?;
+        let t = timer.read()?;
+        let tree_stats = pipelines.build(ctx, &built.particles, &mut built.tree, &mut timer)?;
+        let _ = tree_stats;
+        let build: f64 = timer.read()?.iter().map(|(_, ms)| ms).sum();
+        tree_sums = pipelines.sample_timed(
+            ctx,
+            &built.particles,
+            &built.tree,
+            &set.positions,
+            kernel,
+            interpolant,
+            Some(&mut timer),
+        )?;
+        let q = timer.read()?;
+        if run > 0 {
+            gb.push(stage(&t, "build"));
+            gq.push(stage(&t, "query"));
+            tb.push(build);
+            tq.push(stage(&q, "query"));
+        }
+    }
+    let value = |s: &[f32; 2]| crate::field::FieldSum::from_gpu(*s).value(interpolant).unwrap_or(0.0);
+    let max_value_difference = grid_sums
+        .iter()
+        .zip(&tree_sums)
+        .map(|(a, b)| (value(a) - value(b)).abs())
+        .fold(0.0, f64::max);
+    let median = |v: &[f64]| crate::bench::Spread::of(v).median_ms;
+    Ok(NeighbourSearch {
+        particles: set.len(),
+        runs,
+        grid_build: median(&gb),
+        grid_query: median(&gq),
+        tree_build: median(&tb),
+        tree_query: median(&tq),
+        max_value_difference,
+    })
 }
 
 /// Simulates `scene` for `time` seconds (at its CFL step) and returns it
@@ -263,8 +334,18 @@ pub fn run(
         capacity: sim.capacity,
         memory_bytes: 0,
         frames: Vec::new(),
+        neighbour_search: None,
         error: None,
     };
+    if options.neighbour_search_runs > 0 {
+        let field = scene.particles.select_field(Some("concentration"))?.1.to_vec();
+        result.neighbour_search = Some(measure_neighbour_search(
+            ctx,
+            &scene.particles,
+            &field,
+            options.neighbour_search_runs,
+        )?);
+    }
     let mut timer = GpuTimer::new(ctx, 8)?;
     let mut frame = 0u32;
     while sim.step < options.steps {

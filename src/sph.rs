@@ -890,7 +890,7 @@ impl CpuSim {
     }
 
     /// CPU twin of sph/predict.comp.
-    pub fn predict(&mut self) {
+    pub fn predict(&mut self, step: u32) {
         let dt = self.params.gravity_dt[3];
         let g = [self.params.gravity_dt[0], self.params.gravity_dt[1], self.params.gravity_dt[2]];
         for i in 0..self.pos_h.len() {
@@ -903,8 +903,15 @@ impl CpuSim {
                 Some(z) => [z.velocity[0], z.velocity[1], z.velocity[2]],
                 None => add(self.vel[i], scale(g, dt)),
             };
+            let x = add(xyz(p), scale(v, dt));
+            if !x.iter().all(|a| a.is_finite()) {
+                self.bad_step.get_or_insert(step);
+                self.pos_h[i] = [0.0, 0.0, 0.0, -1.0];
+                self.pred[i] = self.pos_h[i];
+                continue;
+            }
             self.vel[i] = v;
-            let x = self.keep_out_of_solids(add(xyz(p), scale(v, dt)));
+            let x = self.keep_out_of_solids(x);
             self.pred[i] = [x[0], x[1], x[2], p[3]];
         }
     }
@@ -1051,7 +1058,7 @@ impl CpuSim {
     /// One whole step (the twin of `Simulation::record_step` without emitters);
     /// returns the largest compression of the last iteration.
     pub fn step(&mut self, step: u32) -> f32 {
-        self.predict();
+        self.predict(step);
         self.neighbours_cpu();
         let mut worst = 0.0;
         for _ in 0..ITERATIONS {

@@ -560,3 +560,70 @@ fn bench_writes_results_table_and_both_charts() {
         assert!(dir.join(f).exists(), "{f} not redrawn");
     }
 }
+
+#[test]
+fn simulate_writes_numbered_frames_and_frames_json() {
+    let dir = scratch("sim");
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = topocast()
+        .args([
+            "simulate", "--scene", "dam", "--coarsen", "3", "--steps", "40", "--render-every", "20",
+            "--size", "64x48", "--save-particles", "--out-dir",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("frames.json")).unwrap()).unwrap();
+    let frames = json["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 2);
+    for (k, f) in frames.iter().enumerate() {
+        assert_eq!(f["frame"], k as u64 + 1);
+        assert_eq!(f["step"], 20 * (k as u64 + 1));
+        for key in ["simulate", "tree", "cast"] {
+            assert!(f[key].as_f64().unwrap() > 0.0, "frames[{k}].{key}");
+        }
+        assert!(f["particles"].as_u64().unwrap() > 0);
+        assert_eq!(f["lost"], 0);
+    }
+    assert!(dir.join("frame_0001.tpcs").exists());
+    let a = std::fs::read(dir.join("frame_0001.png")).unwrap();
+    let b = std::fs::read(dir.join("frame_0002.png")).unwrap();
+    assert_ne!(a, b, "the fluid moves between frames");
+
+    // An unstable time step stops with the step named, and frames.json says so.
+    let bad = scratch("sim-bad");
+    let out = topocast()
+        .args(["simulate", "--scene", "dam", "--coarsen", "4", "--steps", "4", "--render-every", "2", "--size", "32x24", "--dt", "0.5", "--out-dir"])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("unstable at step 1"), "{err}");
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(bad.join("frames.json")).unwrap()).unwrap();
+    assert!(json["error"].as_str().unwrap().contains("step 1"));
+}
+
+#[test]
+fn time_simulates_a_scene_before_rendering() {
+    let still = scratch("t0.png");
+    let moved = scratch("t1.png");
+    for (time, png) in [("0", &still), ("0.03", &moved)] {
+        let out = topocast()
+            .args(["render", "--scene", "tsensor", "--method", "tc", "--size", "64x48", "--time", time, "--out"])
+            .arg(png)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    assert_ne!(std::fs::read(&still).unwrap(), std::fs::read(&moved).unwrap());
+    let out = topocast()
+        .args(["tree", "--random", "100", "--time", "1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--scene"));
+}

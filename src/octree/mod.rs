@@ -883,11 +883,30 @@ impl OctreePipelines {
         kernel: crate::Kernel,
         interpolant: crate::Interpolant,
     ) -> Result<Vec<[f32; 2]>> {
+        self.sample_timed(ctx, particles, tree, points, kernel, interpolant, None)
+    }
+
+    /// As [`sample`](Self::sample), with a timer mark `query` after the dispatch.
+    #[allow(clippy::too_many_arguments)]
+    pub fn sample_timed(
+        &self,
+        ctx: &Context,
+        particles: &GpuParticles,
+        tree: &Octree,
+        points: &[[f32; 3]],
+        kernel: crate::Kernel,
+        interpolant: crate::Interpolant,
+        mut timer: Option<&mut GpuTimer>,
+    ) -> Result<Vec<[f32; 2]>> {
         let pts: Vec<[f32; 4]> = points.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
         let points_buf = ctx.upload_buffer("tree sample points", bytemuck::cast_slice(&pts))?;
         let out = ctx.storage_buffer("tree sample results", points.len() as u64 * 8)?;
         let n = points.len() as u32;
         ctx.submit_and_wait("tree sample", |cmd| {
+            if let Some(t) = timer.as_deref_mut() {
+                t.begin(cmd);
+                t.mark(cmd, "start");
+            }
             self.sample.dispatch(
                 cmd,
                 &[
@@ -904,6 +923,9 @@ impl OctreePipelines {
                 push(&[n, kernel.gpu_id(), interpolant.gpu_id()]),
                 [n.div_ceil(64), 1, 1],
             );
+            if let Some(t) = timer.as_deref_mut() {
+                t.mark(cmd, "query");
+            }
             Ok(())
         })?;
         ctx.read_pod::<[f32; 2]>(&out, n as usize)

@@ -238,6 +238,21 @@ impl BasicRenderer {
         kernel: crate::Kernel,
         interpolant: crate::Interpolant,
     ) -> Result<Vec<[f32; 2]>> {
+        self.sample_timed(ctx, particles, field, points, kernel, interpolant, None)
+    }
+
+    /// As [`sample`](Self::sample), with timer marks `build` (the grid) and `query` (the gather).
+    #[allow(clippy::too_many_arguments)]
+    pub fn sample_timed(
+        &self,
+        ctx: &Context,
+        particles: &ParticleSet,
+        field: &[f32],
+        points: &[[f32; 3]],
+        kernel: crate::Kernel,
+        interpolant: crate::Interpolant,
+        mut timer: Option<&mut GpuTimer>,
+    ) -> Result<Vec<[f32; 2]>> {
         let gpu = GpuParticles::upload(ctx, particles, field)?;
         let grid = UniformGrid::new(ctx, gpu.count)?;
         let pts: Vec<[f32; 4]> = points.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
@@ -245,7 +260,14 @@ impl BasicRenderer {
         let out = ctx.storage_buffer("sample results", points.len() as u64 * 8)?;
         let n_points = points.len() as u32;
         ctx.submit_and_wait("basic sample", |cmd| {
+            if let Some(t) = timer.as_deref_mut() {
+                t.begin(cmd);
+                t.mark(cmd, "start");
+            }
             self.grid.record(ctx, cmd, &gpu, &grid);
+            if let Some(t) = timer.as_deref_mut() {
+                t.mark(cmd, "build");
+            }
             let push = [gpu.count, n_points, kernel.gpu_id(), interpolant.gpu_id()];
             self.sample.dispatch(
                 cmd,
@@ -262,6 +284,9 @@ impl BasicRenderer {
                 bytemuck::bytes_of(&push),
                 [self.sample.groups_for(n_points), 1, 1],
             );
+            if let Some(t) = timer.as_deref_mut() {
+                t.mark(cmd, "query");
+            }
             Ok(())
         })?;
         ctx.read_pod::<[f32; 2]>(&out, points.len())

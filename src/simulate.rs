@@ -62,6 +62,8 @@ pub struct FrameRecord {
     pub sunk: u32,
     pub emitted: u32,
     pub neighbour_loops_cut: u32,
+    /// Emitter layers left out so far because every particle slot was in use.
+    pub emissions_skipped: u32,
     pub max_speed: f32,
     pub max_compression: f32,
     pub mean_compression: f32,
@@ -86,7 +88,9 @@ pub struct SimulateResult {
     pub width: u32,
     pub height: u32,
     pub initial_particles: usize,
-    /// Particle slots the run's buffers hold (initial plus what the emitters add over `steps`).
+    /// Particle slots the run's buffers hold: the initial particles plus what
+    /// the emitters add over `steps`, at most the initial count again (each
+    /// frame compacts removed particles away first when a tenth of the slots are empty).
     pub capacity: u32,
     /// GPU memory of the solver, the tree or grid, and the frame.
     pub memory_bytes: u64,
@@ -459,6 +463,7 @@ pub fn run(
             sunk: report.sunk,
             emitted: report.emitted,
             neighbour_loops_cut: report.neighbour_loops_cut,
+            emissions_skipped: report.emissions_skipped,
             max_speed: report.max_speed,
             max_compression: report.max_compression,
             mean_compression: report.mean_compression,

@@ -33,6 +33,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{Buffer, ComputeStage, Context};
 use crate::gpu_types::{SphParams, SphSolid, SphStatus, SphZone};
 use crate::grid::{GpuParticles, GridPipelines, UniformGrid};
+use crate::scan::{CountSource, Scan, ScanScratch};
 use crate::ParticleSet;
 use ash::vk;
 
@@ -219,6 +220,9 @@ pub struct SphPipelines {
     viscosity: ComputeStage,
     finalize: ComputeStage,
     emit: ComputeStage,
+    compact_flags: ComputeStage,
+    compact_scatter: ComputeStage,
+    scan: Scan,
     grid: GridPipelines,
 }
 
@@ -235,6 +239,9 @@ impl SphPipelines {
             viscosity: stage("sph/viscosity")?,
             finalize: stage("sph/finalize")?,
             emit: stage("sph/emit")?,
+            compact_flags: stage("sph/compact_flags")?,
+            compact_scatter: stage("sph/compact_scatter")?,
+            scan: Scan::new(ctx)?,
             grid: GridPipelines::new(ctx)?,
         })
     }
@@ -273,12 +280,28 @@ pub struct Simulation {
     spawn_mass: Buffer,
     neighbour_list: Buffer,
     neighbour_count: Buffer,
+    compact_offset: Buffer,
+    compact_pos_h: Buffer,
+    compact_vel: Buffer,
+    compact_value: Buffer,
+    compact_mass: Buffer,
+    compact_volume: Buffer,
+    compact_count: Buffer,
+    compact_scratch: ScanScratch,
     grid: UniformGrid,
     min_support: f32,
+    /// Particles removed (lost + sunk) as of the last status read, and as of the last compaction.
+    removed_seen: Option<u32>,
+    removed_compacted: u32,
+    /// Emitter layers left out because every slot was in use.
+    pub emissions_skipped: u32,
+    emitted: u32,
 }
 
 /// Steps planned on the host (which emit, how many slots each uses).
 pub struct StepPlan {
+    /// Slots to compact first (live particles moved to the front), if any.
+    compact: Option<u32>,
     steps: Vec<PlannedStep>,
 }
 
@@ -298,6 +321,8 @@ pub struct StepReport {
     pub sunk: u32,
     pub emitted: u32,
     pub neighbour_loops_cut: u32,
+    /// Emitter layers left out because the buffers were full.
+    pub emissions_skipped: u32,
     pub max_speed: f32,
     /// Largest rho / rho0 - 1 after a step's constraint iterations, since the last reset.
     pub max_compression: f32,
@@ -327,7 +352,11 @@ impl Simulation {
         } else {
             0
         } as u64;
-        let capacity64 = n0 as u64 + events * setup.spawn.len() as u64;
+        // Room for what the emitters add over the run, at most the scene's
+        // count again (or 8 layers): frames compact removed particles away.
+        let emission = events * setup.spawn.len() as u64;
+        let headroom = (n0 as u64).max(8 * setup.spawn.len() as u64);
+        let capacity64 = n0 as u64 + emission.min(headroom);
         if capacity64 > 50_000_000 {
             return Err(Error::Invalid(format!(
                 "{planned_steps} steps would emit {capacity64} particles; simulate fewer steps"
@@ -406,8 +435,20 @@ impl Simulation {
             spawn_mass: b("spawn mass", &pad(bytemuck::cast_slice(&spawn_mass).to_vec()))?,
             neighbour_list: s("neighbour list", n * params.counts[3] as u64 * 4)?,
             neighbour_count: s("neighbour count", n * 4)?,
+            compact_offset: s("compaction offsets", n * 4)?,
+            compact_pos_h: s("compaction pos_h", n * 16)?,
+            compact_vel: s("compaction velocity", n * 16)?,
+            compact_value: s("compaction concentration", n * 4)?,
+            compact_mass: s("compaction mass", n * 4)?,
+            compact_volume: s("compaction volume", n * 4)?,
+            compact_count: s("compaction count", 16)?,
+            compact_scratch: ScanScratch::new(ctx, "sph compaction", capacity)?,
             grid: UniformGrid::with_table(ctx, capacity, min_table)?,
             min_support,
+            removed_seen: Some(0),
+            removed_compacted: 0,
+            emissions_skipped: 0,
+            emitted: 0,
             setup,
         };
         Ok(sim)
@@ -430,6 +471,12 @@ impl Simulation {
                 &self.vel_out,
                 &self.neighbour_list,
                 &self.neighbour_count,
+                &self.compact_offset,
+                &self.compact_pos_h,
+                &self.compact_vel,
+                &self.compact_value,
+                &self.compact_mass,
+                &self.compact_volume,
             ]
             .iter()
             .map(|b| b.size())
@@ -437,7 +484,7 @@ impl Simulation {
             + self.grid.bytes()
     }
 
-    fn buffers(&self) -> [&Buffer; 23] {
+    fn buffers(&self) -> [&Buffer; 29] {
         [
             &self.params,
             &self.solids,
@@ -462,6 +509,12 @@ impl Simulation {
             &self.vel_out,
             &self.neighbour_list,
             &self.neighbour_count,
+            &self.compact_offset,
+            &self.compact_pos_h,
+            &self.compact_vel,
+            &self.compact_value,
+            &self.compact_mass,
+            &self.compact_volume,
         ]
     }
 
@@ -478,13 +531,34 @@ impl Simulation {
     /// recorded with [`record_plan`](Self::record_plan) while the particle
     /// buffers are borrowed for the same frame's build and cast.
     pub fn plan_steps(&mut self, steps: u32) -> StepPlan {
-        let mut plan = StepPlan { steps: Vec::new() };
+        let mut plan = StepPlan {
+            compact: None,
+            steps: Vec::new(),
+        };
+        // Compact when a tenth of the slots are holes, or the emitters would
+        // run out of slots; only with a fresh status (the holes are known).
+        if let Some(removed) = self.removed_seen.take() {
+            let holes = removed - self.removed_compacted;
+            let slots = self.particles.count;
+            let layers = if self.setup.emit_every > 0 { steps / self.setup.emit_every + 1 } else { 0 };
+            let wanted = slots as u64 + layers as u64 * self.setup.spawn.len() as u64;
+            if holes > 0 && (10 * holes as u64 > slots as u64 || wanted > self.capacity as u64) {
+                plan.compact = Some(slots);
+                self.particles.count = slots - holes;
+                self.removed_compacted = removed;
+            }
+        }
         for _ in 0..steps {
             let step = self.step + 1;
             let slots = self.particles.count;
+            let due = self.setup.emit_every > 0 && !self.setup.spawn.is_empty() && step % self.setup.emit_every == 0;
             let spawn = if self.emits_at(step, slots) {
+                self.emitted += self.setup.spawn.len() as u32;
                 self.setup.spawn.len() as u32
             } else {
+                if due {
+                    self.emissions_skipped += 1;
+                }
                 0
             };
             plan.steps.push(PlannedStep { step, slots, spawn });
@@ -502,9 +576,57 @@ impl Simulation {
 
     /// Records planned steps into `cmd`.
     pub fn record_plan(&self, ctx: &Context, pipes: &SphPipelines, cmd: vk::CommandBuffer, plan: &StepPlan) {
+        if let Some(slots) = plan.compact {
+            self.record_compaction(ctx, pipes, cmd, slots, self.particles_before(plan));
+        }
         for planned in &plan.steps {
             self.record_step(ctx, pipes, cmd, planned);
         }
+    }
+
+    /// Live particles after the plan's compaction (before its first emission).
+    fn particles_before(&self, plan: &StepPlan) -> u32 {
+        plan.steps
+            .first()
+            .map(|s| s.slots)
+            .unwrap_or(self.particles.count)
+    }
+
+    /// Moves the live particles among `slots` slots to the front, in order
+    /// (flags, exclusive scan, scatter, copy back); `live` of them remain.
+    fn record_compaction(&self, ctx: &Context, pipes: &SphPipelines, cmd: vk::CommandBuffer, slots: u32, live: u32) {
+        let bufs = self.buffers();
+        let push = Push {
+            slots,
+            step: self.step,
+            last: 0,
+            spawn: 0,
+        };
+        let groups = [pipes.compact_flags.groups_for(slots), 1, 1];
+        ctx.cmd_write_u32(cmd, &self.compact_count, 0, &[slots]);
+        ctx.compute_barrier(cmd);
+        pipes.compact_flags.dispatch(cmd, &bufs, bytemuck::bytes_of(&push), groups);
+        ctx.compute_barrier(cmd);
+        pipes.scan.record(
+            ctx,
+            cmd,
+            &self.compact_offset,
+            CountSource {
+                buffer: &self.compact_count,
+                index: 0,
+            },
+            &self.compact_scratch,
+        );
+        ctx.compute_barrier(cmd);
+        pipes.compact_scatter.dispatch(cmd, &bufs, bytemuck::bytes_of(&push), groups);
+        ctx.compute_barrier(cmd);
+        let n = live as u64;
+        ctx.cmd_copy(cmd, &self.compact_pos_h, &self.particles.pos_h, n * 16);
+        ctx.cmd_copy(cmd, &self.compact_vel, &self.vel, n * 16);
+        ctx.cmd_copy(cmd, &self.compact_value, &self.particles.value, n * 4);
+        ctx.cmd_copy(cmd, &self.compact_mass, &self.particles.mass, n * 4);
+        ctx.cmd_copy(cmd, &self.compact_volume, &self.particles.volume, n * 4);
+        ctx.compute_barrier(cmd);
     }
 
     fn record_step(&self, ctx: &Context, pipes: &SphPipelines, cmd: vk::CommandBuffer, planned: &PlannedStep) {
@@ -571,7 +693,7 @@ impl Simulation {
     }
 
     /// The status as a report, or the error that stops the run.
-    pub fn report(&self, ctx: &Context) -> Result<StepReport> {
+    pub fn report(&mut self, ctx: &Context) -> Result<StepReport> {
         let s = self.read_status(ctx)?;
         let max_speed = f32::from_bits(s.maxima[0]);
         if s.bad[0] != u32::MAX {
@@ -593,9 +715,12 @@ impl Simulation {
                 what.join(" and ")
             )));
         }
-        let emitted = self.particles.count - self.initial_count();
-        let particles = self.particles.count - s.removed[0] - s.removed[1];
+        let removed = s.removed[0] + s.removed[1];
+        self.removed_seen = Some(removed);
+        let emitted = self.emitted;
+        let particles = self.particles.count - (removed - self.removed_compacted);
         Ok(StepReport {
+            emissions_skipped: self.emissions_skipped,
             mean_compression: s.removed[3] as f32 * 1e-5 / particles.max(1) as f32,
             particles,
             lost: s.removed[0],
@@ -605,10 +730,6 @@ impl Simulation {
             max_speed,
             max_compression: f32::from_bits(s.maxima[1]),
         })
-    }
-
-    fn initial_count(&self) -> u32 {
-        self.setup.masses.len() as u32
     }
 
     /// Runs `steps` steps in submissions of [`STEPS_PER_SUBMIT`], checking the

@@ -592,6 +592,20 @@ fn simulate_writes_numbered_frames_and_frames_json() {
     let b = std::fs::read(dir.join("frame_0002.png")).unwrap();
     assert_ne!(a, b, "the fluid moves between frames");
 
+    // The basic method renders from the same buffers (grid build instead of the octree).
+    let basic = scratch("sim-basic");
+    let out = topocast()
+        .args(["simulate", "--scene", "tsensor", "--coarsen", "3", "--steps", "10", "--render-every", "10", "--size", "32x24", "--method", "basic", "--out-dir"])
+        .arg(&basic)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(basic.join("frames.json")).unwrap()).unwrap();
+    assert_eq!(json["method"], "basic");
+    assert!(json["frames"][0]["tree"].as_f64().unwrap() > 0.0);
+    assert!(basic.join("frame_0001.png").exists());
+
     // An unstable time step stops with the step named, and frames.json says so.
     let bad = scratch("sim-bad");
     let out = topocast()

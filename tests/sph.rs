@@ -119,7 +119,7 @@ fn tsensor_outlet_mixes_the_two_inflows() {
         .filter(|(p, _)| (-0.95..=-0.8).contains(&p[1]))
         .map(|(_, c)| *c)
         .collect();
-    assert!(outlet.len() > 100, "{} particles near the outlet", outlet.len());
+    assert!(outlet.len() > 50, "{} particles near the outlet", outlet.len());
     let mean = outlet.iter().sum::<f32>() / outlet.len() as f32;
     let above = outlet.iter().filter(|c| **c > 0.5).count() as f32 / outlet.len() as f32;
     println!("outlet: {} particles, mean concentration {mean:.3}, {:.0} % above 0.5", outlet.len(), 100.0 * above);
@@ -211,5 +211,40 @@ fn simulated_frames_render_the_solver_buffers_like_a_loaded_set() {
     assert!(ns.grid_query > 0.0 && ns.tree_query > 0.0 && ns.grid_build > 0.0 && ns.tree_build > 0.0);
     assert!(ns.max_value_difference < 1e-4, "grid and octree sums differ by {}", ns.max_value_difference);
     let _ = std::fs::remove_dir_all(&dir);
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn compaction_moves_live_particles_to_the_front_unchanged() {
+    let ctx = common::gpu();
+    let pipes = SphPipelines::new(&ctx).unwrap();
+    let scene = scenes::tsensor_at(2, 2.5);
+    let mut sim = Simulation::new(&ctx, &scene.particles, scene.sim.clone(), 400).unwrap();
+    // Run until the outlet's sink has emptied a tenth of the slots.
+    let mut report = sim.run(&ctx, &pipes, 25).unwrap();
+    while 10 * report.sunk <= sim.particles.count && sim.step < 400 {
+        let before = sim.particles.count;
+        report = sim.run(&ctx, &pipes, 25).unwrap();
+        assert!(sim.particles.count <= before + 25 * scene.sim.spawn.len() as u32);
+    }
+    let slots = sim.particles.count;
+    let before = sim.read_particles(&ctx).unwrap();
+    assert!(before.len() < slots as usize, "holes to compact");
+    // A plan of no steps is the compaction alone.
+    let plan = sim.plan_steps(0);
+    ctx.submit_and_wait("compaction", |cmd| {
+        sim.record_plan(&ctx, &pipes, cmd, &plan);
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(sim.particles.count as usize, before.len());
+    let after = sim.read_particles(&ctx).unwrap();
+    assert_eq!(after.positions, before.positions);
+    assert_eq!(after.support, before.support);
+    assert_eq!(after.fields, before.fields);
+    let report = sim.report(&ctx).unwrap();
+    assert_eq!(report.particles as usize, before.len());
+    // And the run goes on from the compacted slots.
+    sim.run(&ctx, &pipes, 10).unwrap();
     common::assert_validation_clean(&ctx);
 }

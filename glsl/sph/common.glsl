@@ -31,6 +31,12 @@ layout(std430, set = 0, binding = 19) readonly buffer SpawnMass { float spawn_ma
 layout(std430, set = 0, binding = 20) buffer VelocityOut { vec4 vel_out[]; };
 layout(std430, set = 0, binding = 21) buffer NeighbourList { uint neighbour_list[]; };   // counts.w entries per particle
 layout(std430, set = 0, binding = 22) buffer NeighbourCount { uint neighbour_count[]; };
+layout(std430, set = 0, binding = 23) buffer CompactOffset { uint compact_offset[]; };   // compaction: live flags, then their exclusive scan
+layout(std430, set = 0, binding = 24) buffer CompactPosH { vec4 compact_pos_h[]; };
+layout(std430, set = 0, binding = 25) buffer CompactVelocity { vec4 compact_vel[]; };
+layout(std430, set = 0, binding = 26) buffer CompactValue { float compact_value[]; };
+layout(std430, set = 0, binding = 27) buffer CompactMass { float compact_mass[]; };
+layout(std430, set = 0, binding = 28) buffer CompactVolume { float compact_volume[]; };
 
 layout(push_constant) uniform Push {
     uint slots;       // particle slots in use (live and empty)

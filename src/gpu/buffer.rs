@@ -241,6 +241,19 @@ impl Context {
         };
     }
 
+    /// Records a copy of the first `bytes` of `src` into `dst`.
+    pub fn cmd_copy(&self, cmd: vk::CommandBuffer, src: &Buffer, dst: &Buffer, bytes: u64) {
+        if bytes == 0 {
+            return;
+        }
+        let region = vk::BufferCopy::default().size(bytes);
+        unsafe {
+            self.shared
+                .device
+                .cmd_copy_buffer(cmd, src.raw, dst.raw, &[region])
+        };
+    }
+
     /// Records a fill of the whole buffer with a 32-bit pattern.
     pub fn cmd_fill(&self, cmd: vk::CommandBuffer, buffer: &Buffer, value: u32) {
         unsafe {

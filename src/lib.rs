@@ -8,6 +8,7 @@ pub mod camera;
 pub mod charts;
 pub mod error;
 pub mod field;
+pub mod formats;
 pub mod gpu;
 pub mod gpu_types;
 pub mod grid;

@@ -72,6 +72,9 @@ struct SourceArgs {
     /// Place the camera this many times as far from its target as the scene's own view (same direction and field of view).
     #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
     camera_distance: f64,
+    /// Support radius h of every particle (files that carry none, as SPlisHSPlasH's VTK and bgeo, need it).
+    #[arg(long)]
+    support_radius: Option<f32>,
     /// Built-in scenes: simulate to this time (s) with the GPU solver first (0: the scene as built).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     time: f64,
@@ -377,7 +380,12 @@ fn load_particles(src: &SourceArgs) -> Result<Loaded> {
         .input
         .as_ref()
         .ok_or_else(|| Error::Invalid("give --scene NAME or --input FILE".into()))?;
-    let particles = ParticleSet::load(path)?;
+    let particles = ParticleSet::load_with(
+        path,
+        &topocast::formats::LoadOptions {
+            support_radius: src.support_radius,
+        },
+    )?;
     let (field, values) = particles.select_field(src.field.as_deref())?;
     let field = field.to_string();
     let domain = ParticleSet::field_range(values);

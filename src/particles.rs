@@ -164,12 +164,26 @@ impl ParticleSet {
     /// Loads CSV (`.csv`) or binary (anything else whose first bytes are
     /// `TPCS`). The set is validated; on any error nothing is returned.
     pub fn load(path: &Path) -> Result<Self> {
+        Self::load_with(path, &crate::formats::LoadOptions::default())
+    }
+
+    /// Loads any format topocast reads (recognised from the first bytes):
+    /// its binary, legacy VTK, partio bgeo, else CSV. `options.support_radius`
+    /// gives every particle that radius (files without one need it).
+    pub fn load_with(path: &Path, options: &crate::formats::LoadOptions) -> Result<Self> {
+        use crate::formats::Format;
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let set = if bytes.starts_with(MAGIC) {
-            Self::from_binary(&bytes, path)?
-        } else {
-            Self::from_csv(&bytes, path)?
+        let mut set = match crate::formats::detect(&bytes) {
+            Format::TopocastBinary => Self::from_binary(&bytes, path)?,
+            Format::Vtk | Format::Bgeo => crate::formats::load(&bytes, path, options)?,
+            Format::Csv => Self::from_csv(&bytes, path)?,
         };
+        if let Some(r) = options.support_radius {
+            if !(r.is_finite() && r > 0.0) {
+                return Err(Error::Invalid(format!("--support-radius {r}: give a positive radius")));
+            }
+            set.support = vec![r; set.len()];
+        }
         set.validate().map_err(|e| match e {
             Error::Invalid(m) => Error::Invalid(format!("{}: {m}", path.display())),
             other => other,

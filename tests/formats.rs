@@ -155,3 +155,143 @@ fn points_file_needs_xyz_header_and_finite_numbers() {
         })
     ));
 }
+
+/// The real files of ../shared/data when this checkout has them (they are
+/// not part of the repository).
+fn shared_data(rel: &str) -> Option<std::path::PathBuf> {
+    let mut candidates = Vec::new();
+    if let Some(d) = std::env::var_os("TOPOCAST_DATA") {
+        candidates.push(std::path::PathBuf::from(d).join(rel));
+    }
+    candidates.push(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data").join(rel));
+    candidates.push(std::path::Path::new("/work/shared/data").join(rel));
+    let found = candidates.into_iter().find(|p| p.exists());
+    if found.is_none() {
+        eprintln!("{rel} not found (set TOPOCAST_DATA): skipped");
+    }
+    found
+}
+
+#[test]
+fn splishsplash_vtk_and_bgeo_twins_load_the_same_particles() {
+    use topocast::formats::LoadOptions;
+    let (Some(vtk), Some(bgeo)) = (
+        shared_data("splishsplash-dam/ParticleData_Fluid_5.vtk"),
+        shared_data("splishsplash-dam/ParticleData_Fluid_5.bgeo"),
+    ) else {
+        return;
+    };
+    let options = LoadOptions { support_radius: Some(0.1) };
+    let a = ParticleSet::load_with(&vtk, &options).unwrap();
+    let b = ParticleSet::load_with(&bgeo, &options).unwrap();
+    assert_eq!(a.len(), 6859);
+    // This bgeo twin (../shared/data) stores every particle's id bits where x
+    // belongs (partio's record is x y z w, then the attributes; its x word
+    // equals the id attribute in all 6859 records, its y, z and attributes equal
+    // the VTK file's): read byte-exactly, x cannot match the VTK file's.
+    let ids = b.field("id").unwrap();
+    for (i, (pa, pb)) in a.positions.iter().zip(&b.positions).enumerate() {
+        assert_eq!((pa[1], pa[2]), (pb[1], pb[2]), "y, z of particle {i}");
+        assert!(pa[0] == pb[0] || pb[0].to_bits() == ids[i] as u32, "x of particle {i}: {} / {}", pa[0], pb[0]);
+    }
+    for name in ["density", "velocity", "velocity.x", "velocity.y", "velocity.z", "id"] {
+        let (fa, fb) = (a.field(name).unwrap(), b.field(name).unwrap());
+        let worst = fa.iter().zip(fb).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+        assert_eq!(fa, fb, "field {name} differs by up to {worst}");
+    }
+    // The magnitude of the vector attribute.
+    let v = a.field("velocity").unwrap();
+    let (x, y, z) = (a.field("velocity.x").unwrap(), a.field("velocity.y").unwrap(), a.field("velocity.z").unwrap());
+    for i in 0..a.len() {
+        assert!((v[i] - (x[i] * x[i] + y[i] * y[i] + z[i] * z[i]).sqrt()).abs() <= 1e-6 * v[i].max(1.0));
+    }
+    // Without a support radius: a clear error, nothing loaded.
+    let err = ParticleSet::load(&vtk).unwrap_err().to_string();
+    assert!(err.contains("--support-radius"), "{err}");
+}
+
+#[test]
+fn vtk_ascii_polydata_matches_the_csv_route() {
+    use topocast::formats::LoadOptions;
+    let set = topocast::scenes::random_set(40, 0.1, 0.3, 9);
+    let mut vtk = String::from("# vtk DataFile Version 3.0\nwritten by a test\nASCII\nDATASET POLYDATA\n");
+    vtk += &format!("POINTS {} float\n", set.len());
+    for p in &set.positions {
+        vtk += &format!("{} {} {}\n", p[0], p[1], p[2]);
+    }
+    vtk += &format!("VERTICES {} {}\n", set.len(), 2 * set.len());
+    for i in 0..set.len() {
+        vtk += &format!("1 {i}\n");
+    }
+    vtk += &format!("POINT_DATA {}\nSCALARS value float 1\nLOOKUP_TABLE default\n", set.len());
+    for v in set.field("value").unwrap() {
+        vtk += &format!("{v}\n");
+    }
+    vtk += "VECTORS velocity float\n";
+    for p in &set.positions {
+        vtk += &format!("{} {} {}\n", p[1], -p[0], 0.5);
+    }
+    vtk += "FIELD FieldData 1\nh 1 40 double\n";
+    for h in &set.support {
+        vtk += &format!("{h} ");
+    }
+    vtk += "\n";
+    let path = write("ascii.vtk", vtk.as_bytes());
+    // The supports ride in a FIELD array here; --support-radius is still required.
+    assert!(ParticleSet::load(&path).unwrap_err().to_string().contains("--support-radius"));
+    let loaded = ParticleSet::load_with(&path, &LoadOptions { support_radius: Some(0.2) }).unwrap();
+    assert_eq!(loaded.len(), 40);
+    for (a, b) in loaded.positions.iter().zip(&set.positions) {
+        for k in 0..3 {
+            assert!((a[k] - b[k]).abs() <= 1e-6 * b[k].abs().max(1.0));
+        }
+    }
+    let v = loaded.field("value").unwrap();
+    for (a, b) in v.iter().zip(set.field("value").unwrap()) {
+        assert!((a - b).abs() <= 1e-6 * b.abs().max(1.0));
+    }
+    let vx = loaded.field("velocity.x").unwrap();
+    let vm = loaded.field("velocity").unwrap();
+    for (i, p) in set.positions.iter().enumerate() {
+        assert!((vx[i] - p[1]).abs() <= 1e-6);
+        let m = (p[1] * p[1] + p[0] * p[0] + 0.25).sqrt();
+        assert!((vm[i] - m).abs() <= 1e-6 * m.max(1.0));
+    }
+    // The same particles through CSV evaluate eq. (1) identically (reference, f64).
+    let mut csv_set = set.clone();
+    csv_set.support = vec![0.2; 40];
+    let csv_path = write("ascii.csv", csv_set.to_csv().as_bytes());
+    let csv = ParticleSet::load(&csv_path).unwrap();
+    let f = |s: &ParticleSet| {
+        topocast::render::reference::ReferenceField::new(s, s.field("value").unwrap(), topocast::Kernel::default(), topocast::Interpolant::default())
+    };
+    let (fa, fb) = (f(&loaded), f(&csv));
+    for p in set.positions.iter().take(10) {
+        let x = glam::DVec3::new(p[0] as f64 + 0.01, p[1] as f64, p[2] as f64);
+        let (a, b) = (fa.value(x).unwrap(), fb.value(x).unwrap());
+        assert!((a - b).abs() <= 1e-6, "{a} vs {b}");
+    }
+}
+
+#[test]
+fn malformed_and_truncated_vtk_name_the_line_or_byte() {
+    use topocast::formats::LoadOptions;
+    let opts = LoadOptions { support_radius: Some(0.1) };
+    let bad = "# vtk DataFile Version 3.0\nt\nASCII\nDATASET POLYDATA\nPOINTS 2 float\n0 0 0\n1 x 1\n";
+    let err = ParticleSet::load_with(&write("bad.vtk", bad.as_bytes()), &opts).unwrap_err();
+    assert!(matches!(err, Error::Parse { line: 7, .. }), "{err}");
+    assert!(err.to_string().contains("'x' is not a number"), "{err}");
+    let short = "# vtk DataFile Version 3.0\nt\nASCII\nDATASET POLYDATA\nPOINTS 3 float\n0 0 0\n";
+    let err = ParticleSet::load_with(&write("short.vtk", short.as_bytes()), &opts).unwrap_err();
+    assert!(err.to_string().contains("ends before"), "{err}");
+    let mut binary = b"# vtk DataFile Version 3.0\nt\nBINARY\nDATASET UNSTRUCTURED_GRID\nPOINTS 4 float\n".to_vec();
+    binary.extend_from_slice(&[0u8; 20]); // 4 points need 48 bytes
+    let err = ParticleSet::load_with(&write("trunc.vtk", &binary), &opts).unwrap_err();
+    assert!(matches!(err, Error::Binary { offset: 77, .. }), "{err}");
+    let image = "# vtk DataFile Version 3.0\nt\nASCII\nDATASET STRUCTURED_POINTS\n";
+    let err = ParticleSet::load_with(&write("grid.vtk", image.as_bytes()), &opts).unwrap_err();
+    assert!(err.to_string().contains("POLYDATA and UNSTRUCTURED_GRID"), "{err}");
+    // A truncated bgeo (its header cut short).
+    let err = ParticleSet::load_with(&write("cut.bgeo", b"BgeoV\0\0\0\x05\0\0"), &opts).unwrap_err();
+    assert!(matches!(err, Error::Binary { .. }) && err.to_string().contains("truncated"), "{err}");
+}

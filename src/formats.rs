@@ -1,0 +1,589 @@
+//! Readers for what users' simulators write (issue 7): legacy VTK (ASCII and
+//! BINARY; POLYDATA and UNSTRUCTURED_GRID; POINT_DATA SCALARS, VECTORS,
+//! NORMALS and FIELD arrays, as SPlisHSPlasH and DualSPHysics write them) and
+//! partio's `.bgeo` (Houdini geometry, gzip-compressed or not, as
+//! SPlisHSPlasH writes it). The format is recognised from the first bytes.
+//!
+//! Every attribute becomes a named scalar field; a 3-component attribute
+//! `v` becomes `v.x`, `v.y`, `v.z` and its magnitude `v`, any other
+//! multi-component one `v.0`, `v.1`, ... Neither format carries a support
+//! radius, so the caller gives one (`--support-radius R`); a missing one is an
+//! error. Malformed or truncated input is an error that names the line (VTK
+//! text) or the byte offset (binary data) and loads nothing.
+
+use crate::error::{Error, Result};
+use crate::ParticleSet;
+use std::io::Read;
+use std::path::Path;
+
+/// Settings of a load that the file may not carry.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LoadOptions {
+    /// Support radius h of every particle; replaces any the file carries.
+    pub support_radius: Option<f32>,
+}
+
+/// What the first bytes say a file is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    TopocastBinary,
+    Vtk,
+    Bgeo,
+    Csv,
+}
+
+const GZIP: [u8; 2] = [0x1f, 0x8b];
+
+pub fn detect(bytes: &[u8]) -> Format {
+    if bytes.starts_with(b"TPCS") {
+        Format::TopocastBinary
+    } else if bytes.starts_with(b"# vtk DataFile") {
+        Format::Vtk
+    } else if bytes.starts_with(&GZIP) || bytes.starts_with(b"Bgeo") {
+        Format::Bgeo
+    } else {
+        Format::Csv
+    }
+}
+
+/// Positions and named attributes before a support radius is given.
+struct Points {
+    positions: Vec<[f32; 3]>,
+    support: Option<Vec<f32>>,
+    fields: Vec<(String, Vec<f32>)>,
+}
+
+impl Points {
+    /// Adds an attribute of `components` values per point (row-major).
+    fn add(&mut self, name: &str, components: usize, values: Vec<f64>) {
+        let n = self.positions.len();
+        let column = |c: usize| -> Vec<f32> { (0..n).map(|i| values[i * components + c] as f32).collect() };
+        match components {
+            1 => self.fields.push((name.to_string(), column(0))),
+            3 => {
+                let magnitude = (0..n)
+                    .map(|i| {
+                        let v = &values[3 * i..3 * i + 3];
+                        (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt() as f32
+                    })
+                    .collect();
+                self.fields.push((name.to_string(), magnitude));
+                for (c, axis) in ["x", "y", "z"].iter().enumerate() {
+                    self.fields.push((format!("{name}.{axis}"), column(c)));
+                }
+            }
+            _ => {
+                for c in 0..components {
+                    self.fields.push((format!("{name}.{c}"), column(c)));
+                }
+            }
+        }
+    }
+
+    fn into_set(self, path: &Path, options: &LoadOptions) -> Result<ParticleSet> {
+        let n = self.positions.len();
+        let support = match (options.support_radius, self.support) {
+            (Some(r), _) => {
+                if !(r.is_finite() && r > 0.0) {
+                    return Err(Error::Invalid(format!("--support-radius {r}: give a positive radius")));
+                }
+                vec![r; n]
+            }
+            (None, Some(h)) => h,
+            (None, None) => {
+                return Err(Error::Invalid(format!(
+                    "{}: the file carries no per-particle support radius; give one with --support-radius R \
+                     (SPlisHSPlasH's kernel support is 4 x its particle radius)",
+                    path.display()
+                )))
+            }
+        };
+        Ok(ParticleSet {
+            positions: self.positions,
+            support,
+            fields: self.fields,
+        })
+    }
+}
+
+/// Loads a VTK or bgeo file (the caller has checked `detect`).
+pub fn load(bytes: &[u8], path: &Path, options: &LoadOptions) -> Result<ParticleSet> {
+    let points = match detect(bytes) {
+        Format::Vtk => read_vtk(bytes, path)?,
+        Format::Bgeo => read_bgeo(bytes, path)?,
+        other => {
+            return Err(Error::Invalid(format!(
+                "{}: not a VTK or bgeo file ({other:?})",
+                path.display()
+            )))
+        }
+    };
+    points.into_set(path, options)
+}
+
+// ---- legacy VTK -----------------------------------------------------------
+
+struct VtkReader<'a> {
+    bytes: &'a [u8],
+    pos: usize,
+    line: usize,
+    path: &'a Path,
+    binary: bool,
+}
+
+impl<'a> VtkReader<'a> {
+    fn parse_error(&self, message: String) -> Error {
+        Error::Parse {
+            path: self.path.to_path_buf(),
+            line: self.line,
+            column: 0,
+            message,
+        }
+    }
+
+    fn binary_error(&self, offset: usize, message: String) -> Error {
+        Error::Binary {
+            path: self.path.to_path_buf(),
+            offset: offset as u64,
+            message,
+        }
+    }
+
+    /// The rest of the current line (without the newline).
+    fn line_text(&mut self) -> Option<&'a str> {
+        if self.pos >= self.bytes.len() {
+            return None;
+        }
+        let start = self.pos;
+        let end = self.bytes[start..]
+            .iter()
+            .position(|b| *b == b'\n')
+            .map(|k| start + k)
+            .unwrap_or(self.bytes.len());
+        self.pos = (end + 1).min(self.bytes.len());
+        self.line += 1;
+        let text = std::str::from_utf8(&self.bytes[start..end]).unwrap_or("");
+        Some(text.trim_end_matches('\r'))
+    }
+
+    /// The next non-empty line, split into words (None at the end of the file).
+    fn keyword_line(&mut self) -> Option<Vec<&'a str>> {
+        loop {
+            let text = self.line_text()?;
+            let words: Vec<&str> = text.split_whitespace().collect();
+            if !words.is_empty() {
+                return Some(words);
+            }
+        }
+    }
+
+    /// The next whitespace-separated token of ASCII data.
+    fn token(&mut self, what: &str) -> Result<&'a str> {
+        while self.pos < self.bytes.len() && self.bytes[self.pos].is_ascii_whitespace() {
+            if self.bytes[self.pos] == b'\n' {
+                self.line += 1;
+            }
+            self.pos += 1;
+        }
+        let start = self.pos;
+        while self.pos < self.bytes.len() && !self.bytes[self.pos].is_ascii_whitespace() {
+            self.pos += 1;
+        }
+        if start == self.pos {
+            return Err(self.parse_error(format!("the file ends before {what}")));
+        }
+        std::str::from_utf8(&self.bytes[start..self.pos])
+            .map_err(|_| self.parse_error(format!("{what} is not text")))
+    }
+
+    /// `count` values of VTK type `kind` (big-endian in BINARY files).
+    fn values(&mut self, kind: &str, count: usize, what: &str) -> Result<Vec<f64>> {
+        let kind = kind.to_ascii_lowercase();
+        if !self.binary {
+            let mut out = Vec::with_capacity(count);
+            for k in 0..count {
+                let t = self.token(what)?;
+                let v: f64 = t.parse().map_err(|_| Error::Parse {
+                    path: self.path.to_path_buf(),
+                    // The line holding the token (1-based).
+                    line: 1 + self.bytes[..self.pos].iter().filter(|b| **b == b'\n').count(),
+                    column: 0,
+                    message: format!("{what}: value {k} '{t}' is not a number"),
+                })?;
+                out.push(v);
+            }
+            // The data's last line.
+            while self.pos < self.bytes.len() && self.bytes[self.pos] != b'\n' {
+                self.pos += 1;
+            }
+            return Ok(out);
+        }
+        let size = match kind.as_str() {
+            "float" => 4,
+            "double" => 8,
+            "int" | "unsigned_int" | "vtkidtype" => 4,
+            "long" | "unsigned_long" | "vtktypeint64" | "vtktypeuint64" => 8,
+            "short" | "unsigned_short" => 2,
+            "char" | "unsigned_char" | "bit" => 1,
+            other => {
+                return Err(self.parse_error(format!("{what}: unknown data type '{other}'")))
+            }
+        };
+        let len = count
+            .checked_mul(size)
+            .ok_or_else(|| self.parse_error(format!("{what}: {count} values overflow")))?;
+        let end = self.pos.checked_add(len).filter(|e| *e <= self.bytes.len());
+        let Some(end) = end else {
+            return Err(self.binary_error(
+                self.pos,
+                format!(
+                    "truncated: {what} needs {len} bytes, the file has {} left",
+                    self.bytes.len() - self.pos
+                ),
+            ));
+        };
+        let data = &self.bytes[self.pos..end];
+        let out = data
+            .chunks_exact(size)
+            .map(|b| match (kind.as_str(), size) {
+                ("float", _) => f32::from_be_bytes([b[0], b[1], b[2], b[3]]) as f64,
+                ("double", _) => f64::from_be_bytes(b.try_into().unwrap_or([0; 8])),
+                ("unsigned_int", _) => u32::from_be_bytes([b[0], b[1], b[2], b[3]]) as f64,
+                (_, 4) => i32::from_be_bytes([b[0], b[1], b[2], b[3]]) as f64,
+                ("unsigned_long" | "vtktypeuint64", _) => u64::from_be_bytes(b.try_into().unwrap_or([0; 8])) as f64,
+                (_, 8) => i64::from_be_bytes(b.try_into().unwrap_or([0; 8])) as f64,
+                ("unsigned_short", _) => u16::from_be_bytes([b[0], b[1]]) as f64,
+                (_, 2) => i16::from_be_bytes([b[0], b[1]]) as f64,
+                ("char", _) => b[0] as i8 as f64,
+                _ => b[0] as f64,
+            })
+            .collect();
+        self.pos = end;
+        // Binary blocks end with a newline before the next keyword.
+        if self.pos < self.bytes.len() && self.bytes[self.pos] == b'\n' {
+            self.pos += 1;
+        }
+        Ok(out)
+    }
+
+    fn number(&self, word: Option<&&str>, what: &str) -> Result<usize> {
+        let w = word.ok_or_else(|| self.parse_error(format!("{what} is missing")))?;
+        w.parse::<usize>()
+            .map_err(|_| self.parse_error(format!("{what} '{w}' is not a count")))
+    }
+}
+
+fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
+    let mut r = VtkReader {
+        bytes,
+        pos: 0,
+        line: 0,
+        path,
+        binary: false,
+    };
+    let _version = r.line_text();
+    let _title = r.line_text().ok_or_else(|| r.parse_error("the file ends before its title line".into()))?;
+    let mode = r
+        .keyword_line()
+        .ok_or_else(|| r.parse_error("the file ends before ASCII or BINARY".into()))?;
+    r.binary = match mode[0].to_ascii_uppercase().as_str() {
+        "ASCII" => false,
+        "BINARY" => true,
+        other => return Err(r.parse_error(format!("expected ASCII or BINARY, found '{other}'"))),
+    };
+    let dataset = r
+        .keyword_line()
+        .ok_or_else(|| r.parse_error("the file ends before DATASET".into()))?;
+    if dataset.len() < 2 || !dataset[0].eq_ignore_ascii_case("DATASET") {
+        return Err(r.parse_error(format!("expected DATASET, found '{}'", dataset.join(" "))));
+    }
+    let kind = dataset[1].to_ascii_uppercase();
+    if kind != "POLYDATA" && kind != "UNSTRUCTURED_GRID" {
+        return Err(r.parse_error(format!(
+            "DATASET {kind}: topocast reads POLYDATA and UNSTRUCTURED_GRID (particles as points)"
+        )));
+    }
+    let mut points = Points {
+        positions: Vec::new(),
+        support: None,
+        fields: Vec::new(),
+    };
+    let mut have_points = false;
+    // Attribute sections after POINT_DATA belong to the points; after CELL_DATA they are skipped.
+    let mut section: Option<(bool, usize)> = None;
+    while let Some(words) = r.keyword_line() {
+        let key = words[0].to_ascii_uppercase();
+        match key.as_str() {
+            "POINTS" => {
+                let n = r.number(words.get(1), "the POINTS count")?;
+                let kind = words.get(2).copied().unwrap_or("float");
+                let v = r.values(kind, n.checked_mul(3).unwrap_or(usize::MAX), "the POINTS data")?;
+                points.positions = v.chunks_exact(3).map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect();
+                have_points = true;
+            }
+            "CELLS" | "VERTICES" | "LINES" | "POLYGONS" | "TRIANGLE_STRIPS" => {
+                let size = r.number(words.get(2), &format!("the {key} size"))?;
+                r.values("int", size, &format!("the {key} data"))?;
+            }
+            "OFFSETS" | "CONNECTIVITY" => {
+                // VTK 5.1 writes cells as two arrays: OFFSETS vtktypeint64 n+1, CONNECTIVITY ... m.
+                return Err(r.parse_error(format!(
+                    "{key}: cells in the VTK 5.1 layout are not read yet; write the file as legacy VTK 4.x"
+                )));
+            }
+            "CELL_TYPES" => {
+                let n = r.number(words.get(1), "the CELL_TYPES count")?;
+                r.values("int", n, "the CELL_TYPES data")?;
+            }
+            "METADATA" => {
+                // Skip to the blank line that ends the block.
+                while let Some(t) = r.line_text() {
+                    if t.trim().is_empty() {
+                        break;
+                    }
+                }
+            }
+            "POINT_DATA" | "CELL_DATA" => {
+                let n = r.number(words.get(1), &format!("the {key} count"))?;
+                let of_points = key == "POINT_DATA";
+                if of_points && have_points && n != points.positions.len() {
+                    return Err(r.parse_error(format!(
+                        "POINT_DATA {n} for {} points",
+                        points.positions.len()
+                    )));
+                }
+                section = Some((of_points, n));
+            }
+            "SCALARS" | "VECTORS" | "NORMALS" | "COLOR_SCALARS" | "TEXTURE_COORDINATES" | "TENSORS" | "FIELD" => {
+                let Some((of_points, n)) = section else {
+                    return Err(r.parse_error(format!("{key} before POINT_DATA or CELL_DATA")));
+                };
+                let mut arrays: Vec<(String, usize, Vec<f64>)> = Vec::new();
+                match key.as_str() {
+                    "SCALARS" => {
+                        let name = words.get(1).ok_or_else(|| r.parse_error("SCALARS without a name".into()))?;
+                        let kind = words.get(2).copied().unwrap_or("float");
+                        let comps = match words.get(3) {
+                            Some(_) => r.number(words.get(3), "the SCALARS component count")?,
+                            None => 1,
+                        };
+                        // LOOKUP_TABLE line (optional in practice).
+                        let save = (r.pos, r.line);
+                        match r.keyword_line() {
+                            Some(w) if w[0].eq_ignore_ascii_case("LOOKUP_TABLE") => {}
+                            _ => (r.pos, r.line) = save,
+                        }
+                        let v = r.values(kind, n * comps, &format!("SCALARS {name}"))?;
+                        arrays.push((name.to_string(), comps, v));
+                    }
+                    "VECTORS" | "NORMALS" => {
+                        let name = words.get(1).ok_or_else(|| r.parse_error(format!("{key} without a name")))?;
+                        let kind = words.get(2).copied().unwrap_or("float");
+                        let v = r.values(kind, n * 3, &format!("{key} {name}"))?;
+                        arrays.push((name.to_string(), 3, v));
+                    }
+                    "TEXTURE_COORDINATES" => {
+                        let name = words.get(1).copied().unwrap_or("tcoords");
+                        let comps = r.number(words.get(2), "the TEXTURE_COORDINATES dimension")?;
+                        let kind = words.get(3).copied().unwrap_or("float");
+                        let v = r.values(kind, n * comps, &format!("{key} {name}"))?;
+                        arrays.push((name.to_string(), comps, v));
+                    }
+                    "TENSORS" => {
+                        let name = words.get(1).copied().unwrap_or("tensors");
+                        let kind = words.get(2).copied().unwrap_or("float");
+                        let v = r.values(kind, n * 9, &format!("{key} {name}"))?;
+                        arrays.push((name.to_string(), 9, v));
+                    }
+                    "COLOR_SCALARS" => {
+                        let name = words.get(1).copied().unwrap_or("colors");
+                        let comps = r.number(words.get(2), "the COLOR_SCALARS component count")?;
+                        let kind = if r.binary { "unsigned_char" } else { "float" };
+                        let v = r.values(kind, n * comps, &format!("{key} {name}"))?;
+                        arrays.push((name.to_string(), comps, v));
+                    }
+                    _ => {
+                        let count = r.number(words.get(2), "the FIELD array count")?;
+                        for _ in 0..count {
+                            let head = r
+                                .keyword_line()
+                                .ok_or_else(|| r.parse_error("the file ends inside a FIELD".into()))?;
+                            if head.len() < 4 {
+                                return Err(r.parse_error(format!(
+                                    "FIELD array header '{}': expected name, components, tuples, type",
+                                    head.join(" ")
+                                )));
+                            }
+                            let comps = r.number(head.get(1), "the FIELD array's component count")?;
+                            let tuples = r.number(head.get(2), "the FIELD array's tuple count")?;
+                            if of_points && tuples != n {
+                                return Err(r.parse_error(format!(
+                                    "FIELD array {} has {tuples} tuples for {n} points",
+                                    head[0]
+                                )));
+                            }
+                            let v = r.values(head[3], comps * tuples, &format!("FIELD array {}", head[0]))?;
+                            arrays.push((head[0].to_string(), comps, v));
+                        }
+                    }
+                }
+                if of_points {
+                    if !have_points {
+                        return Err(r.parse_error("point data before POINTS".into()));
+                    }
+                    for (name, comps, v) in arrays {
+                        points.add(&name, comps, v);
+                    }
+                }
+            }
+            other => {
+                return Err(r.parse_error(format!("unexpected keyword '{other}'")));
+            }
+        }
+    }
+    if !have_points {
+        return Err(r.parse_error("no POINTS in the file".into()));
+    }
+    Ok(points)
+}
+
+// ---- partio bgeo ----------------------------------------------------------
+
+struct BeReader<'a> {
+    bytes: &'a [u8],
+    pos: usize,
+    path: &'a Path,
+    /// Byte offsets are in the decompressed stream when the file was gzip-compressed.
+    compressed: bool,
+}
+
+impl<'a> BeReader<'a> {
+    fn take(&mut self, len: usize, what: &str) -> Result<&'a [u8]> {
+        match self.pos.checked_add(len).filter(|e| *e <= self.bytes.len()) {
+            Some(end) => {
+                let s = &self.bytes[self.pos..end];
+                self.pos = end;
+                Ok(s)
+            }
+            None => Err(Error::Binary {
+                path: self.path.to_path_buf(),
+                offset: self.pos as u64,
+                message: format!(
+                    "truncated: the {}data end before {what}",
+                    if self.compressed { "decompressed " } else { "" }
+                ),
+            }),
+        }
+    }
+    fn u16(&mut self, what: &str) -> Result<u16> {
+        let b = self.take(2, what)?;
+        Ok(u16::from_be_bytes([b[0], b[1]]))
+    }
+    fn u32(&mut self, what: &str) -> Result<u32> {
+        let b = self.take(4, what)?;
+        Ok(u32::from_be_bytes([b[0], b[1], b[2], b[3]]))
+    }
+    fn f32(&mut self, what: &str) -> Result<f32> {
+        Ok(f32::from_bits(self.u32(what)?))
+    }
+    fn error(&self, message: String) -> Error {
+        Error::Binary {
+            path: self.path.to_path_buf(),
+            offset: self.pos as u64,
+            message,
+        }
+    }
+}
+
+fn read_bgeo(bytes: &[u8], path: &Path) -> Result<Points> {
+    let mut inflated = Vec::new();
+    let compressed = bytes.starts_with(&GZIP);
+    let data: &[u8] = if compressed {
+        flate2::read::GzDecoder::new(bytes)
+            .read_to_end(&mut inflated)
+            .map_err(|e| Error::Binary {
+                path: path.to_path_buf(),
+                offset: 0,
+                message: format!("the gzip stream is damaged: {e}"),
+            })?;
+        &inflated
+    } else {
+        bytes
+    };
+    let mut r = BeReader {
+        bytes: data,
+        pos: 0,
+        path,
+        compressed,
+    };
+    let magic = r.take(5, "the magic bytes BgeoV")?;
+    if magic != b"BgeoV" {
+        return Err(r.error("not a bgeo file (magic BgeoV missing)".into()));
+    }
+    let version = r.u32("the version")?;
+    if version != 5 {
+        return Err(r.error(format!("bgeo version {version}: topocast reads version 5 (partio's)")));
+    }
+    let n = r.u32("the point count")? as usize;
+    let _prims = r.u32("the primitive count")?;
+    let _point_groups = r.u32("the point group count")?;
+    let _prim_groups = r.u32("the primitive group count")?;
+    let point_attributes = r.u32("the point attribute count")?;
+    let _vertex_attributes = r.u32("the vertex attribute count")?;
+    let _prim_attributes = r.u32("the primitive attribute count")?;
+    let _detail_attributes = r.u32("the detail attribute count")?;
+    if n > 1 << 31 {
+        return Err(r.error(format!("{n} points: more than topocast can hold")));
+    }
+    // Attribute headers: name, size (words), type, defaults (or an index type's strings).
+    let mut attrs: Vec<(String, usize, u32)> = Vec::new();
+    for a in 0..point_attributes {
+        let len = r.u16(&format!("attribute {a}'s name length"))? as usize;
+        let name = r.take(len, &format!("attribute {a}'s name"))?;
+        let name = String::from_utf8_lossy(name).into_owned();
+        let size = r.u16(&format!("attribute {name}'s size"))? as usize;
+        let kind = r.u32(&format!("attribute {name}'s type"))?;
+        match kind {
+            0 | 1 | 5 => {
+                r.take(4 * size, &format!("attribute {name}'s defaults"))?;
+            }
+            4 => {
+                let strings = r.u32(&format!("attribute {name}'s string count"))?;
+                for _ in 0..strings {
+                    let l = r.u16(&format!("a string of attribute {name}"))? as usize;
+                    r.take(l, &format!("a string of attribute {name}"))?;
+                }
+            }
+            other => {
+                return Err(r.error(format!("attribute {name}: type {other} is not read (float, int, vector, index are)")))
+            }
+        }
+        attrs.push((name, size, kind));
+    }
+    let mut positions = Vec::with_capacity(n);
+    let mut columns: Vec<Vec<f64>> = attrs.iter().map(|(_, size, _)| Vec::with_capacity(n * size)).collect();
+    for i in 0..n {
+        let what = format!("point {i}");
+        let (x, y, z) = (r.f32(&what)?, r.f32(&what)?, r.f32(&what)?);
+        let _w = r.f32(&what)?;
+        positions.push([x, y, z]);
+        for ((_, size, kind), col) in attrs.iter().zip(columns.iter_mut()) {
+            for _ in 0..*size {
+                let bits = r.u32(&what)?;
+                col.push(match kind {
+                    1 | 4 => bits as i32 as f64,
+                    _ => f32::from_bits(bits) as f64,
+                });
+            }
+        }
+    }
+    let mut points = Points {
+        positions,
+        support: None,
+        fields: Vec::new(),
+    };
+    for ((name, size, _), col) in attrs.into_iter().zip(columns) {
+        points.add(&name, size, col);
+    }
+    Ok(points)
+}

@@ -2,7 +2,10 @@
 //! BINARY; POLYDATA and UNSTRUCTURED_GRID; POINT_DATA SCALARS, VECTORS,
 //! NORMALS and FIELD arrays, as SPlisHSPlasH and DualSPHysics write them) and
 //! partio's `.bgeo` (Houdini geometry, gzip-compressed or not, as
-//! SPlisHSPlasH writes it). The format is recognised from the first bytes.
+//! SPlisHSPlasH writes it) and Phantom's full dumps (Fortran unformatted
+//! records with a tagged header; the smoothing length h of its M4 cubic
+//! spline gives a support of 2h, the header's `massoftype` and `hfact` give
+//! mass and density rho = m (hfact / h)^3). The format is recognised from the first bytes.
 //!
 //! Every attribute becomes a named scalar field; a 3-component attribute
 //! `v` becomes `v.x`, `v.y`, `v.z` and its magnitude `v`, any other
@@ -29,8 +32,12 @@ pub enum Format {
     TopocastBinary,
     Vtk,
     Bgeo,
+    Phantom,
     Csv,
 }
+
+/// Phantom's first record: int i1 = 60769, real r1, int i2, int iversion, int i3.
+const PHANTOM_TAG: i32 = 60769;
 
 const GZIP: [u8; 2] = [0x1f, 0x8b];
 
@@ -41,6 +48,11 @@ pub fn detect(bytes: &[u8]) -> Format {
         Format::Vtk
     } else if bytes.starts_with(&GZIP) || bytes.starts_with(b"Bgeo") {
         Format::Bgeo
+    } else if bytes.len() >= 8
+        && matches!(i32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]), 20 | 24)
+        && i32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]) == PHANTOM_TAG
+    {
+        Format::Phantom
     } else {
         Format::Csv
     }
@@ -56,6 +68,14 @@ struct Points {
 impl Points {
     /// Adds an attribute of `components` values per point (row-major).
     fn add(&mut self, name: &str, components: usize, values: Vec<f64>) {
+        // x, y, z and h are the particle's own columns (CSV, binary).
+        let renamed;
+        let name = if matches!(name, "x" | "y" | "z" | "h") {
+            renamed = format!("{name}_attribute");
+            renamed.as_str()
+        } else {
+            name
+        };
         let n = self.positions.len();
         let column = |c: usize| -> Vec<f32> { (0..n).map(|i| values[i * components + c] as f32).collect() };
         match components {
@@ -111,6 +131,7 @@ pub fn load(bytes: &[u8], path: &Path, options: &LoadOptions) -> Result<Particle
     let points = match detect(bytes) {
         Format::Vtk => read_vtk(bytes, path)?,
         Format::Bgeo => read_bgeo(bytes, path)?,
+        Format::Phantom => read_phantom(bytes, path)?,
         other => {
             return Err(Error::Invalid(format!(
                 "{}: not a VTK or bgeo file ({other:?})",
@@ -584,6 +605,178 @@ fn read_bgeo(bytes: &[u8], path: &Path) -> Result<Points> {
     };
     for ((name, size, _), col) in attrs.into_iter().zip(columns) {
         points.add(&name, size, col);
+    }
+    Ok(points)
+}
+
+// ---- Phantom full dumps -----------------------------------------------------
+
+/// Fortran unformatted sequential records (little-endian 4-byte markers).
+struct Records<'a> {
+    bytes: &'a [u8],
+    pos: usize,
+    path: &'a Path,
+}
+
+impl<'a> Records<'a> {
+    fn error(&self, offset: usize, message: String) -> Error {
+        Error::Binary {
+            path: self.path.to_path_buf(),
+            offset: offset as u64,
+            message,
+        }
+    }
+
+    fn next(&mut self, what: &str) -> Result<&'a [u8]> {
+        let start = self.pos;
+        let marker = |at: usize| -> Option<usize> {
+            let b = self.bytes.get(at..at + 4)?;
+            Some(u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+        };
+        let len = marker(start).ok_or_else(|| self.error(start, format!("truncated: the file ends before {what}")))?;
+        let end = start + 4 + len;
+        let body = self
+            .bytes
+            .get(start + 4..end)
+            .ok_or_else(|| self.error(start, format!("truncated: {what} needs {len} bytes, the file has {} left", self.bytes.len().saturating_sub(start + 4))))?;
+        if marker(end) != Some(len) {
+            return Err(self.error(end, format!("{what}: the record's closing length marker does not match ({len} bytes)")));
+        }
+        self.pos = end + 4;
+        Ok(body)
+    }
+
+    fn i32(&mut self, what: &str) -> Result<i32> {
+        let b = self.next(what)?;
+        if b.len() < 4 {
+            return Err(self.error(self.pos, format!("{what}: a {}-byte record where an int was expected", b.len())));
+        }
+        Ok(i32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+}
+
+/// Sizes in bytes of Phantom's eight data types in file order:
+/// int, int*1, int*2, int*4, int*8, real, real*4, real*8.
+fn phantom_sizes(real: usize) -> [usize; 8] {
+    [4, 1, 2, 4, 8, real, 4, 8]
+}
+
+fn phantom_value(b: &[u8], kind: usize, real: usize) -> f64 {
+    match (kind, phantom_sizes(real)[kind]) {
+        (1, _) => b[0] as i8 as f64,
+        (2, _) => i16::from_le_bytes([b[0], b[1]]) as f64,
+        (0 | 3, _) => i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+        (4, _) => i64::from_le_bytes(b[..8].try_into().unwrap_or([0; 8])) as f64,
+        (_, 4) => f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+        _ => f64::from_le_bytes(b[..8].try_into().unwrap_or([0; 8])),
+    }
+}
+
+fn tags(body: &[u8]) -> Vec<String> {
+    body.chunks(16)
+        .map(|t| String::from_utf8_lossy(t).trim().to_string())
+        .collect()
+}
+
+fn read_phantom(bytes: &[u8], path: &Path) -> Result<Points> {
+    let mut r = Records { bytes, pos: 0, path };
+    let first = r.next("the first record")?;
+    // i1 (int), r1 (real: 4 or 8 bytes), i2, iversion, i3.
+    let real = first.len() - 16;
+    if real != 4 && real != 8 {
+        return Err(r.error(0, format!("first record of {} bytes: not a Phantom dump", first.len())));
+    }
+    let ident = r.next("the file identifier")?;
+    let ident = String::from_utf8_lossy(ident).trim().to_string();
+    if !ident.starts_with('F') {
+        return Err(r.error(r.pos, format!("'{ident}' is not a full dump (small dumps carry no h)")));
+    }
+    // The header: per data type, a count, then (if any) the tags and the values.
+    let sizes = phantom_sizes(real);
+    let mut header: Vec<(String, f64)> = Vec::new();
+    for (kind, size) in sizes.iter().enumerate() {
+        let n = r.i32("a header count")?;
+        if n < 0 {
+            return Err(r.error(r.pos, format!("negative header count {n}")));
+        }
+        if n > 0 {
+            let names = tags(r.next("header tags")?);
+            let values = r.next("header values")?;
+            if values.len() < n as usize * size {
+                return Err(r.error(r.pos, format!("{n} header values need {} bytes, the record has {}", n as usize * size, values.len())));
+            }
+            for (k, name) in names.into_iter().take(n as usize).enumerate() {
+                header.push((name, phantom_value(&values[k * size..], kind, real)));
+            }
+        }
+    }
+    let get = |name: &str| header.iter().find(|(n, _)| n == name).map(|(_, v)| *v);
+    let hfact = get("hfact").ok_or_else(|| r.error(r.pos, "the header has no hfact".into()))?;
+    let mass_of_gas = get("massoftype").ok_or_else(|| r.error(r.pos, "the header has no massoftype".into()))?;
+    let blocks = r.i32("the block count")?;
+    if !(1..=64).contains(&blocks) {
+        return Err(r.error(r.pos, format!("{blocks} blocks: not a dump topocast reads")));
+    }
+    let mut layout = Vec::new();
+    for b in 0..blocks {
+        let rec = r.next(&format!("block {b}'s sizes"))?;
+        if rec.len() < 8 + 32 {
+            return Err(r.error(r.pos, format!("block {b}'s size record has {} bytes", rec.len())));
+        }
+        let n = i64::from_le_bytes(rec[..8].try_into().unwrap_or([0; 8]));
+        let counts: Vec<usize> = (0..8)
+            .map(|k| i32::from_le_bytes(rec[8 + 4 * k..12 + 4 * k].try_into().unwrap_or([0; 4])).max(0) as usize)
+            .collect();
+        if !(0..=1 << 31).contains(&n) {
+            return Err(r.error(r.pos, format!("block {b}: {n} particles")));
+        }
+        layout.push((n as usize, counts));
+    }
+    // Block 0: the particles; later blocks (sink particles) are read past.
+    let mut arrays: Vec<(String, Vec<f64>)> = Vec::new();
+    for (b, (n, counts)) in layout.iter().enumerate() {
+        for (kind, count) in counts.iter().enumerate() {
+            for _ in 0..*count {
+                let tag = tags(r.next("an array tag")?).into_iter().next().unwrap_or_default();
+                let data = r.next(&format!("array {tag}"))?;
+                if b > 0 {
+                    continue;
+                }
+                let size = sizes[kind];
+                if data.len() < n * size {
+                    return Err(r.error(r.pos, format!("array {tag}: {} bytes for {n} values of {size}", data.len())));
+                }
+                arrays.push((tag, data.chunks_exact(size).take(*n).map(|v| phantom_value(v, kind, real)).collect()));
+            }
+        }
+    }
+    let n = layout[0].0;
+    let column = |name: &str| arrays.iter().find(|(t, _)| t == name).map(|(_, v)| v);
+    let (Some(x), Some(y), Some(z), Some(h)) = (column("x"), column("y"), column("z"), column("h")) else {
+        return Err(r.error(r.pos, "the dump lacks x, y, z or h".into()));
+    };
+    let positions = (0..n).map(|i| [x[i] as f32, y[i] as f32, z[i] as f32]).collect();
+    // M4 cubic spline: support 2h.
+    let support = h.iter().map(|h| (2.0 * h) as f32).collect();
+    let mut points = Points {
+        positions,
+        support: Some(support),
+        fields: Vec::new(),
+    };
+    let mass: Vec<f64> = vec![mass_of_gas; n];
+    let density: Vec<f64> = h.iter().map(|h| mass_of_gas * (hfact / h).powi(3)).collect();
+    points.add("mass", 1, mass);
+    points.add("density", 1, density);
+    if let (Some(vx), Some(vy), Some(vz)) = (column("vx"), column("vy"), column("vz")) {
+        let v: Vec<f64> = (0..n).flat_map(|i| [vx[i], vy[i], vz[i]]).collect();
+        points.add("velocity", 3, v);
+    }
+    for (tag, v) in &arrays {
+        match tag.as_str() {
+            "x" | "y" | "z" | "vx" | "vy" | "vz" => {}
+            "h" => points.add("smoothing_length", 1, v.clone()),
+            _ => points.add(tag, 1, v.clone()),
+        }
     }
     Ok(points)
 }

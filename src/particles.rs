@@ -175,7 +175,7 @@ impl ParticleSet {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
         let mut set = match crate::formats::detect(&bytes) {
             Format::TopocastBinary => Self::from_binary(&bytes, path)?,
-            Format::Vtk | Format::Bgeo => crate::formats::load(&bytes, path, options)?,
+            Format::Vtk | Format::Bgeo | Format::Phantom => crate::formats::load(&bytes, path, options)?,
             Format::Csv => Self::from_csv(&bytes, path)?,
         };
         if let Some(r) = options.support_radius {

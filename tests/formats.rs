@@ -295,3 +295,65 @@ fn malformed_and_truncated_vtk_name_the_line_or_byte() {
     let err = ParticleSet::load_with(&write("cut.bgeo", b"BgeoV\0\0\0\x05\0\0"), &opts).unwrap_err();
     assert!(matches!(err, Error::Binary { .. }) && err.to_string().contains("truncated"), "{err}");
 }
+
+#[test]
+fn phantom_dump_gives_support_2h_mass_and_density() {
+    let Some(dump) = shared_data("phantom-sedov/sedov_00004") else {
+        return;
+    };
+    let set = ParticleSet::load(&dump).unwrap();
+    assert_eq!(set.len(), 44928);
+    let (lo, hi) = set.support.iter().fold((f32::MAX, 0.0f32), |(a, b), h| (a.min(*h), b.max(*h)));
+    // Phantom's h spans 0.026..0.083 here; the support is 2h.
+    assert!(lo > 2.0 * 0.025 && hi < 2.0 * 0.085, "support {lo}..{hi}");
+    let h = set.field("smoothing_length").unwrap();
+    assert!(h.iter().zip(&set.support).all(|(h, s)| (2.0 * h - s).abs() <= 1e-7 * s));
+    let mass = set.field("mass").unwrap();
+    assert!(mass.iter().all(|m| (m - 2.2178e-5).abs() < 1e-8), "massoftype");
+    let rho = set.field("density").unwrap();
+    for i in (0..set.len()).step_by(997) {
+        let h = set.support[i] as f64 / 2.0;
+        let want = mass[i] as f64 * (1.2 / h).powi(3);
+        assert!((rho[i] as f64 - want).abs() <= 1e-5 * want, "density of {i}");
+    }
+    assert!(set.positions.iter().flatten().all(|x| x.abs() < 0.5));
+    for name in ["u", "velocity", "velocity.x", "iorig", "alpha"] {
+        assert!(set.field(name).is_some(), "field {name}; have {:?}", set.field_names());
+    }
+    // Truncated anywhere: an error with the offset, nothing loaded.
+    let bytes = std::fs::read(&dump).unwrap();
+    for cut in [10usize, 600, 2100, bytes.len() - 100] {
+        let err = ParticleSet::load(&write("cut.phantom", &bytes[..cut])).unwrap_err();
+        assert!(matches!(err, Error::Binary { .. }), "cut at {cut}: {err}");
+        assert!(err.to_string().contains("truncated"), "cut at {cut}: {err}");
+    }
+}
+
+/// `sample` through each loader agrees with the CSV route of the same particles.
+#[test]
+fn every_loader_agrees_with_its_csv_route() {
+    use topocast::formats::LoadOptions;
+    let files = [
+        ("splishsplash-dam/ParticleData_Fluid_5.vtk", Some(0.1f32), "velocity"),
+        ("splishsplash-dam/ParticleData_Fluid_5.bgeo", Some(0.1), "velocity"),
+        ("phantom-sedov/sedov_00004", None, "density"),
+    ];
+    for (rel, radius, field) in files {
+        let Some(path) = shared_data(rel) else { continue };
+        let set = ParticleSet::load_with(&path, &LoadOptions { support_radius: radius }).unwrap();
+        let csv = ParticleSet::load(&write("route.csv", set.to_csv().as_bytes())).unwrap();
+        let f = |s: &ParticleSet| {
+            topocast::render::reference::ReferenceField::new(s, s.field(field).unwrap(), topocast::Kernel::default(), topocast::Interpolant::default())
+        };
+        let (fa, fb) = (f(&set), f(&csv));
+        let mut compared = 0;
+        for p in set.positions.iter().step_by(set.len() / 50) {
+            let x = glam::DVec3::new(p[0] as f64, p[1] as f64 + 0.003, p[2] as f64);
+            if let (Some(a), Some(b)) = (fa.value(x), fb.value(x)) {
+                assert!((a - b).abs() <= 1e-6 * a.abs().max(1.0), "{rel}: {a} vs {b}");
+                compared += 1;
+            }
+        }
+        assert!(compared > 20, "{rel}: {compared} points compared");
+    }
+}

@@ -441,8 +441,98 @@ fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }
 
+/// The files of a numbered sequence `dir/prefix%d suffix` (also `%04d`), in
+/// numeric order, with their numbers.
+fn sequence_files(pattern: &Path) -> Result<Option<Vec<(u64, PathBuf)>>> {
+    let text = pattern.to_string_lossy();
+    let Some(start) = text.find('%') else {
+        return Ok(None);
+    };
+    let Some(len) = text[start..].find('d') else {
+        return Ok(None);
+    };
+    let width = &text[start + 1..start + len];
+    if !width.chars().all(|c| c.is_ascii_digit()) {
+        return Ok(None);
+    }
+    let (prefix, suffix) = (&text[..start], &text[start + len + 1..]);
+    let prefix_path = Path::new(prefix);
+    let (dir, name_prefix) = if prefix.ends_with('/') {
+        (prefix_path.to_path_buf(), String::new())
+    } else {
+        (
+            prefix_path.parent().map(|p| p.to_path_buf()).unwrap_or_default(),
+            prefix_path
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+        )
+    };
+    let dir_read = if dir.as_os_str().is_empty() { PathBuf::from(".") } else { dir.clone() };
+    let mut files = Vec::new();
+    for entry in std::fs::read_dir(&dir_read).map_err(|e| Error::io(&dir_read, e))? {
+        let entry = entry.map_err(|e| Error::io(&dir_read, e))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if let Some(middle) = name.strip_prefix(&name_prefix).and_then(|r| r.strip_suffix(suffix)) {
+            if !middle.is_empty() && middle.chars().all(|c| c.is_ascii_digit()) {
+                if let Ok(k) = middle.parse::<u64>() {
+                    files.push((k, dir.join(&name)));
+                }
+            }
+        }
+    }
+    files.sort();
+    if files.is_empty() {
+        return Err(Error::Invalid(format!("{text}: no file matches the sequence")));
+    }
+    Ok(Some(files))
+}
+
+/// `pattern` with its `%d` (or `%0Nd`) replaced by `k`.
+fn sequence_name(pattern: &str, k: u64) -> String {
+    if let Some(start) = pattern.find('%') {
+        if let Some(len) = pattern[start..].find('d') {
+            let width: usize = pattern[start + 1..start + len].parse().unwrap_or(0);
+            return format!("{}{:0width$}{}", &pattern[..start], k, &pattern[start + len + 1..]);
+        }
+    }
+    pattern.to_string()
+}
+
 fn cmd_render(args: RenderArgs) -> Result<()> {
-    let loaded = load_source(&args.source)?;
+    let Some(files) = args.source.input.as_deref().map(sequence_files).transpose()?.flatten() else {
+        let loaded = load_source(&args.source)?;
+        return render_loaded(&args, loaded, None);
+    };
+    // A sequence: every frame with the first frame's camera and colours.
+    let out_pattern = args
+        .out
+        .as_ref()
+        .map(|p| p.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "frame_%04d.png".into());
+    if !out_pattern.contains('%') {
+        return Err(Error::Invalid(format!(
+            "--out {out_pattern}: a sequence needs a numbered output such as frame_%04d.png"
+        )));
+    }
+    let mut first: Option<(Camera, TransferFunction)> = None;
+    for (k, path) in files {
+        let mut source = args.source.clone();
+        source.input = Some(path);
+        let mut loaded = load_source(&source)?;
+        match &first {
+            Some((camera, transfer)) => {
+                loaded.camera = *camera;
+                loaded.transfer = transfer.clone();
+            }
+            None => first = Some((loaded.camera, loaded.transfer.clone())),
+        }
+        render_loaded(&args, loaded, Some(PathBuf::from(sequence_name(&out_pattern, k))))?;
+    }
+    Ok(())
+}
+
+fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Result<()> {
     let (width, height) = args.size;
     let mut transfer = loaded.transfer.clone();
     if let Some(tf) = &args.tf {
@@ -474,10 +564,7 @@ fn cmd_render(args: RenderArgs) -> Result<()> {
         .unwrap_or(("CPU".into(), String::new()));
     let switches = args.tc.switches();
     let (image, report) = render_with(args.method, ctx.as_ref(), &loaded, &settings, &switches)?;
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("{}-{}.png", loaded.label, args.method.name())));
+    let out = out.or_else(|| args.out.clone()).unwrap_or_else(|| PathBuf::from(format!("{}-{}.png", loaded.label, args.method.name())));
     image.save_png(&out)?;
     let mut error = None;
     if let Some(other) = args.compare_to {

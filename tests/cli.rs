@@ -588,6 +588,16 @@ fn simulate_writes_numbered_frames_and_frames_json() {
         assert_eq!(f["lost"], 0);
     }
     assert!(dir.join("frame_0001.tpcs").exists());
+    // The saved frames play back as a numbered sequence.
+    let out = topocast()
+        .args(["render", "--field", "concentration", "--size", "32x24", "--method", "tc", "--input"])
+        .arg(dir.join("frame_%04d.tpcs"))
+        .arg("--out")
+        .arg(dir.join("replay_%d.png"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(dir.join("replay_1.png").exists() && dir.join("replay_2.png").exists());
     let a = std::fs::read(dir.join("frame_0001.png")).unwrap();
     let b = std::fs::read(dir.join("frame_0002.png")).unwrap();
     assert_ne!(a, b, "the fluid moves between frames");

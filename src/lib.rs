@@ -6,6 +6,7 @@ pub mod bench;
 pub mod bounds;
 pub mod camera;
 pub mod charts;
+pub mod embed;
 pub mod error;
 pub mod field;
 pub mod formats;

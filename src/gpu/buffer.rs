@@ -13,6 +13,8 @@ pub use gpu_allocator::MemoryLocation;
 pub struct Buffer {
     pub(crate) raw: vk::Buffer,
     allocation: Option<Allocation>,
+    /// False for a host's buffer wrapped by [`Context::wrap_buffer`]: never destroyed here.
+    owned: bool,
     size: u64,
     name: String,
     shared: Arc<Shared>,
@@ -55,7 +57,9 @@ impl Drop for Buffer {
                 let _ = allocator.free(allocation);
             }
         }
-        unsafe { self.shared.device.destroy_buffer(self.raw, None) };
+        if self.owned {
+            unsafe { self.shared.device.destroy_buffer(self.raw, None) };
+        }
     }
 }
 
@@ -130,10 +134,25 @@ impl Context {
         Ok(Buffer {
             raw,
             allocation: Some(allocation),
+            owned: true,
             size,
             name: name.to_string(),
             shared: self.shared.clone(),
         })
+    }
+
+    /// A host's buffer (created with at least `STORAGE_BUFFER` usage, `size`
+    /// bytes, its memory bound) as a topocast [`Buffer`] that topocast binds
+    /// but never frees: the host keeps it alive while topocast may use it.
+    pub fn wrap_buffer(&self, raw: vk::Buffer, size: u64, name: &str) -> Buffer {
+        Buffer {
+            raw,
+            allocation: None,
+            owned: false,
+            size,
+            name: name.to_string(),
+            shared: self.shared.clone(),
+        }
     }
 
     /// A device-local storage buffer (also a transfer source and destination).

@@ -259,12 +259,42 @@ impl ComputeStage {
         };
     }
 
+    /// As [`dispatch`](Self::dispatch) for a shader with one storage image:
+    /// `image` (in `GENERAL` layout) is bound at the shader's storage-image
+    /// binding, `buffers[i]` at every other binding i.
+    pub fn dispatch_with_image(
+        &self,
+        cmd: vk::CommandBuffer,
+        buffers: &[&Buffer],
+        image: vk::ImageView,
+        push: &[u8],
+        groups: [u32; 3],
+    ) {
+        self.bind_with(cmd, buffers, Some(image), push);
+        if groups.iter().all(|g| *g > 0) {
+            unsafe {
+                self.shared
+                    .device
+                    .cmd_dispatch(cmd, groups[0], groups[1], groups[2])
+            };
+        }
+    }
+
     fn bind(&self, cmd: vk::CommandBuffer, buffers: &[&Buffer], push: &[u8]) {
+        self.bind_with(cmd, buffers, None, push)
+    }
+
+    fn bind_with(&self, cmd: vk::CommandBuffer, buffers: &[&Buffer], image: Option<vk::ImageView>, push: &[u8]) {
+        let is_image = |b: &&shaders::BindingInfo| matches!(b.kind, BindingKind::StorageImage);
+        let image_info = [vk::DescriptorImageInfo::default()
+            .image_view(image.unwrap_or_default())
+            .image_layout(vk::ImageLayout::GENERAL)];
         // buffers[i] is binding i; bindings the compiler removed as unused are skipped.
         let infos: Vec<[vk::DescriptorBufferInfo; 1]> = self
             .info
             .bindings
             .iter()
+            .filter(|b| !is_image(b))
             .map(|binding| {
                 let buffer = buffers.get(binding.binding as usize).unwrap_or_else(|| {
                     panic!(
@@ -278,10 +308,11 @@ impl ComputeStage {
                     .range(vk::WHOLE_SIZE)]
             })
             .collect();
-        let writes: Vec<vk::WriteDescriptorSet> = self
+        let mut writes: Vec<vk::WriteDescriptorSet> = self
             .info
             .bindings
             .iter()
+            .filter(|b| !is_image(b))
             .zip(infos.iter())
             .map(|(binding, info)| {
                 vk::WriteDescriptorSet::default()
@@ -293,6 +324,15 @@ impl ComputeStage {
                     .buffer_info(info)
             })
             .collect();
+        for binding in self.info.bindings.iter().filter(|b| is_image(b)) {
+            assert!(image.is_some(), "{}: binding {} is a storage image; use dispatch_with_image", self.info.name, binding.binding);
+            writes.push(
+                vk::WriteDescriptorSet::default()
+                    .dst_binding(binding.binding)
+                    .descriptor_type(vk::DescriptorType::STORAGE_IMAGE)
+                    .image_info(&image_info),
+            );
+        }
         let device = &self.shared.device;
         unsafe {
             device.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.pipeline);

@@ -327,7 +327,8 @@ impl TcRenderer {
         Ok(stage)
     }
 
-    fn tc_params(&self, settings: &RenderSettings, switches: &TcSwitches) -> TcParams {
+    /// The parameter block of a cast with these settings and switches.
+    pub fn tc_params(&self, settings: &RenderSettings, switches: &TcSwitches) -> TcParams {
         let on = |b: bool| b as u32;
         let pixel = settings.pixel_angle();
         TcParams {

@@ -1,0 +1,168 @@
+//! Embedding the tc raycaster in a host's Vulkan engine: the host owns the
+//! instance, device, queue, its particle buffers and its storage image;
+//! topocast records the octree build and the cast into the host's command
+//! buffer and writes the host's image. README "Embedding" lists what the host
+//! enables, the barriers it places, the state topocast overwrites and who
+//! frees what; `examples/embed.rs` is a whole host.
+
+use crate::error::{Error, Result};
+use crate::gpu::{ComputeStage, Context, GpuTimer};
+use crate::grid::GpuParticles;
+use crate::octree::{self, Octree};
+use crate::render::tc::{SlabShape, TcRenderer, TcSwitches, TcTarget};
+use crate::render::RenderSettings;
+use ash::vk;
+
+/// The host's particles: `count` records in two storage buffers it created
+/// (usage `STORAGE_BUFFER`), keeps alive and fills itself.
+#[derive(Clone, Copy, Debug)]
+pub struct HostParticles {
+    /// `count` x vec4 (std430): position xyz and support radius h (> 0).
+    pub pos_h: vk::Buffer,
+    /// `count` x f32: the field to render.
+    pub value: vk::Buffer,
+    pub count: u32,
+}
+
+/// tc over a host's particles into a host's image, recorded into the host's
+/// command buffers.
+pub struct EmbeddedTc {
+    tc: TcRenderer,
+    particles: GpuParticles,
+    tree: Octree,
+    target: TcTarget,
+    defaults: ComputeStage,
+    present: ComputeStage,
+    width: u32,
+    height: u32,
+    passes: u32,
+}
+
+/// Passes [`EmbeddedTc::record`] records: each later one dispatches only the
+/// packets the one before left unfinished (none once all are done).
+pub const EMBED_PASSES: u32 = 64;
+
+impl EmbeddedTc {
+    /// Wraps the host's buffers, allocates topocast's own (octree, frame, the
+    /// particles' volume and LOD weight) and sizes the octree with one build,
+    /// submitted once to the context's queue (the only submission topocast
+    /// makes; `record` never submits).
+    pub fn new(ctx: &Context, host: &HostParticles, width: u32, height: u32) -> Result<Self> {
+        if host.count == 0 {
+            return Err(Error::Invalid("the host gave no particles".into()));
+        }
+        let n = host.count as u64;
+        let particles = GpuParticles {
+            count: host.count,
+            pos_h: ctx.wrap_buffer(host.pos_h, n * 16, "host particles pos_h"),
+            value: ctx.wrap_buffer(host.value, n * 4, "host particles value"),
+            volume: ctx.storage_buffer("embedded particles volume", n * 4)?,
+            mass: ctx.storage_buffer("embedded particles LOD weight", n * 4)?,
+        };
+        let tc = TcRenderer::new(ctx)?;
+        let defaults = ComputeStage::new(ctx, "embed/defaults", &[])?;
+        let present = ComputeStage::new(ctx, "embed/present", &[])?;
+        let mut tree = Octree::new(
+            ctx,
+            octree::Capacities::initial(host.count, octree::DEFAULT_MAX_DEPTH),
+        )?;
+        ctx.submit_and_wait("embedded particle defaults", |cmd| {
+            defaults.dispatch(
+                cmd,
+                &[&particles.pos_h, &particles.volume, &particles.mass],
+                bytemuck::bytes_of(&host.count),
+                [defaults.groups_for(host.count), 1, 1],
+            );
+            Ok(())
+        })?;
+        let mut timer = GpuTimer::new(ctx, 16)?;
+        let stats = tc.octree.build(ctx, &particles, &mut tree, &mut timer)?;
+        let fitted = tree.capacities.fitted(&tree.read_counters(ctx)?, stats.depth);
+        if tree.capacities.oversized(&fitted) {
+            tree = Octree::new(ctx, fitted)?;
+            tc.octree.build(ctx, &particles, &mut tree, &mut timer)?;
+        }
+        let target = TcTarget::new(ctx, width, height, SlabShape::default().edge, crate::render::RenderMode::Dvr)?;
+        Ok(EmbeddedTc {
+            tc,
+            particles,
+            tree,
+            target,
+            defaults,
+            present,
+            width,
+            height,
+            passes: EMBED_PASSES,
+        })
+    }
+
+    /// Records the frame into the host's `cmd`: the particles' defaults, the
+    /// octree build, the cast, and its sRGB encoding into `image` (a
+    /// `width x height` `R8G8B8A8_UNORM` storage image view in `GENERAL`
+    /// layout). The host's writes to its particle buffers must be visible to
+    /// compute shader reads before (a barrier); topocast's image writes are
+    /// made visible by the host's barrier after. `settings` must be for this
+    /// size, in dvr mode.
+    pub fn record(
+        &self,
+        ctx: &Context,
+        cmd: vk::CommandBuffer,
+        settings: &RenderSettings,
+        switches: &TcSwitches,
+        image: vk::ImageView,
+    ) -> Result<()> {
+        if settings.width != self.width || settings.height != self.height {
+            return Err(Error::Invalid(format!(
+                "settings for {}x{}, the renderer was made for {}x{}",
+                settings.width, settings.height, self.width, self.height
+            )));
+        }
+        let stage = self.tc.variant(ctx, switches, settings.mode)?;
+        self.target.frame.record_update(ctx, cmd, settings)?;
+        let params = self.tc.tc_params(settings, switches);
+        ctx.cmd_write_u32(cmd, &self.target.params, 0, bytemuck::cast_slice(bytemuck::bytes_of(&params)));
+        self.defaults.dispatch(
+            cmd,
+            &[&self.particles.pos_h, &self.particles.volume, &self.particles.mass],
+            bytemuck::bytes_of(&self.particles.count),
+            [self.defaults.groups_for(self.particles.count), 1, 1],
+        );
+        ctx.compute_barrier(cmd);
+        self.tc.octree.record(ctx, cmd, &self.particles, &self.tree, None);
+        self.tc
+            .record_cast(ctx, cmd, &self.particles, &self.tree, &self.target, &stage, 0, self.passes);
+        self.present.dispatch_with_image(
+            cmd,
+            &[&self.target.frame.image],
+            image,
+            bytemuck::bytes_of(&[self.width, self.height]),
+            [self.width.div_ceil(8), self.height.div_ceil(8), 1],
+        );
+        Ok(())
+    }
+
+    /// After the host's submission has completed: whether the frame is whole
+    /// (every packet finished within the recorded passes, and the octree fit
+    /// its buffers). When not, the buffers have grown or the host should
+    /// record again; the image is then not to be shown.
+    pub fn frame_complete(&mut self, ctx: &Context) -> Result<bool> {
+        let counters = self.tree.read_counters(ctx)?;
+        if counters[octree::counter::OVERFLOW] != 0 {
+            let depth = self.tree.read_params(ctx)?.depth[0];
+            self.tree = Octree::new(ctx, self.tree.grown(&counters, depth))?;
+            return Ok(false);
+        }
+        let last = ctx.read_buffer(&self.target.unfinished, (self.passes as u64 - 1) * 16, 4)?;
+        let left: u32 = bytemuck::pod_read_unaligned(&last);
+        if left > 0 {
+            self.passes = (2 * self.passes).min(crate::render::tc::MAX_PASSES);
+            return Ok(false);
+        }
+        Ok(true)
+    }
+
+    /// GPU memory topocast holds for this renderer (not the host's buffers).
+    pub fn bytes(&self) -> u64 {
+        self.particles.volume.size() + self.particles.mass.size() + self.tree.bytes() + self.target.bytes()
+    }
+}

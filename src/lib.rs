@@ -27,6 +27,7 @@ pub mod sort;
 pub mod sph;
 pub mod stats;
 pub mod transfer;
+pub mod view;
 
 pub use camera::Camera;
 pub use error::{Error, Result};

@@ -37,6 +37,8 @@ enum Command {
     Occupancy(OccupancyArgs),
     /// Run a built-in scene with the GPU SPH solver, rendering every K steps (writes numbered PNGs and frames.json).
     Simulate(SimulateArgs),
+    /// An interactive window: orbit, pan, zoom; play, pause and step a simulation (X11; xvfb-run works).
+    View(ViewArgs),
     /// Describe the Vulkan adapter topocast would use.
     Info {
         /// Print JSON instead of text.
@@ -281,6 +283,26 @@ struct SimulateArgs {
     measure_neighbour_search: usize,
     #[command(flatten)]
     tc: TcArgs,
+}
+
+#[derive(Args)]
+struct ViewArgs {
+    #[command(flatten)]
+    source: SourceArgs,
+    /// Image size WIDTHxHEIGHT (the window adds a readout strip above it).
+    #[arg(long, default_value = "640x480", value_parser = parse_size)]
+    size: (u32, u32),
+    #[arg(long, value_enum, default_value_t = Method::Tc)]
+    method: Method,
+    /// Start a built-in scene's simulation playing.
+    #[arg(long)]
+    play: bool,
+    /// Close after this many frames (with --screenshot: the last one is saved).
+    #[arg(long)]
+    frames: Option<u32>,
+    /// Save the last presented frame (read back from the window's swapchain image) as PNG.
+    #[arg(long)]
+    screenshot: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -953,6 +975,39 @@ fn cmd_simulate(args: SimulateArgs) -> Result<()> {
     Ok(())
 }
 
+fn cmd_view(args: ViewArgs) -> Result<()> {
+    if args.method == Method::Reference {
+        return Err(Error::Invalid("view renders on the GPU: --method tc or basic".into()));
+    }
+    let (scene, particles, camera, transfer) = match &args.source.scene {
+        Some(name) if args.source.time == 0.0 => {
+            let scene = scenes::by_name(name, args.source.seed)?;
+            let camera = scene.camera.moved_away(args.source.camera_distance)?;
+            let transfer = scene.transfer.clone();
+            (Some(scene), None, camera, transfer)
+        }
+        _ => {
+            let loaded = load_source(&args.source)?;
+            let camera = loaded.camera;
+            let transfer = loaded.transfer.clone();
+            (None, Some((loaded.label, loaded.particles, loaded.field)), camera, transfer)
+        }
+    };
+    topocast::view::run(topocast::view::ViewOptions {
+        scene,
+        particles,
+        camera,
+        transfer,
+        width: args.size.0,
+        height: args.size.1,
+        method: args.method,
+        steps_per_frame: 2,
+        play: args.play,
+        frames: args.frames,
+        screenshot: args.screenshot.clone(),
+    })
+}
+
 fn cmd_occupancy(args: OccupancyArgs) -> Result<()> {
     use topocast::occupancy::{DeviceModel, KernelUse};
     if let Some(model) = &args.model {
@@ -1025,6 +1080,7 @@ fn main() -> ExitCode {
         Command::Tree(a) => cmd_tree(a),
         Command::Occupancy(a) => cmd_occupancy(a),
         Command::Simulate(a) => cmd_simulate(a),
+        Command::View(a) => cmd_view(a),
         Command::Info { json } => cmd_info(json),
     };
     match result {

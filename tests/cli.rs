@@ -651,3 +651,28 @@ fn time_simulates_a_scene_before_rendering() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--scene"));
 }
+
+/// `topocast view` under Xvfb (installed by scripts/setup.sh): the window
+/// presents frames of the playing simulation and saves the last one.
+#[test]
+fn view_under_xvfb_takes_a_screenshot() {
+    let shot = scratch("view.png");
+    let _ = std::fs::remove_file(&shot);
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 1280x720x24"])
+        .arg(env!("CARGO_BIN_EXE_topocast"))
+        .args(["view", "--scene", "tsensor", "--size", "160x120", "--play", "--frames", "3", "--screenshot"])
+        .arg(&shot)
+        .env("TOPOCAST_VALIDATION", if common_layer_installed() { "1" } else { "0" })
+        .output()
+        .expect("xvfb-run (apt-get install xvfb xauth; scripts/setup.sh installs it)");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let image = image::open(&shot).unwrap().to_rgba8();
+    // The window: the image and the two-line readout strip above it.
+    assert_eq!(image.dimensions(), (160, 120 + 36));
+    let background = image.get_pixel(80, 150).0;
+    let fluid = image.pixels().filter(|p| {
+        (0..3).any(|c| (p.0[c] as i32 - background[c] as i32).abs() > 40)
+    }).count();
+    assert!(fluid > 500, "{fluid} pixels differ from the background");
+}

@@ -49,6 +49,10 @@ pub struct ContextOptions {
     pub validation: Validation,
     /// Substring of the adapter name to pick; `None` reads `TOPOCAST_ADAPTER`.
     pub adapter: Option<String>,
+    /// Also enable presentation to X11 windows: the instance extensions
+    /// `VK_KHR_surface` with `VK_KHR_xlib_surface` and `VK_KHR_xcb_surface`
+    /// (those offered) and the device extension `VK_KHR_swapchain` (`topocast view`).
+    pub presentation: bool,
 }
 
 /// What the device is and what limits the kernels must respect.
@@ -378,6 +382,13 @@ impl Context {
         if want_validation {
             ext_ptrs.push(ash::ext::validation_features::NAME.as_ptr());
         }
+        if options.presentation {
+            for name in [ash::khr::surface::NAME, ash::khr::xlib_surface::NAME, ash::khr::xcb_surface::NAME] {
+                if instance_exts.iter().any(|e| e.extension_name_as_c_str().map(|n| n == name).unwrap_or(false)) {
+                    ext_ptrs.push(name.as_ptr());
+                }
+            }
+        }
         let sync_enables = [vk::ValidationFeatureEnableEXT::SYNCHRONIZATION_VALIDATION];
         let mut validation_features =
             vk::ValidationFeaturesEXT::default().enabled_validation_features(&sync_enables);
@@ -503,6 +514,13 @@ impl Context {
             .queue_family_index(queue_family)
             .queue_priorities(&priorities)];
         let mut device_exts = vec![ash::khr::push_descriptor::NAME.as_ptr()];
+        if options.presentation {
+            if !has_device_extension(&instance, physical_device, ash::khr::swapchain::NAME) {
+                destroy_instance(&messenger);
+                return Err(Error::Unsupported("the adapter cannot present (no VK_KHR_swapchain)".into()));
+            }
+            device_exts.push(ash::khr::swapchain::NAME.as_ptr());
+        }
         let has_size_control_ext = has_device_extension(
             &instance,
             physical_device,
@@ -674,6 +692,27 @@ impl Context {
 
     pub fn info(&self) -> &DeviceInfo {
         &self.shared.info
+    }
+
+    /// The Vulkan entry points (None for a context over a host's handles).
+    pub fn entry(&self) -> Option<&ash::Entry> {
+        self.shared._entry.as_ref()
+    }
+
+    pub fn instance(&self) -> &ash::Instance {
+        &self.shared.instance
+    }
+
+    pub fn physical_device(&self) -> vk::PhysicalDevice {
+        self.shared.physical_device
+    }
+
+    pub fn queue(&self) -> vk::Queue {
+        self.shared.queue
+    }
+
+    pub fn queue_family(&self) -> u32 {
+        self.shared.queue_family
     }
 
     pub fn device(&self) -> &ash::Device {

@@ -155,6 +155,20 @@ impl BasicRenderer {
         ctx.compute_barrier(cmd);
     }
 
+    /// Records the grid build over `gpu` and the cast into `target` (which
+    /// `FrameTarget::record_update` has set up) into the caller's `cmd`.
+    pub fn record_frame(
+        &self,
+        ctx: &Context,
+        cmd: vk::CommandBuffer,
+        gpu: &GpuParticles,
+        grid: &UniformGrid,
+        target: &FrameTarget,
+    ) {
+        self.grid.record(ctx, cmd, gpu, grid);
+        self.record_cast(ctx, cmd, gpu, grid, target);
+    }
+
     /// Renders `particles` once: upload, grid build, cast, readback.
     pub fn render(
         &self,

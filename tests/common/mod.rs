@@ -15,6 +15,7 @@ pub fn gpu() -> Context {
     let ctx = Context::with_options(ContextOptions {
         validation,
         adapter: None,
+        presentation: false,
     })
     .expect("a Vulkan device (lavapipe: apt-get install mesa-vulkan-drivers)");
     // The test command installs the layer; a run without it would hide errors.

@@ -979,6 +979,7 @@ fn cmd_view(args: ViewArgs) -> Result<()> {
     if args.method == Method::Reference {
         return Err(Error::Invalid("view renders on the GPU: --method tc or basic".into()));
     }
+    let mut sequence = Vec::new();
     let (scene, particles, camera, transfer) = match &args.source.scene {
         Some(name) if args.source.time == 0.0 => {
             let scene = scenes::by_name(name, args.source.seed)?;
@@ -987,7 +988,12 @@ fn cmd_view(args: ViewArgs) -> Result<()> {
             (Some(scene), None, camera, transfer)
         }
         _ => {
-            let loaded = load_source(&args.source)?;
+            let mut source = args.source.clone();
+            if let Some(files) = args.source.input.as_deref().map(sequence_files).transpose()?.flatten() {
+                sequence = files.into_iter().map(|(_, p)| p).collect();
+                source.input = sequence.first().cloned();
+            }
+            let loaded = load_source(&source)?;
             let camera = loaded.camera;
             let transfer = loaded.transfer.clone();
             (None, Some((loaded.label, loaded.particles, loaded.field)), camera, transfer)
@@ -996,6 +1002,8 @@ fn cmd_view(args: ViewArgs) -> Result<()> {
     topocast::view::run(topocast::view::ViewOptions {
         scene,
         particles,
+        sequence,
+        support_radius: args.source.support_radius,
         camera,
         transfer,
         width: args.size.0,

@@ -33,6 +33,10 @@ pub struct ViewOptions {
     /// A built-in scene (simulated) or particles loaded from a file.
     pub scene: Option<crate::scenes::Scene>,
     pub particles: Option<(String, ParticleSet, String)>,
+    /// A numbered sequence to play (its first frame is `particles`), with the
+    /// support radius to load each with.
+    pub sequence: Vec<PathBuf>,
+    pub support_radius: Option<f32>,
     pub camera: Camera,
     pub transfer: TransferFunction,
     pub width: u32,
@@ -53,13 +57,14 @@ const STRIP: u32 = 36;
 enum Source {
     Sim { sim: Simulation, pipes: SphPipelines },
     Static { particles: GpuParticles, set: ParticleSet, field: usize },
+    Sequence { particles: GpuParticles, set: ParticleSet, field: String, files: Vec<PathBuf>, index: usize, support_radius: Option<f32> },
 }
 
 impl Source {
     fn particles(&self) -> &GpuParticles {
         match self {
             Source::Sim { sim, .. } => &sim.particles,
-            Source::Static { particles, .. } => particles,
+            Source::Static { particles, .. } | Source::Sequence { particles, .. } => particles,
         }
     }
 }
@@ -381,11 +386,16 @@ impl State {
             let index = set.fields.iter().position(|(n, _)| *n == field).unwrap_or(0);
             let values = set.select_field(Some(&field))?.1.to_vec();
             let particles = GpuParticles::upload(ctx, &set, &values)?;
-            (Source::Static { particles, set: set.clone(), field: index }, set)
+            if options.sequence.len() > 1 {
+                let files = std::mem::take(&mut options.sequence);
+                (Source::Sequence { particles, set: set.clone(), field, files, index: 0, support_radius: options.support_radius }, set)
+            } else {
+                (Source::Static { particles, set: set.clone(), field: index }, set)
+            }
         };
         let capacity = match &source {
             Source::Sim { sim, .. } => sim.capacity,
-            Source::Static { particles, .. } => particles.count,
+            Source::Static { particles, .. } | Source::Sequence { particles, .. } => particles.count,
         };
         let tc = TcRenderer::new(ctx)?;
         let mut tree = Octree::new(ctx, octree::Capacities::initial(capacity, octree::DEFAULT_MAX_DEPTH))?;
@@ -431,7 +441,11 @@ impl State {
     fn draw(&mut self, screenshot: Option<&PathBuf>) -> Result<()> {
         let mode = if self.method == Method::Basic { RenderMode::Dvr } else { self.settings.mode };
         let ti = self.target(mode)?;
-        let steps = match (&self.source, self.playing || self.step_once) {
+        let advance = self.playing || self.step_once;
+        if advance {
+            self.next_sequence_frame()?;
+        }
+        let steps = match (&self.source, advance) {
             (Source::Sim { .. }, true) => 1u32.max(if self.step_once { 1 } else { STEPS_WHILE_PLAYING }),
             _ => 0,
         };
@@ -564,6 +578,13 @@ impl State {
                 self.last_report.clone()
             }
             Source::Static { set, field, .. } => format!("{} particles, field {}", set.len(), set.fields.get(*field).map(|f| f.0.as_str()).unwrap_or("?")),
+            Source::Sequence { set, field, files, index, .. } => format!(
+                "frame {}/{} {} | {} particles, field {field}",
+                *index + 1,
+                files.len(),
+                files[*index].file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default(),
+                set.len()
+            ),
         };
         self.readout = format!(
             "simulate {:.1} ms | tree {:.1} ms | cast {:.1} ms\n{} {} {} | {} | {}",
@@ -585,6 +606,28 @@ impl State {
         }
         if let Some(path) = screenshot {
             self.save_screenshot(path)?;
+        }
+        Ok(())
+    }
+
+    /// A sequence's next file, loaded and uploaded (the tree and grid grow when it has more particles).
+    fn next_sequence_frame(&mut self) -> Result<()> {
+        let ctx = &self.gpu.ctx;
+        let Source::Sequence { particles, set, field, files, index, support_radius } = &mut self.source else {
+            return Ok(());
+        };
+        *index = (*index + 1) % files.len();
+        let next = ParticleSet::load_with(&files[*index], &crate::formats::LoadOptions { support_radius: *support_radius })?;
+        let values = next.select_field(Some(field))?.1.to_vec();
+        *particles = GpuParticles::upload(ctx, &next, &values)?;
+        *set = next;
+        let n = particles.count;
+        if n > self.tree.capacities.particles {
+            self.tree = Octree::new(ctx, octree::Capacities::initial(n, octree::DEFAULT_MAX_DEPTH))?;
+            self.tc.octree.build(ctx, particles, &mut self.tree, &mut self.timer)?;
+        }
+        if n > self.grid.capacity {
+            self.grid = UniformGrid::new(ctx, n)?;
         }
         Ok(())
     }

@@ -675,4 +675,26 @@ fn view_under_xvfb_takes_a_screenshot() {
         (0..3).any(|c| (p.0[c] as i32 - background[c] as i32).abs() > 40)
     }).count();
     assert!(fluid > 500, "{fluid} pixels differ from the background");
+
+    // A numbered sequence plays too (frames saved by simulate).
+    let dir = scratch("view-seq");
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = topocast()
+        .args(["simulate", "--scene", "dam", "--coarsen", "4", "--steps", "4", "--render-every", "2", "--size", "16x12", "--save-particles", "--out-dir"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 1280x720x24"])
+        .arg(env!("CARGO_BIN_EXE_topocast"))
+        .args(["view", "--field", "concentration", "--size", "96x72", "--play", "--frames", "3", "--input"])
+        .arg(dir.join("frame_%04d.tpcs"))
+        .arg("--screenshot")
+        .arg(dir.join("shot.png"))
+        .env("TOPOCAST_VALIDATION", if common_layer_installed() { "1" } else { "0" })
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(image::open(dir.join("shot.png")).unwrap().to_rgba8().dimensions(), (96, 72 + 36));
 }

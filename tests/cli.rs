@@ -698,3 +698,22 @@ fn view_under_xvfb_takes_a_screenshot() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(image::open(dir.join("shot.png")).unwrap().to_rgba8().dimensions(), (96, 72 + 36));
 }
+
+#[test]
+fn vtk_and_bgeo_twins_render_identical_images() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/splishsplash-dam-fresh");
+    let mut images = Vec::new();
+    for ext in ["vtk", "bgeo"] {
+        let png = scratch(&format!("twin-{ext}.png"));
+        let out = topocast()
+            .args(["render", "--support-radius", "0.1", "--field", "velocity", "--method", "tc", "--size", "96x72", "--input"])
+            .arg(dir.join(format!("ParticleData_Fluid_2.{ext}")))
+            .arg("--out")
+            .arg(&png)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        images.push(std::fs::read(&png).unwrap());
+    }
+    assert_eq!(images[0], images[1], "the VTK and bgeo renders differ");
+}

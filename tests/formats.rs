@@ -357,3 +357,17 @@ fn every_loader_agrees_with_its_csv_route() {
         assert!(compared > 20, "{rel}: {compared} points compared");
     }
 }
+
+#[test]
+fn a_fresh_splishsplash_twin_loads_identically() {
+    use topocast::formats::LoadOptions;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/splishsplash-dam-fresh");
+    let options = LoadOptions { support_radius: Some(0.1) };
+    let a = ParticleSet::load_with(&dir.join("ParticleData_Fluid_2.vtk"), &options).unwrap();
+    let b = ParticleSet::load_with(&dir.join("ParticleData_Fluid_2.bgeo"), &options).unwrap();
+    assert_eq!(a.len(), 6859);
+    assert_eq!(a.positions, b.positions);
+    for (name, values) in &a.fields {
+        assert_eq!(Some(values.as_slice()), b.field(name), "field {name}");
+    }
+}

@@ -47,6 +47,11 @@ pub struct BenchOptions {
     pub slab_slices: Vec<u32>,
     /// Simulate each scene to this time (s) first: a frame of the running simulation (0: the scene as built).
     pub time: f64,
+    /// Particle files benchmarked after the scenes (any format `render` reads),
+    /// with a support radius for files without one and the field to render.
+    pub inputs: Vec<PathBuf>,
+    pub support_radius: Option<f32>,
+    pub field: Option<String>,
 }
 
 impl BenchOptions {
@@ -70,6 +75,9 @@ impl BenchOptions {
             slab_edges: SLAB_EDGES.to_vec(),
             slab_slices: SLAB_SLICES.collect(),
             time: 0.0,
+            inputs: Vec::new(),
+            support_radius: None,
+            field: None,
         }
     }
 }
@@ -297,6 +305,20 @@ struct Subject {
     transfer: TransferFunction,
 }
 
+/// What the bench runs: the scenes, then the files.
+enum SubjectSpec {
+    Scene(String),
+    File(PathBuf),
+}
+
+fn subject_specs(o: &BenchOptions) -> Vec<SubjectSpec> {
+    o.scenes
+        .iter()
+        .map(|s| SubjectSpec::Scene(s.clone()))
+        .chain(o.inputs.iter().map(|p| SubjectSpec::File(p.clone())))
+        .collect()
+}
+
 impl Subject {
     fn scene(ctx: &Context, name: &str, time: f64) -> Result<Self> {
         let scene = crate::simulate::advance(ctx, scenes::by_name(name, scenes::DEFAULT_SEED)?, time)?;
@@ -308,6 +330,38 @@ impl Subject {
             camera: scene.camera,
             transfer: scene.transfer,
         })
+    }
+
+    /// A particle file, viewed and coloured as `render --input` does.
+    fn file(path: &Path, o: &BenchOptions) -> Result<Self> {
+        let particles = ParticleSet::load_with(
+            path,
+            &crate::formats::LoadOptions {
+                support_radius: o.support_radius,
+            },
+        )?;
+        let (name, values) = particles.select_field(o.field.as_deref())?;
+        let _ = name;
+        let field = values.to_vec();
+        let domain = ParticleSet::field_range(&field);
+        Ok(Subject {
+            name: path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "input".into()),
+            camera: Camera::three_quarter_view(&particles),
+            particles,
+            field,
+            transfer: TransferFunction::preset("coolwarm", domain)?,
+        })
+    }
+
+    /// A scene name or, after the scenes, a file of `--inputs`.
+    fn named(ctx: &Context, o: &BenchOptions, spec: &SubjectSpec) -> Result<Self> {
+        match spec {
+            SubjectSpec::Scene(name) => Self::scene(ctx, name, o.time),
+            SubjectSpec::File(path) => Self::file(path, o),
+        }
     }
 
     /// `n` particles uniform in the unit cube, about 30 neighbours each (as `--random`).
@@ -475,10 +529,10 @@ impl Bench<'_> {
 /// Total progress steps of a run (each timed or warm-up frame, each reference).
 fn progress_steps(o: &BenchOptions) -> u64 {
     let frames = (o.runs + o.warmup) as u64;
-    let views = (o.scenes.len() * o.camera_distances.len()) as u64;
+    let views = (subject_specs(o).len() * o.camera_distances.len()) as u64;
     let mut n = views * (1 + 6 * frames);
     if o.tradeoff {
-        n += o.scenes.len() as u64 * (LOD_BIASES.len() + STEP_FACTORS.len()) as u64 * frames;
+        n += subject_specs(o).len() as u64 * (LOD_BIASES.len() + STEP_FACTORS.len()) as u64 * frames;
     }
     if o.scaling {
         let few = (o.runs.min(2) + 1) as u64;
@@ -491,7 +545,7 @@ fn progress_steps(o: &BenchOptions) -> u64 {
 }
 
 pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
-    if options.scenes.is_empty() || options.camera_distances.is_empty() {
+    if subject_specs(options).is_empty() || options.camera_distances.is_empty() {
         return Err(Error::Invalid(
             "bench needs at least one scene and one camera distance".into(),
         ));
@@ -515,8 +569,8 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut first_truth = None;
 
-    for name in &options.scenes {
-        let s = Subject::scene(ctx, name, options.time)?;
+    for spec in subject_specs(options) {
+        let s = Subject::named(ctx, options, &spec)?;
         let built = bench.build(&s)?;
         let target = bench.target(&bench.tc, w, h)?;
         for &distance in &options.camera_distances {
@@ -758,7 +812,7 @@ fn run_scaling(bench: &mut Bench) -> Result<Vec<ScalingPoint>> {
         let s = Subject::random(n)?;
         measure(bench, "particles", &s, o.scaling_size.0, o.scaling_size.1)?;
     }
-    let s = Subject::scene(bench.ctx, &o.scenes[0], o.time)?;
+    let s = Subject::named(bench.ctx, o, &subject_specs(o)[0])?;
     for &(w, h) in &o.scaling_sizes {
         measure(bench, "pixels", &s, w, h)?;
     }

@@ -196,9 +196,18 @@ struct TreeArgs {
 
 #[derive(Args)]
 struct BenchArgs {
-    /// Comma-separated scene names.
-    #[arg(long, default_value = "dam,fountain,tsensor", value_delimiter = ',')]
-    scenes: Vec<String>,
+    /// Comma-separated scene names (default: dam,fountain,tsensor, or none when --inputs is given).
+    #[arg(long, value_delimiter = ',')]
+    scenes: Option<Vec<String>>,
+    /// Comma-separated particle files to benchmark after the scenes (any format render reads).
+    #[arg(long, value_delimiter = ',')]
+    inputs: Vec<PathBuf>,
+    /// Support radius for --inputs files that carry none.
+    #[arg(long)]
+    support_radius: Option<f32>,
+    /// Field of the --inputs files to render (default: each file's first).
+    #[arg(long)]
+    field: Option<String>,
     #[arg(long, default_value = "800x600", value_parser = parse_size)]
     size: (u32, u32),
     /// Timed runs per method (after warm-up).
@@ -874,8 +883,15 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
         return Ok(());
     }
     let ctx = Context::new()?;
+    let scenes = args.scenes.unwrap_or_else(|| {
+        if args.inputs.is_empty() {
+            scenes::SCENES.iter().map(|s| s.to_string()).collect()
+        } else {
+            Vec::new()
+        }
+    });
     let options = topocast::bench::BenchOptions {
-        scenes: args.scenes,
+        scenes,
         width: args.size.0,
         height: args.size.1,
         runs: args.runs.max(1),
@@ -891,6 +907,9 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
         slab_edges: args.slab_edges,
         slab_slices: args.slab_slices,
         time: args.time,
+        inputs: args.inputs,
+        support_radius: args.support_radius,
+        field: args.field,
     };
     let results = topocast::bench::run(&ctx, &options)?;
     print!("{}", topocast::bench::table_markdown(&results));

@@ -717,3 +717,21 @@ fn vtk_and_bgeo_twins_render_identical_images() {
     }
     assert_eq!(images[0], images[1], "the VTK and bgeo renders differ");
 }
+
+#[test]
+fn bench_takes_particle_files() {
+    let dir = scratch("bench-inputs");
+    let vtk = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/splishsplash-dam-fresh/ParticleData_Fluid_2.vtk");
+    let out = topocast()
+        .args(["bench", "--support-radius", "0.1", "--field", "velocity", "--size", "32x24", "--runs", "1", "--warmup", "0", "--no-tradeoff", "--no-scaling", "--no-slab-sweep", "--inputs"])
+        .arg(&vtk)
+        .arg("--out-dir")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("results.json")).unwrap()).unwrap();
+    let rows = json["rows"].as_array().unwrap();
+    assert!(rows.iter().all(|r| r["scene"] == "ParticleData_Fluid_2"), "only the file, no scene");
+    assert_eq!(rows.len(), 7, "reference, basic, tc and its four switches");
+}

@@ -479,3 +479,41 @@ fn far_camera_engages_lod_at_full_size() {
     assert!(scene.camera.moved_away(0.0).is_err());
     common::assert_validation_clean(&ctx);
 }
+
+/// Frames on one reused target (as simulate, view and embedding render) are
+/// each the same image: a packet resumed in a later pass must never read
+/// pixels of an earlier frame. It did without the influence cache on the
+/// 131k-particle dam simulated to t = 0.27 s (320x240, the scene's camera:
+/// exact, then RMSE 2.9e-3, 5.0e-3 over three frames); producing that set
+/// takes minutes, so this test guards the property on a quick set that does
+/// not hit that case (it passes with and without the fix).
+#[test]
+fn frames_on_a_reused_target_do_not_see_earlier_frames() {
+    use topocast::render::tc::{lod_cannot_engage, SlabShape, TcTarget};
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    // Large supports: heavy gathers, so packets pause and resume across passes.
+    let set = scenes::random_set(6000, 0.12, 0.12, 17);
+    let field = set.field("value").unwrap().to_vec();
+    let camera = topocast::Camera::three_quarter_view(&set);
+    let transfer = topocast::TransferFunction::preset("coolwarm", topocast::ParticleSet::field_range(&field)).unwrap();
+    let settings = RenderSettings::for_particles(&set, camera, transfer, 64, 48);
+    let built = topocast::octree::build_for(&ctx, &tc.octree, &set, &field, 8).unwrap();
+    let target = TcTarget::new(&ctx, 64, 48, SlabShape::default().edge, RenderMode::Dvr).unwrap();
+    let mut timer = topocast::gpu::GpuTimer::new(&ctx, 8).unwrap();
+    let leaf = built.stats.root_edge / (1u32 << built.stats.depth) as f32;
+    for switches in TcSwitches::table1() {
+        let idle = lod_cannot_engage(&set, &settings, &switches, SlabShape::default(), leaf);
+        let mut first = None;
+        for frame in 0..3 {
+            tc.render_frame(&ctx, &built.particles, &built.tree, &target, &settings, &switches, idle, &mut timer)
+                .unwrap();
+            let image = target.frame.read_image(&ctx).unwrap();
+            match &first {
+                None => first = Some(image),
+                Some(f) => assert!(f.pixels == image.pixels, "{}: frame {frame} differs from frame 0", switches.label()),
+            }
+        }
+    }
+    common::assert_validation_clean(&ctx);
+}

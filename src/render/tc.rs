@@ -396,6 +396,14 @@ impl TcRenderer {
             &target.active,
             &target.ray_state,
         ];
+        if first == 0 {
+            // A frame starts from a clean target: nothing of an earlier frame's
+            // packets (their paused state, lists, pixels) may be read again.
+            ctx.cmd_fill(cmd, &target.packet_state, 0);
+            ctx.cmd_fill(cmd, &target.active, 0);
+            ctx.cmd_fill(cmd, &target.ray_state, 0);
+            ctx.cmd_fill(cmd, &target.frame.image, 0);
+        }
         // This submission's passes start with no unfinished packet counted.
         let reset: Vec<[u32; 4]> = (0..count).map(|_| [0, 1, 1, 0]).collect();
         unsafe {

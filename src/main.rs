@@ -962,13 +962,13 @@ fn cmd_simulate(args: SimulateArgs) -> Result<()> {
             f.frame,
             f.step,
             f.time,
-            f.particles,
+            f.solver.particles,
             f.simulate,
             f.tree,
             f.cast,
-            f.max_speed,
-            100.0 * f.mean_compression,
-            100.0 * f.max_compression
+            f.solver.max_speed,
+            100.0 * f.solver.mean_compression,
+            100.0 * f.solver.max_compression
         );
     }
     if let Some(n) = &result.neighbour_search {

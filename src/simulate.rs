@@ -49,8 +49,6 @@ pub struct FrameRecord {
     pub step: u32,
     /// Simulated time (s).
     pub time: f64,
-    /// Particles alive.
-    pub particles: u32,
     /// GPU time (ms) of the frame's steps, of its tree (tc: octree; basic: grid) build, and of its cast.
     pub simulate: f64,
     pub tree: f64,
@@ -58,15 +56,10 @@ pub struct FrameRecord {
     pub cast_passes: u32,
     /// Octree builds redone because a buffer outgrew its capacity (their time is in `tree` and `cast`).
     pub tree_rebuilds: u32,
-    pub lost: u32,
-    pub sunk: u32,
-    pub emitted: u32,
-    pub neighbour_loops_cut: u32,
-    /// Emitter layers left out so far because every particle slot was in use.
-    pub emissions_skipped: u32,
-    pub max_speed: f32,
-    pub max_compression: f32,
-    pub mean_compression: f32,
+    /// The solver's status after the frame: `particles` (alive), `lost`,
+    /// `sunk`, `emitted`, ..., as keys of the frame itself.
+    #[serde(flatten)]
+    pub solver: StepReport,
     pub image: Option<String>,
     pub particle_file: Option<String>,
 }
@@ -453,20 +446,12 @@ pub fn run(
             frame,
             step: sim.step,
             time: sim.time(),
-            particles: report.particles,
             simulate: stage(&stages, "simulate"),
             tree: stage(&stages, "build"),
             cast: stage(&stages, "cast"),
             cast_passes: passes,
             tree_rebuilds: rebuilds,
-            lost: report.lost,
-            sunk: report.sunk,
-            emitted: report.emitted,
-            neighbour_loops_cut: report.neighbour_loops_cut,
-            emissions_skipped: report.emissions_skipped,
-            max_speed: report.max_speed,
-            max_compression: report.max_compression,
-            mean_compression: report.mean_compression,
+            solver: report,
             image: None,
             particle_file: None,
         };

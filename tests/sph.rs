@@ -181,9 +181,9 @@ fn simulated_frames_render_the_solver_buffers_like_a_loaded_set() {
     let result = simulate::run(&ctx, &options, |_| {}).unwrap();
     assert_eq!(result.frames.len(), 1);
     let frame = &result.frames[0];
-    assert!(frame.sunk > 0, "the sink made holes in the slots");
+    assert!(frame.solver.sunk > 0, "the sink made holes in the slots");
     let set = ParticleSet::load(&dir.join(frame.particle_file.as_ref().unwrap())).unwrap();
-    assert_eq!(set.len(), frame.particles as usize);
+    assert_eq!(set.len(), frame.solver.particles as usize);
     let scene = scenes::tsensor_at(5, 2.5);
     let settings = RenderSettings::for_particles(&scene.particles, scene.camera, scene.transfer.clone(), 64, 48)
         .with_edge(Edge::Soft, &scene.particles);

@@ -129,15 +129,9 @@ pub fn dam_at(seed: u64, coarsen: f32) -> Scene {
             diffusion: 1.0e-4,
             reference_speed: speed,
             solids,
-            zones: Vec::new(),
             domain: ([-s, -s, -s], [w + s, top + s, d + s]),
-            spawn: Vec::new(),
-            emit_every: 0,
             dt: SimSetup::cfl_dt(h, speed),
-            initial_velocity: Vec::new(),
-            masses: Vec::new(),
-            relaxation: 0.0,
-            tensile: 0.0,
+            ..SimSetup::default()
         },
         |_| [0.0; 3],
     );
@@ -286,10 +280,7 @@ pub fn fountain_at(seed: u64, coarsen: f32) -> Scene {
             spawn,
             emit_every,
             dt,
-            initial_velocity: Vec::new(),
-            masses: Vec::new(),
-            relaxation: 0.0,
-            tensile: 0.0,
+            ..SimSetup::default()
         },
         |p| {
             // Jet particles fly along their arc: the velocity at the nearest point.
@@ -418,10 +409,7 @@ pub fn tsensor_at(seed: u64, coarsen: f32) -> Scene {
             spawn,
             emit_every,
             dt,
-            initial_velocity: Vec::new(),
-            masses: Vec::new(),
-            relaxation: 0.0,
-            tensile: 0.0,
+            ..SimSetup::default()
         },
         // Plug flow: inward along the arms, down the outlet.
         |p| {

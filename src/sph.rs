@@ -66,7 +66,9 @@ pub struct Spawn {
 }
 
 /// The physics of one scene: container, zones, emitters, constants.
-#[derive(Clone, Debug)]
+/// `initial_velocity`, `masses`, `relaxation` and `tensile` follow from the
+/// particles (the scenes fill them in from their lattice).
+#[derive(Clone, Debug, Default)]
 pub struct SimSetup {
     /// Lattice spacing of the fluid (m).
     pub spacing: f32,

@@ -38,6 +38,24 @@ pub struct EmbeddedTc {
     passes: u32,
 }
 
+/// Records `embed/present.comp`: `frame`'s pixels as sRGB into `image` (a
+/// storage image view of the frame's size in `GENERAL` layout).
+pub(crate) fn record_present(
+    present: &ComputeStage,
+    cmd: vk::CommandBuffer,
+    frame: &crate::render::basic::FrameTarget,
+    image: vk::ImageView,
+) {
+    let (w, h) = (frame.width, frame.height);
+    present.dispatch_with_image(
+        cmd,
+        &[&frame.image],
+        image,
+        bytemuck::bytes_of(&[w, h]),
+        [w.div_ceil(8), h.div_ceil(8), 1],
+    );
+}
+
 /// Passes [`EmbeddedTc::record`] records: each later one dispatches only the
 /// packets the one before left unfinished (none once all are done).
 pub const EMBED_PASSES: u32 = 64;
@@ -118,9 +136,7 @@ impl EmbeddedTc {
             )));
         }
         let stage = self.tc.variant(ctx, switches, settings.mode)?;
-        self.target.frame.record_update(ctx, cmd, settings)?;
-        let params = self.tc.tc_params(settings, switches);
-        ctx.cmd_write_u32(cmd, &self.target.params, 0, bytemuck::cast_slice(bytemuck::bytes_of(&params)));
+        self.tc.record_frame_setup(ctx, cmd, &self.target, settings, switches)?;
         self.defaults.dispatch(
             cmd,
             &[&self.particles.pos_h, &self.particles.volume, &self.particles.mass],
@@ -131,13 +147,7 @@ impl EmbeddedTc {
         self.tc.octree.record(ctx, cmd, &self.particles, &self.tree, None);
         self.tc
             .record_cast(ctx, cmd, &self.particles, &self.tree, &self.target, &stage, 0, self.passes);
-        self.present.dispatch_with_image(
-            cmd,
-            &[&self.target.frame.image],
-            image,
-            bytemuck::bytes_of(&[self.width, self.height]),
-            [self.width.div_ceil(8), self.height.div_ceil(8), 1],
-        );
+        record_present(&self.present, cmd, &self.target.frame, image);
         Ok(())
     }
 

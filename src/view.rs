@@ -482,17 +482,15 @@ impl State {
         timer.mark(cmd, "simulate");
         let target = &self.targets[ti].1;
         let particles = self.source.particles();
-        target.frame.record_update(ctx, cmd, &self.settings)?;
         let switches = TcSwitches::default();
         if self.method == Method::Basic {
+            target.frame.record_update(ctx, cmd, &self.settings)?;
             ctx.compute_barrier(cmd);
             self.basic.record_frame(ctx, cmd, particles, &self.grid, &target.frame);
             timer.mark(cmd, "tree");
             timer.mark(cmd, "cast");
         } else {
-            let params = self.tc.tc_params(&self.settings, &switches);
-            ctx.cmd_write_u32(cmd, &target.params, 0, bytemuck::cast_slice(bytemuck::bytes_of(&params)));
-            ctx.compute_barrier(cmd);
+            self.tc.record_frame_setup(ctx, cmd, target, &self.settings, &switches)?;
             self.tc.octree.record(ctx, cmd, particles, &self.tree, None);
             timer.mark(cmd, "tree");
             let stage = self.tc.variant(ctx, &switches, mode)?;
@@ -503,7 +501,7 @@ impl State {
         transition(d, cmd, gpu.frame_image, vk::ImageLayout::UNDEFINED, vk::ImageLayout::GENERAL,
             (vk::AccessFlags::empty(), vk::PipelineStageFlags::TOP_OF_PIPE),
             (vk::AccessFlags::SHADER_WRITE, vk::PipelineStageFlags::COMPUTE_SHADER));
-        self.present.dispatch_with_image(cmd, &[&target.frame.image], gpu.frame_view, bytemuck::bytes_of(&[w, h]), [w.div_ceil(8), h.div_ceil(8), 1]);
+        crate::embed::record_present(&self.present, cmd, &target.frame, gpu.frame_view);
         transition(d, cmd, gpu.frame_image, vk::ImageLayout::GENERAL, vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
             (vk::AccessFlags::SHADER_WRITE, vk::PipelineStageFlags::COMPUTE_SHADER),
             (vk::AccessFlags::TRANSFER_READ, vk::PipelineStageFlags::TRANSFER));

@@ -327,8 +327,27 @@ impl TcRenderer {
         Ok(stage)
     }
 
-    /// The parameter block of a cast with these settings and switches.
-    pub fn tc_params(&self, settings: &RenderSettings, switches: &TcSwitches) -> TcParams {
+    /// Records a frame's setup into `cmd`: the frame's settings (camera,
+    /// transfer function, flags) and tc's parameter block, then a barrier.
+    pub fn record_frame_setup(
+        &self,
+        ctx: &Context,
+        cmd: vk::CommandBuffer,
+        target: &TcTarget,
+        settings: &RenderSettings,
+        switches: &TcSwitches,
+    ) -> Result<()> {
+        target.frame.record_update(ctx, cmd, settings)?;
+        let params = self.tc_params(settings, switches);
+        unsafe {
+            ctx.device()
+                .cmd_update_buffer(cmd, target.params.raw(), 0, bytemuck::bytes_of(&params))
+        };
+        ctx.compute_barrier(cmd);
+        Ok(())
+    }
+
+    fn tc_params(&self, settings: &RenderSettings, switches: &TcSwitches) -> TcParams {
         let on = |b: bool| b as u32;
         let pixel = settings.pixel_angle();
         TcParams {
@@ -481,7 +500,6 @@ impl TcRenderer {
         timer: &mut GpuTimer,
         before: &mut dyn FnMut(vk::CommandBuffer, &mut GpuTimer),
     ) -> Result<Vec<(String, f64)>> {
-        let tc = self.tc_params(settings, switches);
         // Where LOD cannot engage (see `lod_cannot_engage`) the variant without it renders the same image.
         let variant = TcSwitches {
             lod: switches.lod && !lod_idle,
@@ -489,12 +507,7 @@ impl TcRenderer {
         };
         let stage = self.variant(ctx, &variant, settings.mode)?;
         ctx.submit_and_wait("tc frame", |cmd| {
-            target.frame.record_update(ctx, cmd, settings)?;
-            unsafe {
-                ctx.device()
-                    .cmd_update_buffer(cmd, target.params.raw(), 0, bytemuck::bytes_of(&tc))
-            };
-            ctx.compute_barrier(cmd);
+            self.record_frame_setup(ctx, cmd, target, settings, switches)?;
             timer.begin(cmd);
             timer.mark(cmd, "start");
             before(cmd, timer);

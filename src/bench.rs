@@ -321,7 +321,8 @@ fn subject_specs(o: &BenchOptions) -> Vec<SubjectSpec> {
 
 impl Subject {
     fn scene(ctx: &Context, name: &str, time: f64) -> Result<Self> {
-        let scene = crate::simulate::advance(ctx, scenes::by_name(name, scenes::DEFAULT_SEED)?, time)?;
+        let scene =
+            crate::simulate::advance(ctx, scenes::by_name(name, scenes::DEFAULT_SEED)?, time)?;
         let field = scene.particles.select_field(Some(&scene.field))?.1.to_vec();
         Ok(Subject {
             name: scene.name,
@@ -532,7 +533,8 @@ fn progress_steps(o: &BenchOptions) -> u64 {
     let views = (subject_specs(o).len() * o.camera_distances.len()) as u64;
     let mut n = views * (1 + 6 * frames);
     if o.tradeoff {
-        n += subject_specs(o).len() as u64 * (LOD_BIASES.len() + STEP_FACTORS.len()) as u64 * frames;
+        n +=
+            subject_specs(o).len() as u64 * (LOD_BIASES.len() + STEP_FACTORS.len()) as u64 * frames;
     }
     if o.scaling {
         let few = (o.runs.min(2) + 1) as u64;

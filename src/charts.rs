@@ -514,15 +514,26 @@ pub fn text_strip(width: u32, height: u32, text: &str) -> Result<Vec<u8>> {
     let mut rgb = vec![0u8; width as usize * height as usize * 3];
     {
         let root = BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
-        root.fill(&RGBColor(24, 24, 28)).map_err(|e| Error::Unsupported(e.to_string()))?;
+        root.fill(&RGBColor(24, 24, 28))
+            .map_err(|e| Error::Unsupported(e.to_string()))?;
         let lines: Vec<&str> = text.lines().collect();
         let line_height = height as f64 / lines.len().max(1) as f64;
-        let style = (FAMILY, (line_height * 0.72).max(8.0)).into_font().color(&RGBColor(235, 235, 235));
+        let style = (FAMILY, (line_height * 0.72).max(8.0))
+            .into_font()
+            .color(&RGBColor(235, 235, 235));
         for (k, line) in lines.iter().enumerate() {
-            root.draw_text(line, &style, (6, (k as f64 * line_height + 0.18 * line_height) as i32))
-                .map_err(|e| Error::Unsupported(e.to_string()))?;
+            root.draw_text(
+                line,
+                &style,
+                (6, (k as f64 * line_height + 0.18 * line_height) as i32),
+            )
+            .map_err(|e| Error::Unsupported(e.to_string()))?;
         }
-        root.present().map_err(|e| Error::Unsupported(e.to_string()))?;
+        root.present()
+            .map_err(|e| Error::Unsupported(e.to_string()))?;
     }
-    Ok(rgb.chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect())
+    Ok(rgb
+        .chunks_exact(3)
+        .flat_map(|p| [p[0], p[1], p[2], 255])
+        .collect())
 }

@@ -95,12 +95,20 @@ impl EmbeddedTc {
         })?;
         let mut timer = GpuTimer::new(ctx, 16)?;
         let stats = tc.octree.build(ctx, &particles, &mut tree, &mut timer)?;
-        let fitted = tree.capacities.fitted(&tree.read_counters(ctx)?, stats.depth);
+        let fitted = tree
+            .capacities
+            .fitted(&tree.read_counters(ctx)?, stats.depth);
         if tree.capacities.oversized(&fitted) {
             tree = Octree::new(ctx, fitted)?;
             tc.octree.build(ctx, &particles, &mut tree, &mut timer)?;
         }
-        let target = TcTarget::new(ctx, width, height, SlabShape::default().edge, crate::render::RenderMode::Dvr)?;
+        let target = TcTarget::new(
+            ctx,
+            width,
+            height,
+            SlabShape::default().edge,
+            crate::render::RenderMode::Dvr,
+        )?;
         Ok(EmbeddedTc {
             tc,
             particles,
@@ -136,17 +144,32 @@ impl EmbeddedTc {
             )));
         }
         let stage = self.tc.variant(ctx, switches, settings.mode)?;
-        self.tc.record_frame_setup(ctx, cmd, &self.target, settings, switches)?;
+        self.tc
+            .record_frame_setup(ctx, cmd, &self.target, settings, switches)?;
         self.defaults.dispatch(
             cmd,
-            &[&self.particles.pos_h, &self.particles.volume, &self.particles.mass],
+            &[
+                &self.particles.pos_h,
+                &self.particles.volume,
+                &self.particles.mass,
+            ],
             bytemuck::bytes_of(&self.particles.count),
             [self.defaults.groups_for(self.particles.count), 1, 1],
         );
         ctx.compute_barrier(cmd);
-        self.tc.octree.record(ctx, cmd, &self.particles, &self.tree, None);
         self.tc
-            .record_cast(ctx, cmd, &self.particles, &self.tree, &self.target, &stage, 0, self.passes);
+            .octree
+            .record(ctx, cmd, &self.particles, &self.tree, None);
+        self.tc.record_cast(
+            ctx,
+            cmd,
+            &self.particles,
+            &self.tree,
+            &self.target,
+            &stage,
+            0,
+            self.passes,
+        );
         record_present(&self.present, cmd, &self.target.frame, image);
         Ok(())
     }
@@ -173,6 +196,9 @@ impl EmbeddedTc {
 
     /// GPU memory topocast holds for this renderer (not the host's buffers).
     pub fn bytes(&self) -> u64 {
-        self.particles.volume.size() + self.particles.mass.size() + self.tree.bytes() + self.target.bytes()
+        self.particles.volume.size()
+            + self.particles.mass.size()
+            + self.tree.bytes()
+            + self.target.bytes()
     }
 }

@@ -49,7 +49,10 @@ pub fn detect(bytes: &[u8]) -> Format {
     } else if bytes.starts_with(&GZIP) || bytes.starts_with(b"Bgeo") {
         Format::Bgeo
     } else if bytes.len() >= 8
-        && matches!(i32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]), 20 | 24)
+        && matches!(
+            i32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]),
+            20 | 24
+        )
         && i32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]) == PHANTOM_TAG
     {
         Format::Phantom
@@ -77,7 +80,8 @@ impl Points {
             name
         };
         let n = self.positions.len();
-        let column = |c: usize| -> Vec<f32> { (0..n).map(|i| values[i * components + c] as f32).collect() };
+        let column =
+            |c: usize| -> Vec<f32> { (0..n).map(|i| values[i * components + c] as f32).collect() };
         match components {
             1 => self.fields.push((name.to_string(), column(0))),
             3 => {
@@ -227,7 +231,10 @@ impl<'a> VtkReader<'a> {
                 let v: f64 = t.parse().map_err(|_| Error::Parse {
                     path: self.path.to_path_buf(),
                     // The line holding the token (1-based).
-                    line: 1 + self.bytes[..self.pos].iter().filter(|b| **b == b'\n').count(),
+                    line: 1 + self.bytes[..self.pos]
+                        .iter()
+                        .filter(|b| **b == b'\n')
+                        .count(),
                     column: 0,
                     message: format!("{what}: value {k} '{t}' is not a number"),
                 })?;
@@ -246,9 +253,7 @@ impl<'a> VtkReader<'a> {
             "long" | "unsigned_long" | "vtktypeint64" | "vtktypeuint64" => 8,
             "short" | "unsigned_short" => 2,
             "char" | "unsigned_char" | "bit" => 1,
-            other => {
-                return Err(self.parse_error(format!("{what}: unknown data type '{other}'")))
-            }
+            other => return Err(self.parse_error(format!("{what}: unknown data type '{other}'"))),
         };
         let len = count
             .checked_mul(size)
@@ -271,7 +276,9 @@ impl<'a> VtkReader<'a> {
                 ("double", _) => f64::from_be_bytes(b.try_into().unwrap_or([0; 8])),
                 ("unsigned_int", _) => u32::from_be_bytes([b[0], b[1], b[2], b[3]]) as f64,
                 (_, 4) => i32::from_be_bytes([b[0], b[1], b[2], b[3]]) as f64,
-                ("unsigned_long" | "vtktypeuint64", _) => u64::from_be_bytes(b.try_into().unwrap_or([0; 8])) as f64,
+                ("unsigned_long" | "vtktypeuint64", _) => {
+                    u64::from_be_bytes(b.try_into().unwrap_or([0; 8])) as f64
+                }
                 (_, 8) => i64::from_be_bytes(b.try_into().unwrap_or([0; 8])) as f64,
                 ("unsigned_short", _) => u16::from_be_bytes([b[0], b[1]]) as f64,
                 (_, 2) => i16::from_be_bytes([b[0], b[1]]) as f64,
@@ -303,7 +310,9 @@ fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
         binary: false,
     };
     let _version = r.line_text();
-    let _title = r.line_text().ok_or_else(|| r.parse_error("the file ends before its title line".into()))?;
+    let _title = r
+        .line_text()
+        .ok_or_else(|| r.parse_error("the file ends before its title line".into()))?;
     let mode = r
         .keyword_line()
         .ok_or_else(|| r.parse_error("the file ends before ASCII or BINARY".into()))?;
@@ -338,8 +347,15 @@ fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
             "POINTS" => {
                 let n = r.number(words.get(1), "the POINTS count")?;
                 let kind = words.get(2).copied().unwrap_or("float");
-                let v = r.values(kind, n.checked_mul(3).unwrap_or(usize::MAX), "the POINTS data")?;
-                points.positions = v.chunks_exact(3).map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect();
+                let v = r.values(
+                    kind,
+                    n.checked_mul(3).unwrap_or(usize::MAX),
+                    "the POINTS data",
+                )?;
+                points.positions = v
+                    .chunks_exact(3)
+                    .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+                    .collect();
                 have_points = true;
             }
             "CELLS" | "VERTICES" | "LINES" | "POLYGONS" | "TRIANGLE_STRIPS" => {
@@ -375,14 +391,22 @@ fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
                 }
                 section = Some((of_points, n));
             }
-            "SCALARS" | "VECTORS" | "NORMALS" | "COLOR_SCALARS" | "TEXTURE_COORDINATES" | "TENSORS" | "FIELD" => {
+            "SCALARS"
+            | "VECTORS"
+            | "NORMALS"
+            | "COLOR_SCALARS"
+            | "TEXTURE_COORDINATES"
+            | "TENSORS"
+            | "FIELD" => {
                 let Some((of_points, n)) = section else {
                     return Err(r.parse_error(format!("{key} before POINT_DATA or CELL_DATA")));
                 };
                 let mut arrays: Vec<(String, usize, Vec<f64>)> = Vec::new();
                 match key.as_str() {
                     "SCALARS" => {
-                        let name = words.get(1).ok_or_else(|| r.parse_error("SCALARS without a name".into()))?;
+                        let name = words
+                            .get(1)
+                            .ok_or_else(|| r.parse_error("SCALARS without a name".into()))?;
                         let kind = words.get(2).copied().unwrap_or("float");
                         let comps = match words.get(3) {
                             Some(_) => r.number(words.get(3), "the SCALARS component count")?,
@@ -398,7 +422,9 @@ fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
                         arrays.push((name.to_string(), comps, v));
                     }
                     "VECTORS" | "NORMALS" => {
-                        let name = words.get(1).ok_or_else(|| r.parse_error(format!("{key} without a name")))?;
+                        let name = words
+                            .get(1)
+                            .ok_or_else(|| r.parse_error(format!("{key} without a name")))?;
                         let kind = words.get(2).copied().unwrap_or("float");
                         let v = r.values(kind, n * 3, &format!("{key} {name}"))?;
                         arrays.push((name.to_string(), 3, v));
@@ -426,16 +452,17 @@ fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
                     _ => {
                         let count = r.number(words.get(2), "the FIELD array count")?;
                         for _ in 0..count {
-                            let head = r
-                                .keyword_line()
-                                .ok_or_else(|| r.parse_error("the file ends inside a FIELD".into()))?;
+                            let head = r.keyword_line().ok_or_else(|| {
+                                r.parse_error("the file ends inside a FIELD".into())
+                            })?;
                             if head.len() < 4 {
                                 return Err(r.parse_error(format!(
                                     "FIELD array header '{}': expected name, components, tuples, type",
                                     head.join(" ")
                                 )));
                             }
-                            let comps = r.number(head.get(1), "the FIELD array's component count")?;
+                            let comps =
+                                r.number(head.get(1), "the FIELD array's component count")?;
                             let tuples = r.number(head.get(2), "the FIELD array's tuple count")?;
                             if of_points && tuples != n {
                                 return Err(r.parse_error(format!(
@@ -443,7 +470,11 @@ fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
                                     head[0]
                                 )));
                             }
-                            let v = r.values(head[3], comps * tuples, &format!("FIELD array {}", head[0]))?;
+                            let v = r.values(
+                                head[3],
+                                comps * tuples,
+                                &format!("FIELD array {}", head[0]),
+                            )?;
                             arrays.push((head[0].to_string(), comps, v));
                         }
                     }
@@ -543,7 +574,9 @@ fn read_bgeo(bytes: &[u8], path: &Path) -> Result<Points> {
     }
     let version = r.u32("the version")?;
     if version != 5 {
-        return Err(r.error(format!("bgeo version {version}: topocast reads version 5 (partio's)")));
+        return Err(r.error(format!(
+            "bgeo version {version}: topocast reads version 5 (partio's)"
+        )));
     }
     let n = r.u32("the point count")? as usize;
     let _prims = r.u32("the primitive count")?;
@@ -576,13 +609,18 @@ fn read_bgeo(bytes: &[u8], path: &Path) -> Result<Points> {
                 }
             }
             other => {
-                return Err(r.error(format!("attribute {name}: type {other} is not read (float, int, vector, index are)")))
+                return Err(r.error(format!(
+                    "attribute {name}: type {other} is not read (float, int, vector, index are)"
+                )))
             }
         }
         attrs.push((name, size, kind));
     }
     let mut positions = Vec::with_capacity(n);
-    let mut columns: Vec<Vec<f64>> = attrs.iter().map(|(_, size, _)| Vec::with_capacity(n * size)).collect();
+    let mut columns: Vec<Vec<f64>> = attrs
+        .iter()
+        .map(|(_, size, _)| Vec::with_capacity(n * size))
+        .collect();
     for i in 0..n {
         let what = format!("point {i}");
         let (x, y, z) = (r.f32(&what)?, r.f32(&what)?, r.f32(&what)?);
@@ -633,14 +671,23 @@ impl<'a> Records<'a> {
             let b = self.bytes.get(at..at + 4)?;
             Some(u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
         };
-        let len = marker(start).ok_or_else(|| self.error(start, format!("truncated: the file ends before {what}")))?;
+        let len = marker(start)
+            .ok_or_else(|| self.error(start, format!("truncated: the file ends before {what}")))?;
         let end = start + 4 + len;
-        let body = self
-            .bytes
-            .get(start + 4..end)
-            .ok_or_else(|| self.error(start, format!("truncated: {what} needs {len} bytes, the file has {} left", self.bytes.len().saturating_sub(start + 4))))?;
+        let body = self.bytes.get(start + 4..end).ok_or_else(|| {
+            self.error(
+                start,
+                format!(
+                    "truncated: {what} needs {len} bytes, the file has {} left",
+                    self.bytes.len().saturating_sub(start + 4)
+                ),
+            )
+        })?;
         if marker(end) != Some(len) {
-            return Err(self.error(end, format!("{what}: the record's closing length marker does not match ({len} bytes)")));
+            return Err(self.error(
+                end,
+                format!("{what}: the record's closing length marker does not match ({len} bytes)"),
+            ));
         }
         self.pos = end + 4;
         Ok(body)
@@ -649,7 +696,13 @@ impl<'a> Records<'a> {
     fn i32(&mut self, what: &str) -> Result<i32> {
         let b = self.next(what)?;
         if b.len() < 4 {
-            return Err(self.error(self.pos, format!("{what}: a {}-byte record where an int was expected", b.len())));
+            return Err(self.error(
+                self.pos,
+                format!(
+                    "{what}: a {}-byte record where an int was expected",
+                    b.len()
+                ),
+            ));
         }
         Ok(i32::from_le_bytes([b[0], b[1], b[2], b[3]]))
     }
@@ -679,17 +732,27 @@ fn tags(body: &[u8]) -> Vec<String> {
 }
 
 fn read_phantom(bytes: &[u8], path: &Path) -> Result<Points> {
-    let mut r = Records { bytes, pos: 0, path };
+    let mut r = Records {
+        bytes,
+        pos: 0,
+        path,
+    };
     let first = r.next("the first record")?;
     // i1 (int), r1 (real: 4 or 8 bytes), i2, iversion, i3.
     let real = first.len() - 16;
     if real != 4 && real != 8 {
-        return Err(r.error(0, format!("first record of {} bytes: not a Phantom dump", first.len())));
+        return Err(r.error(
+            0,
+            format!("first record of {} bytes: not a Phantom dump", first.len()),
+        ));
     }
     let ident = r.next("the file identifier")?;
     let ident = String::from_utf8_lossy(ident).trim().to_string();
     if !ident.starts_with('F') {
-        return Err(r.error(r.pos, format!("'{ident}' is not a full dump (small dumps carry no h)")));
+        return Err(r.error(
+            r.pos,
+            format!("'{ident}' is not a full dump (small dumps carry no h)"),
+        ));
     }
     // The header: per data type, a count, then (if any) the tags and the values.
     let sizes = phantom_sizes(real);
@@ -703,7 +766,14 @@ fn read_phantom(bytes: &[u8], path: &Path) -> Result<Points> {
             let names = tags(r.next("header tags")?);
             let values = r.next("header values")?;
             if values.len() < n as usize * size {
-                return Err(r.error(r.pos, format!("{n} header values need {} bytes, the record has {}", n as usize * size, values.len())));
+                return Err(r.error(
+                    r.pos,
+                    format!(
+                        "{n} header values need {} bytes, the record has {}",
+                        n as usize * size,
+                        values.len()
+                    ),
+                ));
             }
             for (k, name) in names.into_iter().take(n as usize).enumerate() {
                 header.push((name, phantom_value(&values[k * size..], kind, real)));
@@ -712,7 +782,8 @@ fn read_phantom(bytes: &[u8], path: &Path) -> Result<Points> {
     }
     let get = |name: &str| header.iter().find(|(n, _)| n == name).map(|(_, v)| *v);
     let hfact = get("hfact").ok_or_else(|| r.error(r.pos, "the header has no hfact".into()))?;
-    let mass_of_gas = get("massoftype").ok_or_else(|| r.error(r.pos, "the header has no massoftype".into()))?;
+    let mass_of_gas =
+        get("massoftype").ok_or_else(|| r.error(r.pos, "the header has no massoftype".into()))?;
     let blocks = r.i32("the block count")?;
     if !(1..=64).contains(&blocks) {
         return Err(r.error(r.pos, format!("{blocks} blocks: not a dump topocast reads")));
@@ -721,11 +792,17 @@ fn read_phantom(bytes: &[u8], path: &Path) -> Result<Points> {
     for b in 0..blocks {
         let rec = r.next(&format!("block {b}'s sizes"))?;
         if rec.len() < 8 + 32 {
-            return Err(r.error(r.pos, format!("block {b}'s size record has {} bytes", rec.len())));
+            return Err(r.error(
+                r.pos,
+                format!("block {b}'s size record has {} bytes", rec.len()),
+            ));
         }
         let n = i64::from_le_bytes(rec[..8].try_into().unwrap_or([0; 8]));
         let counts: Vec<usize> = (0..8)
-            .map(|k| i32::from_le_bytes(rec[8 + 4 * k..12 + 4 * k].try_into().unwrap_or([0; 4])).max(0) as usize)
+            .map(|k| {
+                i32::from_le_bytes(rec[8 + 4 * k..12 + 4 * k].try_into().unwrap_or([0; 4])).max(0)
+                    as usize
+            })
             .collect();
         if !(0..=1 << 31).contains(&n) {
             return Err(r.error(r.pos, format!("block {b}: {n} particles")));
@@ -737,25 +814,40 @@ fn read_phantom(bytes: &[u8], path: &Path) -> Result<Points> {
     for (b, (n, counts)) in layout.iter().enumerate() {
         for (kind, count) in counts.iter().enumerate() {
             for _ in 0..*count {
-                let tag = tags(r.next("an array tag")?).into_iter().next().unwrap_or_default();
+                let tag = tags(r.next("an array tag")?)
+                    .into_iter()
+                    .next()
+                    .unwrap_or_default();
                 let data = r.next(&format!("array {tag}"))?;
                 if b > 0 {
                     continue;
                 }
                 let size = sizes[kind];
                 if data.len() < n * size {
-                    return Err(r.error(r.pos, format!("array {tag}: {} bytes for {n} values of {size}", data.len())));
+                    return Err(r.error(
+                        r.pos,
+                        format!("array {tag}: {} bytes for {n} values of {size}", data.len()),
+                    ));
                 }
-                arrays.push((tag, data.chunks_exact(size).take(*n).map(|v| phantom_value(v, kind, real)).collect()));
+                arrays.push((
+                    tag,
+                    data.chunks_exact(size)
+                        .take(*n)
+                        .map(|v| phantom_value(v, kind, real))
+                        .collect(),
+                ));
             }
         }
     }
     let n = layout[0].0;
     let column = |name: &str| arrays.iter().find(|(t, _)| t == name).map(|(_, v)| v);
-    let (Some(x), Some(y), Some(z), Some(h)) = (column("x"), column("y"), column("z"), column("h")) else {
+    let (Some(x), Some(y), Some(z), Some(h)) = (column("x"), column("y"), column("z"), column("h"))
+    else {
         return Err(r.error(r.pos, "the dump lacks x, y, z or h".into()));
     };
-    let positions = (0..n).map(|i| [x[i] as f32, y[i] as f32, z[i] as f32]).collect();
+    let positions = (0..n)
+        .map(|i| [x[i] as f32, y[i] as f32, z[i] as f32])
+        .collect();
     // M4 cubic spline: support 2h.
     let support = h.iter().map(|h| (2.0 * h) as f32).collect();
     let mut points = Points {
@@ -764,7 +856,10 @@ fn read_phantom(bytes: &[u8], path: &Path) -> Result<Points> {
         fields: Vec::new(),
     };
     let mass: Vec<f64> = vec![mass_of_gas; n];
-    let density: Vec<f64> = h.iter().map(|h| mass_of_gas * (hfact / h).powi(3)).collect();
+    let density: Vec<f64> = h
+        .iter()
+        .map(|h| mass_of_gas * (hfact / h).powi(3))
+        .collect();
     points.add("mass", 1, mass);
     points.add("density", 1, density);
     if let (Some(vx), Some(vy), Some(vz)) = (column("vx"), column("vy"), column("vz")) {

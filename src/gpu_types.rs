@@ -217,7 +217,10 @@ pub fn layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
         (
             "SphSolid",
             size_of::<SphSolid>(),
-            vec![("lo", offset_of!(SphSolid, lo)), ("hi", offset_of!(SphSolid, hi))],
+            vec![
+                ("lo", offset_of!(SphSolid, lo)),
+                ("hi", offset_of!(SphSolid, hi)),
+            ],
         ),
         (
             "SphZone",

@@ -219,7 +219,12 @@ struct BenchArgs {
     out_dir: PathBuf,
     /// Camera distances as factors of each scene's view distance; the grid runs once per
     /// distance (far cameras are where LOD engages).
-    #[arg(long, default_value = "1", value_delimiter = ',', allow_hyphen_values = true)]
+    #[arg(
+        long,
+        default_value = "1",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
     camera_distances: Vec<f64>,
     /// Draw DIR/speed-vs-accuracy.png, DIR/scaling.png and DIR/slab-sweep.png again from DIR/results.json (no runs).
     #[arg(long, value_name = "DIR")]
@@ -492,19 +497,29 @@ fn sequence_files(pattern: &Path) -> Result<Option<Vec<(u64, PathBuf)>>> {
         (prefix_path.to_path_buf(), String::new())
     } else {
         (
-            prefix_path.parent().map(|p| p.to_path_buf()).unwrap_or_default(),
+            prefix_path
+                .parent()
+                .map(|p| p.to_path_buf())
+                .unwrap_or_default(),
             prefix_path
                 .file_name()
                 .map(|f| f.to_string_lossy().into_owned())
                 .unwrap_or_default(),
         )
     };
-    let dir_read = if dir.as_os_str().is_empty() { PathBuf::from(".") } else { dir.clone() };
+    let dir_read = if dir.as_os_str().is_empty() {
+        PathBuf::from(".")
+    } else {
+        dir.clone()
+    };
     let mut files = Vec::new();
     for entry in std::fs::read_dir(&dir_read).map_err(|e| Error::io(&dir_read, e))? {
         let entry = entry.map_err(|e| Error::io(&dir_read, e))?;
         let name = entry.file_name().to_string_lossy().into_owned();
-        if let Some(middle) = name.strip_prefix(&name_prefix).and_then(|r| r.strip_suffix(suffix)) {
+        if let Some(middle) = name
+            .strip_prefix(&name_prefix)
+            .and_then(|r| r.strip_suffix(suffix))
+        {
             if !middle.is_empty() && middle.chars().all(|c| c.is_ascii_digit()) {
                 if let Ok(k) = middle.parse::<u64>() {
                     files.push((k, dir.join(&name)));
@@ -514,7 +529,9 @@ fn sequence_files(pattern: &Path) -> Result<Option<Vec<(u64, PathBuf)>>> {
     }
     files.sort();
     if files.is_empty() {
-        return Err(Error::Invalid(format!("{text}: no file matches the sequence")));
+        return Err(Error::Invalid(format!(
+            "{text}: no file matches the sequence"
+        )));
     }
     Ok(Some(files))
 }
@@ -524,14 +541,26 @@ fn sequence_name(pattern: &str, k: u64) -> String {
     if let Some(start) = pattern.find('%') {
         if let Some(len) = pattern[start..].find('d') {
             let width: usize = pattern[start + 1..start + len].parse().unwrap_or(0);
-            return format!("{}{:0width$}{}", &pattern[..start], k, &pattern[start + len + 1..]);
+            return format!(
+                "{}{:0width$}{}",
+                &pattern[..start],
+                k,
+                &pattern[start + len + 1..]
+            );
         }
     }
     pattern.to_string()
 }
 
 fn cmd_render(args: RenderArgs) -> Result<()> {
-    let Some(files) = args.source.input.as_deref().map(sequence_files).transpose()?.flatten() else {
+    let Some(files) = args
+        .source
+        .input
+        .as_deref()
+        .map(sequence_files)
+        .transpose()?
+        .flatten()
+    else {
         let loaded = load_source(&args.source)?;
         return render_loaded(&args, loaded, None);
     };
@@ -558,7 +587,11 @@ fn cmd_render(args: RenderArgs) -> Result<()> {
             }
             None => first = Some((loaded.camera, loaded.transfer.clone())),
         }
-        render_loaded(&args, loaded, Some(PathBuf::from(sequence_name(&out_pattern, k))))?;
+        render_loaded(
+            &args,
+            loaded,
+            Some(PathBuf::from(sequence_name(&out_pattern, k))),
+        )?;
     }
     Ok(())
 }
@@ -595,7 +628,9 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
         .unwrap_or(("CPU".into(), String::new()));
     let switches = args.tc.switches();
     let (image, report) = render_with(args.method, ctx.as_ref(), &loaded, &settings, &switches)?;
-    let out = out.or_else(|| args.out.clone()).unwrap_or_else(|| PathBuf::from(format!("{}-{}.png", loaded.label, args.method.name())));
+    let out = out
+        .or_else(|| args.out.clone())
+        .unwrap_or_else(|| PathBuf::from(format!("{}-{}.png", loaded.label, args.method.name())));
     image.save_png(&out)?;
     let mut error = None;
     if let Some(other) = args.compare_to {
@@ -944,8 +979,10 @@ fn cmd_simulate(args: SimulateArgs) -> Result<()> {
         progress.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     progress.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {msg} [{elapsed} < {eta}]")
-            .map_err(|e| Error::Invalid(e.to_string()))?,
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} frames {msg} [{elapsed} < {eta}]",
+        )
+        .map_err(|e| Error::Invalid(e.to_string()))?,
     );
     let result = topocast::simulate::run(&ctx, &options, |f| {
         progress.set_message(format!(
@@ -996,7 +1033,9 @@ fn cmd_simulate(args: SimulateArgs) -> Result<()> {
 
 fn cmd_view(args: ViewArgs) -> Result<()> {
     if args.method == Method::Reference {
-        return Err(Error::Invalid("view renders on the GPU: --method tc or basic".into()));
+        return Err(Error::Invalid(
+            "view renders on the GPU: --method tc or basic".into(),
+        ));
     }
     let mut sequence = Vec::new();
     let (scene, particles, camera, transfer) = match &args.source.scene {
@@ -1008,14 +1047,26 @@ fn cmd_view(args: ViewArgs) -> Result<()> {
         }
         _ => {
             let mut source = args.source.clone();
-            if let Some(files) = args.source.input.as_deref().map(sequence_files).transpose()?.flatten() {
+            if let Some(files) = args
+                .source
+                .input
+                .as_deref()
+                .map(sequence_files)
+                .transpose()?
+                .flatten()
+            {
                 sequence = files.into_iter().map(|(_, p)| p).collect();
                 source.input = sequence.first().cloned();
             }
             let loaded = load_source(&source)?;
             let camera = loaded.camera;
             let transfer = loaded.transfer.clone();
-            (None, Some((loaded.label, loaded.particles, loaded.field)), camera, transfer)
+            (
+                None,
+                Some((loaded.label, loaded.particles, loaded.field)),
+                camera,
+                transfer,
+            )
         }
     };
     topocast::view::run(topocast::view::ViewOptions {

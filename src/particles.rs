@@ -175,12 +175,16 @@ impl ParticleSet {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
         let mut set = match crate::formats::detect(&bytes) {
             Format::TopocastBinary => Self::from_binary(&bytes, path)?,
-            Format::Vtk | Format::Bgeo | Format::Phantom => crate::formats::load(&bytes, path, options)?,
+            Format::Vtk | Format::Bgeo | Format::Phantom => {
+                crate::formats::load(&bytes, path, options)?
+            }
             Format::Csv => Self::from_csv(&bytes, path)?,
         };
         if let Some(r) = options.support_radius {
             if !(r.is_finite() && r > 0.0) {
-                return Err(Error::Invalid(format!("--support-radius {r}: give a positive radius")));
+                return Err(Error::Invalid(format!(
+                    "--support-radius {r}: give a positive radius"
+                )));
             }
             set.support = vec![r; set.len()];
         }

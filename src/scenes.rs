@@ -189,7 +189,11 @@ pub fn fountain_at(seed: u64, coarsen: f32) -> Scene {
             best = best.min(d);
         }
         // Nothing upstream of the nozzle's plane.
-        let q = [side * 0.5 * (1.0 - JET_NOZZLE_U), 0.1 + 1.8 * JET_NOZZLE_U * (1.0 - JET_NOZZLE_U), 0.0];
+        let q = [
+            side * 0.5 * (1.0 - JET_NOZZLE_U),
+            0.1 + 1.8 * JET_NOZZLE_U * (1.0 - JET_NOZZLE_U),
+            0.0,
+        ];
         let v = jet_velocity(side, JET_NOZZLE_U);
         if (p[0] - q[0]) * v[0] + (p[1] - q[1]) * v[1] < 0.0 {
             return f32::INFINITY;
@@ -240,7 +244,11 @@ pub fn fountain_at(seed: u64, coarsen: f32) -> Scene {
     let u_emit = JET_NOZZLE_U;
     let mut spawn = Vec::new();
     for side in [-1.0f32, 1.0] {
-        let centre = [side * 0.5 * (1.0 - u_emit), 0.1 + 1.8 * u_emit * (1.0 - u_emit), 0.0];
+        let centre = [
+            side * 0.5 * (1.0 - u_emit),
+            0.1 + 1.8 * u_emit * (1.0 - u_emit),
+            0.0,
+        ];
         let v = jet_velocity(side, u_emit);
         let speed = (v[0] * v[0] + v[1] * v[1]).sqrt();
         // The nozzle's disc, perpendicular to the jet: axes z and (v x z) / |v|.
@@ -276,7 +284,10 @@ pub fn fountain_at(seed: u64, coarsen: f32) -> Scene {
             reference_speed: speed,
             solids,
             zones,
-            domain: ([-box_edge - s, -s, -box_edge - s], [box_edge + s, 1.3 + s, box_edge + s]),
+            domain: (
+                [-box_edge - s, -s, -box_edge - s],
+                [box_edge + s, 1.3 + s, box_edge + s],
+            ),
             spawn,
             emit_every,
             dt,
@@ -371,8 +382,18 @@ pub fn tsensor_at(seed: u64, coarsen: f32) -> Scene {
     let inflow_speed = 0.5f32;
     let zone_depth = 2.5 * s;
     let zones = vec![
-        sph::inflow([-FAR, -FAR, -FAR], [-0.6 + zone_depth, FAR, FAR], [inflow_speed, 0.0, 0.0], 0.0),
-        sph::inflow([0.6 - zone_depth, -FAR, -FAR], [FAR, FAR, FAR], [-inflow_speed, 0.0, 0.0], 1.0),
+        sph::inflow(
+            [-FAR, -FAR, -FAR],
+            [-0.6 + zone_depth, FAR, FAR],
+            [inflow_speed, 0.0, 0.0],
+            0.0,
+        ),
+        sph::inflow(
+            [0.6 - zone_depth, -FAR, -FAR],
+            [FAR, FAR, FAR],
+            [-inflow_speed, 0.0, 0.0],
+            1.0,
+        ),
         sph::sink([-FAR, -FAR, -FAR], [FAR, -1.0 - s, FAR]),
     ];
     let (mass, _) = sph::calibrated_mass(s, h, REST_DENSITY);
@@ -497,7 +518,9 @@ pub fn by_name(name: &str, seed: u64) -> Result<Scene> {
 /// A scene with its lattice spacing `coarsen` times the default (fewer particles).
 pub fn by_name_at(name: &str, seed: u64, coarsen: f32) -> Result<Scene> {
     if !(coarsen > 0.0 && coarsen.is_finite()) {
-        return Err(crate::Error::Invalid(format!("coarsening {coarsen}: give a positive factor")));
+        return Err(crate::Error::Invalid(format!(
+            "coarsening {coarsen}: give a positive factor"
+        )));
     }
     match name {
         "dam" => Ok(dam_at(seed, coarsen)),

@@ -13,7 +13,7 @@ use crate::render::basic::{BasicRenderer, FrameTarget};
 use crate::render::tc::{lod_cannot_engage, SlabShape, TcRenderer, TcSwitches, TcTarget};
 use crate::render::{Edge, Image, Method, RenderSettings};
 use crate::scenes::{self, Scene};
-use crate::sph::{SphPipelines, Simulation, StepReport};
+use crate::sph::{Simulation, SphPipelines, StepReport};
 use crate::ParticleSet;
 use std::path::{Path, PathBuf};
 
@@ -110,7 +110,12 @@ pub struct NeighbourSearch {
     pub max_value_difference: f64,
 }
 
-pub fn measure_neighbour_search(ctx: &Context, set: &ParticleSet, field: &[f32], runs: usize) -> Result<NeighbourSearch> {
+pub fn measure_neighbour_search(
+    ctx: &Context,
+    set: &ParticleSet,
+    field: &[f32],
+    runs: usize,
+) -> Result<NeighbourSearch> {
     let basic = BasicRenderer::new(ctx)?;
     let pipelines = octree::OctreePipelines::new(ctx)?;
     let mut built = octree::build_for(ctx, &pipelines, set, field, octree::DEFAULT_MAX_DEPTH)?;
@@ -120,7 +125,15 @@ pub fn measure_neighbour_search(ctx: &Context, set: &ParticleSet, field: &[f32],
     let (mut grid_sums, mut tree_sums) = (Vec::new(), Vec::new());
     // One warm-up round (first dispatches include the driver's compile).
     for run in 0..=runs {
-        grid_sums = basic.sample_timed(ctx, set, field, &set.positions, kernel, interpolant, Some(&mut timer))?;
+        grid_sums = basic.sample_timed(
+            ctx,
+            set,
+            field,
+            &set.positions,
+            kernel,
+            interpolant,
+            Some(&mut timer),
+        )?;
         let t = timer.read()?;
         let tree_stats = pipelines.build(ctx, &built.particles, &mut built.tree, &mut timer)?;
         let _ = tree_stats;
@@ -142,7 +155,11 @@ pub fn measure_neighbour_search(ctx: &Context, set: &ParticleSet, field: &[f32],
             tq.push(stage(&q, "query"));
         }
     }
-    let value = |s: &[f32; 2]| crate::field::FieldSum::from_gpu(*s).value(interpolant).unwrap_or(0.0);
+    let value = |s: &[f32; 2]| {
+        crate::field::FieldSum::from_gpu(*s)
+            .value(interpolant)
+            .unwrap_or(0.0)
+    };
     let max_value_difference = grid_sums
         .iter()
         .zip(&tree_sums)
@@ -164,7 +181,9 @@ pub fn measure_neighbour_search(ctx: &Context, set: &ParticleSet, field: &[f32],
 /// with the particles read back once at the end.
 pub fn advance(ctx: &Context, mut scene: Scene, time: f64) -> Result<Scene> {
     if !(time >= 0.0 && time.is_finite()) {
-        return Err(Error::Invalid(format!("--time {time}: give a time of 0 s or more")));
+        return Err(Error::Invalid(format!(
+            "--time {time}: give a time of 0 s or more"
+        )));
     }
     if time == 0.0 {
         return Ok(scene);
@@ -187,7 +206,11 @@ pub fn advance(ctx: &Context, mut scene: Scene, time: f64) -> Result<Scene> {
 /// of the run can occupy, for the LOD decision.
 fn domain_set(scene: &Scene) -> ParticleSet {
     let (lo, hi) = scene.sim.domain;
-    let h = scene.particles.support.iter().fold(0.0f32, |a, b| a.max(*b));
+    let h = scene
+        .particles
+        .support
+        .iter()
+        .fold(0.0f32, |a, b| a.max(*b));
     let mut set = ParticleSet::default();
     set.positions = vec![lo, hi];
     set.support = vec![h, h];
@@ -209,7 +232,11 @@ enum Renderer {
 }
 
 fn stage(stages: &[(String, f64)], name: &str) -> f64 {
-    stages.iter().filter(|(n, _)| n == name).map(|(_, t)| t).sum()
+    stages
+        .iter()
+        .filter(|(n, _)| n == name)
+        .map(|(_, t)| t)
+        .sum()
 }
 
 /// Writes `bytes` to `path` through a temporary file, so that a failure leaves nothing half-written.
@@ -237,7 +264,9 @@ pub fn run(
     mut on_frame: impl FnMut(&FrameRecord),
 ) -> Result<SimulateResult> {
     if options.steps == 0 || options.render_every == 0 {
-        return Err(Error::Invalid("--steps and --render-every must be at least 1".into()));
+        return Err(Error::Invalid(
+            "--steps and --render-every must be at least 1".into(),
+        ));
     }
     if options.method == Method::Reference {
         return Err(Error::Unsupported(
@@ -247,7 +276,9 @@ pub fn run(
     let mut scene = scenes::by_name_at(&options.scene, options.seed, options.coarsen)?;
     if let Some(dt) = options.dt {
         if !(dt > 0.0 && dt.is_finite()) {
-            return Err(Error::Invalid(format!("--dt {dt}: give a positive time step")));
+            return Err(Error::Invalid(format!(
+                "--dt {dt}: give a positive time step"
+            )));
         }
         scene.sim.dt = dt;
     }
@@ -275,10 +306,15 @@ pub fn run(
             )?;
             // Size the tree on the initial state (it grows later if it must).
             let mut timer = GpuTimer::new(ctx, 16)?;
-            tc.octree.build(ctx, &sim.particles, &mut tree, &mut timer)?;
+            tc.octree
+                .build(ctx, &sim.particles, &mut tree, &mut timer)?;
             // Leaves are at least one smallest support diameter wide, so LOD
             // cannot engage anywhere in the domain if it cannot at that edge.
-            let h_min = scene.particles.support.iter().fold(f32::INFINITY, |a, b| a.min(*b));
+            let h_min = scene
+                .particles
+                .support
+                .iter()
+                .fold(f32::INFINITY, |a, b| a.min(*b));
             let lod_idle = lod_cannot_engage(
                 &domain_set(&scene),
                 &settings,
@@ -335,7 +371,11 @@ pub fn run(
         error: None,
     };
     if options.neighbour_search_runs > 0 {
-        let field = scene.particles.select_field(Some("concentration"))?.1.to_vec();
+        let field = scene
+            .particles
+            .select_field(Some("concentration"))?
+            .1
+            .to_vec();
         result.neighbour_search = Some(measure_neighbour_search(
             ctx,
             &scene.particles,
@@ -380,7 +420,8 @@ pub fn run(
                     }
                     if rebuilds >= 6 {
                         return Err(Error::Unsupported(
-                            "the octree kept outgrowing its buffers; please report this scene".into(),
+                            "the octree kept outgrowing its buffers; please report this scene"
+                                .into(),
                         ));
                     }
                     let depth = tree.read_params(ctx)?.depth[0];
@@ -405,7 +446,13 @@ pub fn run(
                     .last()
                     .unwrap_or(0);
                 let memory = tree.bytes() + target.bytes();
-                (target.frame.read_image(ctx)?, stages, rebuilds, passes, memory)
+                (
+                    target.frame.read_image(ctx)?,
+                    stages,
+                    rebuilds,
+                    passes,
+                    memory,
+                )
             }
             Renderer::Basic {
                 basic,

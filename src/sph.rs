@@ -336,7 +336,12 @@ impl Simulation {
     /// Uploads `set` (its positions, supports and `concentration`) with the
     /// setup's velocities and masses, and sizes every buffer for
     /// `planned_steps` (the emitters' output over them included).
-    pub fn new(ctx: &Context, set: &ParticleSet, setup: SimSetup, planned_steps: u32) -> Result<Self> {
+    pub fn new(
+        ctx: &Context,
+        set: &ParticleSet,
+        setup: SimSetup,
+        planned_steps: u32,
+    ) -> Result<Self> {
         set.validate()?;
         let n0 = set.len();
         if setup.initial_velocity.len() != n0 || setup.masses.len() != n0 {
@@ -346,9 +351,9 @@ impl Simulation {
                 setup.masses.len()
             )));
         }
-        let concentration = set
-            .field("concentration")
-            .ok_or_else(|| Error::Invalid("a simulated set needs a 'concentration' field".into()))?;
+        let concentration = set.field("concentration").ok_or_else(|| {
+            Error::Invalid("a simulated set needs a 'concentration' field".into())
+        })?;
         let events = if setup.emit_every > 0 {
             planned_steps / setup.emit_every
         } else {
@@ -408,7 +413,11 @@ impl Simulation {
         // The grid's table holds every cell of the domain: dense addressing.
         let (lo, hi) = setup.domain;
         let cells: f64 = (0..3)
-            .map(|a| ((hi[a] - lo[a]) as f64 / max_support as f64).ceil().max(1.0))
+            .map(|a| {
+                ((hi[a] - lo[a]) as f64 / max_support as f64)
+                    .ceil()
+                    .max(1.0)
+            })
             .product();
         let min_table = cells.min((1u64 << 26) as f64) as u32;
         let n = cap as u64;
@@ -416,7 +425,8 @@ impl Simulation {
             particles: GpuParticles {
                 count: n0 as u32,
                 pos_h: ctx.upload_buffer("sph particles pos_h", bytemuck::cast_slice(&pos_h))?,
-                value: ctx.upload_buffer("sph particles concentration", bytemuck::cast_slice(&value))?,
+                value: ctx
+                    .upload_buffer("sph particles concentration", bytemuck::cast_slice(&value))?,
                 volume: ctx.upload_buffer("sph particles volume", bytemuck::cast_slice(&volume))?,
                 mass: ctx.upload_buffer("sph particles mass", bytemuck::cast_slice(&mass))?,
             },
@@ -432,9 +442,18 @@ impl Simulation {
             value_rate: s("concentration rate", n * 4)?,
             vel_out: s("velocity out", n * 16)?,
             status: b("status", bytemuck::bytes_of(&fresh_status()))?,
-            spawn_pos_h: b("spawn pos_h", &pad(bytemuck::cast_slice(&spawn_pos_h).to_vec()))?,
-            spawn_vel_value: b("spawn velocity", &pad(bytemuck::cast_slice(&spawn_vel_value).to_vec()))?,
-            spawn_mass: b("spawn mass", &pad(bytemuck::cast_slice(&spawn_mass).to_vec()))?,
+            spawn_pos_h: b(
+                "spawn pos_h",
+                &pad(bytemuck::cast_slice(&spawn_pos_h).to_vec()),
+            )?,
+            spawn_vel_value: b(
+                "spawn velocity",
+                &pad(bytemuck::cast_slice(&spawn_vel_value).to_vec()),
+            )?,
+            spawn_mass: b(
+                "spawn mass",
+                &pad(bytemuck::cast_slice(&spawn_mass).to_vec()),
+            )?,
             neighbour_list: s("neighbour list", n * params.counts[3] as u64 * 4)?,
             neighbour_count: s("neighbour count", n * 4)?,
             compact_offset: s("compaction offsets", n * 4)?,
@@ -542,7 +561,11 @@ impl Simulation {
         if let Some(removed) = self.removed_seen.take() {
             let holes = removed - self.removed_compacted;
             let slots = self.particles.count;
-            let layers = if self.setup.emit_every > 0 { steps / self.setup.emit_every + 1 } else { 0 };
+            let layers = if self.setup.emit_every > 0 {
+                steps / self.setup.emit_every + 1
+            } else {
+                0
+            };
             let wanted = slots as u64 + layers as u64 * self.setup.spawn.len() as u64;
             if holes > 0 && (10 * holes as u64 > slots as u64 || wanted > self.capacity as u64) {
                 plan.compact = Some(slots);
@@ -553,7 +576,9 @@ impl Simulation {
         for _ in 0..steps {
             let step = self.step + 1;
             let slots = self.particles.count;
-            let due = self.setup.emit_every > 0 && !self.setup.spawn.is_empty() && step % self.setup.emit_every == 0;
+            let due = self.setup.emit_every > 0
+                && !self.setup.spawn.is_empty()
+                && step % self.setup.emit_every == 0;
             let spawn = if self.emits_at(step, slots) {
                 self.emitted += self.setup.spawn.len() as u32;
                 self.setup.spawn.len() as u32
@@ -571,13 +596,25 @@ impl Simulation {
     }
 
     /// Records `steps` steps into `cmd` (a barrier follows each pass).
-    pub fn record_steps(&mut self, ctx: &Context, pipes: &SphPipelines, cmd: vk::CommandBuffer, steps: u32) {
+    pub fn record_steps(
+        &mut self,
+        ctx: &Context,
+        pipes: &SphPipelines,
+        cmd: vk::CommandBuffer,
+        steps: u32,
+    ) {
         let plan = self.plan_steps(steps);
         self.record_plan(ctx, pipes, cmd, &plan);
     }
 
     /// Records planned steps into `cmd`.
-    pub fn record_plan(&self, ctx: &Context, pipes: &SphPipelines, cmd: vk::CommandBuffer, plan: &StepPlan) {
+    pub fn record_plan(
+        &self,
+        ctx: &Context,
+        pipes: &SphPipelines,
+        cmd: vk::CommandBuffer,
+        plan: &StepPlan,
+    ) {
         if let Some(slots) = plan.compact {
             self.record_compaction(ctx, pipes, cmd, slots, self.particles_before(plan));
         }
@@ -596,7 +633,14 @@ impl Simulation {
 
     /// Moves the live particles among `slots` slots to the front, in order
     /// (flags, exclusive scan, scatter, copy back); `live` of them remain.
-    fn record_compaction(&self, ctx: &Context, pipes: &SphPipelines, cmd: vk::CommandBuffer, slots: u32, live: u32) {
+    fn record_compaction(
+        &self,
+        ctx: &Context,
+        pipes: &SphPipelines,
+        cmd: vk::CommandBuffer,
+        slots: u32,
+        live: u32,
+    ) {
         let bufs = self.buffers();
         let push = Push {
             slots,
@@ -607,7 +651,9 @@ impl Simulation {
         let groups = [pipes.compact_flags.groups_for(slots), 1, 1];
         ctx.cmd_write_u32(cmd, &self.compact_count, 0, &[slots]);
         ctx.compute_barrier(cmd);
-        pipes.compact_flags.dispatch(cmd, &bufs, bytemuck::bytes_of(&push), groups);
+        pipes
+            .compact_flags
+            .dispatch(cmd, &bufs, bytemuck::bytes_of(&push), groups);
         ctx.compute_barrier(cmd);
         pipes.scan.record(
             ctx,
@@ -620,7 +666,9 @@ impl Simulation {
             &self.compact_scratch,
         );
         ctx.compute_barrier(cmd);
-        pipes.compact_scatter.dispatch(cmd, &bufs, bytemuck::bytes_of(&push), groups);
+        pipes
+            .compact_scatter
+            .dispatch(cmd, &bufs, bytemuck::bytes_of(&push), groups);
         ctx.compute_barrier(cmd);
         let n = live as u64;
         ctx.cmd_copy(cmd, &self.compact_pos_h, &self.particles.pos_h, n * 16);
@@ -631,7 +679,13 @@ impl Simulation {
         ctx.compute_barrier(cmd);
     }
 
-    fn record_step(&self, ctx: &Context, pipes: &SphPipelines, cmd: vk::CommandBuffer, planned: &PlannedStep) {
+    fn record_step(
+        &self,
+        ctx: &Context,
+        pipes: &SphPipelines,
+        cmd: vk::CommandBuffer,
+        planned: &PlannedStep,
+    ) {
         let step = planned.step;
         let bufs = self.buffers();
         if planned.spawn > 0 {
@@ -768,7 +822,11 @@ impl Simulation {
                 set.support.push(pos_h[i][3]);
                 c.push(value[i]);
                 m.push(mass[i]);
-                rho.push(if volume[i] > 0.0 { mass[i] / volume[i] } else { self.setup.rest_density });
+                rho.push(if volume[i] > 0.0 {
+                    mass[i] / volume[i]
+                } else {
+                    self.setup.rest_density
+                });
                 let v = vel[i];
                 speed.push((v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt());
             }
@@ -877,7 +935,11 @@ pub fn solid_distance(s: &SphSolid, p: [f32; 3]) -> (f32, [f32; 3]) {
     }
     let rel = [p[0] - s.lo[0], p[2] - s.lo[2]];
     let rho = (rel[0] * rel[0] + rel[1] * rel[1]).sqrt();
-    let radial = if rho > 0.0 { [rel[0] / rho, rel[1] / rho] } else { [1.0, 0.0] };
+    let radial = if rho > 0.0 {
+        [rel[0] / rho, rel[1] / rho]
+    } else {
+        [1.0, 0.0]
+    };
     let (d, n2) = rect_distance([s.hi[0], s.lo[1]], [s.hi[2], s.hi[1]], [rho, p[1]]);
     (d, [n2[0] * radial[0], n2[1], n2[0] * radial[1]])
 }
@@ -927,7 +989,10 @@ impl CpuSim {
     pub fn new(set: &ParticleSet, setup: &SimSetup) -> Self {
         let min_support = set.support.iter().fold(f32::INFINITY, |a, b| a.min(*b));
         let max_support = set.support.iter().fold(0.0f32, |a, b| a.max(*b));
-        let conc = set.field("concentration").map(|c| c.to_vec()).unwrap_or_else(|| vec![0.0; set.len()]);
+        let conc = set
+            .field("concentration")
+            .map(|c| c.to_vec())
+            .unwrap_or_else(|| vec![0.0; set.len()]);
         CpuSim {
             params: setup.params(min_support, max_support),
             solids: setup.solids.clone(),
@@ -943,7 +1008,11 @@ impl CpuSim {
             lambda_density: vec![[0.0, setup.rest_density]; set.len()],
             value: conc,
             mass: setup.masses.clone(),
-            volume: setup.masses.iter().map(|m| m / setup.rest_density).collect(),
+            volume: setup
+                .masses
+                .iter()
+                .map(|m| m / setup.rest_density)
+                .collect(),
             bad_step: None,
             lost: 0,
             sunk: 0,
@@ -963,11 +1032,15 @@ impl CpuSim {
     }
 
     fn inflow_zone(&self, p: [f32; 3]) -> Option<&SphZone> {
-        self.zones.iter().find(|z| z.lo[3] < 0.5 && in_box(p, &z.lo, &z.hi))
+        self.zones
+            .iter()
+            .find(|z| z.lo[3] < 0.5 && in_box(p, &z.lo, &z.hi))
     }
 
     fn in_sink(&self, p: [f32; 3]) -> bool {
-        self.zones.iter().any(|z| z.lo[3] > 0.5 && in_box(p, &z.lo, &z.hi))
+        self.zones
+            .iter()
+            .any(|z| z.lo[3] > 0.5 && in_box(p, &z.lo, &z.hi))
     }
 
     fn live(&self, i: usize) -> bool {
@@ -1015,7 +1088,11 @@ impl CpuSim {
     /// CPU twin of sph/predict.comp.
     pub fn predict(&mut self, step: u32) {
         let dt = self.params.gravity_dt[3];
-        let g = [self.params.gravity_dt[0], self.params.gravity_dt[1], self.params.gravity_dt[2]];
+        let g = [
+            self.params.gravity_dt[0],
+            self.params.gravity_dt[1],
+            self.params.gravity_dt[2],
+        ];
         for i in 0..self.pos_h.len() {
             let p = self.pos_h[i];
             if !(p[3] > 0.0) {
@@ -1048,8 +1125,11 @@ impl CpuSim {
             if !self.live(i) {
                 continue;
             }
-            let (mut rho, mut grad_i, mut sum_sq) =
-                (self.mass[i] * sph_w(0.0, self.pred[i][3]), [0.0f32; 3], 0.0f32);
+            let (mut rho, mut grad_i, mut sum_sq) = (
+                self.mass[i] * sph_w(0.0, self.pred[i][3]),
+                [0.0f32; 3],
+                0.0f32,
+            );
             self.neighbours(i, |j, r, h, d| {
                 rho += self.mass[j] * sph_w(d, h);
                 if d > 0.0 {
@@ -1090,7 +1170,10 @@ impl CpuSim {
                 if d > 0.0 {
                     let ratio = sph_w(d, h) / sph_w(0.2 * h, h);
                     let corr = -self.params.limits[2] * ratio.powi(4);
-                    let s = self.mass[j] / rest * (lambda_i + self.lambda_density[j][0] + corr) * sph_dw(d, h) / d;
+                    let s = self.mass[j] / rest
+                        * (lambda_i + self.lambda_density[j][0] + corr)
+                        * sph_dw(d, h)
+                        / d;
                     dp = add(dp, scale(r, s));
                 }
             });
@@ -1132,7 +1215,8 @@ impl CpuSim {
                 if j != i {
                     let vj = self.mass[j] / self.lambda_density[j][1];
                     dv = add(dv, scale(sub(self.vel[j], vi), vj * sph_w(d, h)));
-                    r_sum += vj * 2.0 * diffusion * (ci - self.value[j]) * d * sph_dw(d, h) / (d * d + 0.0025 * h * h);
+                    r_sum += vj * 2.0 * diffusion * (ci - self.value[j]) * d * sph_dw(d, h)
+                        / (d * d + 0.0025 * h * h);
                 }
             });
             if self.inflow_zone(xyz(self.pos_h[i])).is_none() {
@@ -1173,7 +1257,11 @@ impl CpuSim {
                 self.vel[i] = v;
                 self.value[i] = c;
                 let rho = self.lambda_density[i][1];
-                self.volume[i] = if rho > 0.0 { self.mass[i] / rho } else { self.mass[i] / self.params.fluid[0] };
+                self.volume[i] = if rho > 0.0 {
+                    self.mass[i] / rho
+                } else {
+                    self.mass[i] / self.params.fluid[0]
+                };
             }
         }
     }

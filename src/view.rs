@@ -11,13 +11,15 @@
 //! R render mode (dvr/iso/mixed, tc), T transfer-function preset, Escape or Q quits.
 
 use crate::error::{Error, Result};
-use crate::gpu::{Buffer, ComputeStage, Context, ContextOptions, GpuTimer, MemoryLocation, Validation};
+use crate::gpu::{
+    Buffer, ComputeStage, Context, ContextOptions, GpuTimer, MemoryLocation, Validation,
+};
 use crate::grid::{GpuParticles, UniformGrid};
 use crate::octree::{self, Octree};
 use crate::render::basic::BasicRenderer;
 use crate::render::tc::{SlabShape, TcRenderer, TcSwitches, TcTarget};
 use crate::render::{Edge, Method, RenderMode, RenderSettings};
-use crate::sph::{SphPipelines, Simulation};
+use crate::sph::{Simulation, SphPipelines};
 use crate::{Camera, ParticleSet, TransferFunction};
 use ash::vk;
 use std::path::PathBuf;
@@ -25,7 +27,9 @@ use winit::application::ApplicationHandler;
 use winit::event::{ElementState, MouseButton, MouseScrollDelta, WindowEvent};
 use winit::event_loop::{ActiveEventLoop, EventLoop};
 use winit::keyboard::{Key, NamedKey};
-use winit::raw_window_handle::{HasDisplayHandle, HasWindowHandle, RawDisplayHandle, RawWindowHandle};
+use winit::raw_window_handle::{
+    HasDisplayHandle, HasWindowHandle, RawDisplayHandle, RawWindowHandle,
+};
 use winit::window::{Window, WindowId};
 
 /// What `view` shows.
@@ -55,9 +59,23 @@ pub struct ViewOptions {
 const STRIP: u32 = 36;
 
 enum Source {
-    Sim { sim: Simulation, pipes: SphPipelines },
-    Static { particles: GpuParticles, set: ParticleSet, field: usize },
-    Sequence { particles: GpuParticles, set: ParticleSet, field: String, files: Vec<PathBuf>, index: usize, support_radius: Option<f32> },
+    Sim {
+        sim: Simulation,
+        pipes: SphPipelines,
+    },
+    Static {
+        particles: GpuParticles,
+        set: ParticleSet,
+        field: usize,
+    },
+    Sequence {
+        particles: GpuParticles,
+        set: ParticleSet,
+        field: String,
+        files: Vec<PathBuf>,
+        index: usize,
+        support_radius: Option<f32>,
+    },
 }
 
 impl Source {
@@ -123,13 +141,19 @@ pub struct App {
 
 impl App {
     pub fn new(options: ViewOptions) -> Self {
-        App { options, state: None, error: None }
+        App {
+            options,
+            state: None,
+            error: None,
+        }
     }
 }
 
 /// Runs the window until it is closed (or `frames` have been shown).
 pub fn run(options: ViewOptions) -> Result<()> {
-    let event_loop = EventLoop::new().map_err(|e| Error::Unsupported(format!("no window system ({e}); run under X11 or xvfb-run")))?;
+    let event_loop = EventLoop::new().map_err(|e| {
+        Error::Unsupported(format!("no window system ({e}); run under X11 or xvfb-run"))
+    })?;
     let mut app = App::new(options);
     event_loop
         .run_app(&mut app)
@@ -145,9 +169,17 @@ fn vkr<T>(what: &str, r: std::result::Result<T, vk::Result>) -> Result<T> {
 }
 
 fn memory_type(ctx: &Context, bits: u32, flags: vk::MemoryPropertyFlags) -> Result<u32> {
-    let props = unsafe { ctx.instance().get_physical_device_memory_properties(ctx.physical_device()) };
+    let props = unsafe {
+        ctx.instance()
+            .get_physical_device_memory_properties(ctx.physical_device())
+    };
     (0..props.memory_type_count)
-        .find(|&i| bits & (1 << i) != 0 && props.memory_types[i as usize].property_flags.contains(flags))
+        .find(|&i| {
+            bits & (1 << i) != 0
+                && props.memory_types[i as usize]
+                    .property_flags
+                    .contains(flags)
+        })
         .ok_or_else(|| Error::Unsupported(format!("no memory type with {flags:?}")))
 }
 
@@ -183,7 +215,17 @@ fn transition(
         .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
         .image(image)
         .subresource_range(color_range())];
-    unsafe { d.cmd_pipeline_barrier(cmd, src.1, dst.1, vk::DependencyFlags::empty(), &[], &[], &barrier) };
+    unsafe {
+        d.cmd_pipeline_barrier(
+            cmd,
+            src.1,
+            dst.1,
+            vk::DependencyFlags::empty(),
+            &[],
+            &[],
+            &barrier,
+        )
+    };
 }
 
 impl Gpu {
@@ -193,26 +235,55 @@ impl Gpu {
             adapter: None,
             presentation: true,
         })?;
-        let entry = ctx.entry().ok_or_else(|| Error::Unsupported("no Vulkan entry".into()))?.clone();
+        let entry = ctx
+            .entry()
+            .ok_or_else(|| Error::Unsupported("no Vulkan entry".into()))?
+            .clone();
         let instance = ctx.instance().clone();
-        let display = window.display_handle().map_err(|e| Error::Unsupported(e.to_string()))?.as_raw();
-        let handle = window.window_handle().map_err(|e| Error::Unsupported(e.to_string()))?.as_raw();
+        let display = window
+            .display_handle()
+            .map_err(|e| Error::Unsupported(e.to_string()))?
+            .as_raw();
+        let handle = window
+            .window_handle()
+            .map_err(|e| Error::Unsupported(e.to_string()))?
+            .as_raw();
         let surface = match (display, handle) {
             (RawDisplayHandle::Xlib(d), RawWindowHandle::Xlib(w)) => {
                 let f = ash::khr::xlib_surface::Instance::new(&entry, &instance);
-                let dpy = d.display.map(|p| p.as_ptr()).unwrap_or(std::ptr::null_mut());
+                let dpy = d
+                    .display
+                    .map(|p| p.as_ptr())
+                    .unwrap_or(std::ptr::null_mut());
                 vkr("vkCreateXlibSurfaceKHR", unsafe {
-                    f.create_xlib_surface(&vk::XlibSurfaceCreateInfoKHR::default().dpy(dpy.cast()).window(w.window), None)
+                    f.create_xlib_surface(
+                        &vk::XlibSurfaceCreateInfoKHR::default()
+                            .dpy(dpy.cast())
+                            .window(w.window),
+                        None,
+                    )
                 })?
             }
             (RawDisplayHandle::Xcb(d), RawWindowHandle::Xcb(w)) => {
                 let f = ash::khr::xcb_surface::Instance::new(&entry, &instance);
-                let conn = d.connection.map(|p| p.as_ptr()).unwrap_or(std::ptr::null_mut());
+                let conn = d
+                    .connection
+                    .map(|p| p.as_ptr())
+                    .unwrap_or(std::ptr::null_mut());
                 vkr("vkCreateXcbSurfaceKHR", unsafe {
-                    f.create_xcb_surface(&vk::XcbSurfaceCreateInfoKHR::default().connection(conn).window(w.window.get()), None)
+                    f.create_xcb_surface(
+                        &vk::XcbSurfaceCreateInfoKHR::default()
+                            .connection(conn)
+                            .window(w.window.get()),
+                        None,
+                    )
                 })?
             }
-            _ => return Err(Error::Unsupported("view presents to X11 windows only".into())),
+            _ => {
+                return Err(Error::Unsupported(
+                    "view presents to X11 windows only".into(),
+                ))
+            }
         };
         let surface_fn = ash::khr::surface::Instance::new(&entry, &instance);
         let pd = ctx.physical_device();
@@ -220,16 +291,29 @@ impl Gpu {
             surface_fn.get_physical_device_surface_support(pd, ctx.queue_family(), surface)
         })?;
         if !ok {
-            return Err(Error::Unsupported("the compute queue cannot present to this window".into()));
+            return Err(Error::Unsupported(
+                "the compute queue cannot present to this window".into(),
+            ));
         }
-        let caps = vkr("surface capabilities", unsafe { surface_fn.get_physical_device_surface_capabilities(pd, surface) })?;
-        let formats = vkr("surface formats", unsafe { surface_fn.get_physical_device_surface_formats(pd, surface) })?;
+        let caps = vkr("surface capabilities", unsafe {
+            surface_fn.get_physical_device_surface_capabilities(pd, surface)
+        })?;
+        let formats = vkr("surface formats", unsafe {
+            surface_fn.get_physical_device_surface_formats(pd, surface)
+        })?;
         let format = formats
             .iter()
-            .find(|f| matches!(f.format, vk::Format::B8G8R8A8_UNORM | vk::Format::R8G8B8A8_UNORM))
+            .find(|f| {
+                matches!(
+                    f.format,
+                    vk::Format::B8G8R8A8_UNORM | vk::Format::R8G8B8A8_UNORM
+                )
+            })
             .copied()
             .ok_or_else(|| Error::Unsupported("the window offers no 8-bit UNORM format".into()))?;
-        let modes = vkr("present modes", unsafe { surface_fn.get_physical_device_surface_present_modes(pd, surface) })?;
+        let modes = vkr("present modes", unsafe {
+            surface_fn.get_physical_device_surface_present_modes(pd, surface)
+        })?;
         let mode = [vk::PresentModeKHR::MAILBOX, vk::PresentModeKHR::IMMEDIATE]
             .into_iter()
             .find(|m| modes.contains(m))
@@ -237,14 +321,23 @@ impl Gpu {
         let extent = if caps.current_extent.width != u32::MAX {
             caps.current_extent
         } else {
-            vk::Extent2D { width, height: height + STRIP }
+            vk::Extent2D {
+                width,
+                height: height + STRIP,
+            }
         };
-        let can_read_back = caps.supported_usage_flags.contains(vk::ImageUsageFlags::TRANSFER_SRC);
+        let can_read_back = caps
+            .supported_usage_flags
+            .contains(vk::ImageUsageFlags::TRANSFER_SRC);
         let mut usage = vk::ImageUsageFlags::TRANSFER_DST;
         if can_read_back {
             usage |= vk::ImageUsageFlags::TRANSFER_SRC;
         }
-        let count = (caps.min_image_count + 1).min(if caps.max_image_count > 0 { caps.max_image_count } else { u32::MAX });
+        let count = (caps.min_image_count + 1).min(if caps.max_image_count > 0 {
+            caps.max_image_count
+        } else {
+            u32::MAX
+        });
         let swapchain_fn = ash::khr::swapchain::Device::new(&instance, ctx.device());
         let swapchain = vkr("vkCreateSwapchainKHR", unsafe {
             swapchain_fn.create_swapchain(
@@ -264,7 +357,9 @@ impl Gpu {
                 None,
             )
         })?;
-        let images = vkr("swapchain images", unsafe { swapchain_fn.get_swapchain_images(swapchain) })?;
+        let images = vkr("swapchain images", unsafe {
+            swapchain_fn.get_swapchain_images(swapchain)
+        })?;
         let d = ctx.device();
         let pool = vkr("command pool", unsafe {
             d.create_command_pool(
@@ -282,16 +377,26 @@ impl Gpu {
                     .command_buffer_count(1),
             )
         })?[0];
-        let acquired = vkr("semaphore", unsafe { d.create_semaphore(&vk::SemaphoreCreateInfo::default(), None) })?;
-        let rendered = vkr("semaphore", unsafe { d.create_semaphore(&vk::SemaphoreCreateInfo::default(), None) })?;
-        let fence = vkr("fence", unsafe { d.create_fence(&vk::FenceCreateInfo::default(), None) })?;
+        let acquired = vkr("semaphore", unsafe {
+            d.create_semaphore(&vk::SemaphoreCreateInfo::default(), None)
+        })?;
+        let rendered = vkr("semaphore", unsafe {
+            d.create_semaphore(&vk::SemaphoreCreateInfo::default(), None)
+        })?;
+        let fence = vkr("fence", unsafe {
+            d.create_fence(&vk::FenceCreateInfo::default(), None)
+        })?;
         // The cast's image (the present pass writes it, a blit copies it to the window).
         let frame_image = vkr("vkCreateImage", unsafe {
             d.create_image(
                 &vk::ImageCreateInfo::default()
                     .image_type(vk::ImageType::TYPE_2D)
                     .format(vk::Format::R8G8B8A8_UNORM)
-                    .extent(vk::Extent3D { width, height, depth: 1 })
+                    .extent(vk::Extent3D {
+                        width,
+                        height,
+                        depth: 1,
+                    })
                     .mip_levels(1)
                     .array_layers(1)
                     .samples(vk::SampleCountFlags::TYPE_1)
@@ -301,11 +406,22 @@ impl Gpu {
             )
         })?;
         let req = unsafe { d.get_image_memory_requirements(frame_image) };
-        let kind = memory_type(&ctx, req.memory_type_bits, vk::MemoryPropertyFlags::DEVICE_LOCAL)?;
+        let kind = memory_type(
+            &ctx,
+            req.memory_type_bits,
+            vk::MemoryPropertyFlags::DEVICE_LOCAL,
+        )?;
         let frame_memory = vkr("vkAllocateMemory", unsafe {
-            d.allocate_memory(&vk::MemoryAllocateInfo::default().allocation_size(req.size).memory_type_index(kind), None)
+            d.allocate_memory(
+                &vk::MemoryAllocateInfo::default()
+                    .allocation_size(req.size)
+                    .memory_type_index(kind),
+                None,
+            )
         })?;
-        vkr("vkBindImageMemory", unsafe { d.bind_image_memory(frame_image, frame_memory, 0) })?;
+        vkr("vkBindImageMemory", unsafe {
+            d.bind_image_memory(frame_image, frame_memory, 0)
+        })?;
         let frame_view = vkr("vkCreateImageView", unsafe {
             d.create_image_view(
                 &vk::ImageViewCreateInfo::default()
@@ -383,27 +499,63 @@ impl State {
                 .particles
                 .take()
                 .ok_or_else(|| Error::Invalid("view needs --scene or --input".into()))?;
-            let index = set.fields.iter().position(|(n, _)| *n == field).unwrap_or(0);
+            let index = set
+                .fields
+                .iter()
+                .position(|(n, _)| *n == field)
+                .unwrap_or(0);
             let values = set.select_field(Some(&field))?.1.to_vec();
             let particles = GpuParticles::upload(ctx, &set, &values)?;
             if options.sequence.len() > 1 {
                 let files = std::mem::take(&mut options.sequence);
-                (Source::Sequence { particles, set: set.clone(), field, files, index: 0, support_radius: options.support_radius }, set)
+                (
+                    Source::Sequence {
+                        particles,
+                        set: set.clone(),
+                        field,
+                        files,
+                        index: 0,
+                        support_radius: options.support_radius,
+                    },
+                    set,
+                )
             } else {
-                (Source::Static { particles, set: set.clone(), field: index }, set)
+                (
+                    Source::Static {
+                        particles,
+                        set: set.clone(),
+                        field: index,
+                    },
+                    set,
+                )
             }
         };
         let capacity = match &source {
             Source::Sim { sim, .. } => sim.capacity,
-            Source::Static { particles, .. } | Source::Sequence { particles, .. } => particles.count,
+            Source::Static { particles, .. } | Source::Sequence { particles, .. } => {
+                particles.count
+            }
         };
         let tc = TcRenderer::new(ctx)?;
-        let mut tree = Octree::new(ctx, octree::Capacities::initial(capacity, octree::DEFAULT_MAX_DEPTH))?;
+        let mut tree = Octree::new(
+            ctx,
+            octree::Capacities::initial(capacity, octree::DEFAULT_MAX_DEPTH),
+        )?;
         let mut timer = GpuTimer::new(ctx, 16)?;
-        tc.octree.build(ctx, source.particles(), &mut tree, &mut timer)?;
-        let settings = RenderSettings::for_particles(&initial, options.camera, options.transfer.clone(), options.width, options.height)
-            .with_edge(Edge::Soft, &initial);
-        let preset = crate::transfer::PRESETS.iter().position(|p| *p == "coolwarm").unwrap_or(0);
+        tc.octree
+            .build(ctx, source.particles(), &mut tree, &mut timer)?;
+        let settings = RenderSettings::for_particles(
+            &initial,
+            options.camera,
+            options.transfer.clone(),
+            options.width,
+            options.height,
+        )
+        .with_edge(Edge::Soft, &initial);
+        let preset = crate::transfer::PRESETS
+            .iter()
+            .position(|p| *p == "coolwarm")
+            .unwrap_or(0);
         Ok(State {
             window,
             source,
@@ -432,21 +584,35 @@ impl State {
         if let Some(i) = self.targets.iter().position(|(m, _)| *m == mode) {
             return Ok(i);
         }
-        let t = TcTarget::new(&self.gpu.ctx, self.settings.width, self.settings.height, SlabShape::default().edge, mode)?;
+        let t = TcTarget::new(
+            &self.gpu.ctx,
+            self.settings.width,
+            self.settings.height,
+            SlabShape::default().edge,
+            mode,
+        )?;
         self.targets.push((mode, t));
         Ok(self.targets.len() - 1)
     }
 
     /// Records, submits and presents one frame; returns the swapchain image index.
     fn draw(&mut self, screenshot: Option<&PathBuf>) -> Result<()> {
-        let mode = if self.method == Method::Basic { RenderMode::Dvr } else { self.settings.mode };
+        let mode = if self.method == Method::Basic {
+            RenderMode::Dvr
+        } else {
+            self.settings.mode
+        };
         let ti = self.target(mode)?;
         let advance = self.playing || self.step_once;
         if advance {
             self.next_sequence_frame()?;
         }
         let steps = match (&self.source, advance) {
-            (Source::Sim { .. }, true) => 1u32.max(if self.step_once { 1 } else { STEPS_WHILE_PLAYING }),
+            (Source::Sim { .. }, true) => 1u32.max(if self.step_once {
+                1
+            } else {
+                STEPS_WHILE_PLAYING
+            }),
             _ => 0,
         };
         self.step_once = false;
@@ -464,13 +630,24 @@ impl State {
         let ctx = &gpu.ctx;
         let d = ctx.device();
         let (index, _) = vkr("vkAcquireNextImageKHR", unsafe {
-            gpu.swapchain_fn.acquire_next_image(gpu.swapchain, u64::MAX, gpu.acquired, vk::Fence::null())
+            gpu.swapchain_fn.acquire_next_image(
+                gpu.swapchain,
+                u64::MAX,
+                gpu.acquired,
+                vk::Fence::null(),
+            )
         })?;
         let swap = gpu.images[index as usize];
         let cmd = gpu.cmd;
-        vkr("reset", unsafe { d.reset_command_buffer(cmd, vk::CommandBufferResetFlags::empty()) })?;
+        vkr("reset", unsafe {
+            d.reset_command_buffer(cmd, vk::CommandBufferResetFlags::empty())
+        })?;
         vkr("begin", unsafe {
-            d.begin_command_buffer(cmd, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT))
+            d.begin_command_buffer(
+                cmd,
+                &vk::CommandBufferBeginInfo::default()
+                    .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
+            )
         })?;
         let timer = &mut self.timer;
         timer.begin(cmd);
@@ -486,56 +663,163 @@ impl State {
         if self.method == Method::Basic {
             target.frame.record_update(ctx, cmd, &self.settings)?;
             ctx.compute_barrier(cmd);
-            self.basic.record_frame(ctx, cmd, particles, &self.grid, &target.frame);
+            self.basic
+                .record_frame(ctx, cmd, particles, &self.grid, &target.frame);
             timer.mark(cmd, "tree");
             timer.mark(cmd, "cast");
         } else {
-            self.tc.record_frame_setup(ctx, cmd, target, &self.settings, &switches)?;
+            self.tc
+                .record_frame_setup(ctx, cmd, target, &self.settings, &switches)?;
             self.tc.octree.record(ctx, cmd, particles, &self.tree, None);
             timer.mark(cmd, "tree");
             let stage = self.tc.variant(ctx, &switches, mode)?;
-            self.tc.record_cast(ctx, cmd, particles, &self.tree, target, &stage, 0, crate::embed::EMBED_PASSES);
+            self.tc.record_cast(
+                ctx,
+                cmd,
+                particles,
+                &self.tree,
+                target,
+                &stage,
+                0,
+                crate::embed::EMBED_PASSES,
+            );
             timer.mark(cmd, "cast");
         }
         let (w, h) = (self.settings.width, self.settings.height);
-        transition(d, cmd, gpu.frame_image, vk::ImageLayout::UNDEFINED, vk::ImageLayout::GENERAL,
-            (vk::AccessFlags::empty(), vk::PipelineStageFlags::TOP_OF_PIPE),
-            (vk::AccessFlags::SHADER_WRITE, vk::PipelineStageFlags::COMPUTE_SHADER));
+        transition(
+            d,
+            cmd,
+            gpu.frame_image,
+            vk::ImageLayout::UNDEFINED,
+            vk::ImageLayout::GENERAL,
+            (
+                vk::AccessFlags::empty(),
+                vk::PipelineStageFlags::TOP_OF_PIPE,
+            ),
+            (
+                vk::AccessFlags::SHADER_WRITE,
+                vk::PipelineStageFlags::COMPUTE_SHADER,
+            ),
+        );
         crate::embed::record_present(&self.present, cmd, &target.frame, gpu.frame_view);
-        transition(d, cmd, gpu.frame_image, vk::ImageLayout::GENERAL, vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-            (vk::AccessFlags::SHADER_WRITE, vk::PipelineStageFlags::COMPUTE_SHADER),
-            (vk::AccessFlags::TRANSFER_READ, vk::PipelineStageFlags::TRANSFER));
-        transition(d, cmd, swap, vk::ImageLayout::UNDEFINED, vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-            (vk::AccessFlags::empty(), vk::PipelineStageFlags::TOP_OF_PIPE),
-            (vk::AccessFlags::TRANSFER_WRITE, vk::PipelineStageFlags::TRANSFER));
+        transition(
+            d,
+            cmd,
+            gpu.frame_image,
+            vk::ImageLayout::GENERAL,
+            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+            (
+                vk::AccessFlags::SHADER_WRITE,
+                vk::PipelineStageFlags::COMPUTE_SHADER,
+            ),
+            (
+                vk::AccessFlags::TRANSFER_READ,
+                vk::PipelineStageFlags::TRANSFER,
+            ),
+        );
+        transition(
+            d,
+            cmd,
+            swap,
+            vk::ImageLayout::UNDEFINED,
+            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+            (
+                vk::AccessFlags::empty(),
+                vk::PipelineStageFlags::TOP_OF_PIPE,
+            ),
+            (
+                vk::AccessFlags::TRANSFER_WRITE,
+                vk::PipelineStageFlags::TRANSFER,
+            ),
+        );
         let ext = gpu.extent;
-        let (bw, bh) = (w.min(ext.width) as i32, h.min(ext.height.saturating_sub(STRIP)) as i32);
+        let (bw, bh) = (
+            w.min(ext.width) as i32,
+            h.min(ext.height.saturating_sub(STRIP)) as i32,
+        );
         let blit = [vk::ImageBlit::default()
             .src_subresource(layers())
             .src_offsets([vk::Offset3D::default(), vk::Offset3D { x: bw, y: bh, z: 1 }])
             .dst_subresource(layers())
-            .dst_offsets([vk::Offset3D { x: 0, y: STRIP as i32, z: 0 }, vk::Offset3D { x: bw, y: STRIP as i32 + bh, z: 1 }])];
+            .dst_offsets([
+                vk::Offset3D {
+                    x: 0,
+                    y: STRIP as i32,
+                    z: 0,
+                },
+                vk::Offset3D {
+                    x: bw,
+                    y: STRIP as i32 + bh,
+                    z: 1,
+                },
+            ])];
         unsafe {
-            d.cmd_blit_image(cmd, gpu.frame_image, vk::ImageLayout::TRANSFER_SRC_OPTIMAL, swap, vk::ImageLayout::TRANSFER_DST_OPTIMAL, &blit, vk::Filter::NEAREST);
+            d.cmd_blit_image(
+                cmd,
+                gpu.frame_image,
+                vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+                swap,
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                &blit,
+                vk::Filter::NEAREST,
+            );
             let region = [vk::BufferImageCopy::default()
                 .image_subresource(layers())
-                .image_extent(vk::Extent3D { width: ext.width, height: STRIP.min(ext.height), depth: 1 })];
-            d.cmd_copy_buffer_to_image(cmd, gpu.strip.raw(), swap, vk::ImageLayout::TRANSFER_DST_OPTIMAL, &region);
+                .image_extent(vk::Extent3D {
+                    width: ext.width,
+                    height: STRIP.min(ext.height),
+                    depth: 1,
+                })];
+            d.cmd_copy_buffer_to_image(
+                cmd,
+                gpu.strip.raw(),
+                swap,
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                &region,
+            );
         }
         let mut layout = vk::ImageLayout::TRANSFER_DST_OPTIMAL;
         if screenshot.is_some() && gpu.can_read_back {
-            transition(d, cmd, swap, layout, vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-                (vk::AccessFlags::TRANSFER_WRITE, vk::PipelineStageFlags::TRANSFER),
-                (vk::AccessFlags::TRANSFER_READ, vk::PipelineStageFlags::TRANSFER));
+            transition(
+                d,
+                cmd,
+                swap,
+                layout,
+                vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+                (
+                    vk::AccessFlags::TRANSFER_WRITE,
+                    vk::PipelineStageFlags::TRANSFER,
+                ),
+                (
+                    vk::AccessFlags::TRANSFER_READ,
+                    vk::PipelineStageFlags::TRANSFER,
+                ),
+            );
             layout = vk::ImageLayout::TRANSFER_SRC_OPTIMAL;
             let region = [vk::BufferImageCopy::default()
                 .image_subresource(layers())
-                .image_extent(vk::Extent3D { width: ext.width, height: ext.height, depth: 1 })];
+                .image_extent(vk::Extent3D {
+                    width: ext.width,
+                    height: ext.height,
+                    depth: 1,
+                })];
             unsafe { d.cmd_copy_image_to_buffer(cmd, swap, layout, gpu.readback.raw(), &region) };
         }
-        transition(d, cmd, swap, layout, vk::ImageLayout::PRESENT_SRC_KHR,
-            (vk::AccessFlags::TRANSFER_WRITE | vk::AccessFlags::TRANSFER_READ, vk::PipelineStageFlags::TRANSFER),
-            (vk::AccessFlags::empty(), vk::PipelineStageFlags::BOTTOM_OF_PIPE));
+        transition(
+            d,
+            cmd,
+            swap,
+            layout,
+            vk::ImageLayout::PRESENT_SRC_KHR,
+            (
+                vk::AccessFlags::TRANSFER_WRITE | vk::AccessFlags::TRANSFER_READ,
+                vk::PipelineStageFlags::TRANSFER,
+            ),
+            (
+                vk::AccessFlags::empty(),
+                vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+            ),
+        );
         vkr("end", unsafe { d.end_command_buffer(cmd) })?;
         let waits = [gpu.acquired];
         let stages = [vk::PipelineStageFlags::TRANSFER];
@@ -546,7 +830,9 @@ impl State {
             .wait_dst_stage_mask(&stages)
             .command_buffers(&cmds)
             .signal_semaphores(&signals)];
-        vkr("vkQueueSubmit", unsafe { d.queue_submit(ctx.queue(), &submit, gpu.fence) })?;
+        vkr("vkQueueSubmit", unsafe {
+            d.queue_submit(ctx.queue(), &submit, gpu.fence)
+        })?;
         let swapchains = [gpu.swapchain];
         let indices = [index];
         let present = vk::PresentInfoKHR::default()
@@ -554,7 +840,9 @@ impl State {
             .swapchains(&swapchains)
             .image_indices(&indices);
         let presented = unsafe { gpu.swapchain_fn.queue_present(ctx.queue(), &present) };
-        vkr("vkWaitForFences", unsafe { d.wait_for_fences(&[gpu.fence], true, u64::MAX) })?;
+        vkr("vkWaitForFences", unsafe {
+            d.wait_for_fences(&[gpu.fence], true, u64::MAX)
+        })?;
         vkr("vkResetFences", unsafe { d.reset_fences(&[gpu.fence]) })?;
         match presented {
             Ok(_) | Err(vk::Result::SUBOPTIMAL_KHR) => {}
@@ -563,11 +851,23 @@ impl State {
         self.frames += 1;
         // This frame's times and the solver's status for the next readout.
         let t = self.timer.read()?;
-        let ms = |n: &str| t.iter().filter(|(k, _)| k == n).map(|(_, v)| v).sum::<f64>();
+        let ms = |n: &str| {
+            t.iter()
+                .filter(|(k, _)| k == n)
+                .map(|(_, v)| v)
+                .sum::<f64>()
+        };
         let sim_text = match &mut self.source {
             Source::Sim { sim, .. } => {
                 match sim.report(&self.gpu.ctx) {
-                    Ok(r) => self.last_report = format!("step {} t={:.3}s {} particles", sim.step, sim.time(), r.particles),
+                    Ok(r) => {
+                        self.last_report = format!(
+                            "step {} t={:.3}s {} particles",
+                            sim.step,
+                            sim.time(),
+                            r.particles
+                        )
+                    }
                     Err(e) => {
                         self.playing = false;
                         self.last_report = format!("stopped: {e}");
@@ -575,12 +875,25 @@ impl State {
                 }
                 self.last_report.clone()
             }
-            Source::Static { set, field, .. } => format!("{} particles, field {}", set.len(), set.fields.get(*field).map(|f| f.0.as_str()).unwrap_or("?")),
-            Source::Sequence { set, field, files, index, .. } => format!(
+            Source::Static { set, field, .. } => format!(
+                "{} particles, field {}",
+                set.len(),
+                set.fields.get(*field).map(|f| f.0.as_str()).unwrap_or("?")
+            ),
+            Source::Sequence {
+                set,
+                field,
+                files,
+                index,
+                ..
+            } => format!(
                 "frame {}/{} {} | {} particles, field {field}",
                 *index + 1,
                 files.len(),
-                files[*index].file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default(),
+                files[*index]
+                    .file_name()
+                    .map(|f| f.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
                 set.len()
             ),
         };
@@ -595,7 +908,10 @@ impl State {
             sim_text,
             if self.playing { "playing" } else { "paused" }
         );
-        self.window.set_title(&format!("topocast view - {}", self.readout.replace('\n', " | ")));
+        self.window.set_title(&format!(
+            "topocast view - {}",
+            self.readout.replace('\n', " | ")
+        ));
         // A tree that outgrew its buffers is grown for the next frame.
         let counters = self.tree.read_counters(&self.gpu.ctx)?;
         if counters[octree::counter::OVERFLOW] != 0 {
@@ -611,18 +927,36 @@ impl State {
     /// A sequence's next file, loaded and uploaded (the tree and grid grow when it has more particles).
     fn next_sequence_frame(&mut self) -> Result<()> {
         let ctx = &self.gpu.ctx;
-        let Source::Sequence { particles, set, field, files, index, support_radius } = &mut self.source else {
+        let Source::Sequence {
+            particles,
+            set,
+            field,
+            files,
+            index,
+            support_radius,
+        } = &mut self.source
+        else {
             return Ok(());
         };
         *index = (*index + 1) % files.len();
-        let next = ParticleSet::load_with(&files[*index], &crate::formats::LoadOptions { support_radius: *support_radius })?;
+        let next = ParticleSet::load_with(
+            &files[*index],
+            &crate::formats::LoadOptions {
+                support_radius: *support_radius,
+            },
+        )?;
         let values = next.select_field(Some(field))?.1.to_vec();
         *particles = GpuParticles::upload(ctx, &next, &values)?;
         *set = next;
         let n = particles.count;
         if n > self.tree.capacities.particles {
-            self.tree = Octree::new(ctx, octree::Capacities::initial(n, octree::DEFAULT_MAX_DEPTH))?;
-            self.tc.octree.build(ctx, particles, &mut self.tree, &mut self.timer)?;
+            self.tree = Octree::new(
+                ctx,
+                octree::Capacities::initial(n, octree::DEFAULT_MAX_DEPTH),
+            )?;
+            self.tc
+                .octree
+                .build(ctx, particles, &mut self.tree, &mut self.timer)?;
         }
         if n > self.grid.capacity {
             self.grid = UniformGrid::new(ctx, n)?;
@@ -634,16 +968,26 @@ impl State {
         let gpu = &self.gpu;
         let (w, h) = (gpu.extent.width, gpu.extent.height);
         if !gpu.can_read_back {
-            return Err(Error::Unsupported("this window's images cannot be read back".into()));
+            return Err(Error::Unsupported(
+                "this window's images cannot be read back".into(),
+            ));
         }
         let mut rgba: Vec<u8> = gpu
             .readback
             .mapped()
-            .ok_or_else(|| Error::Unsupported("the screenshot buffer is not mapped".into()))?[..(w * h * 4) as usize]
+            .ok_or_else(|| Error::Unsupported("the screenshot buffer is not mapped".into()))?
+            [..(w * h * 4) as usize]
             .to_vec();
         // Swapchain images are BGRA on most drivers: swap to RGBA when so.
-        let formats = unsafe { gpu.surface_fn.get_physical_device_surface_formats(gpu.ctx.physical_device(), gpu.surface) }.unwrap_or_default();
-        if formats.iter().any(|f| f.format == vk::Format::B8G8R8A8_UNORM) {
+        let formats = unsafe {
+            gpu.surface_fn
+                .get_physical_device_surface_formats(gpu.ctx.physical_device(), gpu.surface)
+        }
+        .unwrap_or_default();
+        if formats
+            .iter()
+            .any(|f| f.format == vk::Format::B8G8R8A8_UNORM)
+        {
             for p in rgba.chunks_exact_mut(4) {
                 p.swap(0, 2);
             }
@@ -651,8 +995,10 @@ impl State {
         for p in rgba.chunks_exact_mut(4) {
             p[3] = 255;
         }
-        let img = image::RgbaImage::from_raw(w, h, rgba).ok_or_else(|| Error::Invalid("screenshot size".into()))?;
-        img.save(path).map_err(|e| Error::io(path, std::io::Error::other(e.to_string())))
+        let img = image::RgbaImage::from_raw(w, h, rgba)
+            .ok_or_else(|| Error::Invalid("screenshot size".into()))?;
+        img.save(path)
+            .map_err(|e| Error::io(path, std::io::Error::other(e.to_string())))
     }
 
     fn orbit(&mut self, dx: f64, dy: f64) {
@@ -702,7 +1048,13 @@ impl State {
             Key::Character(c) => match c.as_str() {
                 "q" => return Ok(false),
                 "." => self.step_once = true,
-                "m" => self.method = if self.method == Method::Tc { Method::Basic } else { Method::Tc },
+                "m" => {
+                    self.method = if self.method == Method::Tc {
+                        Method::Basic
+                    } else {
+                        Method::Tc
+                    }
+                }
                 "r" => {
                     let next = match self.settings.mode {
                         RenderMode::Dvr => RenderMode::Iso,
@@ -710,20 +1062,36 @@ impl State {
                         RenderMode::Mixed => RenderMode::Dvr,
                     };
                     let domain = self.settings.transfer.domain;
-                    self.settings = self.settings.clone().with_mode(next, Some(0.5 * (domain[0] + domain[1])));
+                    self.settings = self
+                        .settings
+                        .clone()
+                        .with_mode(next, Some(0.5 * (domain[0] + domain[1])));
                 }
                 "t" => {
                     self.preset = (self.preset + 1) % crate::transfer::PRESETS.len();
                     let domain = self.settings.transfer.domain;
-                    self.settings.transfer = TransferFunction::preset(crate::transfer::PRESETS[self.preset], domain)?;
+                    self.settings.transfer =
+                        TransferFunction::preset(crate::transfer::PRESETS[self.preset], domain)?;
                 }
                 "f" => {
-                    if let Source::Static { particles, set, field } = &mut self.source {
+                    if let Source::Static {
+                        particles,
+                        set,
+                        field,
+                    } = &mut self.source
+                    {
                         *field = (*field + 1) % set.fields.len().max(1);
                         let values = &set.fields[*field].1;
-                        self.gpu.ctx.write_buffer(&particles.value, 0, bytemuck::cast_slice(values))?;
+                        self.gpu.ctx.write_buffer(
+                            &particles.value,
+                            0,
+                            bytemuck::cast_slice(values),
+                        )?;
                         let domain = ParticleSet::field_range(values);
-                        self.settings.transfer = TransferFunction::preset(crate::transfer::PRESETS[self.preset], domain)?;
+                        self.settings.transfer = TransferFunction::preset(
+                            crate::transfer::PRESETS[self.preset],
+                            domain,
+                        )?;
                     }
                 }
                 _ => {}
@@ -745,7 +1113,10 @@ impl ApplicationHandler for App {
         let attrs = Window::default_attributes()
             .with_title("topocast view")
             .with_resizable(false)
-            .with_inner_size(winit::dpi::PhysicalSize::new(self.options.width, self.options.height + STRIP));
+            .with_inner_size(winit::dpi::PhysicalSize::new(
+                self.options.width,
+                self.options.height + STRIP,
+            ));
         let made = el
             .create_window(attrs)
             .map_err(|e| Error::Unsupported(format!("window: {e}")))
@@ -763,26 +1134,44 @@ impl ApplicationHandler for App {
     }
 
     fn window_event(&mut self, el: &ActiveEventLoop, _id: WindowId, event: WindowEvent) {
-        let Some(state) = self.state.as_mut() else { return };
+        let Some(state) = self.state.as_mut() else {
+            return;
+        };
         let result: Result<bool> = (|| {
             match event {
                 WindowEvent::CloseRequested => return Ok(false),
                 WindowEvent::RedrawRequested => {
-                    let last = self.options.frames.map(|n| state.frames + 1 >= n).unwrap_or(false);
-                    let shot = if last { self.options.screenshot.as_ref() } else { None };
+                    let last = self
+                        .options
+                        .frames
+                        .map(|n| state.frames + 1 >= n)
+                        .unwrap_or(false);
+                    let shot = if last {
+                        self.options.screenshot.as_ref()
+                    } else {
+                        None
+                    };
                     state.draw(shot)?;
                     if last {
                         return Ok(false);
                     }
                     state.window.request_redraw();
                 }
-                WindowEvent::KeyboardInput { event, .. } if event.state == ElementState::Pressed => {
+                WindowEvent::KeyboardInput { event, .. }
+                    if event.state == ElementState::Pressed =>
+                {
                     if !state.key(&event.logical_key)? {
                         return Ok(false);
                     }
                 }
-                WindowEvent::MouseInput { state: s, button, .. } => {
-                    state.drag = if s == ElementState::Pressed { Some((button, state.cursor)) } else { None };
+                WindowEvent::MouseInput {
+                    state: s, button, ..
+                } => {
+                    state.drag = if s == ElementState::Pressed {
+                        Some((button, state.cursor))
+                    } else {
+                        None
+                    };
                 }
                 WindowEvent::CursorMoved { position, .. } => {
                     let p = (position.x, position.y);

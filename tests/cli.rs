@@ -567,13 +567,28 @@ fn simulate_writes_numbered_frames_and_frames_json() {
     let _ = std::fs::remove_dir_all(&dir);
     let out = topocast()
         .args([
-            "simulate", "--scene", "dam", "--coarsen", "3", "--steps", "40", "--render-every", "20",
-            "--size", "64x48", "--save-particles", "--out-dir",
+            "simulate",
+            "--scene",
+            "dam",
+            "--coarsen",
+            "3",
+            "--steps",
+            "40",
+            "--render-every",
+            "20",
+            "--size",
+            "64x48",
+            "--save-particles",
+            "--out-dir",
         ])
         .arg(&dir)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("frames.json")).unwrap()).unwrap();
     let frames = json["frames"].as_array().unwrap();
@@ -590,13 +605,26 @@ fn simulate_writes_numbered_frames_and_frames_json() {
     assert!(dir.join("frame_0001.tpcs").exists());
     // The saved frames play back as a numbered sequence.
     let out = topocast()
-        .args(["render", "--field", "concentration", "--size", "32x24", "--method", "tc", "--input"])
+        .args([
+            "render",
+            "--field",
+            "concentration",
+            "--size",
+            "32x24",
+            "--method",
+            "tc",
+            "--input",
+        ])
         .arg(dir.join("frame_%04d.tpcs"))
         .arg("--out")
         .arg(dir.join("replay_%d.png"))
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(dir.join("replay_1.png").exists() && dir.join("replay_2.png").exists());
     let a = std::fs::read(dir.join("frame_0001.png")).unwrap();
     let b = std::fs::read(dir.join("frame_0002.png")).unwrap();
@@ -605,11 +633,30 @@ fn simulate_writes_numbered_frames_and_frames_json() {
     // The basic method renders from the same buffers (grid build instead of the octree).
     let basic = scratch("sim-basic");
     let out = topocast()
-        .args(["simulate", "--scene", "tsensor", "--coarsen", "3", "--steps", "10", "--render-every", "10", "--size", "32x24", "--method", "basic", "--out-dir"])
+        .args([
+            "simulate",
+            "--scene",
+            "tsensor",
+            "--coarsen",
+            "3",
+            "--steps",
+            "10",
+            "--render-every",
+            "10",
+            "--size",
+            "32x24",
+            "--method",
+            "basic",
+            "--out-dir",
+        ])
         .arg(&basic)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(basic.join("frames.json")).unwrap()).unwrap();
     assert_eq!(json["method"], "basic");
@@ -619,7 +666,22 @@ fn simulate_writes_numbered_frames_and_frames_json() {
     // An unstable time step stops with the step named, and frames.json says so.
     let bad = scratch("sim-bad");
     let out = topocast()
-        .args(["simulate", "--scene", "dam", "--coarsen", "4", "--steps", "4", "--render-every", "2", "--size", "32x24", "--dt", "0.5", "--out-dir"])
+        .args([
+            "simulate",
+            "--scene",
+            "dam",
+            "--coarsen",
+            "4",
+            "--steps",
+            "4",
+            "--render-every",
+            "2",
+            "--size",
+            "32x24",
+            "--dt",
+            "0.5",
+            "--out-dir",
+        ])
         .arg(&bad)
         .output()
         .unwrap();
@@ -637,13 +699,23 @@ fn time_simulates_a_scene_before_rendering() {
     let moved = scratch("t1.png");
     for (time, png) in [("0", &still), ("0.03", &moved)] {
         let out = topocast()
-            .args(["render", "--scene", "tsensor", "--method", "tc", "--size", "64x48", "--time", time, "--out"])
+            .args([
+                "render", "--scene", "tsensor", "--method", "tc", "--size", "64x48", "--time",
+                time, "--out",
+            ])
             .arg(png)
             .output()
             .unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
-    assert_ne!(std::fs::read(&still).unwrap(), std::fs::read(&moved).unwrap());
+    assert_ne!(
+        std::fs::read(&still).unwrap(),
+        std::fs::read(&moved).unwrap()
+    );
     let out = topocast()
         .args(["tree", "--random", "100", "--time", "1"])
         .output()
@@ -661,58 +733,133 @@ fn view_under_xvfb_takes_a_screenshot() {
     let out = Command::new("xvfb-run")
         .args(["-a", "-s", "-screen 0 1280x720x24"])
         .arg(env!("CARGO_BIN_EXE_topocast"))
-        .args(["view", "--scene", "tsensor", "--size", "160x120", "--play", "--frames", "3", "--screenshot"])
+        .args([
+            "view",
+            "--scene",
+            "tsensor",
+            "--size",
+            "160x120",
+            "--play",
+            "--frames",
+            "3",
+            "--screenshot",
+        ])
         .arg(&shot)
-        .env("TOPOCAST_VALIDATION", if common_layer_installed() { "1" } else { "0" })
+        .env(
+            "TOPOCAST_VALIDATION",
+            if common_layer_installed() { "1" } else { "0" },
+        )
         .output()
         .expect("xvfb-run (apt-get install xvfb xauth; scripts/setup.sh installs it)");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let image = image::open(&shot).unwrap().to_rgba8();
     // The window: the image and the two-line readout strip above it.
     assert_eq!(image.dimensions(), (160, 120 + 36));
     let background = image.get_pixel(80, 150).0;
-    let fluid = image.pixels().filter(|p| {
-        (0..3).any(|c| (p.0[c] as i32 - background[c] as i32).abs() > 40)
-    }).count();
+    let fluid = image
+        .pixels()
+        .filter(|p| (0..3).any(|c| (p.0[c] as i32 - background[c] as i32).abs() > 40))
+        .count();
     assert!(fluid > 500, "{fluid} pixels differ from the background");
 
     // A numbered sequence plays too (frames saved by simulate).
     let dir = scratch("view-seq");
     let _ = std::fs::remove_dir_all(&dir);
     let out = topocast()
-        .args(["simulate", "--scene", "dam", "--coarsen", "4", "--steps", "4", "--render-every", "2", "--size", "16x12", "--save-particles", "--out-dir"])
+        .args([
+            "simulate",
+            "--scene",
+            "dam",
+            "--coarsen",
+            "4",
+            "--steps",
+            "4",
+            "--render-every",
+            "2",
+            "--size",
+            "16x12",
+            "--save-particles",
+            "--out-dir",
+        ])
         .arg(&dir)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let out = Command::new("xvfb-run")
         .args(["-a", "-s", "-screen 0 1280x720x24"])
         .arg(env!("CARGO_BIN_EXE_topocast"))
-        .args(["view", "--field", "concentration", "--size", "96x72", "--play", "--frames", "3", "--input"])
+        .args([
+            "view",
+            "--field",
+            "concentration",
+            "--size",
+            "96x72",
+            "--play",
+            "--frames",
+            "3",
+            "--input",
+        ])
         .arg(dir.join("frame_%04d.tpcs"))
         .arg("--screenshot")
         .arg(dir.join("shot.png"))
-        .env("TOPOCAST_VALIDATION", if common_layer_installed() { "1" } else { "0" })
+        .env(
+            "TOPOCAST_VALIDATION",
+            if common_layer_installed() { "1" } else { "0" },
+        )
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert_eq!(image::open(dir.join("shot.png")).unwrap().to_rgba8().dimensions(), (96, 72 + 36));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        image::open(dir.join("shot.png"))
+            .unwrap()
+            .to_rgba8()
+            .dimensions(),
+        (96, 72 + 36)
+    );
 }
 
 #[test]
 fn vtk_and_bgeo_twins_render_identical_images() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/splishsplash-dam-fresh");
+    let dir =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/splishsplash-dam-fresh");
     let mut images = Vec::new();
     for ext in ["vtk", "bgeo"] {
         let png = scratch(&format!("twin-{ext}.png"));
         let out = topocast()
-            .args(["render", "--support-radius", "0.1", "--field", "velocity", "--method", "tc", "--size", "96x72", "--input"])
+            .args([
+                "render",
+                "--support-radius",
+                "0.1",
+                "--field",
+                "velocity",
+                "--method",
+                "tc",
+                "--size",
+                "96x72",
+                "--input",
+            ])
             .arg(dir.join(format!("ParticleData_Fluid_2.{ext}")))
             .arg("--out")
             .arg(&png)
             .output()
             .unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         images.push(std::fs::read(&png).unwrap());
     }
     assert_eq!(images[0], images[1], "the VTK and bgeo renders differ");
@@ -721,17 +868,42 @@ fn vtk_and_bgeo_twins_render_identical_images() {
 #[test]
 fn bench_takes_particle_files() {
     let dir = scratch("bench-inputs");
-    let vtk = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/splishsplash-dam-fresh/ParticleData_Fluid_2.vtk");
+    let vtk = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/splishsplash-dam-fresh/ParticleData_Fluid_2.vtk");
     let out = topocast()
-        .args(["bench", "--support-radius", "0.1", "--field", "velocity", "--size", "32x24", "--runs", "1", "--warmup", "0", "--no-tradeoff", "--no-scaling", "--no-slab-sweep", "--inputs"])
+        .args([
+            "bench",
+            "--support-radius",
+            "0.1",
+            "--field",
+            "velocity",
+            "--size",
+            "32x24",
+            "--runs",
+            "1",
+            "--warmup",
+            "0",
+            "--no-tradeoff",
+            "--no-scaling",
+            "--no-slab-sweep",
+            "--inputs",
+        ])
         .arg(&vtk)
         .arg("--out-dir")
         .arg(&dir)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("results.json")).unwrap()).unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("results.json")).unwrap()).unwrap();
     let rows = json["rows"].as_array().unwrap();
-    assert!(rows.iter().all(|r| r["scene"] == "ParticleData_Fluid_2"), "only the file, no scene");
+    assert!(
+        rows.iter().all(|r| r["scene"] == "ParticleData_Fluid_2"),
+        "only the file, no scene"
+    );
     assert_eq!(rows.len(), 7, "reference, basic, tc and its four switches");
 }

@@ -163,7 +163,11 @@ fn shared_data(rel: &str) -> Option<std::path::PathBuf> {
     if let Some(d) = std::env::var_os("TOPOCAST_DATA") {
         candidates.push(std::path::PathBuf::from(d).join(rel));
     }
-    candidates.push(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data").join(rel));
+    candidates.push(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../shared/data")
+            .join(rel),
+    );
     candidates.push(std::path::Path::new("/work/shared/data").join(rel));
     let found = candidates.into_iter().find(|p| p.exists());
     if found.is_none() {
@@ -181,7 +185,9 @@ fn splishsplash_vtk_and_bgeo_twins_load_the_same_particles() {
     ) else {
         return;
     };
-    let options = LoadOptions { support_radius: Some(0.1) };
+    let options = LoadOptions {
+        support_radius: Some(0.1),
+    };
     let a = ParticleSet::load_with(&vtk, &options).unwrap();
     let b = ParticleSet::load_with(&bgeo, &options).unwrap();
     assert_eq!(a.len(), 6859);
@@ -192,18 +198,40 @@ fn splishsplash_vtk_and_bgeo_twins_load_the_same_particles() {
     let ids = b.field("id").unwrap();
     for (i, (pa, pb)) in a.positions.iter().zip(&b.positions).enumerate() {
         assert_eq!((pa[1], pa[2]), (pb[1], pb[2]), "y, z of particle {i}");
-        assert!(pa[0] == pb[0] || pb[0].to_bits() == ids[i] as u32, "x of particle {i}: {} / {}", pa[0], pb[0]);
+        assert!(
+            pa[0] == pb[0] || pb[0].to_bits() == ids[i] as u32,
+            "x of particle {i}: {} / {}",
+            pa[0],
+            pb[0]
+        );
     }
-    for name in ["density", "velocity", "velocity.x", "velocity.y", "velocity.z", "id"] {
+    for name in [
+        "density",
+        "velocity",
+        "velocity.x",
+        "velocity.y",
+        "velocity.z",
+        "id",
+    ] {
         let (fa, fb) = (a.field(name).unwrap(), b.field(name).unwrap());
-        let worst = fa.iter().zip(fb).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+        let worst = fa
+            .iter()
+            .zip(fb)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max);
         assert_eq!(fa, fb, "field {name} differs by up to {worst}");
     }
     // The magnitude of the vector attribute.
     let v = a.field("velocity").unwrap();
-    let (x, y, z) = (a.field("velocity.x").unwrap(), a.field("velocity.y").unwrap(), a.field("velocity.z").unwrap());
+    let (x, y, z) = (
+        a.field("velocity.x").unwrap(),
+        a.field("velocity.y").unwrap(),
+        a.field("velocity.z").unwrap(),
+    );
     for i in 0..a.len() {
-        assert!((v[i] - (x[i] * x[i] + y[i] * y[i] + z[i] * z[i]).sqrt()).abs() <= 1e-6 * v[i].max(1.0));
+        assert!(
+            (v[i] - (x[i] * x[i] + y[i] * y[i] + z[i] * z[i]).sqrt()).abs() <= 1e-6 * v[i].max(1.0)
+        );
     }
     // Without a support radius: a clear error, nothing loaded.
     let err = ParticleSet::load(&vtk).unwrap_err().to_string();
@@ -214,7 +242,8 @@ fn splishsplash_vtk_and_bgeo_twins_load_the_same_particles() {
 fn vtk_ascii_polydata_matches_the_csv_route() {
     use topocast::formats::LoadOptions;
     let set = topocast::scenes::random_set(40, 0.1, 0.3, 9);
-    let mut vtk = String::from("# vtk DataFile Version 3.0\nwritten by a test\nASCII\nDATASET POLYDATA\n");
+    let mut vtk =
+        String::from("# vtk DataFile Version 3.0\nwritten by a test\nASCII\nDATASET POLYDATA\n");
     vtk += &format!("POINTS {} float\n", set.len());
     for p in &set.positions {
         vtk += &format!("{} {} {}\n", p[0], p[1], p[2]);
@@ -223,7 +252,10 @@ fn vtk_ascii_polydata_matches_the_csv_route() {
     for i in 0..set.len() {
         vtk += &format!("1 {i}\n");
     }
-    vtk += &format!("POINT_DATA {}\nSCALARS value float 1\nLOOKUP_TABLE default\n", set.len());
+    vtk += &format!(
+        "POINT_DATA {}\nSCALARS value float 1\nLOOKUP_TABLE default\n",
+        set.len()
+    );
     for v in set.field("value").unwrap() {
         vtk += &format!("{v}\n");
     }
@@ -238,8 +270,17 @@ fn vtk_ascii_polydata_matches_the_csv_route() {
     vtk += "\n";
     let path = write("ascii.vtk", vtk.as_bytes());
     // The supports ride in a FIELD array here; --support-radius is still required.
-    assert!(ParticleSet::load(&path).unwrap_err().to_string().contains("--support-radius"));
-    let loaded = ParticleSet::load_with(&path, &LoadOptions { support_radius: Some(0.2) }).unwrap();
+    assert!(ParticleSet::load(&path)
+        .unwrap_err()
+        .to_string()
+        .contains("--support-radius"));
+    let loaded = ParticleSet::load_with(
+        &path,
+        &LoadOptions {
+            support_radius: Some(0.2),
+        },
+    )
+    .unwrap();
     assert_eq!(loaded.len(), 40);
     for (a, b) in loaded.positions.iter().zip(&set.positions) {
         for k in 0..3 {
@@ -263,7 +304,12 @@ fn vtk_ascii_polydata_matches_the_csv_route() {
     let csv_path = write("ascii.csv", csv_set.to_csv().as_bytes());
     let csv = ParticleSet::load(&csv_path).unwrap();
     let f = |s: &ParticleSet| {
-        topocast::render::reference::ReferenceField::new(s, s.field("value").unwrap(), topocast::Kernel::default(), topocast::Interpolant::default())
+        topocast::render::reference::ReferenceField::new(
+            s,
+            s.field("value").unwrap(),
+            topocast::Kernel::default(),
+            topocast::Interpolant::default(),
+        )
     };
     let (fa, fb) = (f(&loaded), f(&csv));
     for p in set.positions.iter().take(10) {
@@ -276,24 +322,36 @@ fn vtk_ascii_polydata_matches_the_csv_route() {
 #[test]
 fn malformed_and_truncated_vtk_name_the_line_or_byte() {
     use topocast::formats::LoadOptions;
-    let opts = LoadOptions { support_radius: Some(0.1) };
-    let bad = "# vtk DataFile Version 3.0\nt\nASCII\nDATASET POLYDATA\nPOINTS 2 float\n0 0 0\n1 x 1\n";
+    let opts = LoadOptions {
+        support_radius: Some(0.1),
+    };
+    let bad =
+        "# vtk DataFile Version 3.0\nt\nASCII\nDATASET POLYDATA\nPOINTS 2 float\n0 0 0\n1 x 1\n";
     let err = ParticleSet::load_with(&write("bad.vtk", bad.as_bytes()), &opts).unwrap_err();
     assert!(matches!(err, Error::Parse { line: 7, .. }), "{err}");
     assert!(err.to_string().contains("'x' is not a number"), "{err}");
     let short = "# vtk DataFile Version 3.0\nt\nASCII\nDATASET POLYDATA\nPOINTS 3 float\n0 0 0\n";
     let err = ParticleSet::load_with(&write("short.vtk", short.as_bytes()), &opts).unwrap_err();
     assert!(err.to_string().contains("ends before"), "{err}");
-    let mut binary = b"# vtk DataFile Version 3.0\nt\nBINARY\nDATASET UNSTRUCTURED_GRID\nPOINTS 4 float\n".to_vec();
+    let mut binary =
+        b"# vtk DataFile Version 3.0\nt\nBINARY\nDATASET UNSTRUCTURED_GRID\nPOINTS 4 float\n"
+            .to_vec();
     binary.extend_from_slice(&[0u8; 20]); // 4 points need 48 bytes
     let err = ParticleSet::load_with(&write("trunc.vtk", &binary), &opts).unwrap_err();
     assert!(matches!(err, Error::Binary { offset: 77, .. }), "{err}");
     let image = "# vtk DataFile Version 3.0\nt\nASCII\nDATASET STRUCTURED_POINTS\n";
     let err = ParticleSet::load_with(&write("grid.vtk", image.as_bytes()), &opts).unwrap_err();
-    assert!(err.to_string().contains("POLYDATA and UNSTRUCTURED_GRID"), "{err}");
+    assert!(
+        err.to_string().contains("POLYDATA and UNSTRUCTURED_GRID"),
+        "{err}"
+    );
     // A truncated bgeo (its header cut short).
-    let err = ParticleSet::load_with(&write("cut.bgeo", b"BgeoV\0\0\0\x05\0\0"), &opts).unwrap_err();
-    assert!(matches!(err, Error::Binary { .. }) && err.to_string().contains("truncated"), "{err}");
+    let err =
+        ParticleSet::load_with(&write("cut.bgeo", b"BgeoV\0\0\0\x05\0\0"), &opts).unwrap_err();
+    assert!(
+        matches!(err, Error::Binary { .. }) && err.to_string().contains("truncated"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -303,22 +361,38 @@ fn phantom_dump_gives_support_2h_mass_and_density() {
     };
     let set = ParticleSet::load(&dump).unwrap();
     assert_eq!(set.len(), 44928);
-    let (lo, hi) = set.support.iter().fold((f32::MAX, 0.0f32), |(a, b), h| (a.min(*h), b.max(*h)));
+    let (lo, hi) = set
+        .support
+        .iter()
+        .fold((f32::MAX, 0.0f32), |(a, b), h| (a.min(*h), b.max(*h)));
     // Phantom's h spans 0.026..0.083 here; the support is 2h.
     assert!(lo > 2.0 * 0.025 && hi < 2.0 * 0.085, "support {lo}..{hi}");
     let h = set.field("smoothing_length").unwrap();
-    assert!(h.iter().zip(&set.support).all(|(h, s)| (2.0 * h - s).abs() <= 1e-7 * s));
+    assert!(h
+        .iter()
+        .zip(&set.support)
+        .all(|(h, s)| (2.0 * h - s).abs() <= 1e-7 * s));
     let mass = set.field("mass").unwrap();
-    assert!(mass.iter().all(|m| (m - 2.2178e-5).abs() < 1e-8), "massoftype");
+    assert!(
+        mass.iter().all(|m| (m - 2.2178e-5).abs() < 1e-8),
+        "massoftype"
+    );
     let rho = set.field("density").unwrap();
     for i in (0..set.len()).step_by(997) {
         let h = set.support[i] as f64 / 2.0;
         let want = mass[i] as f64 * (1.2 / h).powi(3);
-        assert!((rho[i] as f64 - want).abs() <= 1e-5 * want, "density of {i}");
+        assert!(
+            (rho[i] as f64 - want).abs() <= 1e-5 * want,
+            "density of {i}"
+        );
     }
     assert!(set.positions.iter().flatten().all(|x| x.abs() < 0.5));
     for name in ["u", "velocity", "velocity.x", "iorig", "alpha"] {
-        assert!(set.field(name).is_some(), "field {name}; have {:?}", set.field_names());
+        assert!(
+            set.field(name).is_some(),
+            "field {name}; have {:?}",
+            set.field_names()
+        );
     }
     // Truncated anywhere: an error with the offset, nothing loaded.
     let bytes = std::fs::read(&dump).unwrap();
@@ -334,23 +408,47 @@ fn phantom_dump_gives_support_2h_mass_and_density() {
 fn every_loader_agrees_with_its_csv_route() {
     use topocast::formats::LoadOptions;
     let files = [
-        ("splishsplash-dam/ParticleData_Fluid_5.vtk", Some(0.1f32), "velocity"),
-        ("splishsplash-dam/ParticleData_Fluid_5.bgeo", Some(0.1), "velocity"),
+        (
+            "splishsplash-dam/ParticleData_Fluid_5.vtk",
+            Some(0.1f32),
+            "velocity",
+        ),
+        (
+            "splishsplash-dam/ParticleData_Fluid_5.bgeo",
+            Some(0.1),
+            "velocity",
+        ),
         ("phantom-sedov/sedov_00004", None, "density"),
     ];
     for (rel, radius, field) in files {
-        let Some(path) = shared_data(rel) else { continue };
-        let set = ParticleSet::load_with(&path, &LoadOptions { support_radius: radius }).unwrap();
+        let Some(path) = shared_data(rel) else {
+            continue;
+        };
+        let set = ParticleSet::load_with(
+            &path,
+            &LoadOptions {
+                support_radius: radius,
+            },
+        )
+        .unwrap();
         let csv = ParticleSet::load(&write("route.csv", set.to_csv().as_bytes())).unwrap();
         let f = |s: &ParticleSet| {
-            topocast::render::reference::ReferenceField::new(s, s.field(field).unwrap(), topocast::Kernel::default(), topocast::Interpolant::default())
+            topocast::render::reference::ReferenceField::new(
+                s,
+                s.field(field).unwrap(),
+                topocast::Kernel::default(),
+                topocast::Interpolant::default(),
+            )
         };
         let (fa, fb) = (f(&set), f(&csv));
         let mut compared = 0;
         for p in set.positions.iter().step_by(set.len() / 50) {
             let x = glam::DVec3::new(p[0] as f64, p[1] as f64 + 0.003, p[2] as f64);
             if let (Some(a), Some(b)) = (fa.value(x), fb.value(x)) {
-                assert!((a - b).abs() <= 1e-6 * a.abs().max(1.0), "{rel}: {a} vs {b}");
+                assert!(
+                    (a - b).abs() <= 1e-6 * a.abs().max(1.0),
+                    "{rel}: {a} vs {b}"
+                );
                 compared += 1;
             }
         }
@@ -361,8 +459,11 @@ fn every_loader_agrees_with_its_csv_route() {
 #[test]
 fn a_fresh_splishsplash_twin_loads_identically() {
     use topocast::formats::LoadOptions;
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/splishsplash-dam-fresh");
-    let options = LoadOptions { support_radius: Some(0.1) };
+    let dir =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/splishsplash-dam-fresh");
+    let options = LoadOptions {
+        support_radius: Some(0.1),
+    };
     let a = ParticleSet::load_with(&dir.join("ParticleData_Fluid_2.vtk"), &options).unwrap();
     let b = ParticleSet::load_with(&dir.join("ParticleData_Fluid_2.bgeo"), &options).unwrap();
     assert_eq!(a.len(), 6859);

@@ -7,7 +7,7 @@ use topocast::render::tc::{TcRenderer, TcSwitches};
 use topocast::render::{Edge, Method, RenderSettings};
 use topocast::scenes;
 use topocast::simulate::{self, SimulateOptions};
-use topocast::sph::{CpuSim, SphPipelines, Simulation};
+use topocast::sph::{CpuSim, Simulation, SphPipelines};
 use topocast::ParticleSet;
 
 /// Largest |a - b| over positions of live particles (both sets in slot order).
@@ -57,8 +57,14 @@ fn gpu_steps_match_the_cpu_twin() {
         );
         assert!(moved > 1e-4, "{name}: the fluid should move ({moved})");
         // f32 sums in another order: agreement far below the spacing.
-        assert!(diff < 1e-3 * setup.spacing, "{name}: positions differ by {diff}");
-        assert!(value_diff < 1e-4, "{name}: concentrations differ by {value_diff}");
+        assert!(
+            diff < 1e-3 * setup.spacing,
+            "{name}: positions differ by {diff}"
+        );
+        assert!(
+            value_diff < 1e-4,
+            "{name}: concentrations differ by {value_diff}"
+        );
         let gpu_live = gpu_pos.iter().filter(|p| p[3] > 0.0).count();
         let cpu_live = cpu.pos_h.iter().filter(|p| p[3] > 0.0).count();
         assert_eq!(gpu_live, cpu_live, "{name}: live particles");
@@ -89,10 +95,16 @@ fn dam_keeps_every_particle_over_1000_steps() {
     let set = sim.read_particles(&ctx).unwrap();
     assert_eq!(set.len(), n as usize);
     assert!(set.positions.iter().flatten().all(|x| x.is_finite()));
-    assert!(set.field("concentration").unwrap().iter().all(|c| c.is_finite()));
+    assert!(set
+        .field("concentration")
+        .unwrap()
+        .iter()
+        .all(|c| c.is_finite()));
     // Inside the tank, and the fluid has collapsed from its 0.45 m column.
     let top = set.positions.iter().map(|p| p[1]).fold(f32::MIN, f32::max);
-    assert!(set.positions.iter().all(|p| (-0.01..=1.01).contains(&p[0]) && (-0.01..=0.41).contains(&p[2]) && p[1] >= -0.01));
+    assert!(set.positions.iter().all(|p| (-0.01..=1.01).contains(&p[0])
+        && (-0.01..=0.41).contains(&p[2])
+        && p[1] >= -0.01));
     assert!(top < 0.45, "highest particle at {top}");
     common::assert_validation_clean(&ctx);
 }
@@ -108,7 +120,10 @@ fn tsensor_outlet_mixes_the_two_inflows() {
     let report = sim.run(&ctx, &pipes, steps).unwrap();
     println!("tsensor, {steps} steps: {report:?}");
     assert_eq!(report.lost, 0, "no particle leaves through a wall");
-    assert!(report.emitted > 0 && report.sunk > 0, "fluid flows in and out");
+    assert!(
+        report.emitted > 0 && report.sunk > 0,
+        "fluid flows in and out"
+    );
     let set = sim.read_particles(&ctx).unwrap();
     let c = set.field("concentration").unwrap();
     let (left, right) = (0.0f32, 1.0f32); // the inflows' concentrations
@@ -119,13 +134,27 @@ fn tsensor_outlet_mixes_the_two_inflows() {
         .filter(|(p, _)| (-0.95..=-0.8).contains(&p[1]))
         .map(|(_, c)| *c)
         .collect();
-    assert!(outlet.len() > 50, "{} particles near the outlet", outlet.len());
+    assert!(
+        outlet.len() > 50,
+        "{} particles near the outlet",
+        outlet.len()
+    );
     let mean = outlet.iter().sum::<f32>() / outlet.len() as f32;
     let above = outlet.iter().filter(|c| **c > 0.5).count() as f32 / outlet.len() as f32;
-    println!("outlet: {} particles, mean concentration {mean:.3}, {:.0} % above 0.5", outlet.len(), 100.0 * above);
-    assert!(c.iter().all(|v| (left - 1e-3..=right + 1e-3).contains(v)), "diffusion keeps the concentration within the inflows'");
+    println!(
+        "outlet: {} particles, mean concentration {mean:.3}, {:.0} % above 0.5",
+        outlet.len(),
+        100.0 * above
+    );
+    assert!(
+        c.iter().all(|v| (left - 1e-3..=right + 1e-3).contains(v)),
+        "diffusion keeps the concentration within the inflows'"
+    );
     // Both streams reach the outlet: its mean lies well inside the inflows' values.
-    assert!(mean > left + 0.25 * (right - left) && mean < right - 0.25 * (right - left), "mean {mean}");
+    assert!(
+        mean > left + 0.25 * (right - left) && mean < right - 0.25 * (right - left),
+        "mean {mean}"
+    );
     assert!((0.2..=0.8).contains(&above), "share above 0.5: {above}");
     common::assert_validation_clean(&ctx);
 }
@@ -139,7 +168,10 @@ fn a_non_finite_step_stops_the_run_naming_the_step() {
     sim.run(&ctx, &pipes, 10).unwrap();
     sim.poison_velocity(&ctx, 7).unwrap();
     let err = sim.run(&ctx, &pipes, 5).unwrap_err().to_string();
-    assert!(err.contains("step 11") && err.contains("non-finite"), "{err}");
+    assert!(
+        err.contains("step 11") && err.contains("non-finite"),
+        "{err}"
+    );
     // The bad particle was removed before any tree could read it.
     let set = sim.read_particles(&ctx).unwrap();
     assert_eq!(set.len(), scene.particles.len() - 1);
@@ -150,7 +182,10 @@ fn a_non_finite_step_stops_the_run_naming_the_step() {
     setup.dt *= 50.0;
     let mut sim = Simulation::new(&ctx, &scene.particles, setup, 40).unwrap();
     let err = sim.run(&ctx, &pipes, 40).unwrap_err().to_string();
-    assert!(err.contains("unstable at step") && err.contains("faster than"), "{err}");
+    assert!(
+        err.contains("unstable at step") && err.contains("faster than"),
+        "{err}"
+    );
     common::assert_validation_clean(&ctx);
 }
 
@@ -185,13 +220,27 @@ fn simulated_frames_render_the_solver_buffers_like_a_loaded_set() {
     let set = ParticleSet::load(&dir.join(frame.particle_file.as_ref().unwrap())).unwrap();
     assert_eq!(set.len(), frame.solver.particles as usize);
     let scene = scenes::tsensor_at(5, 2.5);
-    let settings = RenderSettings::for_particles(&scene.particles, scene.camera, scene.transfer.clone(), 64, 48)
-        .with_edge(Edge::Soft, &scene.particles);
+    let settings = RenderSettings::for_particles(
+        &scene.particles,
+        scene.camera,
+        scene.transfer.clone(),
+        64,
+        48,
+    )
+    .with_edge(Edge::Soft, &scene.particles);
     let (image, _) = TcRenderer::new(&ctx)
         .unwrap()
-        .render(&ctx, &set, set.field("concentration").unwrap(), &settings, &TcSwitches::default())
+        .render(
+            &ctx,
+            &set,
+            set.field("concentration").unwrap(),
+            &settings,
+            &TcSwitches::default(),
+        )
         .unwrap();
-    let written = image::open(dir.join(frame.image.as_ref().unwrap())).unwrap().to_rgba8();
+    let written = image::open(dir.join(frame.image.as_ref().unwrap()))
+        .unwrap()
+        .to_rgba8();
     let rendered = image.to_rgba8();
     let worst = written
         .as_raw()
@@ -204,12 +253,21 @@ fn simulated_frames_render_the_solver_buffers_like_a_loaded_set() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("frames.json")).unwrap()).unwrap();
     for key in ["simulate", "tree", "cast", "particles"] {
-        assert!(json["frames"][0][key].is_number(), "frames.json frames[0].{key}");
+        assert!(
+            json["frames"][0][key].is_number(),
+            "frames.json frames[0].{key}"
+        );
     }
     // The neighbour search measured both ways, with the same sums.
     let ns = result.neighbour_search.as_ref().unwrap();
-    assert!(ns.grid_query > 0.0 && ns.tree_query > 0.0 && ns.grid_build > 0.0 && ns.tree_build > 0.0);
-    assert!(ns.max_value_difference < 1e-4, "grid and octree sums differ by {}", ns.max_value_difference);
+    assert!(
+        ns.grid_query > 0.0 && ns.tree_query > 0.0 && ns.grid_build > 0.0 && ns.tree_build > 0.0
+    );
+    assert!(
+        ns.max_value_difference < 1e-4,
+        "grid and octree sums differ by {}",
+        ns.max_value_difference
+    );
     let _ = std::fs::remove_dir_all(&dir);
     common::assert_validation_clean(&ctx);
 }

@@ -496,7 +496,9 @@ fn frames_on_a_reused_target_do_not_see_earlier_frames() {
     let set = scenes::random_set(6000, 0.12, 0.12, 17);
     let field = set.field("value").unwrap().to_vec();
     let camera = topocast::Camera::three_quarter_view(&set);
-    let transfer = topocast::TransferFunction::preset("coolwarm", topocast::ParticleSet::field_range(&field)).unwrap();
+    let transfer =
+        topocast::TransferFunction::preset("coolwarm", topocast::ParticleSet::field_range(&field))
+            .unwrap();
     let settings = RenderSettings::for_particles(&set, camera, transfer, 64, 48);
     let built = topocast::octree::build_for(&ctx, &tc.octree, &set, &field, 8).unwrap();
     let target = TcTarget::new(&ctx, 64, 48, SlabShape::default().edge, RenderMode::Dvr).unwrap();
@@ -506,12 +508,25 @@ fn frames_on_a_reused_target_do_not_see_earlier_frames() {
         let idle = lod_cannot_engage(&set, &settings, &switches, SlabShape::default(), leaf);
         let mut first = None;
         for frame in 0..3 {
-            tc.render_frame(&ctx, &built.particles, &built.tree, &target, &settings, &switches, idle, &mut timer)
-                .unwrap();
+            tc.render_frame(
+                &ctx,
+                &built.particles,
+                &built.tree,
+                &target,
+                &settings,
+                &switches,
+                idle,
+                &mut timer,
+            )
+            .unwrap();
             let image = target.frame.read_image(&ctx).unwrap();
             match &first {
                 None => first = Some(image),
-                Some(f) => assert!(f.pixels == image.pixels, "{}: frame {frame} differs from frame 0", switches.label()),
+                Some(f) => assert!(
+                    f.pixels == image.pixels,
+                    "{}: frame {frame} differs from frame 0",
+                    switches.label()
+                ),
             }
         }
     }

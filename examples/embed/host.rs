@@ -19,7 +19,10 @@ unsafe extern "system" fn on_message(
     _user: *mut std::ffi::c_void,
 ) -> vk::Bool32 {
     if !data.is_null()
-        && severity.intersects(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING)
+        && severity.intersects(
+            vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
+                | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING,
+        )
     {
         let text = unsafe { (*data).message_as_c_str() }
             .map(|m| m.to_string_lossy().into_owned())
@@ -67,17 +70,29 @@ impl Host {
     pub fn new() -> Result<Host, String> {
         let entry = unsafe { ash::Entry::load() }.map_err(|e| format!("no Vulkan loader: {e}"))?;
         let layers = unsafe { entry.enumerate_instance_layer_properties() }.unwrap_or_default();
-        let want_validation = std::env::var("TOPOCAST_VALIDATION").map(|v| v != "0" && v != "off").unwrap_or(true);
+        let want_validation = std::env::var("TOPOCAST_VALIDATION")
+            .map(|v| v != "0" && v != "off")
+            .unwrap_or(true);
         let validation_name = c"VK_LAYER_KHRONOS_validation";
         let validation = want_validation
-            && layers
-                .iter()
-                .any(|l| l.layer_name_as_c_str().map(|n| n == validation_name).unwrap_or(false));
+            && layers.iter().any(|l| {
+                l.layer_name_as_c_str()
+                    .map(|n| n == validation_name)
+                    .unwrap_or(false)
+            });
         let app = vk::ApplicationInfo::default()
             .application_name(c"topocast embed example")
             .api_version(vk::API_VERSION_1_3);
-        let layer_ptrs = if validation { vec![validation_name.as_ptr()] } else { vec![] };
-        let ext_ptrs = if validation { vec![ash::ext::debug_utils::NAME.as_ptr()] } else { vec![] };
+        let layer_ptrs = if validation {
+            vec![validation_name.as_ptr()]
+        } else {
+            vec![]
+        };
+        let ext_ptrs = if validation {
+            vec![ash::ext::debug_utils::NAME.as_ptr()]
+        } else {
+            vec![]
+        };
         let instance = unsafe {
             entry.create_instance(
                 &vk::InstanceCreateInfo::default()
@@ -91,7 +106,10 @@ impl Host {
         let messenger = if validation {
             let utils = ash::ext::debug_utils::Instance::new(&entry, &instance);
             let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
-                .message_severity(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING)
+                .message_severity(
+                    vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
+                        | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING,
+                )
                 .message_type(
                     vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
                         | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
@@ -104,12 +122,16 @@ impl Host {
         } else {
             None
         };
-        let devices = unsafe { instance.enumerate_physical_devices() }.map_err(|e| format!("{e}"))?;
+        let devices =
+            unsafe { instance.enumerate_physical_devices() }.map_err(|e| format!("{e}"))?;
         let mut best: Option<(u32, vk::PhysicalDevice, u32)> = None;
         for pd in devices {
             let props = unsafe { instance.get_physical_device_properties(pd) };
             let families = unsafe { instance.get_physical_device_queue_family_properties(pd) };
-            let Some(family) = families.iter().position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE)) else {
+            let Some(family) = families
+                .iter()
+                .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
+            else {
                 continue;
             };
             let rank = match props.device_type {
@@ -128,7 +150,10 @@ impl Host {
         let mut v13 = vk::PhysicalDeviceVulkan13Features::default();
         let mut f2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut v13);
         unsafe { instance.get_physical_device_features2(physical_device, &mut f2) };
-        let (size_control, full) = (v13.subgroup_size_control == vk::TRUE, v13.compute_full_subgroups == vk::TRUE);
+        let (size_control, full) = (
+            v13.subgroup_size_control == vk::TRUE,
+            v13.compute_full_subgroups == vk::TRUE,
+        );
         let mut enable13 = vk::PhysicalDeviceVulkan13Features::default()
             .subgroup_size_control(size_control)
             .compute_full_subgroups(full);
@@ -146,7 +171,8 @@ impl Host {
         let device = unsafe { instance.create_device(physical_device, &info, None) }
             .map_err(|e| format!("vkCreateDevice: {e}"))?;
         let queue = unsafe { device.get_device_queue(queue_family, 0) };
-        let memory_properties = unsafe { instance.get_physical_device_memory_properties(physical_device) };
+        let memory_properties =
+            unsafe { instance.get_physical_device_memory_properties(physical_device) };
         Ok(Host {
             entry,
             instance,
@@ -161,7 +187,10 @@ impl Host {
     }
 
     pub fn device_name(&self) -> String {
-        let props = unsafe { self.instance.get_physical_device_properties(self.physical_device) };
+        let props = unsafe {
+            self.instance
+                .get_physical_device_properties(self.physical_device)
+        };
         props
             .device_name_as_c_str()
             .map(|n: &CStr| n.to_string_lossy().into_owned())
@@ -172,26 +201,44 @@ impl Host {
         (0..self.memory_properties.memory_type_count)
             .find(|&i| {
                 bits & (1 << i) != 0
-                    && self.memory_properties.memory_types[i as usize].property_flags.contains(flags)
+                    && self.memory_properties.memory_types[i as usize]
+                        .property_flags
+                        .contains(flags)
             })
             .ok_or_else(|| format!("no memory type with {flags:?}"))
     }
 
     /// A buffer in host-visible, coherent memory, filled with `data` (or zeros).
-    pub fn buffer(&self, size: u64, usage: vk::BufferUsageFlags, data: Option<&[u8]>) -> Result<HostBuffer, String> {
+    pub fn buffer(
+        &self,
+        size: u64,
+        usage: vk::BufferUsageFlags,
+        data: Option<&[u8]>,
+    ) -> Result<HostBuffer, String> {
         let d = &self.device;
-        let buffer = unsafe { d.create_buffer(&vk::BufferCreateInfo::default().size(size).usage(usage), None) }
-            .map_err(|e| format!("vkCreateBuffer: {e}"))?;
+        let buffer = unsafe {
+            d.create_buffer(
+                &vk::BufferCreateInfo::default().size(size).usage(usage),
+                None,
+            )
+        }
+        .map_err(|e| format!("vkCreateBuffer: {e}"))?;
         let req = unsafe { d.get_buffer_memory_requirements(buffer) };
         let kind = self.memory_type(
             req.memory_type_bits,
             vk::MemoryPropertyFlags::HOST_VISIBLE | vk::MemoryPropertyFlags::HOST_COHERENT,
         )?;
         let memory = unsafe {
-            d.allocate_memory(&vk::MemoryAllocateInfo::default().allocation_size(req.size).memory_type_index(kind), None)
+            d.allocate_memory(
+                &vk::MemoryAllocateInfo::default()
+                    .allocation_size(req.size)
+                    .memory_type_index(kind),
+                None,
+            )
         }
         .map_err(|e| format!("vkAllocateMemory: {e}"))?;
-        unsafe { d.bind_buffer_memory(buffer, memory, 0) }.map_err(|e| format!("vkBindBufferMemory: {e}"))?;
+        unsafe { d.bind_buffer_memory(buffer, memory, 0) }
+            .map_err(|e| format!("vkBindBufferMemory: {e}"))?;
         if let Some(bytes) = data {
             let ptr = unsafe { d.map_memory(memory, 0, size, vk::MemoryMapFlags::empty()) }
                 .map_err(|e| format!("vkMapMemory: {e}"))? as *mut u8;
@@ -200,7 +247,11 @@ impl Host {
                 d.unmap_memory(memory);
             }
         }
-        Ok(HostBuffer { buffer, memory, size })
+        Ok(HostBuffer {
+            buffer,
+            memory,
+            size,
+        })
     }
 
     pub fn read(&self, b: &HostBuffer) -> Result<Vec<u8>, String> {
@@ -220,7 +271,11 @@ impl Host {
                 &vk::ImageCreateInfo::default()
                     .image_type(vk::ImageType::TYPE_2D)
                     .format(vk::Format::R8G8B8A8_UNORM)
-                    .extent(vk::Extent3D { width, height, depth: 1 })
+                    .extent(vk::Extent3D {
+                        width,
+                        height,
+                        depth: 1,
+                    })
                     .mip_levels(1)
                     .array_layers(1)
                     .samples(vk::SampleCountFlags::TYPE_1)
@@ -233,10 +288,16 @@ impl Host {
         let req = unsafe { d.get_image_memory_requirements(image) };
         let kind = self.memory_type(req.memory_type_bits, vk::MemoryPropertyFlags::DEVICE_LOCAL)?;
         let memory = unsafe {
-            d.allocate_memory(&vk::MemoryAllocateInfo::default().allocation_size(req.size).memory_type_index(kind), None)
+            d.allocate_memory(
+                &vk::MemoryAllocateInfo::default()
+                    .allocation_size(req.size)
+                    .memory_type_index(kind),
+                None,
+            )
         }
         .map_err(|e| format!("vkAllocateMemory: {e}"))?;
-        unsafe { d.bind_image_memory(image, memory, 0) }.map_err(|e| format!("vkBindImageMemory: {e}"))?;
+        unsafe { d.bind_image_memory(image, memory, 0) }
+            .map_err(|e| format!("vkBindImageMemory: {e}"))?;
         let view = unsafe {
             d.create_image_view(
                 &vk::ImageViewCreateInfo::default()
@@ -248,7 +309,13 @@ impl Host {
             )
         }
         .map_err(|e| format!("vkCreateImageView: {e}"))?;
-        Ok(HostImage { image, view, memory, width, height })
+        Ok(HostImage {
+            image,
+            view,
+            memory,
+            width,
+            height,
+        })
     }
 
     pub fn free_buffer(&self, b: HostBuffer) {
@@ -267,10 +334,16 @@ impl Host {
     }
 
     /// Records `body` into a fresh command buffer, submits it and waits.
-    pub fn submit(&self, body: impl FnOnce(vk::CommandBuffer) -> Result<(), String>) -> Result<(), String> {
+    pub fn submit(
+        &self,
+        body: impl FnOnce(vk::CommandBuffer) -> Result<(), String>,
+    ) -> Result<(), String> {
         let d = &self.device;
         let pool = unsafe {
-            d.create_command_pool(&vk::CommandPoolCreateInfo::default().queue_family_index(self.queue_family), None)
+            d.create_command_pool(
+                &vk::CommandPoolCreateInfo::default().queue_family_index(self.queue_family),
+                None,
+            )
         }
         .map_err(|e| format!("vkCreateCommandPool: {e}"))?;
         let result = (|| {
@@ -284,12 +357,17 @@ impl Host {
             }
             .map_err(|e| format!("vkAllocateCommandBuffers: {e}"))?[0];
             unsafe {
-                d.begin_command_buffer(cmd, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT))
+                d.begin_command_buffer(
+                    cmd,
+                    &vk::CommandBufferBeginInfo::default()
+                        .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
+                )
             }
             .map_err(|e| format!("vkBeginCommandBuffer: {e}"))?;
             body(cmd)?;
             unsafe { d.end_command_buffer(cmd) }.map_err(|e| format!("vkEndCommandBuffer: {e}"))?;
-            let fence = unsafe { d.create_fence(&vk::FenceCreateInfo::default(), None) }.map_err(|e| format!("{e}"))?;
+            let fence = unsafe { d.create_fence(&vk::FenceCreateInfo::default(), None) }
+                .map_err(|e| format!("{e}"))?;
             let cmds = [cmd];
             let submit = [vk::SubmitInfo::default().command_buffers(&cmds)];
             let r = unsafe { d.queue_submit(self.queue, &submit, fence) }
@@ -358,7 +436,12 @@ pub fn host_particles(n: usize) -> (Vec<[f32; 4]>, Vec<f32>) {
 /// The whole host: its device, buffers and image; topocast recorded into its
 /// command buffer; the image read back (and written to `out` as PNG), and
 /// compared with topocast's own render of the same particles and camera.
-pub fn run(width: u32, height: u32, particles: usize, out: Option<&std::path::Path>) -> Result<Report, String> {
+pub fn run(
+    width: u32,
+    height: u32,
+    particles: usize,
+    out: Option<&std::path::Path>,
+) -> Result<Report, String> {
     use topocast::embed::{EmbeddedTc, HostParticles};
     use topocast::render::tc::{TcRenderer, TcSwitches};
     use topocast::render::{Edge, RenderSettings};
@@ -367,10 +450,22 @@ pub fn run(width: u32, height: u32, particles: usize, out: Option<&std::path::Pa
     let host = Host::new()?;
     let (pos_h, value) = host_particles(particles);
     let n = pos_h.len();
-    let pos_buf = host.buffer((n * 16) as u64, vk::BufferUsageFlags::STORAGE_BUFFER, Some(bytemuck::cast_slice(&pos_h)))?;
-    let val_buf = host.buffer((n * 4) as u64, vk::BufferUsageFlags::STORAGE_BUFFER, Some(bytemuck::cast_slice(&value)))?;
+    let pos_buf = host.buffer(
+        (n * 16) as u64,
+        vk::BufferUsageFlags::STORAGE_BUFFER,
+        Some(bytemuck::cast_slice(&pos_h)),
+    )?;
+    let val_buf = host.buffer(
+        (n * 4) as u64,
+        vk::BufferUsageFlags::STORAGE_BUFFER,
+        Some(bytemuck::cast_slice(&value)),
+    )?;
     let image = host.storage_image(width, height)?;
-    let readback = host.buffer(width as u64 * height as u64 * 4, vk::BufferUsageFlags::TRANSFER_DST, None)?;
+    let readback = host.buffer(
+        width as u64 * height as u64 * 4,
+        vk::BufferUsageFlags::TRANSFER_DST,
+        None,
+    )?;
     let report = (|| -> Result<Report, String> {
         let ctx = topocast::Context::from_raw(topocast::gpu::RawHandles {
             instance: host.instance.clone(),
@@ -387,12 +482,23 @@ pub fn run(width: u32, height: u32, particles: usize, out: Option<&std::path::Pa
             support: pos_h.iter().map(|p| p[3]).collect(),
             fields: vec![("value".into(), value.clone())],
         };
-        let transfer = TransferFunction::preset("coolwarm", ParticleSet::field_range(&value)).map_err(|e| e.to_string())?;
-        let settings = RenderSettings::for_particles(&set, Camera::three_quarter_view(&set), transfer, width, height)
-            .with_edge(Edge::Soft, &set);
+        let transfer = TransferFunction::preset("coolwarm", ParticleSet::field_range(&value))
+            .map_err(|e| e.to_string())?;
+        let settings = RenderSettings::for_particles(
+            &set,
+            Camera::three_quarter_view(&set),
+            transfer,
+            width,
+            height,
+        )
+        .with_edge(Edge::Soft, &set);
         let mut renderer = EmbeddedTc::new(
             &ctx,
-            &HostParticles { pos_h: pos_buf.buffer, value: val_buf.buffer, count: n as u32 },
+            &HostParticles {
+                pos_h: pos_buf.buffer,
+                value: val_buf.buffer,
+                count: n as u32,
+            },
             width,
             height,
         )
@@ -425,7 +531,9 @@ pub fn run(width: u32, height: u32, particles: usize, out: Option<&std::path::Pa
                     &[],
                     &to_general,
                 );
-                renderer.record(&ctx, cmd, &settings, &switches, image.view).map_err(|e| e.to_string())?;
+                renderer
+                    .record(&ctx, cmd, &settings, &switches, image.view)
+                    .map_err(|e| e.to_string())?;
                 // topocast's image writes before the host's copy.
                 let to_copy = [vk::ImageMemoryBarrier::default()
                     .src_access_mask(vk::AccessFlags::SHADER_WRITE)
@@ -451,8 +559,18 @@ pub fn run(width: u32, height: u32, particles: usize, out: Option<&std::path::Pa
                             .aspect_mask(vk::ImageAspectFlags::COLOR)
                             .layer_count(1),
                     )
-                    .image_extent(vk::Extent3D { width, height, depth: 1 })];
-                d.cmd_copy_image_to_buffer(cmd, image.image, vk::ImageLayout::TRANSFER_SRC_OPTIMAL, readback.buffer, &region);
+                    .image_extent(vk::Extent3D {
+                        width,
+                        height,
+                        depth: 1,
+                    })];
+                d.cmd_copy_image_to_buffer(
+                    cmd,
+                    image.image,
+                    vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+                    readback.buffer,
+                    &region,
+                );
                 let to_host = [vk::MemoryBarrier::default()
                     .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
                     .dst_access_mask(vk::AccessFlags::HOST_READ)];
@@ -477,7 +595,9 @@ pub fn run(width: u32, height: u32, particles: usize, out: Option<&std::path::Pa
         let pixels = host.read(&readback)?;
         let embedded = image::RgbaImage::from_raw(width, height, pixels).ok_or("image size")?;
         if let Some(path) = out {
-            embedded.save(path).map_err(|e| format!("{}: {e}", path.display()))?;
+            embedded
+                .save(path)
+                .map_err(|e| format!("{}: {e}", path.display()))?;
             // The same particles for `topocast render --input`.
             std::fs::write(path.with_extension("csv"), set.to_csv()).map_err(|e| e.to_string())?;
         }

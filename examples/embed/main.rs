@@ -11,7 +11,10 @@ mod host;
 fn main() -> std::process::ExitCode {
     let (w, h) = std::env::args()
         .nth(1)
-        .and_then(|s| s.split_once('x').and_then(|(a, b)| Some((a.parse().ok()?, b.parse().ok()?))))
+        .and_then(|s| {
+            s.split_once('x')
+                .and_then(|(a, b)| Some((a.parse().ok()?, b.parse().ok()?)))
+        })
         .unwrap_or((320u32, 240u32));
     let out = std::path::Path::new("embed.png");
     match host::run(w, h, 20_000, Some(out)) {

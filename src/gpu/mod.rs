@@ -383,8 +383,16 @@ impl Context {
             ext_ptrs.push(ash::ext::validation_features::NAME.as_ptr());
         }
         if options.presentation {
-            for name in [ash::khr::surface::NAME, ash::khr::xlib_surface::NAME, ash::khr::xcb_surface::NAME] {
-                if instance_exts.iter().any(|e| e.extension_name_as_c_str().map(|n| n == name).unwrap_or(false)) {
+            for name in [
+                ash::khr::surface::NAME,
+                ash::khr::xlib_surface::NAME,
+                ash::khr::xcb_surface::NAME,
+            ] {
+                if instance_exts.iter().any(|e| {
+                    e.extension_name_as_c_str()
+                        .map(|n| n == name)
+                        .unwrap_or(false)
+                }) {
                     ext_ptrs.push(name.as_ptr());
                 }
             }
@@ -517,7 +525,9 @@ impl Context {
         if options.presentation {
             if !has_device_extension(&instance, physical_device, ash::khr::swapchain::NAME) {
                 destroy_instance(&messenger);
-                return Err(Error::Unsupported("the adapter cannot present (no VK_KHR_swapchain)".into()));
+                return Err(Error::Unsupported(
+                    "the adapter cannot present (no VK_KHR_swapchain)".into(),
+                ));
             }
             device_exts.push(ash::khr::swapchain::NAME.as_ptr());
         }

@@ -284,7 +284,13 @@ impl ComputeStage {
         self.bind_with(cmd, buffers, None, push)
     }
 
-    fn bind_with(&self, cmd: vk::CommandBuffer, buffers: &[&Buffer], image: Option<vk::ImageView>, push: &[u8]) {
+    fn bind_with(
+        &self,
+        cmd: vk::CommandBuffer,
+        buffers: &[&Buffer],
+        image: Option<vk::ImageView>,
+        push: &[u8],
+    ) {
         let is_image = |b: &&shaders::BindingInfo| matches!(b.kind, BindingKind::StorageImage);
         let image_info = [vk::DescriptorImageInfo::default()
             .image_view(image.unwrap_or_default())
@@ -325,7 +331,12 @@ impl ComputeStage {
             })
             .collect();
         for binding in self.info.bindings.iter().filter(|b| is_image(b)) {
-            assert!(image.is_some(), "{}: binding {} is a storage image; use dispatch_with_image", self.info.name, binding.binding);
+            assert!(
+                image.is_some(),
+                "{}: binding {} is a storage image; use dispatch_with_image",
+                self.info.name,
+                binding.binding
+            );
             writes.push(
                 vk::WriteDescriptorSet::default()
                     .dst_binding(binding.binding)

@@ -179,10 +179,7 @@ impl EmbeddedTc {
     /// its buffers). When not, the buffers have grown or the host should
     /// record again; the image is then not to be shown.
     pub fn frame_complete(&mut self, ctx: &Context) -> Result<bool> {
-        let counters = self.tree.read_counters(ctx)?;
-        if counters[octree::counter::OVERFLOW] != 0 {
-            let depth = self.tree.read_params(ctx)?.depth[0];
-            self.tree = Octree::new(ctx, self.tree.grown(&counters, depth))?;
+        if self.tree.grow_if_overflowed(ctx)? {
             return Ok(false);
         }
         let last = ctx.read_buffer(&self.target.unfinished, (self.passes as u64 - 1) * 16, 4)?;

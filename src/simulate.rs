@@ -413,19 +413,13 @@ pub fn run(
                 )?;
                 // A tree that outgrew its buffers is rebuilt on the same particles.
                 let mut rebuilds = 0;
-                loop {
-                    let counters = tree.read_counters(ctx)?;
-                    if counters[octree::counter::OVERFLOW] == 0 {
-                        break;
-                    }
+                while tree.grow_if_overflowed(ctx)? {
                     if rebuilds >= 6 {
                         return Err(Error::Unsupported(
                             "the octree kept outgrowing its buffers; please report this scene"
                                 .into(),
                         ));
                     }
-                    let depth = tree.read_params(ctx)?.depth[0];
-                    *tree = Octree::new(ctx, tree.grown(&counters, depth))?;
                     let again = tc.render_frame(
                         ctx,
                         &sim.particles,

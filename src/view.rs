@@ -913,11 +913,7 @@ impl State {
             self.readout.replace('\n', " | ")
         ));
         // A tree that outgrew its buffers is grown for the next frame.
-        let counters = self.tree.read_counters(&self.gpu.ctx)?;
-        if counters[octree::counter::OVERFLOW] != 0 {
-            let depth = self.tree.read_params(&self.gpu.ctx)?.depth[0];
-            self.tree = Octree::new(&self.gpu.ctx, self.tree.grown(&counters, depth))?;
-        }
+        self.tree.grow_if_overflowed(&self.gpu.ctx)?;
         if let Some(path) = screenshot {
             self.save_screenshot(path)?;
         }

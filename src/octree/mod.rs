@@ -323,8 +323,20 @@ impl Octree {
         Ok(ctx.read_pod::<OctreeParams>(&self.params, 1)?[0])
     }
 
-    /// Capacities that fit the counts of a build that overflowed.
-    /// Capacities for the counts of a build that overflowed (the GPU's counters).
+    /// After a build has completed: when a count did not fit its buffer,
+    /// replaces the tree by one with grown buffers (to be built again) and
+    /// returns true.
+    pub fn grow_if_overflowed(&mut self, ctx: &Context) -> Result<bool> {
+        let counters = self.read_counters(ctx)?;
+        if counters[counter::OVERFLOW] == 0 {
+            return Ok(false);
+        }
+        let depth = self.read_params(ctx)?.depth[0];
+        *self = Octree::new(ctx, self.grown(&counters, depth))?;
+        Ok(true)
+    }
+
+    /// Capacities that fit the counts of a build that overflowed (the GPU's counters).
     pub fn grown(&self, counters: &[u32], depth: u32) -> Capacities {
         let mut c = self.capacities;
         let bits = counters[counter::OVERFLOW];

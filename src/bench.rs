@@ -13,7 +13,7 @@ use crate::grid::{GpuParticles, UniformGrid};
 use crate::metrics::{self, ImageError};
 use crate::occupancy::{DeviceModel, KernelUse, ModelResult};
 use crate::octree::{BuiltOctree, OctreeStats, DEFAULT_MAX_DEPTH};
-use crate::render::basic::{BasicRenderer, FrameTarget};
+use crate::render::basic::{BasicRenderer, BasicTarget};
 use crate::render::tc::{lod_cannot_engage, SlabShape, TcRenderer, TcSwitches, TcTarget};
 use crate::render::{reference, Image, RenderMode, RenderSettings};
 use crate::stats::stage_ms;
@@ -440,13 +440,15 @@ impl Bench<'_> {
         let ctx = self.ctx;
         let gpu = GpuParticles::upload(ctx, &s.particles, &s.field)?;
         let grid = UniformGrid::new(ctx, gpu.count)?;
-        let target = FrameTarget::new(ctx, settings.width, settings.height)?;
+        let target = BasicTarget::new(ctx, settings.width, settings.height)?;
         let (basic, timer) = (&self.basic, &mut self.timer);
+        let mut passes = 1;
         let (build, cast, total) = timed_runs(self.options.warmup, runs, &self.progress, || {
-            basic.render_frame(ctx, &gpu, &grid, &target, settings, timer)?;
-            timer.read()
+            let (stages, p) = basic.render_frame(ctx, &gpu, &grid, &target, settings, timer)?;
+            passes = p;
+            Ok(stages)
         })?;
-        let image = target.read_image(ctx)?;
+        let image = target.frame.read_image(ctx)?;
         Ok(Measured {
             method: "basic".into(),
             runs,
@@ -456,7 +458,11 @@ impl Bench<'_> {
             total,
             error: metrics::compare(&image, truth)?,
             memory_bytes: gpu.bytes() + grid.bytes() + target.bytes(),
-            fallbacks: crate::render::flag_fallbacks(&target.read_flags(ctx)?, settings),
+            fallbacks: crate::render::basic::basic_fallbacks(
+                &target.frame.read_flags(ctx)?,
+                settings,
+                passes,
+            ),
         })
     }
 

@@ -34,6 +34,15 @@ pub struct RenderParams {
     pub limits: [u32; 4],
 }
 
+/// Where a ray of the basic raycaster resumes between passes (GPU only; the
+/// host sizes and clears the buffer).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct BasicRay {
+    pub at: [u32; 4],
+    pub sums: [f32; 4],
+}
+
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
 pub struct Flags {
@@ -129,6 +138,11 @@ pub struct SphStatus {
 pub fn layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
     use std::mem::{offset_of, size_of};
     vec![
+        (
+            "BasicRay",
+            size_of::<BasicRay>(),
+            vec![("at", offset_of!(BasicRay, at)), ("sums", offset_of!(BasicRay, sums))],
+        ),
         (
             "Bounds",
             size_of::<Bounds>(),

@@ -9,7 +9,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{Context, GpuTimer};
 use crate::grid::UniformGrid;
 use crate::octree::{self, Octree};
-use crate::render::basic::{BasicRenderer, FrameTarget};
+use crate::render::basic::{BasicRenderer, BasicTarget};
 use crate::render::tc::{lod_cannot_engage, SlabShape, TcRenderer, TcSwitches, TcTarget};
 use crate::render::{Edge, Image, Method, RenderSettings};
 use crate::scenes::{self, Scene};
@@ -227,7 +227,7 @@ enum Renderer {
     Basic {
         basic: BasicRenderer,
         grid: UniformGrid,
-        target: FrameTarget,
+        target: BasicTarget,
     },
 }
 
@@ -339,7 +339,7 @@ pub fn run(
         _ => Renderer::Basic {
             basic: BasicRenderer::new(ctx)?,
             grid: UniformGrid::new(ctx, sim.capacity)?,
-            target: FrameTarget::new(ctx, options.width, options.height)?,
+            target: BasicTarget::new(ctx, options.width, options.height)?,
         },
     };
     let info = ctx.info();
@@ -453,7 +453,7 @@ pub fn run(
                 grid,
                 target,
             } => {
-                basic.render_frame_after(
+                let (stages, passes) = basic.render_frame_after(
                     ctx,
                     &sim.particles,
                     grid,
@@ -463,7 +463,7 @@ pub fn run(
                     &mut before,
                 )?;
                 let memory = grid.bytes() + target.bytes();
-                (target.read_image(ctx)?, timer.read()?, 0, 1, memory)
+                (target.frame.read_image(ctx)?, stages, 0, passes, memory)
             }
         };
         result.memory_bytes = result.memory_bytes.max(sim.bytes() + memory);

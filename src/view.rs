@@ -16,7 +16,7 @@ use crate::gpu::{
 };
 use crate::grid::{GpuParticles, UniformGrid};
 use crate::octree::{self, Octree};
-use crate::render::basic::BasicRenderer;
+use crate::render::basic::{BasicRenderer, BasicTarget};
 use crate::render::tc::{SlabShape, TcRenderer, TcSwitches, TcTarget};
 use crate::render::{Edge, Method, RenderMode, RenderSettings};
 use crate::sph::{Simulation, SphPipelines};
@@ -118,6 +118,8 @@ struct State {
     tree: Octree,
     grid: UniformGrid,
     targets: Vec<(RenderMode, TcTarget)>,
+    /// The basic method's own target (its ray state for resumable passes).
+    basic_target: BasicTarget,
     timer: GpuTimer,
     settings: RenderSettings,
     method: Method,
@@ -563,6 +565,7 @@ impl State {
             present: ComputeStage::new(ctx, "embed/present", &[])?,
             grid: UniformGrid::new(ctx, capacity)?,
             targets: Vec::new(),
+            basic_target: BasicTarget::new(ctx, settings.width, settings.height)?,
             timer,
             tc,
             tree,
@@ -661,10 +664,12 @@ impl State {
         let particles = self.source.particles();
         let switches = TcSwitches::default();
         if self.method == Method::Basic {
-            target.frame.record_update(ctx, cmd, &self.settings)?;
+            // One submission per frame: the first submission's passes (a frame
+            // needing more shows what they reached; view is not a measurement).
+            let bt = &self.basic_target;
+            bt.frame.record_update(ctx, cmd, &self.settings)?;
             ctx.compute_barrier(cmd);
-            self.basic
-                .record_frame(ctx, cmd, particles, &self.grid, &target.frame);
+            self.basic.record_frame(ctx, cmd, particles, &self.grid, bt);
             timer.mark(cmd, "tree");
             timer.mark(cmd, "cast");
         } else {
@@ -701,7 +706,12 @@ impl State {
                 vk::PipelineStageFlags::COMPUTE_SHADER,
             ),
         );
-        crate::embed::record_present(&self.present, cmd, &target.frame, gpu.frame_view);
+        let frame = if self.method == Method::Basic {
+            &self.basic_target.frame
+        } else {
+            &target.frame
+        };
+        crate::embed::record_present(&self.present, cmd, frame, gpu.frame_view);
         transition(
             d,
             cmd,

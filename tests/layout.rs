@@ -32,6 +32,6 @@ fn manifest_reflects_workgroups_bindings_and_shared_memory() {
     assert_eq!(hist.shared_bytes, 16 * 4);
     let raycast = topocast::shaders::find("raycast/basic").unwrap();
     assert_eq!(raycast.workgroup_size, [8, 8, 1]);
-    assert_eq!(raycast.bindings.len(), 11);
+    assert_eq!(raycast.bindings.len(), 14);
     assert!(topocast::shaders::MANIFEST_JSON.contains("\"raycast/basic\""));
 }

@@ -1,53 +1,71 @@
 // Eq. (1) at one point, gathering neighbours through the basic uniform grid.
 // The including shader declares the buffers named below.
 // CPU twin: src/field.rs (the same sums in f64) and src/grid.rs.
+//
+// Resumable: lavapipe ends a shader's loops once their iterations together
+// reach 65535 per SIMD batch, and one point in a dense cell can need more.
+// The gather spends at most `budget` iterations, counted as the batch spends
+// them (a loop runs while any lane needs it, so every lane adds the
+// subgroup's longest trip), and says where it stopped.
+#extension GL_KHR_shader_subgroup_arithmetic : require
 #include "shared/kernels.glsl"
 #include "grid/cell.glsl"
 
-// Loop iterations one invocation may spend (lavapipe's limit is 65535 for all loops together).
-const uint GATHER_BUDGET = 60000u;
+const uint NO_PARTICLE = 0xFFFFFFFFu;
 
-// (numerator, denominator) of eq. (1); x: sum of q_i w_i (Shepard) or of
-// V_i q_i w_i (SPH), y: sum of w_i. Visits each slot once even when cells
-// share a hashed slot, so no particle counts twice (dense slots are distinct).
-vec2 grid_gather(vec3 x, GridParams g, uint kernel, uint interpolant, uint count, inout uint iterations) {
+// The cell grid/cell_keys.comp gave a particle: in a hashed grid distinct
+// cells may share a slot, and a particle counts only when its own cell is
+// visited, so none counts twice (and no list of visited slots is kept).
+ivec3 grid_home_cell(vec3 p, GridParams g) {
+    return clamp(grid_cell_unclamped(p, g), ivec3(0), ivec3(g.dims_mask.xyz) - 1);
+}
+
+// Adds particle j's term at x to (num, den): num sums q_i w_i (Shepard) or
+// V_i q_i w_i (SPH), den sums w_i.
+void grid_add(vec3 x, uint j, uint kernel, uint interpolant, inout float num, inout float den) {
+    vec4 p = sorted_pos_h[j];
+    vec3 d = x - p.xyz;
+    float d2 = dot(d, d);
+    if (d2 < p.w * p.w) {
+        float w = kernel_weight(kernel, d2, p.w);
+        float q = sorted_value[j];
+        num += (interpolant == 1u ? sorted_volume[j] * q : q) * w;
+        den += w;
+    }
+}
+
+// Gathers x's 27 cells from (cell, next) on into (num, den). Returns true
+// when the last cell is done; false when `spent` reached `budget` first, with
+// (cell, next) where to go on. Start a point with cell = 0, next = NO_PARTICLE.
+bool grid_gather_resume(vec3 x, GridParams g, uint kernel, uint interpolant, uint count, uint budget,
+                        inout uint cell, inout uint next, inout float num, inout float den, inout uint spent) {
     ivec3 c = grid_cell_unclamped(x, g);
-    uint visited[27];
-    uint n_visited = 0u;
-    float num = 0.0;
-    float den = 0.0;
-    for (int dz = -1; dz <= 1; ++dz)
-    for (int dy = -1; dy <= 1; ++dy)
-    for (int dx = -1; dx <= 1; ++dx) {
-        ivec3 nc = c + ivec3(dx, dy, dz);
-        if (!grid_cell_valid(nc, g)) continue;
-        uint slot = grid_slot(nc, g);
-        if (g.flags.x == 0u) {   // hashed: distinct cells may share a slot
-            // These iterations count toward lavapipe's limit too.
-            iterations += n_visited;
-            bool seen = false;
-            for (uint s = 0u; s < n_visited; ++s) seen = seen || visited[s] == slot;
-            if (seen) continue;
-            visited[n_visited++] = slot;
+    bool hashed = g.flags.x == 0u;
+    for (; cell < 27u; ++cell) {
+        ivec3 nc = c + ivec3(int(cell % 3u) - 1, int((cell / 3u) % 3u) - 1, int(cell / 9u) - 1);
+        uint begin = 0u;
+        uint end = 0u;
+        if (grid_cell_valid(nc, g)) {
+            uint slot = grid_slot(nc, g);
+            begin = cell_start[slot];
+            end = max(min(cell_end[slot], count), begin);   // bounded even for a corrupt table
         }
-        uint begin = cell_start[slot];
-        uint end = min(cell_end[slot], count);   // bounded even for a corrupt table
-        // lavapipe stops a shader whose loops together pass 65535 iterations:
-        // stay below that, and let the caller report the shortfall.
-        iterations += 1u;
-        uint budget_end = iterations < GATHER_BUDGET ? min(end, begin + (GATHER_BUDGET - iterations)) : begin;
-        iterations += end - begin;
-        for (uint j = begin; j < budget_end; ++j) {
-            vec4 p = sorted_pos_h[j];
-            vec3 d = x - p.xyz;
-            float d2 = dot(d, d);
-            if (d2 < p.w * p.w) {
-                float w = kernel_weight(kernel, d2, p.w);
-                float q = sorted_value[j];
-                num += (interpolant == 1u ? sorted_volume[j] * q : q) * w;
-                den += w;
-            }
+        if (next != NO_PARTICLE) begin = clamp(next, begin, end);
+        uint trip = min(end - begin, budget - min(spent, budget));
+        spent = subgroupMax(spent) + subgroupMax(trip) + 1u;
+        for (uint j = begin; j < begin + trip; ++j) {
+            if (hashed && any(notEqual(grid_home_cell(sorted_pos_h[j].xyz, g), nc))) continue;
+            grid_add(x, j, kernel, interpolant, num, den);
+        }
+        next = NO_PARTICLE;
+        if (begin + trip < end) {   // the budget ran out inside this cell
+            next = begin + trip;
+            return false;
+        }
+        if (spent >= budget && cell + 1u < 27u) {
+            cell += 1u;
+            return false;
         }
     }
-    return vec2(num, den);
+    return true;
 }

@@ -14,8 +14,9 @@ layout(std430, set = 0, binding = 7) buffer H { SphParams sph_params[]; };
 layout(std430, set = 0, binding = 8) buffer I { SphSolid sph_solids[]; };
 layout(std430, set = 0, binding = 9) buffer J { SphZone sph_zones[]; };
 layout(std430, set = 0, binding = 10) buffer K { SphStatus sph_status[]; };
+layout(std430, set = 0, binding = 11) buffer L { BasicRay basic_rays[]; };
 void main() {
     bounds[0].count.x = grids[0].flags.x + params[0].image.x + flags[0].gather_exceeded
         + octree_params[0].depth.x + octree_nodes[0].lod_count + tc_params[0].mode.x
-        + sph_params[0].counts.x + uint(sph_solids[0].lo.w + sph_zones[0].velocity.w) + sph_status[0].bad.x;
+        + sph_params[0].counts.x + uint(sph_solids[0].lo.w + sph_zones[0].velocity.w) + sph_status[0].bad.x + basic_rays[0].at.x;
 }

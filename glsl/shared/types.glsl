@@ -38,6 +38,13 @@ struct Flags {
     uint slab_loop_exceeded;   // rays or slabs whose loops ran past what lavapipe allows one dispatch (65535)
 };
 
+// Where one ray of the basic raycaster resumes (glsl/raycast/basic.comp): a
+// pass that spends its loop budget pauses the ray here, mid-sample if need be.
+struct BasicRay {
+    uvec4 at;      // x: next sample k, y: next of its 27 cells, z: next particle in that cell (NONE: from the start), w: 1 while unfinished
+    vec4 sums;     // xy: the paused sample's numerator and denominator of eq. (1)
+};
+
 // Control block of one exclusive scan (scan/setup.comp writes it): the count
 // of each level and the indirect dispatch arguments of its two passes.
 const uint SCAN_MAX_LEVELS = 4u;

@@ -5,7 +5,7 @@
 use super::{Image, RenderReport, RenderSettings};
 use crate::error::{Error, Result};
 use crate::gpu::{Buffer, ComputeStage, Context, GpuTimer};
-use crate::gpu_types::{Flags, RenderParams};
+use crate::gpu_types::{BasicRay, Flags, RenderParams};
 use crate::grid::{GpuParticles, GridPipelines, UniformGrid};
 use crate::particles::ParticleSet;
 use crate::transfer::TABLE_SIZE;
@@ -35,6 +35,18 @@ pub fn render_params(settings: &RenderSettings) -> Result<RenderParams> {
         ],
         limits: [settings.max_steps, TABLE_SIZE as u32, 0, 0],
     })
+}
+
+/// What the flags and the pass count of a basic frame say, in words: a frame
+/// that needed more than one pass took the resumable path (slower, exact).
+pub fn basic_fallbacks(flags: &Flags, settings: &RenderSettings, passes: u32) -> Vec<String> {
+    let mut out = super::flag_fallbacks(flags, settings);
+    if passes > 1 {
+        out.push(format!(
+            "basic: rays resumed over {passes} passes (one pass spends at most {PASS_BUDGET} loop iterations per SIMD batch)"
+        ));
+    }
+    out
 }
 
 /// The basic raycaster's pipelines.
@@ -115,6 +127,55 @@ impl FrameTarget {
     }
 }
 
+/// Loop iterations one pass of the basic raycast may spend per SIMD batch,
+/// below the 65535 at which lavapipe ends a shader's loops (the margin covers
+/// the few loop entries the count does not model).
+pub const PASS_BUDGET: u32 = 48_000;
+/// Passes recorded per submission, and the most one frame may take.
+pub const PASSES_PER_SUBMIT: u32 = 8;
+pub const MAX_PASSES: u32 = 4096;
+
+/// The basic raycaster's per-frame buffers: the image and, for its resumable
+/// passes, where each ray stopped and which 8x8 tiles are unfinished.
+pub struct BasicTarget {
+    pub frame: FrameTarget,
+    /// Per ray: [`BasicRay`] (next sample, cell, particle; partial sums).
+    pub ray_state: Buffer,
+    /// Per pass p: `VkDispatchIndirectCommand` (x = tiles unfinished after pass p).
+    pub unfinished: Buffer,
+    /// Two lists of unfinished tiles (pass p writes list p % 2).
+    pub active_tiles: Buffer,
+    pub tiles: [u32; 2],
+}
+
+impl BasicTarget {
+    pub fn new(ctx: &Context, width: u32, height: u32) -> Result<Self> {
+        let tiles = [width.div_ceil(8), height.div_ceil(8)];
+        let tile_count = tiles[0] as u64 * tiles[1] as u64;
+        Ok(BasicTarget {
+            frame: FrameTarget::new(ctx, width, height)?,
+            ray_state: ctx.storage_buffer(
+                "basic ray state",
+                width as u64 * height as u64 * std::mem::size_of::<BasicRay>() as u64,
+            )?,
+            unfinished: ctx
+                .storage_buffer("basic unfinished tiles per pass", MAX_PASSES as u64 * 16)?,
+            active_tiles: ctx.storage_buffer("basic unfinished tile lists", 2 * tile_count * 4)?,
+            tiles,
+        })
+    }
+
+    pub fn bytes(&self) -> u64 {
+        self.frame.bytes() + self.ray_state.size() + self.unfinished.size() + self.active_tiles.size()
+    }
+
+    /// Tiles still unfinished after pass `pass` (read back).
+    pub fn unfinished_after(&self, ctx: &Context, pass: u32) -> Result<u32> {
+        let last = ctx.read_buffer(&self.unfinished, pass as u64 * 16, 4)?;
+        Ok(bytemuck::pod_read_unaligned(&last))
+    }
+}
+
 impl BasicRenderer {
     pub fn new(ctx: &Context) -> Result<Self> {
         Ok(BasicRenderer {
@@ -124,49 +185,85 @@ impl BasicRenderer {
         })
     }
 
-    /// Records the raycast of a built grid into `target`.
+    /// Records raycast passes `first..first + count` of a built grid into
+    /// `cmd`. Pass 0 runs every 8x8 tile (and clears the target first); each
+    /// later pass only the tiles the pass before left unfinished (an indirect
+    /// dispatch of its count), so finished tiles cost nothing.
+    #[allow(clippy::too_many_arguments)]
     pub fn record_cast(
         &self,
         ctx: &Context,
         cmd: vk::CommandBuffer,
         particles: &GpuParticles,
         grid: &UniformGrid,
-        target: &FrameTarget,
+        target: &BasicTarget,
+        first: u32,
+        count: u32,
     ) {
-        let groups = [target.width.div_ceil(8), target.height.div_ceil(8), 1];
-        self.raycast.dispatch(
-            cmd,
-            &[
-                &grid.params,
-                &grid.cell_start,
-                &grid.cell_end,
-                &grid.sorted_pos_h,
-                &grid.sorted_value,
-                &grid.sorted_volume,
-                &grid.bounds,
-                &target.params,
-                &target.transfer,
-                &target.image,
-                &target.flags,
-            ],
-            bytemuck::bytes_of(&particles.count),
-            groups,
-        );
+        let f = &target.frame;
+        let buffers = [
+            &grid.params,
+            &grid.cell_start,
+            &grid.cell_end,
+            &grid.sorted_pos_h,
+            &grid.sorted_value,
+            &grid.sorted_volume,
+            &grid.bounds,
+            &f.params,
+            &f.transfer,
+            &f.image,
+            &f.flags,
+            &target.ray_state,
+            &target.unfinished,
+            &target.active_tiles,
+        ];
+        let reset: Vec<[u32; 4]> = (0..count).map(|_| [0, 1, 1, 0]).collect();
+        unsafe {
+            ctx.device().cmd_update_buffer(
+                cmd,
+                target.unfinished.raw(),
+                first as u64 * 16,
+                bytemuck::cast_slice(&reset),
+            )
+        };
         ctx.compute_barrier(cmd);
+        for pass in first..first + count {
+            let push = [particles.count, pass, PASS_BUDGET, target.tiles[0]];
+            if pass == 0 {
+                self.raycast.dispatch(
+                    cmd,
+                    &buffers,
+                    bytemuck::bytes_of(&push),
+                    [target.tiles[0], target.tiles[1], 1],
+                );
+            } else {
+                self.raycast.dispatch_indirect(
+                    cmd,
+                    &buffers,
+                    bytemuck::bytes_of(&push),
+                    &target.unfinished,
+                    (pass as u64 - 1) * 16,
+                );
+            }
+            ctx.compute_barrier(cmd);
+        }
     }
 
-    /// Records the grid build over `gpu` and the cast into `target` (which
-    /// `FrameTarget::record_update` has set up) into the caller's `cmd`.
+    /// Records the grid build over `gpu` and the first submission's passes of
+    /// the cast into `target` (which `FrameTarget::record_update` has set
+    /// up) into the caller's `cmd`. A frame that needs more passes (read
+    /// [`BasicTarget::unfinished_after`] at `PASSES_PER_SUBMIT - 1`) goes on
+    /// with [`record_cast`](Self::record_cast) from `PASSES_PER_SUBMIT`.
     pub fn record_frame(
         &self,
         ctx: &Context,
         cmd: vk::CommandBuffer,
         gpu: &GpuParticles,
         grid: &UniformGrid,
-        target: &FrameTarget,
+        target: &BasicTarget,
     ) {
         self.grid.record(ctx, cmd, gpu, grid);
-        self.record_cast(ctx, cmd, gpu, grid, target);
+        self.record_cast(ctx, cmd, gpu, grid, target, 0, PASSES_PER_SUBMIT);
     }
 
     /// Renders `particles` once: upload, grid build, cast, readback.
@@ -185,15 +282,15 @@ impl BasicRenderer {
         }
         let gpu = GpuParticles::upload(ctx, particles, field)?;
         let grid = UniformGrid::new(ctx, gpu.count)?;
-        let target = FrameTarget::new(ctx, settings.width, settings.height)?;
+        let target = BasicTarget::new(ctx, settings.width, settings.height)?;
         let mut timer = GpuTimer::new(ctx, 8)?;
-        self.render_frame(ctx, &gpu, &grid, &target, settings, &mut timer)?;
-        let image = target.read_image(ctx)?;
-        let flags = target.read_flags(ctx)?;
+        let (stages, passes) = self.render_frame(ctx, &gpu, &grid, &target, settings, &mut timer)?;
+        let image = target.frame.read_image(ctx)?;
+        let flags = target.frame.read_flags(ctx)?;
         let report = RenderReport {
-            timings_ms: timer.read()?,
+            timings_ms: stages,
             memory_bytes: gpu.bytes() + grid.bytes() + target.bytes(),
-            fallbacks: super::flag_fallbacks(&flags, settings),
+            fallbacks: basic_fallbacks(&flags, settings, passes),
         };
         if image.has_non_finite() {
             return Err(Error::Unsupported(
@@ -203,43 +300,78 @@ impl BasicRenderer {
         Ok((image, report))
     }
 
-    /// One frame on already-allocated buffers, timed stage by stage.
+    /// One frame on already-allocated buffers, timed stage by stage; returns
+    /// the stages' GPU milliseconds and the passes the cast took.
     pub fn render_frame(
         &self,
         ctx: &Context,
         gpu: &GpuParticles,
         grid: &UniformGrid,
-        target: &FrameTarget,
+        target: &BasicTarget,
         settings: &RenderSettings,
         timer: &mut GpuTimer,
-    ) -> Result<()> {
+    ) -> Result<(Vec<(String, f64)>, u32)> {
         self.render_frame_after(ctx, gpu, grid, target, settings, timer, &mut |_, _| {})
     }
 
     /// As [`render_frame`](Self::render_frame), with `before` recorded into
     /// the same submission ahead of the grid build (a simulation's steps).
+    /// The cast runs in passes until every ray has finished (more
+    /// submissions follow when the first one's passes were not enough).
     #[allow(clippy::too_many_arguments)]
     pub fn render_frame_after(
         &self,
         ctx: &Context,
         gpu: &GpuParticles,
         grid: &UniformGrid,
-        target: &FrameTarget,
+        target: &BasicTarget,
         settings: &RenderSettings,
         timer: &mut GpuTimer,
         before: &mut dyn FnMut(vk::CommandBuffer, &mut GpuTimer),
-    ) -> Result<()> {
+    ) -> Result<(Vec<(String, f64)>, u32)> {
         ctx.submit_and_wait("basic frame", |cmd| {
-            target.record_update(ctx, cmd, settings)?;
+            target.frame.record_update(ctx, cmd, settings)?;
             timer.begin(cmd);
             timer.mark(cmd, "start");
             before(cmd, timer);
             self.grid.record(ctx, cmd, gpu, grid);
             timer.mark(cmd, "build");
-            self.record_cast(ctx, cmd, gpu, grid, target);
+            self.record_cast(ctx, cmd, gpu, grid, target, 0, PASSES_PER_SUBMIT);
             timer.mark(cmd, "cast");
             Ok(())
-        })
+        })?;
+        let mut stages = timer.read()?;
+        let mut passes = PASSES_PER_SUBMIT;
+        loop {
+            let left = target.unfinished_after(ctx, passes - 1)?;
+            if left == 0 {
+                break;
+            }
+            if passes >= MAX_PASSES {
+                return Err(Error::Unsupported(format!(
+                    "the basic raycast did not finish within {MAX_PASSES} passes ({left} tiles left); use a larger step, a smaller image or --method tc"
+                )));
+            }
+            ctx.submit_and_wait("basic passes", |cmd| {
+                timer.begin(cmd);
+                timer.mark(cmd, "start");
+                self.record_cast(ctx, cmd, gpu, grid, target, passes, PASSES_PER_SUBMIT);
+                timer.mark(cmd, "cast");
+                Ok(())
+            })?;
+            for (name, ms) in timer.read()? {
+                if let Some(entry) = stages.iter_mut().find(|(n, _)| *n == name) {
+                    entry.1 += ms;
+                }
+            }
+            passes += PASSES_PER_SUBMIT;
+        }
+        // The passes that did work: up to the first that left no tile unfinished.
+        let mut ran = 1;
+        while ran < passes && target.unfinished_after(ctx, ran - 1)? > 0 {
+            ran += 1;
+        }
+        Ok((stages, ran))
     }
 
     /// Eq. (1) at `points` on the GPU: (numerator, denominator) per point.
@@ -272,8 +404,43 @@ impl BasicRenderer {
         let pts: Vec<[f32; 4]> = points.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
         let points_buf = ctx.upload_buffer("sample points", bytemuck::cast_slice(&pts))?;
         let out = ctx.storage_buffer("sample results", points.len() as u64 * 8)?;
+        let state = ctx.storage_buffer("sample gather state", points.len() as u64 * 16)?;
+        let unfinished = ctx.storage_buffer("sample unfinished points per pass", MAX_PASSES as u64 * 4)?;
         let n_points = points.len() as u32;
+        let buffers = [
+            &grid.params,
+            &grid.cell_start,
+            &grid.cell_end,
+            &grid.sorted_pos_h,
+            &grid.sorted_value,
+            &grid.sorted_volume,
+            &points_buf,
+            &out,
+            &state,
+            &unfinished,
+        ];
+        let record_passes = |cmd: vk::CommandBuffer, first: u32| {
+            for pass in first..first + PASSES_PER_SUBMIT {
+                let push = [
+                    gpu.count,
+                    n_points,
+                    kernel.gpu_id(),
+                    interpolant.gpu_id(),
+                    pass,
+                    PASS_BUDGET,
+                ];
+                self.sample.dispatch(
+                    cmd,
+                    &buffers,
+                    bytemuck::bytes_of(&push),
+                    [self.sample.groups_for(n_points), 1, 1],
+                );
+                ctx.compute_barrier(cmd);
+            }
+        };
         ctx.submit_and_wait("basic sample", |cmd| {
+            ctx.cmd_fill(cmd, &unfinished, 0);
+            ctx.compute_barrier(cmd);
             if let Some(t) = timer.as_deref_mut() {
                 t.begin(cmd);
                 t.mark(cmd, "start");
@@ -282,27 +449,31 @@ impl BasicRenderer {
             if let Some(t) = timer.as_deref_mut() {
                 t.mark(cmd, "build");
             }
-            let push = [gpu.count, n_points, kernel.gpu_id(), interpolant.gpu_id()];
-            self.sample.dispatch(
-                cmd,
-                &[
-                    &grid.params,
-                    &grid.cell_start,
-                    &grid.cell_end,
-                    &grid.sorted_pos_h,
-                    &grid.sorted_value,
-                    &grid.sorted_volume,
-                    &points_buf,
-                    &out,
-                ],
-                bytemuck::bytes_of(&push),
-                [self.sample.groups_for(n_points), 1, 1],
-            );
+            record_passes(cmd, 0);
             if let Some(t) = timer.as_deref_mut() {
                 t.mark(cmd, "query");
             }
             Ok(())
         })?;
+        // Points in cells denser than one pass's budget go on in more passes
+        // (untimed: the timed query is the first submission's).
+        let mut passes = PASSES_PER_SUBMIT;
+        loop {
+            let left = ctx.read_pod::<u32>(&unfinished, passes as usize)?[passes as usize - 1];
+            if left == 0 {
+                break;
+            }
+            if passes >= MAX_PASSES {
+                return Err(Error::Unsupported(format!(
+                    "basic: {left} of the {n_points} points did not finish their gathers within {MAX_PASSES} passes; use --method tc or --method reference"
+                )));
+            }
+            ctx.submit_and_wait("basic sample passes", |cmd| {
+                record_passes(cmd, passes);
+                Ok(())
+            })?;
+            passes += PASSES_PER_SUBMIT;
+        }
         ctx.read_pod::<[f32; 2]>(&out, points.len())
     }
 }

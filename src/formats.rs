@@ -132,7 +132,12 @@ impl Points {
 
 /// Loads a VTK or bgeo file (the caller has checked `detect`).
 pub fn load(bytes: &[u8], path: &Path, options: &LoadOptions) -> Result<ParticleSet> {
-    let points = match detect(bytes) {
+    load_as(detect(bytes), bytes, path, options)
+}
+
+/// Reads `bytes` as a VTK, bgeo or Phantom file, whatever their first bytes say.
+pub fn load_as(format: Format, bytes: &[u8], path: &Path, options: &LoadOptions) -> Result<ParticleSet> {
+    let points = match format {
         Format::Vtk => read_vtk(bytes, path)?,
         Format::Bgeo => read_bgeo(bytes, path)?,
         Format::Phantom => read_phantom(bytes, path)?,
@@ -221,11 +226,19 @@ impl<'a> VtkReader<'a> {
             .map_err(|_| self.parse_error(format!("{what} is not text")))
     }
 
+    /// `a * b` values, or an error naming `what` when the header's counts overflow.
+    fn product(&self, a: usize, b: usize, what: &str) -> Result<usize> {
+        a.checked_mul(b)
+            .ok_or_else(|| self.parse_error(format!("{what}: {a} x {b} values overflow")))
+    }
+
     /// `count` values of VTK type `kind` (big-endian in BINARY files).
     fn values(&mut self, kind: &str, count: usize, what: &str) -> Result<Vec<f64>> {
         let kind = kind.to_ascii_lowercase();
         if !self.binary {
-            let mut out = Vec::with_capacity(count);
+            // A count from the header is not trusted for the allocation: every
+            // ASCII value takes at least two bytes.
+            let mut out = Vec::with_capacity(count.min((self.bytes.len() - self.pos) / 2 + 1));
             for k in 0..count {
                 let t = self.token(what)?;
                 let v: f64 = t.parse().map_err(|_| Error::Parse {
@@ -345,6 +358,9 @@ fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
         let key = words[0].to_ascii_uppercase();
         match key.as_str() {
             "POINTS" => {
+                if have_points {
+                    return Err(r.parse_error("POINTS given twice".into()));
+                }
                 let n = r.number(words.get(1), "the POINTS count")?;
                 let kind = words.get(2).copied().unwrap_or("float");
                 let v = r.values(
@@ -418,7 +434,7 @@ fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
                             Some(w) if w[0].eq_ignore_ascii_case("LOOKUP_TABLE") => {}
                             _ => (r.pos, r.line) = save,
                         }
-                        let v = r.values(kind, n * comps, &format!("SCALARS {name}"))?;
+                        let v = r.values(kind, r.product(n, comps, "SCALARS")?, &format!("SCALARS {name}"))?;
                         arrays.push((name.to_string(), comps, v));
                     }
                     "VECTORS" | "NORMALS" => {
@@ -426,27 +442,27 @@ fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
                             .get(1)
                             .ok_or_else(|| r.parse_error(format!("{key} without a name")))?;
                         let kind = words.get(2).copied().unwrap_or("float");
-                        let v = r.values(kind, n * 3, &format!("{key} {name}"))?;
+                        let v = r.values(kind, r.product(n, 3, &key)?, &format!("{key} {name}"))?;
                         arrays.push((name.to_string(), 3, v));
                     }
                     "TEXTURE_COORDINATES" => {
                         let name = words.get(1).copied().unwrap_or("tcoords");
                         let comps = r.number(words.get(2), "the TEXTURE_COORDINATES dimension")?;
                         let kind = words.get(3).copied().unwrap_or("float");
-                        let v = r.values(kind, n * comps, &format!("{key} {name}"))?;
+                        let v = r.values(kind, r.product(n, comps, &key)?, &format!("{key} {name}"))?;
                         arrays.push((name.to_string(), comps, v));
                     }
                     "TENSORS" => {
                         let name = words.get(1).copied().unwrap_or("tensors");
                         let kind = words.get(2).copied().unwrap_or("float");
-                        let v = r.values(kind, n * 9, &format!("{key} {name}"))?;
+                        let v = r.values(kind, r.product(n, 9, &key)?, &format!("{key} {name}"))?;
                         arrays.push((name.to_string(), 9, v));
                     }
                     "COLOR_SCALARS" => {
                         let name = words.get(1).copied().unwrap_or("colors");
                         let comps = r.number(words.get(2), "the COLOR_SCALARS component count")?;
                         let kind = if r.binary { "unsigned_char" } else { "float" };
-                        let v = r.values(kind, n * comps, &format!("{key} {name}"))?;
+                        let v = r.values(kind, r.product(n, comps, &key)?, &format!("{key} {name}"))?;
                         arrays.push((name.to_string(), comps, v));
                     }
                     _ => {
@@ -472,7 +488,7 @@ fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
                             }
                             let v = r.values(
                                 head[3],
-                                comps * tuples,
+                                r.product(comps, tuples, "FIELD array")?,
                                 &format!("FIELD array {}", head[0]),
                             )?;
                             arrays.push((head[0].to_string(), comps, v));
@@ -482,6 +498,12 @@ fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
                 if of_points {
                     if !have_points {
                         return Err(r.parse_error("point data before POINTS".into()));
+                    }
+                    if n != points.positions.len() {
+                        return Err(r.parse_error(format!(
+                            "POINT_DATA {n} for {} points",
+                            points.positions.len()
+                        )));
                     }
                     for (name, comps, v) in arrays {
                         points.add(&name, comps, v);
@@ -616,6 +638,17 @@ fn read_bgeo(bytes: &[u8], path: &Path) -> Result<Points> {
         }
         attrs.push((name, size, kind));
     }
+    // The header's count is checked against the bytes there before anything
+    // is allocated for it: x, y, z, w and every attribute's words per point.
+    let record_words = 4 + attrs.iter().map(|(_, size, _)| *size).sum::<usize>();
+    let needed = n.checked_mul(record_words * 4);
+    if needed.is_none_or(|b| b > data.len() - r.pos) {
+        return Err(r.error(format!(
+            "truncated: {n} points of {} bytes each need more than the {} bytes left",
+            record_words * 4,
+            data.len() - r.pos
+        )));
+    }
     let mut positions = Vec::with_capacity(n);
     let mut columns: Vec<Vec<f64>> = attrs
         .iter()
@@ -739,7 +772,7 @@ fn read_phantom(bytes: &[u8], path: &Path) -> Result<Points> {
     };
     let first = r.next("the first record")?;
     // i1 (int), r1 (real: 4 or 8 bytes), i2, iversion, i3.
-    let real = first.len() - 16;
+    let real = first.len().saturating_sub(16);
     if real != 4 && real != 8 {
         return Err(r.error(
             0,

@@ -171,14 +171,26 @@ impl ParticleSet {
     /// its binary, legacy VTK, partio bgeo, else CSV. `options.support_radius`
     /// gives every particle that radius (files without one need it).
     pub fn load_with(path: &Path, options: &crate::formats::LoadOptions) -> Result<Self> {
-        use crate::formats::Format;
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let mut set = match crate::formats::detect(&bytes) {
-            Format::TopocastBinary => Self::from_binary(&bytes, path)?,
+        Self::from_bytes_as(crate::formats::detect(&bytes), &bytes, path, options)
+    }
+
+    /// Reads `bytes` as `format` (what `load_with` does after reading the
+    /// file and `formats::detect`; the fuzz targets call it with one format
+    /// each). `path` only names the input in errors. Validated as `load_with`.
+    pub fn from_bytes_as(
+        format: crate::formats::Format,
+        bytes: &[u8],
+        path: &Path,
+        options: &crate::formats::LoadOptions,
+    ) -> Result<Self> {
+        use crate::formats::Format;
+        let mut set = match format {
+            Format::TopocastBinary => Self::from_binary(bytes, path)?,
             Format::Vtk | Format::Bgeo | Format::Phantom => {
-                crate::formats::load(&bytes, path, options)?
+                crate::formats::load_as(format, bytes, path, options)?
             }
-            Format::Csv => Self::from_csv(&bytes, path)?,
+            Format::Csv => Self::from_csv(bytes, path)?,
         };
         if let Some(r) = options.support_radius {
             if !(r.is_finite() && r > 0.0) {
@@ -468,12 +480,17 @@ impl<'a> ByteReader<'a> {
 /// Loads a points file for `topocast sample`: header `x,y,z`.
 pub fn load_points(path: &Path) -> Result<Vec<[f32; 3]>> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    parse_points(&bytes, path)
+}
+
+/// `load_points` on bytes already read (`path` names them in errors).
+pub fn parse_points(bytes: &[u8], path: &Path) -> Result<Vec<[f32; 3]>> {
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(true)
         .comment(Some(b'#'))
         .trim(csv::Trim::All)
         .flexible(true)
-        .from_reader(bytes.as_slice());
+        .from_reader(bytes);
     let parse_err = |line: usize, column: usize, message: String| Error::Parse {
         path: path.to_path_buf(),
         line,

@@ -25,6 +25,7 @@ pub mod shaders;
 pub mod simulate;
 pub mod sort;
 pub mod sph;
+pub mod stability;
 pub mod stats;
 pub mod transfer;
 pub mod view;

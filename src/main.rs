@@ -39,6 +39,8 @@ enum Command {
     Simulate(SimulateArgs),
     /// An interactive window: orbit, pan, zoom; play, pause and step a simulation (X11; xvfb-run works).
     View(ViewArgs),
+    /// Drive every method into the regimes where its assumptions break; error, time and behaviour per cell (STABILITY.md).
+    Stability(StabilityArgs),
     /// Describe the Vulkan adapter topocast would use.
     Info {
         /// Print JSON instead of text.
@@ -118,8 +120,26 @@ struct RenderArgs {
     /// The isosurface's opacity in mixed mode.
     #[arg(long, default_value_t = topocast::render::DEFAULT_ISO_OPACITY)]
     iso_opacity: f32,
+    /// Sub-pixel rule: grow every support radius to at least this many pixel
+    /// footprints at its depth, so far particles cannot fall between rays
+    /// (1 is SPLASH's rule; 0, the default, renders the particles as given).
+    #[arg(long, default_value_t = 0.0)]
+    min_support_pixels: f64,
     #[command(flatten)]
     tc: TcArgs,
+}
+
+#[derive(Args)]
+struct StabilityArgs {
+    /// Set sizes: ci (the test command's) or full (STABILITY.md's: 10^5 in one leaf, 10^7 particles).
+    #[arg(long, value_enum, default_value_t = topocast::stability::Scale::Full)]
+    scale: topocast::stability::Scale,
+    /// Renders per cell: one warm-up, then the median of the rest is timed.
+    #[arg(long, default_value_t = 3)]
+    runs: usize,
+    /// Writes stability.json and table.md here.
+    #[arg(long, default_value = "stability")]
+    out_dir: PathBuf,
 }
 
 /// The switches of `--method tc`, one per mechanism (Table 1's columns).
@@ -606,8 +626,14 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
             TransferFunction::preset(tf, transfer.domain)?
         };
     }
+    let mut loaded = loaded;
     let mut settings =
         RenderSettings::for_particles(&loaded.particles, loaded.camera, transfer, width, height);
+    if args.min_support_pixels != 0.0 {
+        loaded.particles = loaded
+            .particles
+            .with_min_support_pixels(&settings, args.min_support_pixels)?;
+    }
     settings.kernel = args.source.kernel;
     settings.interpolant = args.source.interpolant;
     settings = settings.with_edge(args.source.edge, &loaded.particles);
@@ -1149,6 +1175,40 @@ fn cmd_occupancy(args: OccupancyArgs) -> Result<()> {
     Ok(())
 }
 
+fn cmd_stability(args: StabilityArgs) -> Result<()> {
+    let ctx = Context::new()?;
+    std::fs::create_dir_all(&args.out_dir).map_err(|e| Error::io(&args.out_dir, e))?;
+    let report = topocast::stability::run(&ctx, args.scale, args.runs.max(1), |regime, cell| {
+        eprintln!(
+            "{regime}: {}: {}{}",
+            cell.method,
+            cell.outcome.word(),
+            cell.error
+                .as_ref()
+                .map(|e| format!(", rmse {:.1e}", e.rmse))
+                .unwrap_or_default()
+        );
+    })?;
+    write_json(&args.out_dir.join("stability.json"), &report)?;
+    let table = report.markdown();
+    let path = args.out_dir.join("table.md");
+    std::fs::write(&path, &table).map_err(|e| Error::io(&path, e))?;
+    println!("{table}");
+    let failed = report.failures();
+    if !failed.is_empty() {
+        return Err(Error::Unsupported(format!(
+            "{} cells wrong without a fallback: {}",
+            failed.len(),
+            failed
+                .iter()
+                .map(|c| format!("{} / {}", c.regime, c.method))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -1159,8 +1219,21 @@ fn main() -> ExitCode {
         Command::Occupancy(a) => cmd_occupancy(a),
         Command::Simulate(a) => cmd_simulate(a),
         Command::View(a) => cmd_view(a),
+        Command::Stability(a) => cmd_stability(a),
         Command::Info { json } => cmd_info(json),
     };
+    // Every command: a validation message is a failure (the tests run with
+    // TOPOCAST_VALIDATION=sync and rely on it).
+    let messages = topocast::gpu::validation_message_count();
+    let result = result.and_then(|()| {
+        if messages > 0 {
+            Err(Error::Unsupported(format!(
+                "{messages} Vulkan validation message(s) were reported (above)"
+            )))
+        } else {
+            Ok(())
+        }
+    });
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

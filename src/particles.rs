@@ -161,6 +161,37 @@ impl ParticleSet {
         }
     }
 
+    /// The sub-pixel rule (`--min-support-pixels P`): a copy whose every
+    /// support radius is at least `pixels` times the pixel footprint (the
+    /// distance between neighbouring rays) at the particle's depth in the
+    /// view of `settings`, so that no particle falls between the rays of a far
+    /// camera. P = 1 is SPLASH's rule (its smoothing length, half our
+    /// support, at least half a pixel). Particles behind the eye are kept as
+    /// they are. The field changes where a support grows: it is the view's
+    /// field, and every method (the reference too) renders the same copy.
+    pub fn with_min_support_pixels(
+        &self,
+        settings: &crate::render::RenderSettings,
+        pixels: f64,
+    ) -> Result<ParticleSet> {
+        if !(pixels.is_finite() && pixels >= 0.0) {
+            return Err(Error::Invalid(format!(
+                "--min-support-pixels {pixels}: give 0 (off) or a positive number of pixels"
+            )));
+        }
+        let b = settings.camera.basis()?;
+        let per_depth = 2.0 * b.tan_half_fov / settings.height.max(1) as f64 * pixels;
+        let mut out = self.clone();
+        for (p, h) in out.positions.iter().zip(out.support.iter_mut()) {
+            let d = glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) - b.eye;
+            let depth = d.dot(b.forward);
+            if depth > 0.0 {
+                *h = h.max((depth * per_depth) as f32);
+            }
+        }
+        Ok(out)
+    }
+
     /// Loads CSV (`.csv`) or binary (anything else whose first bytes are
     /// `TPCS`). The set is validated; on any error nothing is returned.
     pub fn load(path: &Path) -> Result<Self> {

@@ -50,6 +50,7 @@ pub struct Flags {
     pub gather_exceeded: u32,
     pub walk_exceeded: u32,
     pub slab_loop_exceeded: u32,
+    pub lod_slabs: u32,
 }
 
 #[repr(C)]
@@ -141,7 +142,10 @@ pub fn layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
         (
             "BasicRay",
             size_of::<BasicRay>(),
-            vec![("at", offset_of!(BasicRay, at)), ("sums", offset_of!(BasicRay, sums))],
+            vec![
+                ("at", offset_of!(BasicRay, at)),
+                ("sums", offset_of!(BasicRay, sums)),
+            ],
         ),
         (
             "Bounds",
@@ -205,6 +209,7 @@ pub fn layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
                 ("gather_exceeded", offset_of!(Flags, gather_exceeded)),
                 ("walk_exceeded", offset_of!(Flags, walk_exceeded)),
                 ("slab_loop_exceeded", offset_of!(Flags, slab_loop_exceeded)),
+                ("lod_slabs", offset_of!(Flags, lod_slabs)),
             ],
         ),
         (

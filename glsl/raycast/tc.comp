@@ -558,6 +558,8 @@ void main() {
             float footprint = max(float(SLAB_EDGE) * (float(k) + 0.5 * float(SLICES)) * step * cfg.lod.w, float(SLICES) * step);
             float want = footprint * exp2(cfg.lod.x);
             while (target > 0u && level_edge(tree, target) < want) --target;
+            // Reported: a coarser level is an approximation (STABILITY.md gives its error).
+            if (target < depth && any_live && lid == 0u) atomicAdd(flags.lod_slabs, 1u);
         }
         // The slab cache reuses its particles while the slab stays in the epoch's
         // box; otherwise it fetches for the next epoch's box (or the slab's

@@ -36,6 +36,7 @@ struct Flags {
     uint gather_exceeded;      // slabs whose nodes did not fit the node cache (gathered per sample instead)
     uint walk_exceeded;        // tree walks that hit their step bound (restarted from the root)
     uint slab_loop_exceeded;   // rays or slabs whose loops ran past what lavapipe allows one dispatch (65535)
+    uint lod_slabs;            // tc: slabs rendered from LOD particles (a coarser level than the leaves)
 };
 
 // Where one ray of the basic raycaster resumes (glsl/raycast/basic.comp): a

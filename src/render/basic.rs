@@ -166,7 +166,10 @@ impl BasicTarget {
     }
 
     pub fn bytes(&self) -> u64 {
-        self.frame.bytes() + self.ray_state.size() + self.unfinished.size() + self.active_tiles.size()
+        self.frame.bytes()
+            + self.ray_state.size()
+            + self.unfinished.size()
+            + self.active_tiles.size()
     }
 
     /// Tiles still unfinished after pass `pass` (read back).
@@ -284,7 +287,8 @@ impl BasicRenderer {
         let grid = UniformGrid::new(ctx, gpu.count)?;
         let target = BasicTarget::new(ctx, settings.width, settings.height)?;
         let mut timer = GpuTimer::new(ctx, 8)?;
-        let (stages, passes) = self.render_frame(ctx, &gpu, &grid, &target, settings, &mut timer)?;
+        let (stages, passes) =
+            self.render_frame(ctx, &gpu, &grid, &target, settings, &mut timer)?;
         let image = target.frame.read_image(ctx)?;
         let flags = target.frame.read_flags(ctx)?;
         let report = RenderReport {
@@ -405,7 +409,8 @@ impl BasicRenderer {
         let points_buf = ctx.upload_buffer("sample points", bytemuck::cast_slice(&pts))?;
         let out = ctx.storage_buffer("sample results", points.len() as u64 * 8)?;
         let state = ctx.storage_buffer("sample gather state", points.len() as u64 * 16)?;
-        let unfinished = ctx.storage_buffer("sample unfinished points per pass", MAX_PASSES as u64 * 4)?;
+        let unfinished =
+            ctx.storage_buffer("sample unfinished points per pass", MAX_PASSES as u64 * 4)?;
         let n_points = points.len() as u32;
         let buffers = [
             &grid.params,

@@ -287,6 +287,12 @@ pub fn flag_fallbacks(flags: &crate::gpu_types::Flags, settings: &RenderSettings
             flags.walk_exceeded
         ));
     }
+    if flags.lod_slabs > 0 {
+        out.push(format!(
+            "{} slabs rendered from LOD particles (a coarser level where 8-pixel slabs outgrow the leaves: an approximation, see STABILITY.md; --no-lod is exact)",
+            flags.lod_slabs
+        ));
+    }
     if flags.slab_loop_exceeded > 0 {
         out.push(format!(
             "{} rays or slabs needed more loop iterations than one dispatch allows (lavapipe cuts every loop after 65535); their pixels may be wrong",

@@ -53,6 +53,9 @@ impl Buffer {
 impl Drop for Buffer {
     fn drop(&mut self) {
         if let Some(allocation) = self.allocation.take() {
+            self.shared
+                .memory_in_use
+                .fetch_sub(self.size, std::sync::atomic::Ordering::Relaxed);
             if let Ok(mut allocator) = self.shared.allocator.lock() {
                 let _ = allocator.free(allocation);
             }
@@ -80,6 +83,19 @@ impl Context {
         location: MemoryLocation,
     ) -> Result<Buffer> {
         let size = size.max(16).next_multiple_of(16);
+        use std::sync::atomic::Ordering::Relaxed;
+        let limit = self.shared.memory_limit.load(Relaxed);
+        let in_use = self.shared.memory_in_use.load(Relaxed);
+        if in_use.saturating_add(size) > limit {
+            return Err(Error::OutOfMemory {
+                what: format!(
+                    "{name} (with the {} MiB already held, past the device's {} MiB)",
+                    in_use >> 20,
+                    limit >> 20
+                ),
+                bytes: size,
+            });
+        }
         let device = &self.shared.device;
         let info = vk::BufferCreateInfo::default()
             .size(size)
@@ -131,6 +147,7 @@ impl Context {
             return Err(Error::vk("vkBindBufferMemory", e));
         }
         self.name_object(raw, name);
+        self.shared.memory_in_use.fetch_add(size, Relaxed);
         Ok(Buffer {
             raw,
             allocation: Some(allocation),

@@ -103,6 +103,10 @@ pub(crate) struct Shared {
     command_pool: Mutex<vk::CommandPool>,
     owns_device: bool,
     pub info: DeviceInfo,
+    /// Bytes topocast may allocate on this device ([`Context::set_memory_limit`]).
+    pub memory_limit: std::sync::atomic::AtomicU64,
+    /// Bytes its live buffers hold.
+    pub memory_in_use: std::sync::atomic::AtomicU64,
 }
 
 // The raw pointer is the messenger's user data, an `Arc` we keep alive.
@@ -127,6 +131,15 @@ pub struct RawHandles {
     pub debug_utils: bool,
 }
 
+/// Validation messages reported by every context of this process (the
+/// command line exits with an error when any was).
+static VALIDATION_MESSAGES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// How many validation messages this process's contexts have reported.
+pub fn validation_message_count() -> usize {
+    VALIDATION_MESSAGES.load(std::sync::atomic::Ordering::Relaxed)
+}
+
 unsafe extern "system" fn debug_callback(
     severity: vk::DebugUtilsMessageSeverityFlagsEXT,
     _types: vk::DebugUtilsMessageTypeFlagsEXT,
@@ -145,6 +158,7 @@ unsafe extern "system" fn debug_callback(
         "warning"
     };
     eprintln!("[vulkan validation {level}] {message}");
+    VALIDATION_MESSAGES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let sink = unsafe { &*(user as *const Mutex<Vec<String>>) };
     if let Ok(mut sink) = sink.lock() {
         sink.push(format!("{level}: {message}"));
@@ -673,6 +687,18 @@ impl Context {
             }
         };
         let push_descriptor = ash::khr::push_descriptor::Device::new(&instance, &device);
+        // The largest device-local heap: topocast's allocations together stay
+        // within it (lavapipe's "device memory" is the host's, where going
+        // past it would swap rather than fail).
+        let device_local_bytes = {
+            let props = unsafe { instance.get_physical_device_memory_properties(physical_device) };
+            props.memory_heaps[..props.memory_heap_count as usize]
+                .iter()
+                .filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
+                .map(|h| h.size)
+                .max()
+                .unwrap_or(u64::MAX)
+        };
         let debug_names =
             debug_utils.then(|| ash::ext::debug_utils::Device::new(&instance, &device));
         let ctx = Context {
@@ -690,6 +716,8 @@ impl Context {
                 command_pool: Mutex::new(command_pool),
                 owns_device,
                 info,
+                memory_limit: std::sync::atomic::AtomicU64::new(device_local_bytes),
+                memory_in_use: std::sync::atomic::AtomicU64::new(0),
             }),
         };
         ctx.name_object(command_pool, "topocast one-shot command pool");
@@ -702,6 +730,22 @@ impl Context {
 
     pub fn info(&self) -> &DeviceInfo {
         &self.shared.info
+    }
+
+    /// Caps what topocast allocates on this device (default: its largest
+    /// device-local heap). A host embedding topocast gives it a budget; an
+    /// allocation past it fails with [`Error::OutOfMemory`] before Vulkan is asked.
+    pub fn set_memory_limit(&self, bytes: u64) {
+        self.shared
+            .memory_limit
+            .store(bytes, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// Bytes topocast's live buffers hold on this device.
+    pub fn memory_in_use(&self) -> u64 {
+        self.shared
+            .memory_in_use
+            .load(std::sync::atomic::Ordering::Relaxed)
     }
 
     /// The Vulkan entry points (None for a context over a host's handles).

@@ -136,7 +136,12 @@ pub fn load(bytes: &[u8], path: &Path, options: &LoadOptions) -> Result<Particle
 }
 
 /// Reads `bytes` as a VTK, bgeo or Phantom file, whatever their first bytes say.
-pub fn load_as(format: Format, bytes: &[u8], path: &Path, options: &LoadOptions) -> Result<ParticleSet> {
+pub fn load_as(
+    format: Format,
+    bytes: &[u8],
+    path: &Path,
+    options: &LoadOptions,
+) -> Result<ParticleSet> {
     let points = match format {
         Format::Vtk => read_vtk(bytes, path)?,
         Format::Bgeo => read_bgeo(bytes, path)?,
@@ -434,7 +439,11 @@ fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
                             Some(w) if w[0].eq_ignore_ascii_case("LOOKUP_TABLE") => {}
                             _ => (r.pos, r.line) = save,
                         }
-                        let v = r.values(kind, r.product(n, comps, "SCALARS")?, &format!("SCALARS {name}"))?;
+                        let v = r.values(
+                            kind,
+                            r.product(n, comps, "SCALARS")?,
+                            &format!("SCALARS {name}"),
+                        )?;
                         arrays.push((name.to_string(), comps, v));
                     }
                     "VECTORS" | "NORMALS" => {
@@ -449,7 +458,8 @@ fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
                         let name = words.get(1).copied().unwrap_or("tcoords");
                         let comps = r.number(words.get(2), "the TEXTURE_COORDINATES dimension")?;
                         let kind = words.get(3).copied().unwrap_or("float");
-                        let v = r.values(kind, r.product(n, comps, &key)?, &format!("{key} {name}"))?;
+                        let v =
+                            r.values(kind, r.product(n, comps, &key)?, &format!("{key} {name}"))?;
                         arrays.push((name.to_string(), comps, v));
                     }
                     "TENSORS" => {
@@ -462,7 +472,8 @@ fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
                         let name = words.get(1).copied().unwrap_or("colors");
                         let comps = r.number(words.get(2), "the COLOR_SCALARS component count")?;
                         let kind = if r.binary { "unsigned_char" } else { "float" };
-                        let v = r.values(kind, r.product(n, comps, &key)?, &format!("{key} {name}"))?;
+                        let v =
+                            r.values(kind, r.product(n, comps, &key)?, &format!("{key} {name}"))?;
                         arrays.push((name.to_string(), comps, v));
                     }
                     _ => {

@@ -7,7 +7,7 @@ use std::process::Command;
 fn topocast() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_topocast"));
     if std::env::var_os("TOPOCAST_VALIDATION").is_none() && common_layer_installed() {
-        c.env("TOPOCAST_VALIDATION", "1");
+        c.env("TOPOCAST_VALIDATION", "sync");
     }
     c
 }
@@ -747,7 +747,11 @@ fn view_under_xvfb_takes_a_screenshot() {
         .arg(&shot)
         .env(
             "TOPOCAST_VALIDATION",
-            if common_layer_installed() { "1" } else { "0" },
+            if common_layer_installed() {
+                "sync"
+            } else {
+                "0"
+            },
         )
         .output()
         .expect("xvfb-run (apt-get install xvfb xauth; scripts/setup.sh installs it)");
@@ -812,7 +816,11 @@ fn view_under_xvfb_takes_a_screenshot() {
         .arg(dir.join("shot.png"))
         .env(
             "TOPOCAST_VALIDATION",
-            if common_layer_installed() { "1" } else { "0" },
+            if common_layer_installed() {
+                "sync"
+            } else {
+                "0"
+            },
         )
         .output()
         .unwrap();

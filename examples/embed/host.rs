@@ -89,20 +89,25 @@ impl Host {
             vec![]
         };
         let ext_ptrs = if validation {
-            vec![ash::ext::debug_utils::NAME.as_ptr()]
+            vec![
+                ash::ext::debug_utils::NAME.as_ptr(),
+                ash::ext::validation_features::NAME.as_ptr(),
+            ]
         } else {
             vec![]
         };
-        let instance = unsafe {
-            entry.create_instance(
-                &vk::InstanceCreateInfo::default()
-                    .application_info(&app)
-                    .enabled_layer_names(&layer_ptrs)
-                    .enabled_extension_names(&ext_ptrs),
-                None,
-            )
+        // Synchronization validation too: the host checks topocast's barriers.
+        let sync = [vk::ValidationFeatureEnableEXT::SYNCHRONIZATION_VALIDATION];
+        let mut features = vk::ValidationFeaturesEXT::default().enabled_validation_features(&sync);
+        let mut info = vk::InstanceCreateInfo::default()
+            .application_info(&app)
+            .enabled_layer_names(&layer_ptrs)
+            .enabled_extension_names(&ext_ptrs);
+        if validation {
+            info = info.push_next(&mut features);
         }
-        .map_err(|e| format!("vkCreateInstance: {e}"))?;
+        let instance = unsafe { entry.create_instance(&info, None) }
+            .map_err(|e| format!("vkCreateInstance: {e}"))?;
         let messenger = if validation {
             let utils = ash::ext::debug_utils::Instance::new(&entry, &instance);
             let info = vk::DebugUtilsMessengerCreateInfoEXT::default()

@@ -4,13 +4,13 @@
 use topocast::gpu::{ContextOptions, Validation};
 use topocast::{Context, Image};
 
-/// A context with validation on whenever the layer is installed (and
-/// synchronization validation when TOPOCAST_VALIDATION=sync).
+/// A context with core and synchronization validation whenever the layer is
+/// installed (TOPOCAST_VALIDATION=1: core checks only; 0 or off: none).
 pub fn gpu() -> Context {
     let validation = match std::env::var("TOPOCAST_VALIDATION").as_deref() {
-        Ok("sync") => Validation::SyncIfAvailable,
+        Ok("1") => Validation::IfAvailable,
         Ok("0") | Ok("off") => Validation::Off,
-        _ => Validation::IfAvailable,
+        _ => Validation::SyncIfAvailable,
     };
     let ctx = Context::with_options(ContextOptions {
         validation,

@@ -196,3 +196,28 @@ fn a_failed_render_writes_nothing() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("give 1 to 50000000"));
     assert!(!png.exists());
 }
+
+#[test]
+fn sums_that_would_overflow_f32_are_refused_naming_the_particle() {
+    let ctx = common::gpu();
+    let mut set = topocast::scenes::random_set(200, 0.1, 0.1, 6);
+    set.fields[0].1[7] = 1e36;
+    let values = set.field("value").unwrap().to_vec();
+    let settings = topocast::render::RenderSettings::for_particles(
+        &set,
+        topocast::Camera::three_quarter_view(&set),
+        topocast::transfer::TransferFunction::preset("coolwarm", [0.0, 1.0]).unwrap(),
+        32,
+        24,
+    );
+    let basic = topocast::render::basic::BasicRenderer::new(&ctx).unwrap();
+    let e = basic.render(&ctx, &set, &values, &settings).unwrap_err();
+    assert!(e.to_string().contains("particle 7"), "{e}");
+    assert!(e.to_string().contains("rescale"), "{e}");
+    let tc = topocast::render::tc::TcRenderer::new(&ctx).unwrap();
+    let e = tc
+        .render(&ctx, &set, &values, &settings, &Default::default())
+        .unwrap_err();
+    assert!(e.to_string().contains("particle 7"), "{e}");
+    common::assert_validation_clean(&ctx);
+}

@@ -278,6 +278,7 @@ impl BasicRenderer {
         settings: &RenderSettings,
     ) -> Result<(Image, RenderReport)> {
         settings.validate(particles)?;
+        settings.validate_field(particles, field)?;
         if settings.mode != super::RenderMode::Dvr {
             return Err(Error::Unsupported(
                 "the basic raycaster renders dvr only; iso and mixed modes need --method tc or reference".into(),

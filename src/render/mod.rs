@@ -205,6 +205,41 @@ impl RenderSettings {
         self.camera.basis()?;
         Ok(())
     }
+
+    /// Refuses a field whose eq. (1) sums could overflow f32 on the GPU
+    /// (they would come out Inf or NaN): no particle's largest term (its
+    /// kernel weight at distance 0 times |value|, times its volume for the
+    /// SPH interpolant, and the weight itself) times the particle count may
+    /// reach 1e37.
+    pub fn validate_field(&self, particles: &ParticleSet, field: &[f32]) -> Result<()> {
+        let volumes = if self.interpolant == Interpolant::Sph {
+            particles.volumes()
+        } else {
+            None
+        };
+        let mut worst = (0f64, 0usize);
+        for (i, (h, q)) in particles.support.iter().zip(field).enumerate() {
+            let w = self.kernel.weight(0.0, *h as f64);
+            let v = volumes.as_ref().map(|v| v[i] as f64).unwrap_or(1.0);
+            let term = w * ((*q as f64).abs() * v).max(1.0);
+            if term > worst.0 {
+                worst = (term, i);
+            }
+        }
+        if !(worst.0 * particles.len() as f64).is_finite()
+            || worst.0 * particles.len() as f64 >= 1e37
+        {
+            let i = worst.1;
+            return Err(Error::Invalid(format!(
+                "particle {i}: its support {:e} and value {:e} give kernel terms up to {:.1e}, and {} such sums overflow f32 on the GPU; rescale the field or the length unit (positions and h in a unit where h is near 1)",
+                particles.support[i],
+                field[i],
+                worst.0,
+                particles.len()
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// Linear, premultiplied RGBA in [0, 1], row-major from the top-left.

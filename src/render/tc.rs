@@ -577,6 +577,7 @@ impl TcRenderer {
         switches: &TcSwitches,
     ) -> Result<(Image, RenderReport)> {
         settings.validate(set)?;
+        settings.validate_field(set, field)?;
         let built = octree::build_for(ctx, &self.octree, set, field, octree::DEFAULT_MAX_DEPTH)?;
         let target = TcTarget::new(
             ctx,

@@ -346,31 +346,25 @@ impl BasicRenderer {
             Ok(())
         })?;
         let mut stages = timer.read()?;
-        let mut passes = PASSES_PER_SUBMIT;
-        loop {
-            let left = target.unfinished_after(ctx, passes - 1)?;
-            if left == 0 {
-                break;
-            }
-            if passes >= MAX_PASSES {
-                return Err(Error::Unsupported(format!(
-                    "the basic raycast did not finish within {MAX_PASSES} passes ({left} tiles left); use a larger step, a smaller image or --method tc"
-                )));
-            }
-            ctx.submit_and_wait("basic passes", |cmd| {
-                timer.begin(cmd);
-                timer.mark(cmd, "start");
-                self.record_cast(ctx, cmd, gpu, grid, target, passes, PASSES_PER_SUBMIT);
-                timer.mark(cmd, "cast");
+        let passes = super::finish_passes(
+            "the basic raycast",
+            "use a larger step, a smaller image or --method tc",
+            PASSES_PER_SUBMIT,
+            PASSES_PER_SUBMIT,
+            MAX_PASSES,
+            |pass| target.unfinished_after(ctx, pass),
+            |first| {
+                ctx.submit_and_wait("basic passes", |cmd| {
+                    timer.begin(cmd);
+                    timer.mark(cmd, "start");
+                    self.record_cast(ctx, cmd, gpu, grid, target, first, PASSES_PER_SUBMIT);
+                    timer.mark(cmd, "cast");
+                    Ok(())
+                })?;
+                super::add_stage_times(&mut stages, timer.read()?);
                 Ok(())
-            })?;
-            for (name, ms) in timer.read()? {
-                if let Some(entry) = stages.iter_mut().find(|(n, _)| *n == name) {
-                    entry.1 += ms;
-                }
-            }
-            passes += PASSES_PER_SUBMIT;
-        }
+            },
+        )?;
         // The passes that did work: up to the first that left no tile unfinished.
         let mut ran = 1;
         while ran < passes && target.unfinished_after(ctx, ran - 1)? > 0 {
@@ -463,23 +457,20 @@ impl BasicRenderer {
         })?;
         // Points in cells denser than one pass's budget go on in more passes
         // (untimed: the timed query is the first submission's).
-        let mut passes = PASSES_PER_SUBMIT;
-        loop {
-            let left = ctx.read_pod::<u32>(&unfinished, passes as usize)?[passes as usize - 1];
-            if left == 0 {
-                break;
-            }
-            if passes >= MAX_PASSES {
-                return Err(Error::Unsupported(format!(
-                    "basic: {left} of the {n_points} points did not finish their gathers within {MAX_PASSES} passes; use --method tc or --method reference"
-                )));
-            }
-            ctx.submit_and_wait("basic sample passes", |cmd| {
-                record_passes(cmd, passes);
-                Ok(())
-            })?;
-            passes += PASSES_PER_SUBMIT;
-        }
+        super::finish_passes(
+            &format!("basic: the gathers at {n_points} points"),
+            "use --method tc or --method reference",
+            PASSES_PER_SUBMIT,
+            PASSES_PER_SUBMIT,
+            MAX_PASSES,
+            |pass| Ok(ctx.read_pod::<u32>(&unfinished, pass as usize + 1)?[pass as usize]),
+            |first| {
+                ctx.submit_and_wait("basic sample passes", |cmd| {
+                    record_passes(cmd, first);
+                    Ok(())
+                })
+            },
+        )?;
         ctx.read_pod::<[f32; 2]>(&out, points.len())
     }
 }

@@ -301,6 +301,45 @@ pub struct RenderReport {
     pub memory_bytes: u64,
 }
 
+/// The host side of a resumable cast (tc's packets, basic's rays, basic's
+/// sample points): a first submission recorded passes `0..first`; while the
+/// last recorded pass left work (`left_after(pass)`, read back), `submit(p)`
+/// records and submits `per_submit` more from pass p, at most `max` in all,
+/// so that no input runs forever. Returns the passes recorded.
+pub(crate) fn finish_passes(
+    what: &str,
+    advice: &str,
+    first: u32,
+    per_submit: u32,
+    max: u32,
+    mut left_after: impl FnMut(u32) -> Result<u32>,
+    mut submit: impl FnMut(u32) -> Result<()>,
+) -> Result<u32> {
+    let mut passes = first;
+    loop {
+        let left = left_after(passes - 1)?;
+        if left == 0 {
+            return Ok(passes);
+        }
+        if passes >= max {
+            return Err(Error::Unsupported(format!(
+                "{what} did not finish within {max} passes ({left} left); {advice}"
+            )));
+        }
+        submit(passes)?;
+        passes += per_submit;
+    }
+}
+
+/// Adds a later submission's stage times to the first's.
+pub(crate) fn add_stage_times(stages: &mut [(String, f64)], more: Vec<(String, f64)>) {
+    for (name, ms) in more {
+        if let Some(entry) = stages.iter_mut().find(|(n, _)| *n == name) {
+            entry.1 += ms;
+        }
+    }
+}
+
 /// What the loop-bound flags say, in words.
 pub fn flag_fallbacks(flags: &crate::gpu_types::Flags, settings: &RenderSettings) -> Vec<String> {
     let mut out = Vec::new();

@@ -527,42 +527,38 @@ impl TcRenderer {
             Ok(())
         })?;
         let mut stages = timer.read()?;
-        let mut passes = PASSES_PER_SUBMIT;
-        loop {
-            // The last pass's count: the x of its indirect command.
-            let last = ctx.read_buffer(&target.unfinished, (passes as u64 - 1) * 16, 4)?;
-            let left: u32 = bytemuck::pod_read_unaligned(&last);
-            if left == 0 {
-                break;
-            }
-            if passes >= MAX_PASSES {
-                return Err(Error::Unsupported(format!(
-                    "the tc raycast did not finish within {MAX_PASSES} passes ({left} packets left); use a larger step or a smaller image"
-                )));
-            }
-            ctx.submit_and_wait("tc passes", |cmd| {
-                timer.begin(cmd);
-                timer.mark(cmd, "start");
-                self.record_cast(
-                    ctx,
-                    cmd,
-                    particles,
-                    tree,
-                    target,
-                    &stage,
-                    passes,
-                    PASSES_PER_SUBMIT,
-                );
-                timer.mark(cmd, "cast");
+        let passes = super::finish_passes(
+            "the tc raycast",
+            "use a larger step or a smaller image",
+            PASSES_PER_SUBMIT,
+            PASSES_PER_SUBMIT,
+            MAX_PASSES,
+            |pass| {
+                // The pass's count: the x of its indirect command.
+                let last = ctx.read_buffer(&target.unfinished, pass as u64 * 16, 4)?;
+                Ok(bytemuck::pod_read_unaligned(&last))
+            },
+            |first| {
+                ctx.submit_and_wait("tc passes", |cmd| {
+                    timer.begin(cmd);
+                    timer.mark(cmd, "start");
+                    self.record_cast(
+                        ctx,
+                        cmd,
+                        particles,
+                        tree,
+                        target,
+                        &stage,
+                        first,
+                        PASSES_PER_SUBMIT,
+                    );
+                    timer.mark(cmd, "cast");
+                    Ok(())
+                })?;
+                super::add_stage_times(&mut stages, timer.read()?);
                 Ok(())
-            })?;
-            for (name, ms) in timer.read()? {
-                if let Some(entry) = stages.iter_mut().find(|(n, _)| *n == name) {
-                    entry.1 += ms;
-                }
-            }
-            passes += PASSES_PER_SUBMIT;
-        }
+            },
+        )?;
         stages.push(("passes".into(), passes as f64));
         Ok(stages)
     }

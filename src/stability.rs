@@ -176,10 +176,10 @@ impl Report {
     /// The Markdown table of STABILITY.md: one row per regime and method.
     pub fn markdown(&self) -> String {
         let mut s = format!(
-            "Device: {} ({}), commit {}, scale {:?}, {} timed run(s) after a warm-up per cell; exact bound RMSE <= {:.0e}.\n\n",
+            "Device: {} ({}), commit {}, scale {:?}, {} render(s) per GPU cell: one warm-up, then the (lower) median of the rest (sets over 2 million particles: one after the warm-up; the reference: one, wall clock); exact bound RMSE <= {:.0e}.\n\n",
             self.device, self.driver, self.commit, self.scale, self.runs, self.exact_rmse_bound
         );
-        s.push_str("| regime | particles | method | behaviour | RMSE | max abs | px > 3 % (covered) | GPU ms (build + cast) | memory MiB | fallbacks / error |\n");
+        s.push_str("| regime | particles | method | behaviour | RMSE | max abs | px > 3 % (covered) | ms (GPU build + cast; reference: wall) | memory MiB | fallbacks / error |\n");
         s.push_str("|---|---:|---|---|---:|---:|---:|---:|---:|---|\n");
         for r in &self.regimes {
             for c in &r.cells {
@@ -655,15 +655,20 @@ pub fn regimes(scale: Scale) -> Result<Vec<Regime>> {
             notes: vec![],
         });
     }
-    // The largest set: 10^7 (CI: 2 x 10^5).
-    {
-        let n = if full { 10_000_000 } else { 200_000 };
-        let hh = 2.0 * (1.0 / n as f32).cbrt();
-        let set = crate::scenes::random_set(n, hh, hh, 87);
+    // The largest sets: 10^7 and 8 x 10^6, the most whose positions fit one
+    // storage buffer on lavapipe (128 MiB binds); CI: 2 x 10^5.
+    let sizes: &[(usize, &'static str)] = if full {
+        &[(10_000_000, "random-1e7"), (8_000_000, "random-8e6")]
+    } else {
+        &[(200_000, "random-2e5")]
+    };
+    for (n, name) in sizes {
+        let hh = 2.0 * (1.0 / *n as f32).cbrt();
+        let set = crate::scenes::random_set(*n, hh, hh, 87);
         let settings = default_view(&set, "value", w, h)?;
         out.push(Regime {
-            name: if full { "random-1e7" } else { "random-2e5" },
-            breaks: "the largest random set of the scale, about 30 neighbours per particle",
+            name,
+            breaks: "a large random set, about 30 neighbours per particle: where the buffers reach the device's limits",
             set,
             field: "value".into(),
             settings,
@@ -732,7 +737,7 @@ fn render_variant(
         times.push(last.1.timings_ms.iter().map(|(_, ms)| ms).sum::<f64>());
     }
     times.sort_by(f64::total_cmp);
-    let median = times[times.len() / 2];
+    let median = times[(times.len() - 1) / 2];
     Ok((last.0, last.1, Some(median)))
 }
 
@@ -752,8 +757,12 @@ pub fn run(
         let (truth, _) = reference::render(&regime.set, values, &regime.settings)?;
         let mut cells = Vec::new();
         for variant in variants() {
+            // The reference is timed once; the largest set gets one timed run
+            // after its warm-up (each of its renders takes seconds on lavapipe).
             let runs = if matches!(variant.kind, VariantKind::Reference) {
                 1
+            } else if regime.set.len() > 2_000_000 {
+                runs.min(2)
             } else {
                 runs
             };

@@ -664,12 +664,21 @@ impl State {
         let particles = self.source.particles();
         let switches = TcSwitches::default();
         if self.method == Method::Basic {
-            // One submission per frame: the first submission's passes (a frame
-            // needing more shows what they reached; view is not a measurement).
+            // One submission per frame, with as many passes as tc's (a frame
+            // that needs more shows what they reached).
             let bt = &self.basic_target;
             bt.frame.record_update(ctx, cmd, &self.settings)?;
             ctx.compute_barrier(cmd);
-            self.basic.record_frame(ctx, cmd, particles, &self.grid, bt);
+            self.basic.grid.record(ctx, cmd, particles, &self.grid);
+            self.basic.record_cast(
+                ctx,
+                cmd,
+                particles,
+                &self.grid,
+                bt,
+                0,
+                crate::embed::EMBED_PASSES,
+            );
             timer.mark(cmd, "tree");
             timer.mark(cmd, "cast");
         } else {

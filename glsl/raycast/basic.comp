@@ -98,6 +98,8 @@ void main() {
         done = k > k1 || acc.a >= p.tf_domain.z;
     }
 
+    // The safety net under the cost accounting: a batch lavapipe cut is reported.
+    if (loop_limiter_fired(min(pc.budget, 2u) + 1u) && gl_SubgroupInvocationID == 0u) atomicAdd(flags.slab_loop_exceeded, 1u);
     if (inside) {
         image[ray] = acc;
         ray_state[ray] = BasicRay(uvec4(uint(k), cell, next, done ? 0u : 1u), vec4(num, den, 0.0, 0.0));

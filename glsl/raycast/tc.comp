@@ -315,9 +315,10 @@ uint slab_fetch_round(const bool lod, uint base, uint total, inout uint slot, Sl
         bool keep = false;
         vec4 pp = vec4(0.0);
         uint j = 0u;
+        uint walked = 0u;   // this lane's loop trips; the batch spends the subgroup's longest
         if (t < total) {
             // This lane's references only increase, so its slot cursor only advances.
-            while (slot + 1u < cache_count && (lod ? cache_lod_start[slot + 1u] : cache_own_start[slot + 1u]) <= t) { ++slot; ++cost; }
+            while (slot + 1u < cache_count && (lod ? cache_lod_start[slot + 1u] : cache_own_start[slot + 1u]) <= t) { ++slot; ++walked; }
             uint e = t - (lod ? cache_lod_start[slot] : cache_own_start[slot]);
             uint v = lod ? lod_entry_values[cache_lod_first[slot] + e] : entry_values[cache_own_first[slot] + e];
             j = v & ~HOME_FLAG;
@@ -341,10 +342,11 @@ uint slab_fetch_round(const bool lod, uint base, uint total, inout uint slot, Sl
                         ivec4 kp = cache_key[c];
                         if (kp.w == kc.w && cache_use_lod[c] != 0u && all(greaterThanEqual(kp.xyz, r_lo)) && all(lessThanEqual(kp.xyz, r_hi))) keep = false;
                     }
-                    cost += slot;
+                    walked += slot;
                 }
             }
         }
+        cost += subgroupMax(walked);
         uvec4 kept = subgroupBallot(keep);
         uvec4 below = kept & gl_SubgroupLtMask;
         uint rank = bitCount(below.x) + bitCount(below.y) + bitCount(below.z) + bitCount(below.w);
@@ -849,6 +851,8 @@ void main() {
                      subgroupAll(!writes || done || int(k) > k1), subgroupMax(lane_cost));
         barrier();
     }
+    // The safety net under the cost accounting: a batch lavapipe cut is reported.
+    if (loop_limiter_fired(min(pc.budget, 2u) + 1u) && gl_SubgroupInvocationID == 0u) atomicAdd(flags.slab_loop_exceeded, 1u);
     if (writes) image[pixel.y * p.image.x + pixel.x] = acc;
     if (mode != 0u) ray_state[packet * RAYS + lid] = vec2(prev_value, prev_covered ? 1.0 : 0.0);
     if (lid == 0u) {

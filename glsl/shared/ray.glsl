@@ -69,3 +69,15 @@ void composite_surface(RenderParams p, float iso, float alignment, float opacity
 }
 
 #endif
+
+// lavapipe (llvmpipe) ends every loop of a shader once their iterations
+// together reach 65535 per SIMD batch, silently, and from then on every loop
+// runs its body once and stops. A loop of `n` (>= 2, not a constant, so it
+// is not unrolled) iterations run after the real work therefore counts fewer
+// than n exactly when the limiter fired: the canary that turns lavapipe's
+// silent cut into a flag the host reports (on other drivers it always counts n).
+bool loop_limiter_fired(uint n) {
+    uint counted = 0u;
+    for (uint i = 0u; i < n; ++i) counted += 1u;
+    return counted != n;
+}

@@ -324,6 +324,35 @@ fn sub_pixel_particles(set: &ParticleSet, settings: &RenderSettings) -> Result<u
     Ok(n)
 }
 
+/// Particles that no pixel ray passes within their support (checked against
+/// the ray of the pixel nearest to the particle's projection).
+pub fn missed_by_every_ray(set: &ParticleSet, settings: &RenderSettings) -> Result<usize> {
+    let b = settings.camera.basis()?;
+    let (w, h) = (settings.width, settings.height);
+    let aspect = w as f64 / h as f64;
+    let mut missed = 0;
+    for (p, r) in set.positions.iter().zip(&set.support) {
+        let d = glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) - b.eye;
+        let depth = d.dot(b.forward);
+        if depth <= 0.0 {
+            continue;
+        }
+        let sx = d.dot(b.right) / (depth * b.tan_half_fov * aspect);
+        let sy = d.dot(b.up) / (depth * b.tan_half_fov);
+        let px = ((sx + 1.0) * 0.5 * w as f64 - 0.5).round();
+        let py = ((1.0 - sy) * 0.5 * h as f64 - 0.5).round();
+        if px < 0.0 || py < 0.0 || px >= w as f64 || py >= h as f64 {
+            continue; // off screen
+        }
+        let ray = b.ray(px as u32, py as u32, w, h);
+        let off = (d - d.dot(ray) * ray).length();
+        if off >= *r as f64 {
+            missed += 1;
+        }
+    }
+    Ok(missed)
+}
+
 /// The regimes at `scale`, in the order of the table.
 pub fn regimes(scale: Scale) -> Result<Vec<Regime>> {
     let full = scale == Scale::Full;
@@ -409,7 +438,7 @@ pub fn regimes(scale: Scale) -> Result<Vec<Regime>> {
             notes: vec![],
         });
     }
-    // Camera far away, and the same view with the sub-pixel rule.
+    // Camera far away: LOD at its coarsest, supports below a pixel.
     {
         let scene = crate::scenes::dam_at(20110601, if full { 1.0 } else { 2.5 });
         let set = scene.particles;
@@ -419,28 +448,45 @@ pub fn regimes(scale: Scale) -> Result<Vec<Regime>> {
         settings.camera = scene.camera.moved_away(16.0)?;
         let sub = sub_pixel_particles(&set, &settings)?;
         let n = set.len();
-        let clamped = set.with_min_support_pixels(&settings, 1.0)?;
-        let settings_clamped = settings.clone();
         out.push(Regime {
             name: "camera-far",
             breaks: "the dam from 16x its distance: particles smaller than a pixel, LOD at its coarsest",
             notes: vec![format!(
-                "{sub} of {n} supports are smaller than the pixel footprint at their depth, so they can fall between rays"
+                "{sub} of {n} supports are smaller than the pixel footprint at their depth; the fluid is dense and its supports overlap, and {} particles are missed by every ray",
+                missed_by_every_ray(&set, &settings)?
             )],
-            set: set.clone(),
+            set,
             field: scene.field.clone(),
             settings,
         });
+    }
+    // Sparse sub-pixel particles (spray seen from afar), without and with the
+    // sub-pixel rule.
+    {
+        let n = if full { 20_000 } else { 3_000 };
+        let set = crate::scenes::random_set(n, 0.004, 0.004, 86);
+        let mut settings = default_view(&set, "value", w, h)?;
+        settings.camera = settings.camera.moved_away(4.0)?;
+        let missed = missed_by_every_ray(&set, &settings)?;
+        let clamped = set.with_min_support_pixels(&settings, 1.0)?;
+        let missed_after = missed_by_every_ray(&clamped, &settings)?;
         out.push(Regime {
-            name: "camera-far-min-1px",
-            breaks: "the same view with --min-support-pixels 1: every support at least one pixel footprint (SPLASH's h >= half a pixel on its smoothing length)",
+            name: "sub-pixel-sparse",
+            breaks: "isolated particles of h = 0.004 seen from 4x the distance: supports far below a pixel",
             notes: vec![format!(
-                "{} supports enlarged; 0 below a pixel after",
-                set.support.iter().zip(&clamped.support).filter(|(a, b)| a != b).count()
+                "{missed} of {n} particles are missed by every ray (no ray passes within their support): they are not in the image of any method"
             )],
+            set,
+            field: "value".into(),
+            settings: settings.clone(),
+        });
+        out.push(Regime {
+            name: "sub-pixel-min-1px",
+            breaks: "the same with --min-support-pixels 1: every support at least one pixel footprint (SPLASH's h >= half a pixel on its smoothing length)",
+            notes: vec![format!("{missed_after} of {n} particles missed by every ray after the rule")],
             set: clamped,
-            field: scene.field,
-            settings: settings_clamped,
+            field: "value".into(),
+            settings,
         });
     }
     // Rays grazing node and slab borders: particles, rays and samples exactly on them.

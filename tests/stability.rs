@@ -160,3 +160,28 @@ fn repeated_renders_are_bit_identical() {
     }
     common::assert_validation_clean(&ctx);
 }
+
+/// The sub-pixel rule: isolated particles far below a pixel are missed by
+/// every ray; grown to a pixel footprint, none is.
+#[test]
+fn the_sub_pixel_rule_leaves_no_particle_between_rays() {
+    let set = topocast::scenes::random_set(2000, 0.004, 0.004, 86);
+    let mut settings = topocast::render::RenderSettings::for_particles(
+        &set,
+        topocast::Camera::three_quarter_view(&set),
+        topocast::transfer::TransferFunction::preset("coolwarm", [0.0, 1.0]).unwrap(),
+        64,
+        48,
+    );
+    settings.camera = settings.camera.moved_away(4.0).unwrap();
+    let before = stability::missed_by_every_ray(&set, &settings).unwrap();
+    assert!(before > set.len() / 2, "{before} missed");
+    let grown = set.with_min_support_pixels(&settings, 1.0).unwrap();
+    assert_eq!(
+        stability::missed_by_every_ray(&grown, &settings).unwrap(),
+        0
+    );
+    // Near particles keep their support.
+    let near = set.with_min_support_pixels(&settings, 0.0).unwrap();
+    assert_eq!(near.support, set.support);
+}

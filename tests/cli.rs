@@ -915,3 +915,29 @@ fn bench_takes_particle_files() {
     );
     assert_eq!(rows.len(), 7, "reference, basic, tc and its four switches");
 }
+
+/// Two runs of the same command write byte-identical images (basic and tc),
+/// with synchronization validation on and no message.
+#[test]
+fn two_runs_of_the_same_render_are_byte_identical() {
+    for method in ["basic", "tc"] {
+        let run = |k: u32| {
+            let png = scratch(&format!("same-{method}-{k}.png"));
+            let out = topocast()
+                .args([
+                    "render", "--scene", "tsensor", "--size", "96x72", "--method", method, "--out",
+                ])
+                .arg(&png)
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            assert!(!String::from_utf8_lossy(&out.stderr).contains("validation"));
+            std::fs::read(&png).unwrap()
+        };
+        assert_eq!(run(1), run(2), "{method}: two runs differ");
+    }
+}

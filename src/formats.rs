@@ -584,13 +584,26 @@ fn read_bgeo(bytes: &[u8], path: &Path) -> Result<Points> {
     let mut inflated = Vec::new();
     let compressed = bytes.starts_with(&GZIP);
     let data: &[u8] = if compressed {
-        flate2::read::GzDecoder::new(bytes)
+        // A bound on what a small file may inflate to (a gzip bomb): particle
+        // data compresses far less than 256:1.
+        let limit = (bytes.len() as u64).saturating_mul(256).max(1 << 20);
+        let read = flate2::read::GzDecoder::new(bytes)
+            .take(limit + 1)
             .read_to_end(&mut inflated)
             .map_err(|e| Error::Binary {
                 path: path.to_path_buf(),
                 offset: 0,
                 message: format!("the gzip stream is damaged: {e}"),
             })?;
+        if read as u64 > limit {
+            return Err(Error::Binary {
+                path: path.to_path_buf(),
+                offset: 0,
+                message: format!(
+                    "the gzip stream inflates past {limit} bytes, 256 times the file: not particle data"
+                ),
+            });
+        }
         &inflated
     } else {
         bytes

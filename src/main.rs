@@ -140,6 +140,9 @@ struct StabilityArgs {
     /// Writes stability.json and table.md here.
     #[arg(long, default_value = "stability")]
     out_dir: PathBuf,
+    /// Only these regimes (names as in the table; default: all).
+    #[arg(long, value_delimiter = ',')]
+    regimes: Vec<String>,
 }
 
 /// The switches of `--method tc`, one per mechanism (Table 1's columns).
@@ -1178,17 +1181,23 @@ fn cmd_occupancy(args: OccupancyArgs) -> Result<()> {
 fn cmd_stability(args: StabilityArgs) -> Result<()> {
     let ctx = Context::new()?;
     std::fs::create_dir_all(&args.out_dir).map_err(|e| Error::io(&args.out_dir, e))?;
-    let report = topocast::stability::run(&ctx, args.scale, args.runs.max(1), |regime, cell| {
-        eprintln!(
-            "{regime}: {}: {}{}",
-            cell.method,
-            cell.outcome.word(),
-            cell.error
-                .as_ref()
-                .map(|e| format!(", rmse {:.1e}", e.rmse))
-                .unwrap_or_default()
-        );
-    })?;
+    let report = topocast::stability::run_only(
+        &ctx,
+        args.scale,
+        args.runs.max(1),
+        &args.regimes,
+        |regime, cell| {
+            eprintln!(
+                "{regime}: {}: {}{}",
+                cell.method,
+                cell.outcome.word(),
+                cell.error
+                    .as_ref()
+                    .map(|e| format!(", rmse {:.1e}", e.rmse))
+                    .unwrap_or_default()
+            );
+        },
+    )?;
     write_json(&args.out_dir.join("stability.json"), &report)?;
     let table = report.markdown();
     let path = args.out_dir.join("table.md");

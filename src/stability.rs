@@ -241,7 +241,12 @@ pub fn judge(image: &Image, truth: &Image, fallbacks: &[String]) -> Result<(Outc
     }
     let approximate = fallbacks.iter().any(|f| f.contains("approximation"));
     let cut = fallbacks.iter().any(|f| f.contains("may be wrong"));
-    let outcome = if e.rmse <= EXACT_RMSE_BOUND {
+    // A reported cut is named even where the image came out right. An
+    // approximation (LOD) is judged by its report alone: the table gives its
+    // error, and the --no-lod column checks the exact paths beneath it.
+    let outcome = if cut {
+        Outcome::CutReported
+    } else if e.rmse <= EXACT_RMSE_BOUND {
         if fallbacks.is_empty() {
             Outcome::BoundHeld
         } else {
@@ -249,8 +254,6 @@ pub fn judge(image: &Image, truth: &Image, fallbacks: &[String]) -> Result<(Outc
         }
     } else if approximate {
         Outcome::FallbackTaken
-    } else if cut {
-        Outcome::CutReported
     } else {
         Outcome::Failed
     };
@@ -793,12 +796,36 @@ pub fn run(
     ctx: &Context,
     scale: Scale,
     runs: usize,
+    progress: impl FnMut(&str, &Cell),
+) -> Result<Report> {
+    run_only(ctx, scale, runs, &[], progress)
+}
+
+/// As [`run`], for the regimes named in `only` (all when empty).
+pub fn run_only(
+    ctx: &Context,
+    scale: Scale,
+    runs: usize,
+    only: &[String],
     mut progress: impl FnMut(&str, &Cell),
 ) -> Result<Report> {
     let basic = BasicRenderer::new(ctx)?;
     let tc = TcRenderer::new(ctx)?;
     let mut regimes_out = Vec::new();
-    for regime in regimes(scale)? {
+    let all = regimes(scale)?;
+    if let Some(unknown) = only
+        .iter()
+        .find(|n| !all.iter().any(|r| r.name == n.as_str()))
+    {
+        return Err(Error::Invalid(format!(
+            "no regime named {unknown}; the regimes: {}",
+            all.iter().map(|r| r.name).collect::<Vec<_>>().join(", ")
+        )));
+    }
+    for regime in all {
+        if !only.is_empty() && !only.iter().any(|n| n == regime.name) {
+            continue;
+        }
         let values = regime.set.field(&regime.field).unwrap_or(&[]);
         let (truth, _) = reference::render(&regime.set, values, &regime.settings)?;
         let mut cells = Vec::new();

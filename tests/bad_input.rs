@@ -221,3 +221,15 @@ fn sums_that_would_overflow_f32_are_refused_naming_the_particle() {
     assert!(e.to_string().contains("particle 7"), "{e}");
     common::assert_validation_clean(&ctx);
 }
+
+#[test]
+fn a_gzip_bomb_is_refused() {
+    use std::io::Write;
+    let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
+    gz.write_all(b"BgeoV").unwrap();
+    gz.write_all(&vec![0u8; 64 << 20]).unwrap();
+    let bytes = gz.finish().unwrap();
+    assert!(bytes.len() < 256 << 10, "{} bytes", bytes.len());
+    let e = load_as(Format::Bgeo, &bytes).unwrap_err();
+    assert!(e.to_string().contains("inflates past"), "{e}");
+}

@@ -44,6 +44,14 @@ fn every_method_in_every_regime_holds_its_bound_or_says_why() {
                 c.message
             );
         }
+        // basic's passes keep every batch under lavapipe's limit (the canary never fires).
+        let basic = report.cell(&r.name, "basic").unwrap();
+        assert!(
+            basic.fallbacks.iter().all(|f| !f.contains("may be wrong")),
+            "{}: {:?}",
+            r.name,
+            basic.fallbacks
+        );
         // The exact methods are exact everywhere.
         for exact in ["basic", "tc --no-lod"] {
             let c = report.cell(&r.name, exact).unwrap();

@@ -52,7 +52,9 @@ bool grid_gather_resume(vec3 x, GridParams g, uint kernel, uint interpolant, uin
         }
         if (next != NO_PARTICLE) begin = clamp(next, begin, end);
         uint trip = min(end - begin, budget - min(spent, budget));
-        spent = subgroupMax(spent) + subgroupMax(trip) + 1u;
+        // The cell loop's iteration, and the particle loop's trips plus its
+        // exit (gallivm's limiter counts the iteration that leaves a loop too).
+        spent = subgroupMax(spent) + subgroupMax(trip) + 2u;
         for (uint j = begin; j < begin + trip; ++j) {
             if (hashed && any(notEqual(grid_home_cell(sorted_pos_h[j].xyz, g), nc))) continue;
             grid_add(x, j, kernel, interpolant, num, den);
@@ -67,5 +69,6 @@ bool grid_gather_resume(vec3 x, GridParams g, uint kernel, uint interpolant, uin
             return false;
         }
     }
+    spent += 1u;   // the cell loop's exit
     return true;
 }

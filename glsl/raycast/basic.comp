@@ -86,7 +86,7 @@ void main() {
     GridParams g = grid;
     uint spent = 0u;   // this pass's loop iterations, as the batch spends them
     for (uint guard = 0u; !done && guard < pc.budget; ++guard) {   // samples
-        spent = subgroupMax(spent) + 1u;
+        spent = subgroupMax(spent) + 2u;   // this iteration and, at the end, the loop's exit
         if (spent >= pc.budget) break;
         vec3 x = origin + (float(k) * step) * dir;
         if (!grid_gather_resume(x, g, p.image.z, p.image.w, pc.count, pc.budget, cell, next, num, den, spent)) break;

@@ -68,8 +68,6 @@ void composite_surface(RenderParams p, float iso, float alignment, float opacity
     acc.a += w;
 }
 
-#endif
-
 // lavapipe (llvmpipe) ends every loop of a shader once their iterations
 // together reach 65535 per SIMD batch, silently, and from then on every loop
 // runs its body once and stops. A loop of `n` (>= 2, not a constant, so it
@@ -81,3 +79,5 @@ bool loop_limiter_fired(uint n) {
     for (uint i = 0u; i < n; ++i) counted += 1u;
     return counted != n;
 }
+
+#endif

@@ -128,9 +128,10 @@ impl FrameTarget {
 }
 
 /// Loop iterations one pass of the basic raycast may spend per SIMD batch,
-/// below the 65535 at which lavapipe ends a shader's loops (the margin covers
-/// the few loop entries the count does not model).
-pub const PASS_BUDGET: u32 = 48_000;
+/// well below the 65535 at which lavapipe ends a shader's loops: tc's budget,
+/// which the canary never saw exceeded (48000 was, on two regimes of the
+/// stability suite).
+pub const PASS_BUDGET: u32 = 16_000;
 /// Passes recorded per submission, and the most one frame may take.
 pub const PASSES_PER_SUBMIT: u32 = 8;
 pub const MAX_PASSES: u32 = 4096;

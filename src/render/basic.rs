@@ -127,14 +127,9 @@ impl FrameTarget {
     }
 }
 
-/// Loop iterations one pass of the basic raycast may spend per SIMD batch,
-/// well below the 65535 at which lavapipe ends a shader's loops: tc's budget,
-/// which the canary never saw exceeded (48000 was, on two regimes of the
-/// stability suite).
-pub const PASS_BUDGET: u32 = 16_000;
-/// Passes recorded per submission, and the most one frame may take.
+pub use super::{MAX_PASSES, PASS_BUDGET};
+/// Passes recorded per submission.
 pub const PASSES_PER_SUBMIT: u32 = 8;
-pub const MAX_PASSES: u32 = 4096;
 
 /// The basic raycaster's per-frame buffers: the image and, for its resumable
 /// passes, where each ray stopped and which 8x8 tiles are unfinished.
@@ -190,7 +185,7 @@ impl BasicRenderer {
     }
 
     /// Records raycast passes `first..first + count` of a built grid into
-    /// `cmd`. Pass 0 runs every 8x8 tile (and clears the target first); each
+    /// `cmd`. Pass 0 runs every 8x8 tile and writes every pixel afresh; each
     /// later pass only the tiles the pass before left unfinished (an indirect
     /// dispatch of its count), so finished tiles cost nothing.
     #[allow(clippy::too_many_arguments)]
@@ -221,36 +216,17 @@ impl BasicRenderer {
             &target.unfinished,
             &target.active_tiles,
         ];
-        let reset: Vec<[u32; 4]> = (0..count).map(|_| [0, 1, 1, 0]).collect();
-        unsafe {
-            ctx.device().cmd_update_buffer(
-                cmd,
-                target.unfinished.raw(),
-                first as u64 * 16,
-                bytemuck::cast_slice(&reset),
-            )
-        };
-        ctx.compute_barrier(cmd);
-        for pass in first..first + count {
-            let push = [particles.count, pass, PASS_BUDGET, target.tiles[0]];
-            if pass == 0 {
-                self.raycast.dispatch(
-                    cmd,
-                    &buffers,
-                    bytemuck::bytes_of(&push),
-                    [target.tiles[0], target.tiles[1], 1],
-                );
-            } else {
-                self.raycast.dispatch_indirect(
-                    cmd,
-                    &buffers,
-                    bytemuck::bytes_of(&push),
-                    &target.unfinished,
-                    (pass as u64 - 1) * 16,
-                );
-            }
-            ctx.compute_barrier(cmd);
-        }
+        super::record_resumable_passes(
+            ctx,
+            cmd,
+            &self.raycast,
+            &buffers,
+            &target.unfinished,
+            first,
+            count,
+            [target.tiles[0], target.tiles[1], 1],
+            |pass| vec![particles.count, pass, PASS_BUDGET, target.tiles[0]],
+        );
     }
 
     /// Records the grid build over `gpu` and the first submission's passes of

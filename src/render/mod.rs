@@ -226,9 +226,8 @@ impl RenderSettings {
                 worst = (term, i);
             }
         }
-        if !(worst.0 * particles.len() as f64).is_finite()
-            || worst.0 * particles.len() as f64 >= 1e37
-        {
+        let bound = worst.0 * particles.len() as f64;
+        if !(bound < 1e37) {
             let i = worst.1;
             return Err(Error::Invalid(format!(
                 "particle {i}: its support {:e} and value {:e} give kernel terms up to {:.1e}, and {} such sums overflow f32 on the GPU; rescale the field or the length unit (positions and h in a unit where h is near 1)",
@@ -299,6 +298,55 @@ pub struct RenderReport {
     /// Paths taken because an assumption failed (a ray cut at the step bound, ...).
     pub fallbacks: Vec<String>,
     pub memory_bytes: u64,
+}
+
+/// Loop iterations one pass of a resumable cast (tc's packets, basic's rays
+/// and sample points) may spend per SIMD batch: well below the 65535 at which
+/// lavapipe (llvmpipe) ends a shader's loops (basic with 48000 was caught by
+/// its canary on two regimes of the stability suite).
+pub const PASS_BUDGET: u32 = 16_000;
+/// The most passes one frame may take: the bound that keeps any input from
+/// running forever.
+pub const MAX_PASSES: u32 = 4096;
+
+/// Records passes `first..first + count` of a resumable cast into `cmd`.
+/// `unfinished` holds per pass a `VkDispatchIndirectCommand` (and a pad
+/// word) that the pass's shader counts its unfinished work groups into; they
+/// are reset here. Pass 0 dispatches `first_groups`; each later pass
+/// dispatches what the pass before left (indirect), so finished work costs
+/// nothing. `push(pass)` gives each pass's push constants.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn record_resumable_passes(
+    ctx: &crate::gpu::Context,
+    cmd: ash::vk::CommandBuffer,
+    stage: &crate::gpu::ComputeStage,
+    buffers: &[&crate::gpu::Buffer],
+    unfinished: &crate::gpu::Buffer,
+    first: u32,
+    count: u32,
+    first_groups: [u32; 3],
+    push: impl Fn(u32) -> Vec<u32>,
+) {
+    let reset: Vec<[u32; 4]> = (0..count).map(|_| [0, 1, 1, 0]).collect();
+    unsafe {
+        ctx.device().cmd_update_buffer(
+            cmd,
+            unfinished.raw(),
+            first as u64 * 16,
+            bytemuck::cast_slice(&reset),
+        )
+    };
+    ctx.compute_barrier(cmd);
+    for pass in first..first + count {
+        let constants = push(pass);
+        let bytes: &[u8] = bytemuck::cast_slice(&constants);
+        if pass == 0 {
+            stage.dispatch(cmd, buffers, bytes, first_groups);
+        } else {
+            stage.dispatch_indirect(cmd, buffers, bytes, unfinished, (pass as u64 - 1) * 16);
+        }
+        ctx.compute_barrier(cmd);
+    }
 }
 
 /// The host side of a resumable cast (tc's packets, basic's rays, basic's

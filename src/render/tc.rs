@@ -111,13 +111,9 @@ pub struct TcRenderer {
     pub shape: SlabShape,
 }
 
-/// Loop iterations one pass of the raycast may spend per SIMD batch: below
-/// the 65535 at which lavapipe (llvmpipe) ends every loop of a shader.
-pub const PASS_BUDGET: u32 = 16_000;
-/// Passes recorded per submission, and the most a frame may take (the bound
-/// that keeps any input from running forever).
+pub use super::{MAX_PASSES, PASS_BUDGET};
+/// Passes recorded per submission.
 pub const PASSES_PER_SUBMIT: u32 = 16;
-pub const MAX_PASSES: u32 = 4096;
 
 /// The per-frame buffers of `tc` besides the octree.
 pub struct TcTarget {
@@ -423,37 +419,17 @@ impl TcRenderer {
             ctx.cmd_fill(cmd, &target.ray_state, 0);
             ctx.cmd_fill(cmd, &target.frame.image, 0);
         }
-        // This submission's passes start with no unfinished packet counted.
-        let reset: Vec<[u32; 4]> = (0..count).map(|_| [0, 1, 1, 0]).collect();
-        unsafe {
-            ctx.device().cmd_update_buffer(
-                cmd,
-                target.unfinished.raw(),
-                first as u64 * 16,
-                bytemuck::cast_slice(&reset),
-            )
-        };
-        ctx.compute_barrier(cmd);
-        for pass in first..first + count {
-            let push = [pass, PASS_BUDGET, target.packets[0]];
-            if pass == 0 {
-                stage.dispatch(
-                    cmd,
-                    &buffers,
-                    bytemuck::bytes_of(&push),
-                    [target.packets[0], target.packets[1], 1],
-                );
-            } else {
-                stage.dispatch_indirect(
-                    cmd,
-                    &buffers,
-                    bytemuck::bytes_of(&push),
-                    &target.unfinished,
-                    (pass as u64 - 1) * 16,
-                );
-            }
-            ctx.compute_barrier(cmd);
-        }
+        super::record_resumable_passes(
+            ctx,
+            cmd,
+            stage,
+            &buffers,
+            &target.unfinished,
+            first,
+            count,
+            [target.packets[0], target.packets[1], 1],
+            |pass| vec![pass, PASS_BUDGET, target.packets[0]],
+        );
     }
 
     /// One frame on allocated buffers: the octree build and the cast, timed.

@@ -180,7 +180,7 @@ impl ParticleSet {
             )));
         }
         let b = settings.camera.basis()?;
-        let per_depth = 2.0 * b.tan_half_fov / settings.height.max(1) as f64 * pixels;
+        let per_depth = settings.pixel_angle() * pixels;
         let mut out = self.clone();
         for (p, h) in out.positions.iter().zip(out.support.iter_mut()) {
             let d = glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) - b.eye;

@@ -307,12 +307,6 @@ fn lattice(n: usize, lo: f32, hi: f32, h: f32) -> ParticleSet {
     set
 }
 
-/// Pixel footprint (distance between neighbouring rays) at `depth` along the view.
-fn pixel_footprint(settings: &RenderSettings, depth: f64) -> Result<f64> {
-    let b = settings.camera.basis()?;
-    Ok(2.0 * depth * b.tan_half_fov / settings.height as f64)
-}
-
 /// Particles whose support radius is below the pixel footprint at their depth.
 fn sub_pixel_particles(set: &ParticleSet, settings: &RenderSettings) -> Result<usize> {
     let b = settings.camera.basis()?;
@@ -320,7 +314,7 @@ fn sub_pixel_particles(set: &ParticleSet, settings: &RenderSettings) -> Result<u
     for (p, h) in set.positions.iter().zip(&set.support) {
         let d = glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) - b.eye;
         let depth = d.dot(b.forward);
-        if depth > 0.0 && (*h as f64) < pixel_footprint(settings, depth)? {
+        if depth > 0.0 && (*h as f64) < depth * settings.pixel_angle() {
             n += 1;
         }
     }

@@ -229,23 +229,6 @@ impl BasicRenderer {
         );
     }
 
-    /// Records the grid build over `gpu` and the first submission's passes of
-    /// the cast into `target` (which `FrameTarget::record_update` has set
-    /// up) into the caller's `cmd`. A frame that needs more passes (read
-    /// [`BasicTarget::unfinished_after`] at `PASSES_PER_SUBMIT - 1`) goes on
-    /// with [`record_cast`](Self::record_cast) from `PASSES_PER_SUBMIT`.
-    pub fn record_frame(
-        &self,
-        ctx: &Context,
-        cmd: vk::CommandBuffer,
-        gpu: &GpuParticles,
-        grid: &UniformGrid,
-        target: &BasicTarget,
-    ) {
-        self.grid.record(ctx, cmd, gpu, grid);
-        self.record_cast(ctx, cmd, gpu, grid, target, 0, PASSES_PER_SUBMIT);
-    }
-
     /// Renders `particles` once: upload, grid build, cast, readback.
     pub fn render(
         &self,

@@ -82,7 +82,7 @@ fn compile_all(_glsl: &Path, out_dir: &Path, _shaders: &[PathBuf]) {
     println!("cargo:warning=topocast built without the `shaders` feature: no GPU stage will run");
     std::fs::write(
         out_dir.join("shader_manifest.rs"),
-        "pub static SHADERS: &[ShaderInfo] = &[];\n",
+        "pub static SHADERS: &[ShaderInfo] = &[];\n\n/// Which glslang compiled these shaders.\npub static GLSLANG: &str = \"none (built without the `shaders` feature)\";\n",
     )
     .expect("write shader manifest");
     std::fs::write(out_dir.join("shader_manifest.json"), "[]\n").expect("write shader manifest");
@@ -199,6 +199,14 @@ fn compile_all(glsl: &Path, out_dir: &Path, shaders: &[PathBuf]) {
         .expect("format manifest");
     }
     rust.push_str("];\n");
+    // Naming shaderc_link also makes rustc link it, and with it the glslang
+    // libraries a Debian-style libshaderc_combined.a leaves out.
+    writeln!(
+        rust,
+        "\n/// Which glslang compiled these shaders (the system's or one built from source).\npub static GLSLANG: &str = {:?};",
+        shaderc_link::GLSLANG
+    )
+    .expect("format manifest");
     json.push_str("]\n");
 
     if !failures.is_empty() {

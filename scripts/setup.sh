@@ -1,13 +1,27 @@
 #!/usr/bin/env bash
 # Installs what topocast needs on Debian/Ubuntu: the Vulkan loader, lavapipe
 # (Mesa's CPU Vulkan driver, for machines without a GPU), the validation
-# layer, cmake/g++/python3 to build glslang (shaderc's build-from-source), and
-# a TrueType font for the labels of bench's charts, and Xvfb (a virtual X
-# display, for the window of `topocast view` in the tests).
+# layer, the system's shaderc, glslang and SPIRV-Tools static libraries (which
+# build.rs links, so glslang is not compiled: see crates/shaderc-link), g++
+# (the linker driver, and the compiler should glslang ever be built from
+# source), a TrueType font for the labels of bench's charts, and Xvfb (a
+# virtual X display, for the window of `topocast view` in the tests).
 # As root it runs apt-get; otherwise it prints the exact command to run.
 set -euo pipefail
 
-packages=(libvulkan1 mesa-vulkan-drivers vulkan-validationlayers cmake g++ python3 fonts-dejavu-core xvfb xauth)
+packages=(libvulkan1 mesa-vulkan-drivers vulkan-validationlayers g++ fonts-dejavu-core xvfb xauth)
+# glslang: the system's static libraries where the distribution has them
+# (Debian 12, Ubuntu 22.04 and later), else what building it from source needs.
+glslang_packages=(libshaderc-dev glslang-dev spirv-tools)
+known() { apt-cache show "${glslang_packages[@]}" >/dev/null 2>&1; }
+if command -v apt-cache >/dev/null 2>&1 && ! known && [ "$(id -u)" -eq 0 ]; then
+    apt-get update -qq   # a machine whose package lists were never fetched
+fi
+if command -v apt-cache >/dev/null 2>&1 && known; then
+    packages+=("${glslang_packages[@]}")
+else
+    packages+=(cmake python3 git)
+fi
 missing=()
 for p in "${packages[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
@@ -15,7 +29,7 @@ done
 
 if [ ${#missing[@]} -gt 0 ]; then
     if ! command -v apt-get >/dev/null 2>&1; then
-        echo "setup: please install the Vulkan loader, a Vulkan driver (or lavapipe), the Khronos validation layer, cmake, g++ and python3: ${missing[*]}" >&2
+        echo "setup: please install the Vulkan loader, a Vulkan driver (or lavapipe), the Khronos validation layer and g++; shaderc with glslang and SPIRV-Tools if your system packages them (otherwise cmake, git and python3, and the build compiles glslang): ${missing[*]}" >&2
         exit 1
     fi
     if [ "$(id -u)" -ne 0 ]; then
@@ -32,4 +46,4 @@ if ! command -v cargo >/dev/null 2>&1; then
     echo "setup: cargo not found; install Rust from https://rustup.rs" >&2
     exit 1
 fi
-echo "setup: ok (Vulkan loader, driver, validation layer, cmake, g++, python3, DejaVu font, Xvfb)"
+echo "setup: ok (Vulkan loader, driver, validation layer, shaderc/glslang/SPIRV-Tools, g++, DejaVu font, Xvfb)"

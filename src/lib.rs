@@ -14,6 +14,7 @@ pub mod gpu;
 pub mod gpu_types;
 pub mod grid;
 pub mod metrics;
+pub mod npy;
 pub mod occupancy;
 pub mod octree;
 pub mod particles;

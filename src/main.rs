@@ -99,6 +99,10 @@ struct RenderArgs {
     /// Write the stats JSON here.
     #[arg(long)]
     stats: Option<PathBuf>,
+    /// Also write the image as linear premultiplied RGBA, float32, shape
+    /// (height, width, 4), row 0 at the top (NumPy .npy).
+    #[arg(long)]
+    linear: Option<PathBuf>,
     /// Also render with this method and report the error against it.
     #[arg(long, value_enum)]
     compare_to: Option<Method>,
@@ -661,6 +665,9 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
         .or_else(|| args.out.clone())
         .unwrap_or_else(|| PathBuf::from(format!("{}-{}.png", loaded.label, args.method.name())));
     image.save_png(&out)?;
+    if let Some(path) = &args.linear {
+        image.save_npy(path)?;
+    }
     let mut error = None;
     if let Some(other) = args.compare_to {
         let (ref_image, _) = render_with(

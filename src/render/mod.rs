@@ -282,6 +282,17 @@ impl Image {
         out
     }
 
+    /// Writes the linear premultiplied RGBA as a float32 `.npy` of shape
+    /// (height, width, 4).
+    pub fn save_npy(&self, path: &Path) -> Result<()> {
+        let values: Vec<f32> = self.pixels.iter().flatten().copied().collect();
+        crate::npy::write_f32(
+            path,
+            &[self.height as usize, self.width as usize, 4],
+            &values,
+        )
+    }
+
     pub fn save_png(&self, path: &Path) -> Result<()> {
         self.to_rgba8()
             .save(path)

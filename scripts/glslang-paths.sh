@@ -59,10 +59,12 @@ fi
 
 echo "images ($size, linear premultiplied RGBA):"
 for scene in dam fountain tsensor; do
-    for method in tc basic; do
-        "$system_dir/release/topocast" render --scene "$scene" --method "$method" --size "$size" \
+    for method in tc tc-no-lod basic; do
+        args=(--method "${method%%-*}")
+        [ "$method" = tc-no-lod ] && args+=(--no-lod)
+        "$system_dir/release/topocast" render --scene "$scene" "${args[@]}" --size "$size" \
             --out "$work/a.png" --linear "$work/a.npy" >/dev/null
-        "$source_dir/release/topocast" render --scene "$scene" --method "$method" --size "$size" \
+        "$source_dir/release/topocast" render --scene "$scene" "${args[@]}" --size "$size" \
             --out "$work/b.png" --linear "$work/b.npy" >/dev/null
         python3 - "$work/a.npy" "$work/b.npy" "$scene" "$method" <<'PY'
 import struct, sys, math
@@ -75,7 +77,7 @@ a, b = load(sys.argv[1]), load(sys.argv[2])
 diff = [x - y for x, y in zip(a, b)]
 rmse = math.sqrt(sum(d * d for d in diff) / len(diff))
 worst = max(abs(d) for d in diff)
-print("  %-9s %-6s rmse %.2e  max abs %.2e  %s" % (sys.argv[3], sys.argv[4], rmse, worst,
+print("  %-9s %-10s rmse %.2e  max abs %.2e  %s" % (sys.argv[3], sys.argv[4], rmse, worst,
       "identical" if a == b else "differ"))
 PY
         cmp -s "$work/a.png" "$work/b.png" && echo "            PNGs byte-identical" || echo "            PNGs differ"

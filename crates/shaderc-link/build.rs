@@ -38,7 +38,7 @@ fn main() {
 fn decide() -> String {
     let target_os = std::env::var("CARGO_CFG_TARGET_OS").unwrap_or_default();
     let Some(dir) = search_dir(&target_os) else {
-        return "built from source (no system shaderc found; about 12 minutes, once per target dir)".into();
+        return "built from source (no system shaderc found; 15-30 minutes on 2 cores, once per target dir)".into();
     };
     let combined = dir.join(if target_os == "windows" {
         "shaderc_combined.lib"
@@ -57,7 +57,7 @@ fn decide() -> String {
         return if shared {
             format!("system shared library in {}", dir.display())
         } else {
-            "built from source (no shaderc library in the system's folder; about 12 minutes, once per target dir)".into()
+            "built from source (no shaderc library in the system's folder; 15-30 minutes on 2 cores, once per target dir)".into()
         };
     }
     println!("cargo:rerun-if-changed={}", combined.display());

@@ -17,6 +17,8 @@ pub enum ReflectedBindingKind {
     UniformBuffer,
     StorageImage,
     SampledImage,
+    /// `samplerBuffer` / `textureBuffer`: a uniform texel buffer.
+    UniformTexelBuffer,
     Other,
 }
 
@@ -375,15 +377,36 @@ pub fn reflect(words: &[u32], spec_overrides: &[(u32, u32)]) -> Result<Reflectio
                                 }
                             }
                             (_, Some(Op::TypeImage)) => {
-                                let sampled =
-                                    ctx.defs[&ty].operands.get(5).and_then(literal).unwrap_or(0);
-                                if sampled == 2 {
-                                    ReflectedBindingKind::StorageImage
+                                let operands = &ctx.defs[&ty].operands;
+                                let dim_buffer = matches!(
+                                    operands.get(1),
+                                    Some(rspirv::dr::Operand::Dim(rspirv::spirv::Dim::DimBuffer))
+                                );
+                                let sampled = operands.get(5).and_then(literal).unwrap_or(0);
+                                match (sampled, dim_buffer) {
+                                    (2, _) => ReflectedBindingKind::StorageImage,
+                                    (_, true) => ReflectedBindingKind::UniformTexelBuffer,
+                                    _ => ReflectedBindingKind::SampledImage,
+                                }
+                            }
+                            (_, Some(Op::TypeSampledImage)) => {
+                                // The image type it samples: a buffer dimension is a texel buffer.
+                                let image =
+                                    ctx.defs[&ty].operands.first().and_then(id_ref).unwrap_or(0);
+                                let dim_buffer = ctx.defs.get(&image).is_some_and(|i| {
+                                    matches!(
+                                        i.operands.get(1),
+                                        Some(rspirv::dr::Operand::Dim(
+                                            rspirv::spirv::Dim::DimBuffer
+                                        ))
+                                    )
+                                });
+                                if dim_buffer {
+                                    ReflectedBindingKind::UniformTexelBuffer
                                 } else {
                                     ReflectedBindingKind::SampledImage
                                 }
                             }
-                            (_, Some(Op::TypeSampledImage)) => ReflectedBindingKind::SampledImage,
                             _ => ReflectedBindingKind::Other,
                         };
                         // Blocks without an instance name are known by their block type's name.

@@ -8,6 +8,9 @@ pub enum BindingKind {
     UniformBuffer,
     StorageImage,
     SampledImage,
+    /// `samplerBuffer` / `textureBuffer`: a uniform texel buffer, bound
+    /// through the buffer's texel view ([`crate::gpu::Buffer::with_texel_format`]).
+    UniformTexelBuffer,
     Other,
 }
 

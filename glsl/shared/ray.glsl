@@ -1,6 +1,7 @@
 // One rendering model for every method: camera rays, the fixed sample lattice
 // t = k * step along each ray, transfer-function lookup and front-to-back
 // compositing with opacity corrected for the step. CPU twin: src/render/model.rs.
+// The including shader declares `tf_table`, a samplerBuffer of RGBA entries.
 #ifndef TOPOCAST_RAY_GLSL
 #define TOPOCAST_RAY_GLSL
 #include "types.glsl"
@@ -27,7 +28,7 @@ vec4 transfer_lookup(RenderParams p, float value) {
     uint n = p.limits.y;
     float u = clamp((value - p.tf_domain.x) * p.tf_domain.y, 0.0, 1.0) * float(n - 1u);
     uint i = min(uint(u), n - 2u);
-    return mix(tf_table[i], tf_table[i + 1u], u - float(i));
+    return mix(texelFetch(tf_table, int(i)), texelFetch(tf_table, int(i + 1u)), u - float(i));
 }
 
 // Opacity falls smoothly to zero where the kernel weights thin out (the free

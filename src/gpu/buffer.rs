@@ -18,9 +18,58 @@ pub struct Buffer {
     size: u64,
     name: String,
     shared: Arc<Shared>,
+    /// The format its elements have when a shader reads it as a uniform texel
+    /// buffer (`samplerBuffer`), and the view for that.
+    texel: Option<(vk::Format, vk::BufferView)>,
 }
 
 impl Buffer {
+    /// Declares the format of this buffer's elements and makes its view, so
+    /// that shaders may read it as a uniform texel buffer (`samplerBuffer`,
+    /// `usamplerBuffer`): a texel fetch is one vector gather where a
+    /// storage-buffer load is one access per invocation (lavapipe), and it
+    /// reads through the texture path on GPUs. Fails where the buffer holds
+    /// more texels than the device's `maxTexelBufferElements`.
+    pub fn with_texel_format(self, format: vk::Format) -> Result<Self> {
+        let texel_bytes = match format {
+            vk::Format::R32G32B32A32_SFLOAT
+            | vk::Format::R32G32B32A32_UINT
+            | vk::Format::R32G32B32A32_SINT => 16,
+            vk::Format::R32G32_SFLOAT | vk::Format::R32G32_UINT => 8,
+            _ => 4,
+        };
+        let texels = self.size / texel_bytes;
+        let limit = self.shared.info.max_texel_buffer_elements as u64;
+        if texels > limit {
+            return Err(Error::Unsupported(format!(
+                "buffer '{}' holds {texels} elements; {} reads at most {limit} per texel buffer",
+                self.name, self.shared.info.name
+            )));
+        }
+        let view = unsafe {
+            self.shared.device.create_buffer_view(
+                &vk::BufferViewCreateInfo::default()
+                    .buffer(self.raw)
+                    .format(format)
+                    .offset(0)
+                    .range(texels * texel_bytes),
+                None,
+            )
+        }
+        .map_err(|e| Error::vk("vkCreateBufferView", e))?;
+        let mut this = self;
+        this.texel = Some((format, view));
+        Ok(this)
+    }
+
+    pub fn texel_format(&self) -> Option<vk::Format> {
+        self.texel.map(|(f, _)| f)
+    }
+
+    pub(crate) fn texel_view(&self) -> Option<vk::BufferView> {
+        self.texel.map(|(_, v)| v)
+    }
+
     pub fn raw(&self) -> vk::Buffer {
         self.raw
     }
@@ -52,6 +101,9 @@ impl Buffer {
 
 impl Drop for Buffer {
     fn drop(&mut self) {
+        if let Some((_, view)) = self.texel.take() {
+            unsafe { self.shared.device.destroy_buffer_view(view, None) };
+        }
         if let Some(allocation) = self.allocation.take() {
             self.shared
                 .memory_in_use
@@ -68,6 +120,7 @@ impl Drop for Buffer {
 
 const STORAGE: vk::BufferUsageFlags = vk::BufferUsageFlags::from_raw(
     vk::BufferUsageFlags::STORAGE_BUFFER.as_raw()
+        | vk::BufferUsageFlags::UNIFORM_TEXEL_BUFFER.as_raw()
         | vk::BufferUsageFlags::TRANSFER_SRC.as_raw()
         | vk::BufferUsageFlags::TRANSFER_DST.as_raw()
         | vk::BufferUsageFlags::INDIRECT_BUFFER.as_raw(),
@@ -155,12 +208,15 @@ impl Context {
             size,
             name: name.to_string(),
             shared: self.shared.clone(),
+            texel: None,
         })
     }
 
-    /// A host's buffer (created with at least `STORAGE_BUFFER` usage, `size`
-    /// bytes, its memory bound) as a topocast [`Buffer`] that topocast binds
-    /// but never frees: the host keeps it alive while topocast may use it.
+    /// A host's buffer (created with at least `STORAGE_BUFFER` usage, and
+    /// `UNIFORM_TEXEL_BUFFER` where topocast reads it as texels: the particles,
+    /// [`Buffer::with_texel_format`]; `size` bytes, its memory bound) as a
+    /// topocast [`Buffer`] that topocast binds but never frees: the host keeps
+    /// it alive while topocast may use it.
     pub fn wrap_buffer(&self, raw: vk::Buffer, size: u64, name: &str) -> Buffer {
         Buffer {
             raw,
@@ -169,6 +225,7 @@ impl Context {
             size,
             name: name.to_string(),
             shared: self.shared.clone(),
+            texel: None,
         }
     }
 

@@ -9,6 +9,7 @@
 
 pub mod buffer;
 pub mod pipeline;
+mod pipeline_cache;
 pub mod timer;
 
 pub use buffer::{Buffer, MemoryLocation};
@@ -72,6 +73,7 @@ pub struct DeviceInfo {
     pub max_workgroup_invocations: u32,
     pub max_workgroup_count: [u32; 3],
     pub max_storage_buffer_range: u32,
+    pub max_texel_buffer_elements: u32,
     pub max_push_constant_bytes: u32,
     pub timestamp_period_ns: f32,
     pub timestamps: bool,
@@ -107,6 +109,12 @@ pub(crate) struct Shared {
     pub memory_limit: std::sync::atomic::AtomicU64,
     /// Bytes its live buffers hold.
     pub memory_in_use: std::sync::atomic::AtomicU64,
+    /// Every pipeline is created through this cache, loaded from disk at
+    /// creation and written back at drop when a pipeline was added
+    /// (`pipeline_cache.rs`).
+    pub pipeline_cache: vk::PipelineCache,
+    disk_cache: Option<pipeline_cache::DiskCache>,
+    pub pipelines_created: std::sync::atomic::AtomicBool,
 }
 
 // The raw pointer is the messenger's user data, an `Arc` we keep alive.
@@ -239,6 +247,7 @@ fn query_info(instance: &ash::Instance, pd: vk::PhysicalDevice, queue_family: u3
         max_workgroup_invocations: limits.max_compute_work_group_invocations,
         max_workgroup_count: limits.max_compute_work_group_count,
         max_storage_buffer_range: limits.max_storage_buffer_range,
+        max_texel_buffer_elements: limits.max_texel_buffer_elements,
         max_push_constant_bytes: limits.max_push_constants_size,
         timestamp_period_ns: limits.timestamp_period,
         timestamps: timestamps && limits.timestamp_compute_and_graphics == vk::TRUE,
@@ -701,6 +710,26 @@ impl Context {
         };
         let debug_names =
             debug_utils.then(|| ash::ext::debug_utils::Device::new(&instance, &device));
+        let disk_cache = pipeline_cache::DiskCache::locate(unsafe {
+            instance.get_physical_device_properties(physical_device)
+        });
+        let initial = disk_cache.as_ref().map(|c| c.load()).unwrap_or_default();
+        let create_cache = |data: &[u8]| unsafe {
+            device.create_pipeline_cache(
+                &vk::PipelineCacheCreateInfo::default().initial_data(data),
+                None,
+            )
+        };
+        // A driver that rejects the cached data gets an empty cache.
+        let pipeline_cache = match create_cache(&initial).or_else(|_| create_cache(&[])) {
+            Ok(c) => c,
+            Err(e) => {
+                unsafe { device.destroy_command_pool(command_pool, None) };
+                drop(allocator);
+                cleanup(&device);
+                return Err(Error::vk("vkCreatePipelineCache", e));
+            }
+        };
         let ctx = Context {
             shared: Arc::new(Shared {
                 _entry: entry,
@@ -718,9 +747,13 @@ impl Context {
                 info,
                 memory_limit: std::sync::atomic::AtomicU64::new(device_local_bytes),
                 memory_in_use: std::sync::atomic::AtomicU64::new(0),
+                pipeline_cache,
+                disk_cache,
+                pipelines_created: std::sync::atomic::AtomicBool::new(false),
             }),
         };
         ctx.name_object(command_pool, "topocast one-shot command pool");
+        ctx.name_object(pipeline_cache, "topocast pipeline cache");
         if owns_device {
             ctx.name_object(ctx.shared.device.handle(), "topocast device");
             ctx.name_object(ctx.shared.queue, "topocast compute queue");
@@ -905,6 +938,18 @@ impl Drop for Shared {
             if let Ok(pool) = self.command_pool.lock() {
                 self.device.destroy_command_pool(*pool, None);
             }
+            if let Some(disk) = &self.disk_cache {
+                if self
+                    .pipelines_created
+                    .load(std::sync::atomic::Ordering::Relaxed)
+                {
+                    if let Ok(data) = self.device.get_pipeline_cache_data(self.pipeline_cache) {
+                        disk.store(&data);
+                    }
+                }
+            }
+            self.device
+                .destroy_pipeline_cache(self.pipeline_cache, None);
             // The allocator frees its memory blocks; it must go before the device.
             ManuallyDrop::drop(&mut self.allocator);
             if self.owns_device {

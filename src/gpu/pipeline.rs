@@ -74,6 +74,7 @@ impl ComputeStage {
                     .descriptor_type(match b.kind {
                         BindingKind::UniformBuffer => vk::DescriptorType::UNIFORM_BUFFER,
                         BindingKind::StorageImage => vk::DescriptorType::STORAGE_IMAGE,
+                        BindingKind::UniformTexelBuffer => vk::DescriptorType::UNIFORM_TEXEL_BUFFER,
                         _ => vk::DescriptorType::STORAGE_BUFFER,
                     })
                     .stage_flags(vk::ShaderStageFlags::COMPUTE)
@@ -144,7 +145,7 @@ impl ComputeStage {
                 .stage(stage)
                 .layout(layout);
             let pipeline = match unsafe {
-                device.create_compute_pipelines(vk::PipelineCache::null(), &[pipeline_info], None)
+                device.create_compute_pipelines(ctx.shared.pipeline_cache, &[pipeline_info], None)
             } {
                 Ok(p) => p[0],
                 Err((_, e)) => {
@@ -156,6 +157,9 @@ impl ComputeStage {
                 }
             };
             ctx.name_object(pipeline, name);
+            ctx.shared
+                .pipelines_created
+                .store(true, std::sync::atomic::Ordering::Relaxed);
             Ok((pipeline, layout, set_layout))
         })();
         unsafe { device.destroy_shader_module(module, None) };
@@ -292,33 +296,57 @@ impl ComputeStage {
         push: &[u8],
     ) {
         let is_image = |b: &&shaders::BindingInfo| matches!(b.kind, BindingKind::StorageImage);
+        let is_texel =
+            |b: &&shaders::BindingInfo| matches!(b.kind, BindingKind::UniformTexelBuffer);
         let image_info = [vk::DescriptorImageInfo::default()
             .image_view(image.unwrap_or_default())
             .image_layout(vk::ImageLayout::GENERAL)];
         // buffers[i] is binding i; bindings the compiler removed as unused are skipped.
+        let buffer_of = |binding: &shaders::BindingInfo| {
+            *buffers.get(binding.binding as usize).unwrap_or_else(|| {
+                panic!(
+                    "{}: no buffer given for binding {} ({})",
+                    self.info.name, binding.binding, binding.name
+                )
+            })
+        };
         let infos: Vec<[vk::DescriptorBufferInfo; 1]> = self
             .info
             .bindings
             .iter()
-            .filter(|b| !is_image(b))
+            .filter(|b| !is_image(b) && !is_texel(b))
             .map(|binding| {
-                let buffer = buffers.get(binding.binding as usize).unwrap_or_else(|| {
-                    panic!(
-                        "{}: no buffer given for binding {} ({})",
-                        self.info.name, binding.binding, binding.name
-                    )
-                });
                 [vk::DescriptorBufferInfo::default()
-                    .buffer(buffer.raw)
+                    .buffer(buffer_of(binding).raw)
                     .offset(0)
                     .range(vk::WHOLE_SIZE)]
+            })
+            .collect();
+        // Texel views: a buffer without a texel format bound here is a
+        // mistake in topocast's own code, not something input can cause.
+        let views: Vec<[vk::BufferView; 1]> = self
+            .info
+            .bindings
+            .iter()
+            .filter(is_texel)
+            .map(|binding| {
+                let buffer = buffer_of(binding);
+                [buffer.texel_view().unwrap_or_else(|| {
+                    panic!(
+                        "{}: binding {} ({}) reads buffer '{}' as texels, which has no texel format",
+                        self.info.name,
+                        binding.binding,
+                        binding.name,
+                        buffer.name()
+                    )
+                })]
             })
             .collect();
         let mut writes: Vec<vk::WriteDescriptorSet> = self
             .info
             .bindings
             .iter()
-            .filter(|b| !is_image(b))
+            .filter(|b| !is_image(b) && !is_texel(b))
             .zip(infos.iter())
             .map(|(binding, info)| {
                 vk::WriteDescriptorSet::default()
@@ -330,6 +358,14 @@ impl ComputeStage {
                     .buffer_info(info)
             })
             .collect();
+        for (binding, view) in self.info.bindings.iter().filter(is_texel).zip(views.iter()) {
+            writes.push(
+                vk::WriteDescriptorSet::default()
+                    .dst_binding(binding.binding)
+                    .descriptor_type(vk::DescriptorType::UNIFORM_TEXEL_BUFFER)
+                    .texel_buffer_view(view),
+            );
+        }
         for binding in self.info.bindings.iter().filter(|b| is_image(b)) {
             assert!(
                 image.is_some(),

@@ -52,9 +52,16 @@ pub struct BenchOptions {
     pub inputs: Vec<PathBuf>,
     pub support_radius: Option<f32>,
     pub field: Option<String>,
+    /// Only these methods of Table 1's grid (labels as in the table: `basic`,
+    /// `tc`, `tc --no-lod`, ...; the reference always runs); empty: all.
+    pub methods: Vec<String>,
 }
 
 impl BenchOptions {
+    fn runs_method(&self, label: &str) -> bool {
+        self.methods.is_empty() || self.methods.iter().any(|m| m == label)
+    }
+
     /// The defaults: Table 1's scenes at 800x600, 10^4..10^6 particles,
     /// 256x256..1920x1080, slab edges 4, 8, 16 with 1 to 8 slices.
     pub fn new(out_dir: PathBuf) -> Self {
@@ -78,6 +85,7 @@ impl BenchOptions {
             inputs: Vec::new(),
             support_radius: None,
             field: None,
+            methods: Vec::new(),
         }
     }
 }
@@ -121,6 +129,8 @@ pub struct Measured {
     pub error: ImageError,
     pub memory_bytes: u64,
     pub fallbacks: Vec<String>,
+    /// The GPU cast's work counters (last timed frame).
+    pub work: Option<crate::render::Work>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -140,6 +150,9 @@ pub struct BenchRow {
     pub error: Option<ImageError>,
     pub memory_bytes: u64,
     pub fallbacks: Vec<String>,
+    /// The GPU cast's work counters (tc and basic), from the last timed frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub work: Option<crate::render::Work>,
 }
 
 impl BenchRow {
@@ -158,6 +171,7 @@ impl BenchRow {
             error: Some(m.error),
             memory_bytes: m.memory_bytes,
             fallbacks: m.fallbacks,
+            work: m.work,
         }
     }
 }
@@ -424,6 +438,7 @@ impl Bench<'_> {
             error: metrics::compare(&image, &image)?,
             memory_bytes: 0,
             fallbacks: Vec::new(),
+            work: None,
         };
         Ok((m, image))
     }
@@ -449,6 +464,7 @@ impl Bench<'_> {
             Ok(stages)
         })?;
         let image = target.frame.read_image(ctx)?;
+        let flags = target.frame.read_flags(ctx)?;
         Ok(Measured {
             method: "basic".into(),
             runs,
@@ -458,11 +474,8 @@ impl Bench<'_> {
             total,
             error: metrics::compare(&image, truth)?,
             memory_bytes: gpu.bytes() + grid.bytes() + target.bytes(),
-            fallbacks: crate::render::basic::basic_fallbacks(
-                &target.frame.read_flags(ctx)?,
-                settings,
-                passes,
-            ),
+            fallbacks: crate::render::basic::basic_fallbacks(&flags, settings, passes),
+            work: Some(crate::render::Work::from_flags(&flags)),
         })
     }
 
@@ -515,6 +528,7 @@ impl Bench<'_> {
             error: metrics::compare(&image, truth)?,
             memory_bytes: built.particles.bytes() + built.tree.bytes() + target.bytes(),
             fallbacks: crate::render::flag_fallbacks(&flags, settings),
+            work: Some(crate::render::Work::from_flags(&flags)),
         })
     }
 
@@ -608,9 +622,14 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
             bench.progress.inc(1);
             let n = s.particles.len();
             rows.push(BenchRow::new(&s.name, distance, n, m));
-            let m = bench.basic(&s, &settings, runs, &truth)?;
-            rows.push(BenchRow::new(&s.name, distance, n, m));
+            if options.runs_method("basic") {
+                let m = bench.basic(&s, &settings, runs, &truth)?;
+                rows.push(BenchRow::new(&s.name, distance, n, m));
+            }
             for switches in TcSwitches::table1() {
+                if !options.runs_method(&switches.label()) {
+                    continue;
+                }
                 let m = bench.tc(
                     None, &s, &built, &target, &settings, &switches, runs, &truth,
                 )?;
@@ -1088,7 +1107,11 @@ const TABLE1_METHODS: [&str; 6] = [
 ];
 
 fn thousands(n: f64) -> String {
-    if n >= 1000.0 {
+    if n >= 1e9 {
+        format!("{:.2}G", n / 1e9)
+    } else if n >= 1e6 {
+        format!("{:.1}M", n / 1e6)
+    } else if n >= 1000.0 {
         format!("{:.0}k", n / 1000.0)
     } else {
         format!("{n:.0}")
@@ -1185,6 +1208,31 @@ pub fn table_markdown(r: &BenchResults) -> String {
             row.total.max_ms,
             e.map(error_cells).unwrap_or_else(|| " | | | | ".into()),
         ));
+    }
+
+    if r.rows.iter().any(|row| row.work.is_some()) {
+        s.push_str("\n### Work done per frame (GPU counters): candidate tests per useful pair, and per sample\n\n");
+        s.push_str("| scene | camera | method | samples | candidate tests | useful pairs | tests / useful pair | kernel evaluations | references read | barriers | node-cache fills |\n");
+        s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
+        for row in &r.rows {
+            let Some(w) = &row.work else { continue };
+            s.push_str(&format!(
+                "| {} | {}x | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                row.scene,
+                row.camera_distance,
+                row.method,
+                thousands(w.samples as f64),
+                thousands(w.candidate_tests as f64),
+                thousands(w.useful_pairs as f64),
+                w.tests_per_useful_pair()
+                    .map(|x| format!("{x:.2}"))
+                    .unwrap_or_default(),
+                thousands(w.kernel_evaluations as f64),
+                thousands(w.references_read as f64),
+                thousands(w.barriers as f64),
+                thousands(w.node_cache_fills as f64),
+            ));
+        }
     }
 
     if !r.tradeoff.is_empty() {

@@ -51,6 +51,10 @@ pub struct Flags {
     pub walk_exceeded: u32,
     pub slab_loop_exceeded: u32,
     pub lod_slabs: u32,
+    /// Work counters (low words), indexed by [`crate::render::WorkCounter`].
+    pub work_lo: [u32; 8],
+    /// Their high words.
+    pub work_hi: [u32; 8],
 }
 
 #[repr(C)]
@@ -210,6 +214,8 @@ pub fn layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
                 ("walk_exceeded", offset_of!(Flags, walk_exceeded)),
                 ("slab_loop_exceeded", offset_of!(Flags, slab_loop_exceeded)),
                 ("lod_slabs", offset_of!(Flags, lod_slabs)),
+                ("work_lo", offset_of!(Flags, work_lo)),
+                ("work_hi", offset_of!(Flags, work_hi)),
             ],
         ),
         (

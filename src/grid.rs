@@ -27,6 +27,24 @@ pub struct GpuParticles {
 }
 
 impl GpuParticles {
+    /// The particle buffers, with the texel formats the casts read them in
+    /// (pos_h as RGBA32F texels, value and volume as R32F).
+    pub fn new(
+        count: u32,
+        pos_h: Buffer,
+        value: Buffer,
+        volume: Buffer,
+        mass: Buffer,
+    ) -> Result<Self> {
+        Ok(GpuParticles {
+            count,
+            pos_h: pos_h.with_texel_format(vk::Format::R32G32B32A32_SFLOAT)?,
+            value: value.with_texel_format(vk::Format::R32_SFLOAT)?,
+            volume: volume.with_texel_format(vk::Format::R32_SFLOAT)?,
+            mass,
+        })
+    }
+
     pub fn upload(ctx: &Context, set: &crate::ParticleSet, field: &[f32]) -> Result<Self> {
         let pos_h: Vec<[f32; 4]> = set
             .positions
@@ -39,13 +57,13 @@ impl GpuParticles {
             .mass()
             .map(|m| m.to_vec())
             .unwrap_or_else(|| set.support.iter().map(|h| h * h * h).collect());
-        Ok(GpuParticles {
-            count: set.len() as u32,
-            pos_h: ctx.upload_buffer("particles pos_h", bytemuck::cast_slice(&pos_h))?,
-            value: ctx.upload_buffer("particles value", bytemuck::cast_slice(field))?,
-            volume: ctx.upload_buffer("particles volume", bytemuck::cast_slice(&volume))?,
-            mass: ctx.upload_buffer("particles mass", bytemuck::cast_slice(&mass))?,
-        })
+        GpuParticles::new(
+            set.len() as u32,
+            ctx.upload_buffer("particles pos_h", bytemuck::cast_slice(&pos_h))?,
+            ctx.upload_buffer("particles value", bytemuck::cast_slice(field))?,
+            ctx.upload_buffer("particles volume", bytemuck::cast_slice(&volume))?,
+            ctx.upload_buffer("particles mass", bytemuck::cast_slice(&mass))?,
+        )
     }
 
     pub fn bytes(&self) -> u64 {
@@ -206,9 +224,15 @@ impl UniformGrid {
             order: ctx.storage_buffer("grid particle order", n * 4)?,
             cell_start: ctx.storage_buffer("grid cell start", table_size as u64 * 4)?,
             cell_end: ctx.storage_buffer("grid cell end", table_size as u64 * 4)?,
-            sorted_pos_h: ctx.storage_buffer("grid sorted pos_h", n * 16)?,
-            sorted_value: ctx.storage_buffer("grid sorted value", n * 4)?,
-            sorted_volume: ctx.storage_buffer("grid sorted volume", n * 4)?,
+            sorted_pos_h: ctx
+                .storage_buffer("grid sorted pos_h", n * 16)?
+                .with_texel_format(vk::Format::R32G32B32A32_SFLOAT)?,
+            sorted_value: ctx
+                .storage_buffer("grid sorted value", n * 4)?
+                .with_texel_format(vk::Format::R32_SFLOAT)?,
+            sorted_volume: ctx
+                .storage_buffer("grid sorted volume", n * 4)?
+                .with_texel_format(vk::Format::R32_SFLOAT)?,
             sort_scratch: SortScratch::new(ctx, "grid", capacity)?,
             counts: ctx.storage_buffer("grid counts", 16)?,
         })

@@ -34,6 +34,9 @@ pub struct RenderStats {
     pub timings_ms: Timings,
     pub memory_bytes: u64,
     pub fallbacks: Vec<String>,
+    /// The GPU cast's work counters (tc and basic), summed over the frame.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub work: Option<crate::render::Work>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<ImageError>,
     #[serde(skip_serializing_if = "Option::is_none")]

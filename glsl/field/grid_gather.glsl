@@ -20,16 +20,23 @@ ivec3 grid_home_cell(vec3 p, GridParams g) {
     return clamp(grid_cell_unclamped(p, g), ivec3(0), ivec3(g.dims_mask.xyz) - 1);
 }
 
+// Work done by this invocation's gathers (read by raycast/basic.comp into
+// its work counters, shared/work.glsl): particles visited in the 27 cells,
+// distance tests, and tests inside the support (each then evaluates the kernel).
+uint gather_visited = 0u, gather_tests = 0u, gather_useful = 0u;
+
 // Adds particle j's term at x to (num, den): num sums q_i w_i (Shepard) or
 // V_i q_i w_i (SPH), den sums w_i.
 void grid_add(vec3 x, uint j, uint kernel, uint interpolant, inout float num, inout float den) {
-    vec4 p = sorted_pos_h[j];
+    vec4 p = texelFetch(sorted_pos_h, int(j));
     vec3 d = x - p.xyz;
     float d2 = dot(d, d);
+    ++gather_tests;
     if (d2 < p.w * p.w) {
+        ++gather_useful;
         float w = kernel_weight(kernel, d2, p.w);
-        float q = sorted_value[j];
-        num += (interpolant == 1u ? sorted_volume[j] * q : q) * w;
+        float q = texelFetch(sorted_value, int(j)).x;
+        num += (interpolant == 1u ? texelFetch(sorted_volume, int(j)).x * q : q) * w;
         den += w;
     }
 }
@@ -55,8 +62,9 @@ bool grid_gather_resume(vec3 x, GridParams g, uint kernel, uint interpolant, uin
         // The cell loop's iteration, and the particle loop's trips plus its
         // exit (gallivm's limiter counts the iteration that leaves a loop too).
         spent = subgroupMax(spent) + subgroupMax(trip) + 2u;
+        gather_visited += trip;
         for (uint j = begin; j < begin + trip; ++j) {
-            if (hashed && any(notEqual(grid_home_cell(sorted_pos_h[j].xyz, g), nc))) continue;
+            if (hashed && any(notEqual(grid_home_cell(texelFetch(sorted_pos_h, int(j)).xyz, g), nc))) continue;
             grid_add(x, j, kernel, interpolant, num, den);
         }
         next = NO_PARTICLE;

@@ -10,9 +10,11 @@ layout(local_size_x = 64) in;
 layout(std430, set = 0, binding = 0) readonly buffer GridBuf { GridParams grid; };
 layout(std430, set = 0, binding = 1) readonly buffer CellStart { uint cell_start[]; };
 layout(std430, set = 0, binding = 2) readonly buffer CellEnd { uint cell_end[]; };
-layout(std430, set = 0, binding = 3) readonly buffer SortedParticles { vec4 sorted_pos_h[]; };
-layout(std430, set = 0, binding = 4) readonly buffer SortedValues { float sorted_value[]; };
-layout(std430, set = 0, binding = 5) readonly buffer SortedVolumes { float sorted_volume[]; };
+// The sorted particles as uniform texel buffers: a texel fetch is one vector
+// gather, where a storage-buffer load is one access per invocation on lavapipe.
+layout(set = 0, binding = 3) uniform samplerBuffer sorted_pos_h;    // xyz, h
+layout(set = 0, binding = 4) uniform samplerBuffer sorted_value;
+layout(set = 0, binding = 5) uniform samplerBuffer sorted_volume;
 layout(std430, set = 0, binding = 6) readonly buffer Points { vec4 points[]; };
 layout(std430, set = 0, binding = 7) buffer Samples { vec2 samples[]; };   // also the sums between passes
 // Per point: x: next cell, y: next particle, z: 1 while unfinished.

@@ -17,12 +17,14 @@ layout(local_size_x = 8, local_size_y = 8) in;
 layout(std430, set = 0, binding = 0) readonly buffer GridBuf { GridParams grid; };
 layout(std430, set = 0, binding = 1) readonly buffer CellStart { uint cell_start[]; };
 layout(std430, set = 0, binding = 2) readonly buffer CellEnd { uint cell_end[]; };
-layout(std430, set = 0, binding = 3) readonly buffer SortedParticles { vec4 sorted_pos_h[]; };
-layout(std430, set = 0, binding = 4) readonly buffer SortedValues { float sorted_value[]; };
-layout(std430, set = 0, binding = 5) readonly buffer SortedVolumes { float sorted_volume[]; };
+// The sorted particles as uniform texel buffers: a texel fetch is one vector
+// gather, where a storage-buffer load is one access per invocation on lavapipe.
+layout(set = 0, binding = 3) uniform samplerBuffer sorted_pos_h;    // xyz, h
+layout(set = 0, binding = 4) uniform samplerBuffer sorted_value;
+layout(set = 0, binding = 5) uniform samplerBuffer sorted_volume;
 layout(std430, set = 0, binding = 6) readonly buffer BoundsBuf { Bounds bounds; };
 layout(std430, set = 0, binding = 7) readonly buffer Params { RenderParams params; };
-layout(std430, set = 0, binding = 8) readonly buffer TransferTable { vec4 tf_table[]; };
+layout(set = 0, binding = 8) uniform samplerBuffer tf_table;   // the transfer function's RGBA entries
 layout(std430, set = 0, binding = 9) buffer Image { vec4 image[]; };   // also the accumulator between passes
 layout(std430, set = 0, binding = 10) buffer FlagsBuf { Flags flags; };
 layout(std430, set = 0, binding = 11) buffer RayStates { BasicRay ray_state[]; };
@@ -32,6 +34,7 @@ layout(std430, set = 0, binding = 12) buffer Unfinished { uvec4 unfinished[]; };
 layout(std430, set = 0, binding = 13) buffer ActiveTiles { uint active_tiles[]; };
 
 #include "shared/ray.glsl"
+#include "shared/work.glsl"
 #include "field/grid_gather.glsl"
 
 layout(push_constant) uniform Push {
@@ -84,6 +87,7 @@ void main() {
     bool done = !live || k > k1;
 
     GridParams g = grid;
+    uint samples = 0u;
     uint spent = 0u;   // this pass's loop iterations, as the batch spends them
     for (uint guard = 0u; !done && guard < pc.budget; ++guard) {   // samples
         spent = subgroupMax(spent) + 2u;   // this iteration and, at the end, the loop's exit
@@ -91,6 +95,7 @@ void main() {
         vec3 x = origin + (float(k) * step) * dir;
         if (!grid_gather_resume(x, g, p.image.z, p.image.w, pc.count, pc.budget, cell, next, num, den, spent)) break;
         if (den > 0.0) composite(p, p.image.w == 1u ? num : num / den, den, acc);
+        ++samples;
         k += 1;
         cell = 0u;
         num = 0.0;
@@ -100,6 +105,13 @@ void main() {
 
     // The safety net under the cost accounting: a batch lavapipe cut is reported.
     if (loop_limiter_fired(min(pc.budget, 2u) + 1u) && gl_SubgroupInvocationID == 0u) atomicAdd(flags.slab_loop_exceeded, 1u);
+    // The gather is branchy: each test inside the support evaluates the kernel once.
+    work_add_subgroup(WORK_CANDIDATE_TESTS, gather_tests);
+    work_add_subgroup(WORK_USEFUL_PAIRS, gather_useful);
+    work_add_subgroup(WORK_KERNEL_EVALUATIONS, gather_useful);
+    work_add_subgroup(WORK_REFERENCES_READ, gather_visited);
+    work_add_subgroup(WORK_SAMPLES, samples);
+    if (gl_LocalInvocationIndex == 0u) work_add(WORK_BARRIERS, 2u);
     if (inside) {
         image[ray] = acc;
         ray_state[ray] = BasicRay(uvec4(uint(k), cell, next, done ? 0u : 1u), vec4(num, den, 0.0, 0.0));

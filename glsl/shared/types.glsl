@@ -37,6 +37,10 @@ struct Flags {
     uint walk_exceeded;        // tree walks that hit their step bound (restarted from the root)
     uint slab_loop_exceeded;   // rays or slabs whose loops ran past what lavapipe allows one dispatch (65535)
     uint lod_slabs;            // tc: slabs rendered from LOD particles (a coarser level than the leaves)
+    // Work done, summed over the frame as 64-bit counts (low and high words;
+    // indices WORK_* in shared/work.glsl): what a lavapipe run says of a GPU.
+    uint work_lo[8];
+    uint work_hi[8];
 };
 
 // Where one ray of the basic raycaster resumes (glsl/raycast/basic.comp): a

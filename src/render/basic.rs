@@ -73,7 +73,9 @@ impl FrameTarget {
             height,
             params: ctx
                 .storage_buffer("render params", std::mem::size_of::<RenderParams>() as u64)?,
-            transfer: ctx.storage_buffer("transfer table", (TABLE_SIZE * 16) as u64)?,
+            transfer: ctx
+                .storage_buffer("transfer table", (TABLE_SIZE * 16) as u64)?
+                .with_texel_format(vk::Format::R32G32B32A32_SFLOAT)?,
             image: ctx.storage_buffer("output image", width as u64 * height as u64 * 16)?,
             flags: ctx.storage_buffer("loop-bound flags", std::mem::size_of::<Flags>() as u64)?,
         })
@@ -256,6 +258,7 @@ impl BasicRenderer {
             timings_ms: stages,
             memory_bytes: gpu.bytes() + grid.bytes() + target.bytes(),
             fallbacks: basic_fallbacks(&flags, settings, passes),
+            work: Some(super::Work::from_flags(&flags)),
         };
         if image.has_non_finite() {
             return Err(Error::Unsupported(

@@ -309,6 +309,67 @@ pub struct RenderReport {
     /// Paths taken because an assumption failed (a ray cut at the step bound, ...).
     pub fallbacks: Vec<String>,
     pub memory_bytes: u64,
+    /// The cast's work counters, summed over the frame (GPU methods).
+    pub work: Option<Work>,
+}
+
+/// Indices of the work counters in `Flags::work_lo`/`work_hi`
+/// (`glsl/shared/work.glsl`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WorkCounter {
+    CandidateTests = 0,
+    UsefulPairs = 1,
+    KernelEvaluations = 2,
+    Barriers = 3,
+    ReferencesRead = 4,
+    Samples = 5,
+    NodeCacheFills = 6,
+}
+
+/// Work a cast did, counted on the GPU and summed over the frame: what a
+/// run on lavapipe says of any device. `candidate_tests / useful_pairs` is
+/// how many (sample, particle) distance tests a method spends per pair that
+/// contributes to eq. (1).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Work {
+    /// (sample, particle) distance tests.
+    pub candidate_tests: u64,
+    /// Those within the particle's support (a nonzero kernel weight).
+    pub useful_pairs: u64,
+    /// Kernel evaluations executed (branch-free code evaluates every lane's
+    /// slices, so this can exceed the useful pairs).
+    pub kernel_evaluations: u64,
+    /// Workgroup barriers executed, summed over workgroups.
+    pub barriers: u64,
+    /// List entries read: influence references (tc), grid cells' particles (basic).
+    pub references_read: u64,
+    /// Ray samples evaluated.
+    pub samples: u64,
+    /// tc: node-cache fills.
+    pub node_cache_fills: u64,
+}
+
+impl Work {
+    pub fn from_flags(flags: &crate::gpu_types::Flags) -> Self {
+        let get = |c: WorkCounter| {
+            let i = c as usize;
+            (flags.work_hi[i] as u64) << 32 | flags.work_lo[i] as u64
+        };
+        Work {
+            candidate_tests: get(WorkCounter::CandidateTests),
+            useful_pairs: get(WorkCounter::UsefulPairs),
+            kernel_evaluations: get(WorkCounter::KernelEvaluations),
+            barriers: get(WorkCounter::Barriers),
+            references_read: get(WorkCounter::ReferencesRead),
+            samples: get(WorkCounter::Samples),
+            node_cache_fills: get(WorkCounter::NodeCacheFills),
+        }
+    }
+
+    /// Candidate tests per useful pair (None without useful pairs).
+    pub fn tests_per_useful_pair(&self) -> Option<f64> {
+        (self.useful_pairs > 0).then(|| self.candidate_tests as f64 / self.useful_pairs as f64)
+    }
 }
 
 /// Loop iterations one pass of a resumable cast (tc's packets, basic's rays

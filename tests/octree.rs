@@ -421,3 +421,86 @@ fn neighbour_links_point_at_the_adjacent_node_of_the_same_level() {
         }
     }
 }
+
+/// Appendix A: the node cache's walk and descent through the shuffled-key
+/// stack that a subgroup prefix sum builds (glsl/octree/key_stack.glsl, as
+/// raycast/tc.comp uses it) reach the node the CPU twin reaches by
+/// coordinates, for points at every level (LOD levels included), from the
+/// root and from other nodes. A stack holding each level's own 3 bits instead
+/// of the prefix sum's path fails here: its keys match no node below level 1.
+#[test]
+fn key_stack_walk_and_descent_match_the_cpu_twin_at_every_level() {
+    let ctx = common::gpu();
+    let pipelines = OctreePipelines::new(&ctx).unwrap();
+    // Supports over two decades, so that nodes live on many levels.
+    let set = scenes::random_set(6000, 0.004, 0.08, 21);
+    let field = set.field("value").unwrap().to_vec();
+    let built = octree::build_for(&ctx, &pipelines, &set, &field, 8).unwrap();
+    let params = built.tree.read_params(&ctx).unwrap();
+    let ph = pos_h(&set);
+    // The GPU's LOD weight without masses: h^3 (as check_against_twin builds it).
+    let mass: Vec<f32> = set.support.iter().map(|h| h * h * h).collect();
+    let ones = vec![1.0; set.len()];
+    let twin = cpu::build(params, &ph, &field, &mass, &ones);
+    let depth = params.depth[0];
+    assert!(depth >= 4, "a tree deep enough to test ({depth})");
+    let gpu_nodes: Vec<OctreeNode> = read(&ctx, &built.tree.nodes, twin.nodes.len());
+    assert_eq!(gpu_nodes, twin.nodes, "node arrays");
+
+    let mut rng = 0x9E37_79B9u32;
+    let mut next = move || {
+        rng ^= rng << 13;
+        rng ^= rng >> 17;
+        rng ^= rng << 5;
+        rng
+    };
+    let edge = params.origin_edge[3];
+    let origin = [
+        params.origin_edge[0],
+        params.origin_edge[1],
+        params.origin_edge[2],
+    ];
+    let mut queries = Vec::new();
+    for target in 0..=depth {
+        for q in 0..48 {
+            let x = if q % 3 == 0 {
+                // A particle's centre: where the tree is deep.
+                let p = ph[next() as usize % ph.len()];
+                [p[0], p[1], p[2]]
+            } else {
+                // Anywhere in the root cube, and a little outside it.
+                [0, 1, 2].map(|a| origin[a] + edge * ((next() % 1200) as f32 / 1000.0 - 0.1))
+            };
+            let start = if q % 2 == 0 {
+                0
+            } else {
+                next() % twin.nodes.len() as u32
+            };
+            queries.push((x, target, start));
+        }
+    }
+    let results = octree::key_walk(&ctx, &built.tree, &queries).unwrap();
+    let mut deep = 0;
+    for ((x, target, start), r) in queries.iter().zip(&results) {
+        let (walked, steps) = cpu::walk(&twin, *start, *x, *target);
+        assert_eq!(
+            r[0], walked,
+            "walk from {start} to {x:?} at level {target}: GPU {} CPU {walked}",
+            r[0]
+        );
+        assert_eq!(r[3], steps, "walk steps from {start} to {x:?}");
+        let descended = cpu::descend(&twin, *x, *target);
+        assert_eq!(r[1], descended, "descent to {x:?} at level {target}");
+        let c = cpu::node_coords(&params, *x, *target);
+        let key = cpu::prefixed_key(cpu::shuffled_key(c, *target), *target);
+        assert_eq!(r[2], key, "stack key of {x:?} at level {target}");
+        if twin.nodes[descended as usize].level >= 3 {
+            deep += 1;
+        }
+    }
+    assert!(
+        deep > queries.len() / 4,
+        "only {deep} queries reached level 3"
+    );
+    common::assert_validation_clean(&ctx);
+}

@@ -487,3 +487,74 @@ pub fn sample(
     }
     (num, den)
 }
+
+/// A node's coordinates at its level, from its level-prefixed key.
+pub fn key_coords(prefixed: u32) -> [i32; 3] {
+    let level = key_level(prefixed);
+    let key = prefixed ^ (1 << (3 * level));
+    let mut c = [0i32; 3];
+    for b in 0..level {
+        c[0] |= (((key >> (3 * b + 2)) & 1) as i32) << b;
+        c[1] |= (((key >> (3 * b + 1)) & 1) as i32) << b;
+        c[2] |= (((key >> (3 * b)) & 1) as i32) << b;
+    }
+    c
+}
+
+/// Whether node `n` holds `x` (its coordinates at its level are x's).
+fn holds(tree: &CpuOctree, n: &OctreeNode, x: [f32; 3]) -> bool {
+    node_coords(&tree.params, x, n.level) == key_coords(n.key)
+}
+
+/// `descend_key_stack` of glsl/octree/key_stack.glsl, by coordinates: from
+/// the root, the deepest node at level <= `target` that holds `x`.
+pub fn descend(tree: &CpuOctree, x: [f32; 3], target: u32) -> u32 {
+    let mut node = 0u32;
+    for level in 0..target.min(15) {
+        let fc = tree.nodes[node as usize].first_child;
+        if fc == NONE {
+            break;
+        }
+        let c = node_coords(&tree.params, x, level + 1).map(|v| v & 1);
+        node = fc + (c[0] * 4 + c[1] * 2 + c[2]) as u32;
+    }
+    node
+}
+
+/// `walk_key_stack` of glsl/octree/key_stack.glsl (section 4.1), by
+/// coordinates: from `start` (NONE: the root), the deepest node at level <=
+/// `target` that holds `x`, with the steps taken; after 48 steps it starts
+/// again from the root; NONE after 64 steps or above the root.
+pub fn walk(tree: &CpuOctree, start: u32, x: [f32; 3], target: u32) -> (u32, u32) {
+    let mut node = if start == NONE { 0 } else { start };
+    let mut steps = 0;
+    for it in 0..64 {
+        steps += 1;
+        if it == 48 {
+            node = 0; // a walk that has not arrived starts again from the root
+        }
+        let n = tree.nodes[node as usize];
+        if holds(tree, &n, x) {
+            if n.level >= target || n.first_child == NONE {
+                return (node, steps);
+            }
+            let c = node_coords(&tree.params, x, n.level + 1).map(|v| v & 1);
+            node = n.first_child + (c[0] * 4 + c[1] * 2 + c[2]) as u32;
+            continue;
+        }
+        let own = key_coords(n.key);
+        let c = node_coords(&tree.params, x, n.level);
+        let d = [0, 1, 2].map(|a| (c[a] - own[a]).clamp(-1, 1));
+        let j = ((d[0] + 1) * 9 + (d[1] + 1) * 3 + (d[2] + 1)) as usize;
+        let q = tree.neighbours[27 * node as usize + j];
+        if q != NONE {
+            node = q;
+            continue;
+        }
+        if n.parent == NONE {
+            return (NONE, steps);
+        }
+        node = n.parent;
+    }
+    (NONE, steps)
+}

@@ -89,7 +89,8 @@ pub struct OctreePipelines {
     groups: ComputeStage,
     scan: Scan,
     sort: RadixSort,
-    pub sample: ComputeStage,
+    /// `field/sample_tree`, built on the first `sample` (a render never needs it).
+    sample: std::cell::OnceCell<ComputeStage>,
 }
 
 /// How many elements each data-dependent buffer holds; grown after a build
@@ -215,6 +216,9 @@ pub struct OctreeStats {
 
 impl Octree {
     pub fn new(ctx: &Context, capacities: Capacities) -> Result<Self> {
+        // The buffers the cast reads as uniform texel buffers get their formats.
+        const U32: vk::Format = vk::Format::R32_UINT;
+        const F32: vk::Format = vk::Format::R32_SFLOAT;
         let c = capacities;
         let b = |name: &str, elems: u64, bytes: u64| {
             ctx.storage_buffer(&format!("octree {name}"), elems.max(1) * bytes)
@@ -244,7 +248,7 @@ impl Octree {
             bounds: b("bounds", 1, std::mem::size_of::<Bounds>() as u64)?,
             spread_counts: b("spread counts", c.particles as u64, 4)?,
             entry_keys: b("influence keys", c.entries as u64, 4)?,
-            entry_values: b("influence values", c.entries as u64, 4)?,
+            entry_values: b("influence values", c.entries as u64, 4)?.with_texel_format(U32)?,
             flags: b("unique flags", biggest as u64, 4)?,
             occupied_keys: b("occupied keys", c.occupied as u64, 4)?,
             occupied_start: b("occupied start", c.occupied as u64, 4)?,
@@ -253,16 +257,20 @@ impl Octree {
             internal_keys: b("internal keys", c.internal as u64, 4)?,
             internal_start: b("internal start", c.internal as u64, 4)?,
             internal_node: b("internal node index", c.internal as u64, 4)?,
-            nodes: b("nodes", nodes, std::mem::size_of::<OctreeNode>() as u64)?,
-            neighbours: b("neighbours", nodes * 27, 4)?,
-            lod_pos_h: b("lod pos_h", c.internal as u64, 16)?,
-            lod_value: b("lod value", c.internal as u64, 4)?,
+            // Two RGBA32UI texels per node, as the cast reads them.
+            nodes: b("nodes", nodes, std::mem::size_of::<OctreeNode>() as u64)?
+                .with_texel_format(vk::Format::R32G32B32A32_UINT)?,
+            neighbours: b("neighbours", nodes * 27, 4)?.with_texel_format(U32)?,
+            lod_pos_h: b("lod pos_h", c.internal as u64, 16)?
+                .with_texel_format(vk::Format::R32G32B32A32_SFLOAT)?,
+            lod_value: b("lod value", c.internal as u64, 4)?.with_texel_format(F32)?,
             lod_mass: b("lod mass", c.internal as u64, 4)?,
-            lod_volume: b("lod volume", c.internal as u64, 4)?,
-            lod_count: b("lod multiplicity", c.internal as u64, 4)?,
+            lod_volume: b("lod volume", c.internal as u64, 4)?.with_texel_format(F32)?,
+            lod_count: b("lod multiplicity", c.internal as u64, 4)?.with_texel_format(F32)?,
             lod_counts: b("lod spread counts", c.internal as u64, 4)?,
             lod_entry_keys: b("lod influence keys", c.lod_entries as u64, 4)?,
-            lod_entry_values: b("lod influence values", c.lod_entries as u64, 4)?,
+            lod_entry_values: b("lod influence values", c.lod_entries as u64, 4)?
+                .with_texel_format(U32)?,
             lod_occupied_keys: b("lod occupied keys", c.lod_entries as u64, 4)?,
             lod_occupied_start: b("lod occupied start", c.lod_entries as u64, 4)?,
             scan_scratch: ScanScratch::new(ctx, "octree", biggest)?,
@@ -394,7 +402,7 @@ impl OctreePipelines {
             groups: s("indirect/groups")?,
             scan: Scan::new(ctx)?,
             sort: RadixSort::new(ctx)?,
-            sample: s("field/sample_tree")?,
+            sample: std::cell::OnceCell::new(),
         })
     }
 
@@ -914,12 +922,18 @@ impl OctreePipelines {
         let points_buf = ctx.upload_buffer("tree sample points", bytemuck::cast_slice(&pts))?;
         let out = ctx.storage_buffer("tree sample results", points.len() as u64 * 8)?;
         let n = points.len() as u32;
+        if self.sample.get().is_none() {
+            let _ = self
+                .sample
+                .set(ComputeStage::new(ctx, "field/sample_tree", &[])?);
+        }
+        let sample = self.sample.get().expect("set above");
         ctx.submit_and_wait("tree sample", |cmd| {
             if let Some(t) = timer.as_deref_mut() {
                 t.begin(cmd);
                 t.mark(cmd, "start");
             }
-            self.sample.dispatch(
+            sample.dispatch(
                 cmd,
                 &[
                     &tree.params,
@@ -942,6 +956,47 @@ impl OctreePipelines {
         })?;
         ctx.read_pod::<[f32; 2]>(&out, n as usize)
     }
+}
+
+/// Runs the node-cache walk and descent of `glsl/octree/key_stack.glsl` (the
+/// shuffled-key stack of appendix A, built by subgroup prefix sums) through a
+/// built tree, for each query (point, target level, start node): the node
+/// the walk from the start reaches, the node the descent from the root
+/// reaches, the stack's key at the target level, and the walk's steps. The
+/// twins are `cpu::walk`, `cpu::descend` and `cpu::shuffled_key`.
+pub fn key_walk(
+    ctx: &Context,
+    tree: &Octree,
+    queries: &[([f32; 3], u32, u32)],
+) -> Result<Vec<[u32; 4]>> {
+    if queries.is_empty() {
+        return Ok(Vec::new());
+    }
+    let stage = ComputeStage::new(ctx, "octree/key_walk", &[])?;
+    let packed: Vec<[u32; 4]> = queries
+        .iter()
+        .map(|(x, target, start)| {
+            [
+                x[0].to_bits(),
+                x[1].to_bits(),
+                x[2].to_bits(),
+                (target & 0xFF) | (start << 8),
+            ]
+        })
+        .collect();
+    let input = ctx.upload_buffer("key walk queries", bytemuck::cast_slice(&packed))?;
+    let out = ctx.storage_buffer("key walk results", queries.len() as u64 * 16)?;
+    let n = queries.len() as u32;
+    ctx.submit_and_wait("key walk", |cmd| {
+        stage.dispatch(
+            cmd,
+            &[&tree.params, &tree.nodes, &tree.neighbours, &input, &out],
+            push(&[n]),
+            [n, 1, 1],
+        );
+        Ok(())
+    })?;
+    ctx.read_pod::<[u32; 4]>(&out, queries.len())
 }
 
 /// Uploads, builds and keeps everything a tree query needs.

@@ -13,8 +13,9 @@ use crate::render::tc::{SlabShape, TcRenderer, TcSwitches, TcTarget};
 use crate::render::RenderSettings;
 use ash::vk;
 
-/// The host's particles: `count` records in two storage buffers it created
-/// (usage `STORAGE_BUFFER`), keeps alive and fills itself.
+/// The host's particles: `count` records in two buffers it created (usage
+/// `STORAGE_BUFFER | UNIFORM_TEXEL_BUFFER`: the cast reads them as uniform
+/// texel buffers), keeps alive and fills itself.
 #[derive(Clone, Copy, Debug)]
 pub struct HostParticles {
     /// `count` x vec4 (std430): position xyz and support radius h (> 0).
@@ -70,13 +71,13 @@ impl EmbeddedTc {
             return Err(Error::Invalid("the host gave no particles".into()));
         }
         let n = host.count as u64;
-        let particles = GpuParticles {
-            count: host.count,
-            pos_h: ctx.wrap_buffer(host.pos_h, n * 16, "host particles pos_h"),
-            value: ctx.wrap_buffer(host.value, n * 4, "host particles value"),
-            volume: ctx.storage_buffer("embedded particles volume", n * 4)?,
-            mass: ctx.storage_buffer("embedded particles LOD weight", n * 4)?,
-        };
+        let particles = GpuParticles::new(
+            host.count,
+            ctx.wrap_buffer(host.pos_h, n * 16, "host particles pos_h"),
+            ctx.wrap_buffer(host.value, n * 4, "host particles value"),
+            ctx.storage_buffer("embedded particles volume", n * 4)?,
+            ctx.storage_buffer("embedded particles LOD weight", n * 4)?,
+        )?;
         let tc = TcRenderer::new(ctx)?;
         let defaults = ComputeStage::new(ctx, "embed/defaults", &[])?;
         let present = ComputeStage::new(ctx, "embed/present", &[])?;
@@ -143,7 +144,13 @@ impl EmbeddedTc {
                 settings.width, settings.height, self.width, self.height
             )));
         }
-        let stage = self.tc.variant(ctx, switches, settings.mode)?;
+        let stage = self.tc.variant(
+            ctx,
+            switches,
+            settings.mode,
+            settings.kernel,
+            settings.interpolant,
+        )?;
         self.tc
             .record_frame_setup(ctx, cmd, &self.target, settings, switches)?;
         self.defaults.dispatch(

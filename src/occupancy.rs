@@ -285,6 +285,9 @@ pub struct PipelineUse {
     /// Reflected from the SPIR-V under `specialization`.
     pub shared_bytes: u32,
     pub shared_variables: Vec<(String, u32)>,
+    /// tc only: its shared memory by the items of the paper's section 7.3
+    /// (empty for other pipelines).
+    pub shared_items: Vec<SharedItem>,
     pub subgroup_size: u32,
     /// Registers per invocation, where the driver reports them.
     pub registers: Option<u32>,
@@ -293,6 +296,77 @@ pub struct PipelineUse {
     pub registers_note: String,
     /// Per model: the occupancy, or why the pipeline does not fit it.
     pub models: Vec<ModelResult>,
+}
+
+/// One item of tc's shared-memory budget (glsl/raycast/tc_shared.glsl).
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct SharedItem {
+    pub item: &'static str,
+    pub bytes: u32,
+    /// The shared variables it is made of.
+    pub variables: Vec<String>,
+    /// What the paper's section 7.3 gives for it (8x8x3 packet), where it does.
+    pub paper_bytes: Option<u32>,
+}
+
+/// tc's shared variables grouped as the paper's section 7.3 itemises a
+/// packet's shared memory: slab cache (weighted: numerator and denominator),
+/// node cache, key stack, and the packet's exchange between subgroups.
+pub fn tc_shared_items(variables: &[(String, u32)]) -> Vec<SharedItem> {
+    // The node cache and the key stack live in each subgroup's registers
+    // (glsl/raycast/tc.comp): listed with no shared bytes, beside the paper's.
+    let groups: [(&'static str, &[&str], Option<u32>); 4] = [
+        (
+            "slab cache (numerator and denominator of every slab sample)",
+            &["slab_num", "slab_den"],
+            Some(1536),
+        ),
+        (
+            "node cache (in registers: the subgroup's corner nodes)",
+            &[],
+            Some(300),
+        ),
+        (
+            "key stack (appendix A, in registers across the subgroup)",
+            &[],
+            None,
+        ),
+        (
+            "packet exchange (iso and mixed modes: stop, cost, skip; 3 slabs)",
+            &["exchange", "packet_unfinished"],
+            None,
+        ),
+    ];
+    let mut items: Vec<SharedItem> = groups
+        .iter()
+        .map(|(item, _, paper)| SharedItem {
+            item,
+            bytes: 0,
+            variables: Vec::new(),
+            paper_bytes: *paper,
+        })
+        .collect();
+    let mut other = SharedItem {
+        item: "other",
+        bytes: 0,
+        variables: Vec::new(),
+        paper_bytes: None,
+    };
+    for (name, bytes) in variables {
+        let slot = groups
+            .iter()
+            .position(|(_, names, _)| names.contains(&name.as_str()));
+        let target = match slot {
+            Some(i) => &mut items[i],
+            None => &mut other,
+        };
+        target.bytes += bytes;
+        target.variables.push(name.clone());
+    }
+    if !other.variables.is_empty() {
+        items.push(other);
+    }
+    items
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -411,6 +485,11 @@ pub fn pipeline_report(
             workgroup_size: r.workgroup_size,
             threads,
             shared_bytes: r.shared_bytes,
+            shared_items: if shader.name == "raycast/tc" {
+                tc_shared_items(&r.shared_variables)
+            } else {
+                Vec::new()
+            },
             shared_variables: r.shared_variables,
             subgroup_size: info.subgroup_size,
             registers: reported,
@@ -481,6 +560,22 @@ impl PipelineReport {
                 "{:<34} {:>14} {:>8} {:>9}  {}\n",
                 p.name, wg, p.threads, p.shared_bytes, occ
             ));
+        }
+        if let Some(tc) = self.pipelines.iter().find(|p| p.name == "raycast/tc") {
+            s.push_str(&format!(
+                "\nraycast/tc shared memory, {} bytes (paper, section 7.3: about 1900 per 8x8x3 packet):\n",
+                tc.shared_bytes
+            ));
+            for item in &tc.shared_items {
+                s.push_str(&format!(
+                    "  {:<58} {:>6} B{}\n",
+                    item.item,
+                    item.bytes,
+                    item.paper_bytes
+                        .map(|b| format!("  (paper: {b} B)"))
+                        .unwrap_or_default()
+                ));
+            }
         }
         s
     }

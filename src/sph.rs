@@ -422,14 +422,13 @@ impl Simulation {
         let min_table = cells.min((1u64 << 26) as f64) as u32;
         let n = cap as u64;
         let sim = Simulation {
-            particles: GpuParticles {
-                count: n0 as u32,
-                pos_h: ctx.upload_buffer("sph particles pos_h", bytemuck::cast_slice(&pos_h))?,
-                value: ctx
-                    .upload_buffer("sph particles concentration", bytemuck::cast_slice(&value))?,
-                volume: ctx.upload_buffer("sph particles volume", bytemuck::cast_slice(&volume))?,
-                mass: ctx.upload_buffer("sph particles mass", bytemuck::cast_slice(&mass))?,
-            },
+            particles: GpuParticles::new(
+                n0 as u32,
+                ctx.upload_buffer("sph particles pos_h", bytemuck::cast_slice(&pos_h))?,
+                ctx.upload_buffer("sph particles concentration", bytemuck::cast_slice(&value))?,
+                ctx.upload_buffer("sph particles volume", bytemuck::cast_slice(&volume))?,
+                ctx.upload_buffer("sph particles mass", bytemuck::cast_slice(&mass))?,
+            )?,
             capacity,
             step: 0,
             params: b("params", bytemuck::bytes_of(&params))?,

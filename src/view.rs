@@ -686,7 +686,13 @@ impl State {
                 .record_frame_setup(ctx, cmd, target, &self.settings, &switches)?;
             self.tc.octree.record(ctx, cmd, particles, &self.tree, None);
             timer.mark(cmd, "tree");
-            let stage = self.tc.variant(ctx, &switches, mode)?;
+            let stage = self.tc.variant(
+                ctx,
+                &switches,
+                mode,
+                self.settings.kernel,
+                self.settings.interpolant,
+            )?;
             self.tc.record_cast(
                 ctx,
                 cmd,

@@ -455,14 +455,17 @@ pub fn run(
     let host = Host::new()?;
     let (pos_h, value) = host_particles(particles);
     let n = pos_h.len();
+    // topocast reads the particles as storage and as uniform texel buffers.
+    let particle_usage =
+        vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::UNIFORM_TEXEL_BUFFER;
     let pos_buf = host.buffer(
         (n * 16) as u64,
-        vk::BufferUsageFlags::STORAGE_BUFFER,
+        particle_usage,
         Some(bytemuck::cast_slice(&pos_h)),
     )?;
     let val_buf = host.buffer(
         (n * 4) as u64,
-        vk::BufferUsageFlags::STORAGE_BUFFER,
+        particle_usage,
         Some(bytemuck::cast_slice(&value)),
     )?;
     let image = host.storage_image(width, height)?;

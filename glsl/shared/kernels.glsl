@@ -33,6 +33,19 @@ float kernel_weight_q(uint kernel, float q, float inv_h3) {
     return (kernel == KERNEL_CUBIC_SPLINE ? cubic : wendland) * inv_h3;
 }
 
+// The kernel as norm / h^3 * shape(q): shape(q) is zero for q >= 1 without a
+// branch, and callers that know the kernel ahead (a specialization constant)
+// fold the norm and 1 / h^3 into each particle's factors once.
+float kernel_norm(uint kernel) {
+    return kernel == KERNEL_CUBIC_SPLINE ? 8.0 / PI : 21.0 / (2.0 * PI);
+}
+float kernel_shape(uint kernel, float q) {
+    float t = max(1.0 - q, 0.0);
+    float t2 = t * t;
+    if (kernel == KERNEL_CUBIC_SPLINE) return q < 0.5 ? 1.0 - 6.0 * q * q + 6.0 * q * q * q : 2.0 * t2 * t;
+    return t2 * t2 * (1.0 + 4.0 * q);
+}
+
 // Whether a support (centre p.xyz, radius p.w) reaches into the box [lo, hi].
 bool support_meets_box(vec4 p, vec3 lo, vec3 hi) {
     vec3 d = max(max(lo - p.xyz, p.xyz - hi), vec3(0.0));

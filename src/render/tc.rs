@@ -94,12 +94,6 @@ impl Default for SlabShape {
     }
 }
 
-/// Node-cache slots of the two pipeline variants: the influence cache needs
-/// the slab's 8 nodes and a few ancestors; without it every level's
-/// 27-neighbourhood is cached.
-pub const NODE_CACHE_SLOTS: u32 = 16;
-pub const NODE_CACHE_SLOTS_NO_INFLUENCE: u32 = 64;
-
 pub struct TcRenderer {
     /// Shared between renderers of different slab shapes (the slab sweep).
     pub octree: Rc<OctreePipelines>,
@@ -119,15 +113,14 @@ pub const PASSES_PER_SUBMIT: u32 = 16;
 pub struct TcTarget {
     pub frame: FrameTarget,
     pub params: Buffer,
-    /// Per packet: where its traversal resumes (glsl/raycast/tc.comp).
-    pub packet_state: Buffer,
+    /// Per ray (16 bytes): where its subgroup's traversal resumes, and in iso
+    /// and mixed modes its previous sample (glsl/raycast/tc.comp, `TcRays`).
+    pub rays: Buffer,
     /// Per pass p: `VkDispatchIndirectCommand` (x = packets still unfinished
     /// after pass p, 1, 1) and a pad word; pass p + 1 dispatches that many.
     pub unfinished: Buffer,
     /// Two lists of unfinished packets (pass p writes list p % 2, pass p + 1 reads it).
     pub active: Buffer,
-    /// Iso and mixed modes: each ray's previous sample between passes (8 bytes per ray).
-    pub ray_state: Buffer,
     pub packets: [u32; 2],
     /// Pixels between packets: the slab edge, or 2 fewer in iso and mixed
     /// modes, whose border rays overlap the neighbouring packets for gradients.
@@ -157,23 +150,12 @@ impl TcTarget {
         Ok(TcTarget {
             frame: FrameTarget::new(ctx, width, height)?,
             params: ctx.storage_buffer("tc params", std::mem::size_of::<TcParams>() as u64)?,
-            packet_state: ctx.storage_buffer(
-                "tc packet state",
-                packets[0] as u64 * packets[1] as u64 * 16,
-            )?,
+            rays: ctx.storage_buffer("tc ray state", rays * 16)?,
             unfinished: ctx
                 .storage_buffer("tc unfinished packets per pass", MAX_PASSES as u64 * 16)?,
             active: ctx.storage_buffer(
                 "tc unfinished packet lists",
                 2 * packets[0] as u64 * packets[1] as u64 * 4,
-            )?,
-            ray_state: ctx.storage_buffer(
-                "tc ray state (iso, mixed)",
-                if mode == RenderMode::Dvr {
-                    16
-                } else {
-                    rays * 8
-                },
             )?,
             packets,
             stride,
@@ -183,35 +165,50 @@ impl TcTarget {
     pub fn bytes(&self) -> u64 {
         self.frame.bytes()
             + self.params.size()
-            + self.packet_state.size()
+            + self.rays.size()
             + self.unfinished.size()
             + self.active.size()
-            + self.ray_state.size()
     }
 }
 
-/// Specialization constants (SpecId, value) of a raycast variant: slab shape,
-/// node-cache slots, workgroup size, then the four switches and the render mode.
+/// Specialization constants (SpecId, value) of a raycast variant with the
+/// default kernel (Wendland C2) and interpolant (Shepard); see
+/// [`specialization_with_kernel`].
 pub fn specialization(
     shape: SlabShape,
     switches: &TcSwitches,
     mode: RenderMode,
-) -> [(u32, u32); 9] {
-    let slots = if switches.influence_cache {
-        NODE_CACHE_SLOTS
-    } else {
-        NODE_CACHE_SLOTS_NO_INFLUENCE
-    };
+) -> [(u32, u32); 10] {
+    specialization_with_kernel(
+        shape,
+        switches,
+        mode,
+        crate::Kernel::WendlandC2,
+        crate::Interpolant::Shepard,
+    )
+}
+
+/// Specialization constants (SpecId, value) of a raycast variant: slab shape,
+/// workgroup size, the four switches, the render mode, the kernel and the
+/// interpolant.
+pub fn specialization_with_kernel(
+    shape: SlabShape,
+    switches: &TcSwitches,
+    mode: RenderMode,
+    kernel: crate::Kernel,
+    interpolant: crate::Interpolant,
+) -> [(u32, u32); 10] {
     [
         (0, shape.edge),
         (1, shape.slices),
-        (2, slots),
         (3, shape.edge * shape.edge),
         (4, switches.node_cache as u32),
         (5, switches.influence_cache as u32),
         (6, switches.slab_cache as u32),
         (7, switches.lod as u32),
         (8, mode.code()),
+        (9, kernel.gpu_id()),
+        (10, interpolant.gpu_id()),
     ]
 }
 
@@ -276,6 +273,13 @@ impl TcRenderer {
         shape: SlabShape,
         octree: Rc<OctreePipelines>,
     ) -> Result<Self> {
+        if ctx.info().min_subgroup_size < 4 {
+            return Err(Error::Unsupported(format!(
+                "tc keeps its key stack in registers across a subgroup and needs subgroups of at least 4 invocations; {} may use {}",
+                ctx.info().name,
+                ctx.info().min_subgroup_size
+            )));
+        }
         if !(2..=16).contains(&shape.edge)
             || !(1..=16).contains(&shape.slices)
             || shape.edge * shape.edge > ctx.info().max_workgroup_invocations
@@ -285,21 +289,24 @@ impl TcRenderer {
                 shape.edge, shape.edge, shape.slices
             )));
         }
-        let renderer = TcRenderer {
+        // No pipeline is built here: each variant is compiled when a frame
+        // first needs it (a frame where LOD cannot engage never builds the LOD one).
+        Ok(TcRenderer {
             octree,
             variants: RefCell::new(Vec::new()),
             shape,
-        };
-        renderer.variant(ctx, &TcSwitches::default(), RenderMode::Dvr)?;
-        Ok(renderer)
+        })
     }
 
-    /// The raycast pipeline of these switches (compiled on first use).
+    /// The raycast pipeline of these switches, render mode, kernel and
+    /// interpolant (compiled on first use).
     pub fn variant(
         &self,
         ctx: &Context,
         switches: &TcSwitches,
         mode: RenderMode,
+        kernel: crate::Kernel,
+        interpolant: crate::Interpolant,
     ) -> Result<Rc<ComputeStage>> {
         if self.shape.edge < 4 && mode != RenderMode::Dvr {
             return Err(Error::Invalid(
@@ -310,14 +317,16 @@ impl TcRenderer {
             | (switches.influence_cache as u32) << 1
             | (switches.slab_cache as u32) << 2
             | (switches.lod as u32) << 3
-            | mode.code() << 4;
+            | mode.code() << 4
+            | kernel.gpu_id() << 6
+            | interpolant.gpu_id() << 7;
         if let Some((_, stage)) = self.variants.borrow().iter().find(|(k, _)| *k == key) {
             return Ok(stage.clone());
         }
         let stage = Rc::new(ComputeStage::new(
             ctx,
             "raycast/tc",
-            &specialization(self.shape, switches, mode),
+            &specialization_with_kernel(self.shape, switches, mode, kernel, interpolant),
         )?);
         self.variants.borrow_mut().push((key, stage.clone()));
         Ok(stage)
@@ -405,18 +414,16 @@ impl TcRenderer {
             &f.flags,
             &target.params,
             &tree.counters,
-            &target.packet_state,
+            &target.rays,
             &target.unfinished,
             &tree.lod_count,
             &target.active,
-            &target.ray_state,
         ];
         if first == 0 {
             // A frame starts from a clean target: nothing of an earlier frame's
             // packets (their paused state, lists, pixels) may be read again.
-            ctx.cmd_fill(cmd, &target.packet_state, 0);
+            ctx.cmd_fill(cmd, &target.rays, 0);
             ctx.cmd_fill(cmd, &target.active, 0);
-            ctx.cmd_fill(cmd, &target.ray_state, 0);
             ctx.cmd_fill(cmd, &target.frame.image, 0);
         }
         super::record_resumable_passes(
@@ -476,19 +483,48 @@ impl TcRenderer {
         timer: &mut GpuTimer,
         before: &mut dyn FnMut(vk::CommandBuffer, &mut GpuTimer),
     ) -> Result<Vec<(String, f64)>> {
+        self.frame(
+            ctx, particles, tree, target, settings, switches, lod_idle, timer, true, before,
+        )
+    }
+
+    /// A frame: the octree build when `rebuild` (a tree built just before,
+    /// as `render` has, is cast as it is), then the cast, in passes.
+    #[allow(clippy::too_many_arguments)]
+    fn frame(
+        &self,
+        ctx: &Context,
+        particles: &GpuParticles,
+        tree: &Octree,
+        target: &TcTarget,
+        settings: &RenderSettings,
+        switches: &TcSwitches,
+        lod_idle: bool,
+        timer: &mut GpuTimer,
+        rebuild: bool,
+        before: &mut dyn FnMut(vk::CommandBuffer, &mut GpuTimer),
+    ) -> Result<Vec<(String, f64)>> {
         // Where LOD cannot engage (see `lod_cannot_engage`) the variant without it renders the same image.
         let variant = TcSwitches {
             lod: switches.lod && !lod_idle,
             ..*switches
         };
-        let stage = self.variant(ctx, &variant, settings.mode)?;
+        let stage = self.variant(
+            ctx,
+            &variant,
+            settings.mode,
+            settings.kernel,
+            settings.interpolant,
+        )?;
         ctx.submit_and_wait("tc frame", |cmd| {
             self.record_frame_setup(ctx, cmd, target, settings, switches)?;
             timer.begin(cmd);
             timer.mark(cmd, "start");
             before(cmd, timer);
-            self.octree.record(ctx, cmd, particles, tree, None);
-            timer.mark(cmd, "build");
+            if rebuild {
+                self.octree.record(ctx, cmd, particles, tree, None);
+                timer.mark(cmd, "build");
+            }
             self.record_cast(
                 ctx,
                 cmd,
@@ -561,7 +597,9 @@ impl TcRenderer {
         let mut timer = GpuTimer::new(ctx, 8)?;
         let leaf_edge = built.stats.root_edge / (1u32 << built.stats.depth) as f32;
         let lod_idle = lod_cannot_engage(set, settings, switches, self.shape, leaf_edge);
-        let mut stages = self.render_frame(
+        // The tree was built just now (build_for): the frame casts it as it is,
+        // and reports that build's time.
+        let mut stages = self.frame(
             ctx,
             &built.particles,
             &built.tree,
@@ -570,13 +608,23 @@ impl TcRenderer {
             switches,
             lod_idle,
             &mut timer,
+            false,
+            &mut |_, _| {},
         )?;
         stages.retain(|(n, _)| n != "passes");
+        let build_ms: f64 = built
+            .timings_ms
+            .iter()
+            .filter(|(n, _)| n != "total")
+            .map(|(_, t)| t)
+            .sum();
+        stages.insert(0, ("build".into(), build_ms));
         let image = target.frame.read_image(ctx)?;
         let flags = target.frame.read_flags(ctx)?;
         let mut report = RenderReport {
             timings_ms: stages,
             memory_bytes: built.particles.bytes() + built.tree.bytes() + target.bytes(),
+            work: Some(super::Work::from_flags(&flags)),
             ..Default::default()
         };
         report.fallbacks = super::flag_fallbacks(&flags, settings);

@@ -88,7 +88,7 @@ struct SourceArgs {
 struct RenderArgs {
     #[command(flatten)]
     source: SourceArgs,
-    #[arg(long, value_enum, default_value_t = Method::Basic)]
+    #[arg(long, value_enum, default_value_t = Method::Tc)]
     method: Method,
     /// Image size WIDTHxHEIGHT.
     #[arg(long, default_value = "800x600", value_parser = parse_size)]
@@ -265,6 +265,10 @@ struct BenchArgs {
     /// Skip the slab-size sweep.
     #[arg(long)]
     no_slab_sweep: bool,
+    /// Only these methods of Table 1's grid, separated by commas, as the table
+    /// labels them (basic, tc, "tc --no-lod", ...); the reference always runs.
+    #[arg(long, value_delimiter = ',')]
+    methods: Vec<String>,
     /// Particle counts of the scaling runs (random sets at --scaling-size).
     #[arg(long, value_delimiter = ',', default_values_t = topocast::bench::SCALING_PARTICLES)]
     scaling_particles: Vec<usize>,
@@ -712,6 +716,7 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
         timings_ms: Timings::from_stages(&report.timings_ms),
         memory_bytes: report.memory_bytes,
         fallbacks: report.fallbacks.clone(),
+        work: report.work,
         error,
         compared_to: args.compare_to.map(|m| m.name().to_string()),
     };
@@ -981,6 +986,7 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
         inputs: args.inputs,
         support_radius: args.support_radius,
         field: args.field,
+        methods: args.methods,
     };
     let results = topocast::bench::run(&ctx, &options)?;
     print!("{}", topocast::bench::table_markdown(&results));

@@ -377,6 +377,31 @@ fn occupancy_model_gives_the_papers_figures() {
 }
 
 #[test]
+fn tc_occupancy_with_the_papers_registers_matches_section_7_3() {
+    // tc's real shared memory with the paper's 45 registers: 31.25 % on a GTX 280
+    // (limited by registers, as the paper's), at least half on an H100.
+    let report = run_json(&["occupancy", "--registers", "45", "--json"]);
+    let tc = report["pipelines"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "raycast/tc")
+        .unwrap()
+        .clone();
+    let model = |name: &str| {
+        tc["models"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|m| m["model"] == name)
+            .and_then(|m| m["occupancy"]["occupancy"].as_f64())
+            .unwrap_or_else(|| panic!("no {name} model for tc: {tc}"))
+    };
+    assert_eq!(model("gtx280"), 0.3125, "{tc}");
+    assert!(model("h100") >= 0.5, "{tc}");
+}
+
+#[test]
 fn occupancy_reports_every_pipeline_with_its_declared_shared_memory() {
     let report = run_json(&["occupancy", "--json"]);
     let pipelines = report["pipelines"].as_array().unwrap();
@@ -423,12 +448,23 @@ fn occupancy_reports_every_pipeline_with_its_declared_shared_memory() {
         .find(|p| p["name"] == "scan/scan_blocks")
         .unwrap();
     assert_eq!(scan["shared_bytes"].as_u64(), Some(128 * 16));
-    // The tc variants of Table 1 are listed too; without the influence cache the node cache holds 64 slots.
+    // The tc variants of Table 1 are listed too; the node cache and key stack
+    // are in registers, so no variant needs more shared memory than tc.
     let no_ic = pipelines
         .iter()
         .find(|p| p["name"] == "raycast/tc --no-influence-cache")
         .unwrap();
-    assert!(no_ic["shared_bytes"].as_u64() > tc["shared_bytes"].as_u64());
+    assert_eq!(no_ic["shared_bytes"], tc["shared_bytes"]);
+    // Section 7.3's budget: at most 2048 bytes, itemised, the items summing to it.
+    let shared = tc["shared_bytes"].as_u64().unwrap();
+    assert!(shared <= 2048, "tc declares {shared} shared bytes");
+    let items = tc["shared_items"].as_array().unwrap();
+    let itemised: u64 = items.iter().map(|i| i["bytes"].as_u64().unwrap()).sum();
+    assert_eq!(itemised, shared, "{items:?}");
+    assert!(items
+        .iter()
+        .any(|i| i["item"].as_str().unwrap().starts_with("slab cache")
+            && i["bytes"].as_u64() == Some(1536)));
     let note = report["registers_source"].as_str().unwrap();
     if !topocast::Context::new()
         .unwrap()

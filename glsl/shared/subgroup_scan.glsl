@@ -16,6 +16,7 @@
 #endif
 
 shared uvec4 scan_subgroup_totals[SCAN_MAX_SUBGROUPS];
+shared uvec4 scan_workgroup_total;
 
 uint scan_rank() {
     return gl_SubgroupID * gl_SubgroupSize + gl_SubgroupInvocationID;
@@ -28,15 +29,23 @@ uvec4 workgroup_exclusive_add(uvec4 value, out uvec4 total) {
     uvec4 sub_total = subgroupAdd(value);
     if (subgroupElect()) scan_subgroup_totals[gl_SubgroupID] = sub_total;
     barrier();
-    uvec4 before = uvec4(0u);
-    uvec4 all = uvec4(0u);
-    for (uint s = 0u; s < gl_NumSubgroups; ++s) {
-        uvec4 t = scan_subgroup_totals[s];
-        if (s < gl_SubgroupID) before += t;
-        all += t;
+    // One subgroup scans the subgroup totals, a subgroup's width at a time,
+    // so each invocation then reads one prefix: O(1) shared reads per item.
+    if (gl_SubgroupID == 0u) {
+        uvec4 carry = uvec4(0u);
+        for (uint base = 0u; base < gl_NumSubgroups; base += gl_SubgroupSize) {
+            uint s = base + gl_SubgroupInvocationID;
+            uvec4 t = s < gl_NumSubgroups ? scan_subgroup_totals[s] : uvec4(0u);
+            uvec4 before_in_round = subgroupExclusiveAdd(t);
+            if (s < gl_NumSubgroups) scan_subgroup_totals[s] = carry + before_in_round;
+            carry += subgroupAdd(t);
+        }
+        if (subgroupElect()) scan_workgroup_total = carry;
     }
+    barrier();
+    uvec4 before = scan_subgroup_totals[gl_SubgroupID];
+    total = scan_workgroup_total;
     barrier(); // the totals may be overwritten by the next call
-    total = all;
     return before + prefix;
 }
 

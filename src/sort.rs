@@ -1,19 +1,82 @@
-//! Stable LSD radix sort of u32 keys with u32 values on the GPU, 4 bits per
-//! pass: per-tile digit histograms (`glsl/sort/histogram.comp`), one
-//! exclusive scan of the digit-major histogram (`scan.rs`), and a stable
-//! scatter (`glsl/sort/scatter.comp`). Deterministic: equal keys keep their
-//! input order, so every run orders particles identically.
+//! Stable LSD radix sort of u32 keys with u32 values on the GPU, 8 bits per
+//! pass (4 where shared memory is too small): per-tile digit histograms
+//! (`glsl/sort/histogram.comp`), one exclusive scan of the digit-major
+//! histogram (`scan.rs`), and a stable scatter (`glsl/sort/scatter.comp`)
+//! that ranks each key among its subgroup's equal digits with ballots, in O(1)
+//! per key. Reduce-then-scan: no workgroup waits on another. Deterministic:
+//! equal keys keep their input order, so every run orders particles
+//! identically.
 
 use crate::error::Result;
-use crate::gpu::{Buffer, ComputeStage, Context};
+use crate::gpu::{Buffer, ComputeStage, Context, DeviceInfo};
 use crate::scan::{CountSource, Scan, ScanScratch};
 use ash::vk;
 
-pub const TILE: u32 = 1024;
-pub const RADIX_BITS: u32 = 4;
-const RADIX: u32 = 1 << RADIX_BITS;
+/// Keys per workgroup (`TILE` of glsl/sort/digits.glsl).
+pub const TILE: u32 = 16384;
+/// The largest digit; the histogram is sized for it.
+pub const MAX_DIGIT_BITS: u32 = 8;
+const MAX_RADIX: u32 = 1 << MAX_DIGIT_BITS;
+/// Subgroups per workgroup the shape aims for.
+const SUBGROUPS_PER_WORKGROUP: u32 = 8;
+
+/// The sort's specialization on a device: its workgroup, how many subgroups
+/// it may hold, and the digit size whose per-subgroup counts fit in shared
+/// memory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SortShape {
+    pub workgroup_size: u32,
+    pub max_subgroups: u32,
+    pub digit_bits: u32,
+}
+
+impl SortShape {
+    pub fn for_device(info: &DeviceInfo) -> Self {
+        Self::with_digit_bits(info, MAX_DIGIT_BITS)
+    }
+
+    /// The shape with at most `digit_bits` (4 or 8) bits per pass.
+    pub fn with_digit_bits(info: &DeviceInfo, digit_bits: u32) -> Self {
+        let min_subgroup = info.min_subgroup_size.max(1);
+        let max_subgroup = info.max_subgroup_size.max(min_subgroup);
+        let workgroup_size = (SUBGROUPS_PER_WORKGROUP * min_subgroup)
+            .max(max_subgroup)
+            .min(info.max_workgroup_invocations.max(max_subgroup));
+        let max_subgroups = (workgroup_size / min_subgroup).max(1);
+        // The scatter's per-subgroup counts plus the histogram's tile counts.
+        let shared = |bits: u32| (max_subgroups + 1) * (1u32 << bits) * 4;
+        let digit_bits = if digit_bits >= 8 && shared(8) <= info.max_shared_memory_bytes {
+            8
+        } else {
+            4
+        };
+        SortShape {
+            workgroup_size,
+            max_subgroups,
+            digit_bits,
+        }
+    }
+
+    fn specialization(&self) -> [(u32, u32); 3] {
+        [
+            (0, self.workgroup_size),
+            (1, self.max_subgroups),
+            (2, self.digit_bits),
+        ]
+    }
+
+    pub fn radix(&self) -> u32 {
+        1 << self.digit_bits
+    }
+
+    /// Passes for `key_bits` bits.
+    pub fn passes(&self, key_bits: u32) -> u32 {
+        key_bits.min(32).div_ceil(self.digit_bits)
+    }
+}
 
 pub struct RadixSort {
+    shape: SortShape,
     setup: ComputeStage,
     histogram: ComputeStage,
     scatter: ComputeStage,
@@ -34,7 +97,7 @@ pub struct SortScratch {
 impl SortScratch {
     pub fn new(ctx: &Context, name: &str, capacity: u32) -> Result<Self> {
         let capacity = capacity.max(1);
-        let tiles = capacity.div_ceil(TILE);
+        let entries = capacity.div_ceil(TILE) * MAX_RADIX;
         Ok(SortScratch {
             keys_alt: ctx.storage_buffer(
                 &format!("{name} sort keys (ping-pong)"),
@@ -44,11 +107,8 @@ impl SortScratch {
                 &format!("{name} sort values (ping-pong)"),
                 capacity as u64 * 4,
             )?,
-            histogram: ctx.storage_buffer(
-                &format!("{name} sort histogram"),
-                (tiles * RADIX) as u64 * 4,
-            )?,
-            scan: ScanScratch::new(ctx, &format!("{name} sort"), tiles * RADIX)?,
+            histogram: ctx.storage_buffer(&format!("{name} sort histogram"), entries as u64 * 4)?,
+            scan: ScanScratch::new(ctx, &format!("{name} sort"), entries)?,
             control: ctx.storage_buffer(&format!("{name} sort control"), 32)?,
             capacity,
         })
@@ -56,6 +116,13 @@ impl SortScratch {
 
     pub fn capacity(&self) -> u32 {
         self.capacity
+    }
+
+    /// `capacity` words that no sort needs between sorts (the ping-pong
+    /// keys): a caller may use them as scratch whose contents a later sort
+    /// overwrites.
+    pub fn spare_keys(&self) -> &Buffer {
+        &self.keys_alt
     }
 
     pub fn bytes(&self) -> u64 {
@@ -69,12 +136,24 @@ impl SortScratch {
 
 impl RadixSort {
     pub fn new(ctx: &Context) -> Result<Self> {
+        Self::with_shape(ctx, SortShape::for_device(ctx.info()))
+    }
+
+    /// A sort with a chosen shape (tests use it to run the 4-bit path on a
+    /// device that would pick 8).
+    pub fn with_shape(ctx: &Context, shape: SortShape) -> Result<Self> {
+        let spec = shape.specialization();
         Ok(RadixSort {
+            shape,
             setup: ComputeStage::new(ctx, "sort/setup", &[])?,
-            histogram: ComputeStage::new(ctx, "sort/histogram", &[])?,
-            scatter: ComputeStage::new(ctx, "sort/scatter", &[])?,
+            histogram: ComputeStage::new(ctx, "sort/histogram", &spec)?,
+            scatter: ComputeStage::new(ctx, "sort/scatter", &spec)?,
             scan: Scan::new(ctx)?,
         })
+    }
+
+    pub fn shape(&self) -> SortShape {
+        self.shape
     }
 
     /// Records a sort of the first `count` (key, value) pairs, the count read
@@ -97,24 +176,27 @@ impl RadixSort {
         self.setup.dispatch(
             cmd,
             &[count.buffer, &scratch.control],
-            bytemuck::bytes_of(&[count.index, scratch.capacity]),
+            bytemuck::bytes_of(&[count.index, scratch.capacity, TILE, self.shape.radix()]),
             [1, 1, 1],
         );
         ctx.compute_barrier(cmd);
-        let passes = key_bits.min(32).div_ceil(RADIX_BITS);
+        let key_bits = key_bits.min(32);
+        let passes = self.shape.passes(key_bits);
         let mut src = (keys, values);
         let mut dst = (&scratch.keys_alt, &scratch.values_alt);
         for pass in 0..passes {
-            let shift = pass * RADIX_BITS;
+            let shift = pass * self.shape.digit_bits;
+            let bits = (key_bits - shift).min(self.shape.digit_bits);
+            let push = [shift, (1u32 << bits) - 1];
             self.histogram.dispatch_indirect(
                 cmd,
                 &[src.0, &scratch.histogram, &scratch.control],
-                bytemuck::bytes_of(&shift),
+                bytemuck::bytes_of(&push),
                 &scratch.control,
                 16,
             );
             ctx.compute_barrier(cmd);
-            // The histogram holds 16 entries per tile: SortControl.count.z.
+            // RADIX entries per tile: SortControl.count.z.
             self.scan.record(
                 ctx,
                 cmd,
@@ -135,7 +217,7 @@ impl RadixSort {
                     &scratch.histogram,
                     &scratch.control,
                 ],
-                bytemuck::bytes_of(&shift),
+                bytemuck::bytes_of(&push),
                 &scratch.control,
                 16,
             );

@@ -10,7 +10,7 @@ use topocast::grid::{
     grid_cell_keys, grid_cell_ranges, grid_setup, GpuParticles, GridPipelines, UniformGrid,
 };
 use topocast::scan::{exclusive_scan_cpu, CountSource, Scan, ScanScratch};
-use topocast::sort::{radix_sort_cpu, RadixSort, SortScratch};
+use topocast::sort::{radix_sort_cpu, RadixSort, SortScratch, SortShape};
 
 fn read_u32(ctx: &topocast::Context, b: &topocast::gpu::Buffer, n: usize) -> Vec<u32> {
     ctx.read_pod::<u32>(b, n).unwrap()
@@ -59,17 +59,30 @@ fn scan_matches_cpu_at_block_and_level_boundaries() {
 #[test]
 fn radix_sort_is_stable_and_matches_cpu() {
     let ctx = common::gpu();
-    let sort = RadixSort::new(&ctx).unwrap();
+    // The device's shape (8-bit digits here) and the 4-bit fallback of a
+    // device with little shared memory.
+    let shapes = [
+        SortShape::for_device(ctx.info()),
+        SortShape::with_digit_bits(ctx.info(), 4),
+    ];
+    assert_eq!(shapes[0].digit_bits, 8, "{:?}", shapes[0]);
+    assert_eq!(shapes[1].digit_bits, 4);
     let mut rng = rand_pcg::Pcg64::seed_from_u64(2);
-    for (n, bits) in [
-        (2usize, 4u32),
-        (1023, 7),
-        (1024, 17),
-        (1025, 12),
-        (5000, 3),
-        (70_001, 17),
-        (20_000, 32),
-    ] {
+    for (shape, n, bits) in shapes.into_iter().flat_map(|shape| {
+        [
+            (2usize, 4u32),
+            (1023, 7),
+            (1024, 17),
+            (1025, 12),
+            (5000, 3),
+            (16_385, 9),
+            (70_001, 17),
+            (20_000, 32),
+            (200_000, 24),
+        ]
+        .map(|(n, bits)| (shape, n, bits))
+    }) {
+        let sort = RadixSort::with_shape(&ctx, shape).unwrap();
         let mask = if bits == 32 {
             u32::MAX
         } else {
@@ -106,11 +119,11 @@ fn radix_sort_is_stable_and_matches_cpu() {
         .unwrap();
         let (mut ek, mut ev) = (keys.clone(), values.clone());
         radix_sort_cpu(&mut ek, &mut ev, bits);
-        assert_eq!(read_u32(&ctx, &kb, n), ek, "keys, n = {n}, bits = {bits}");
+        assert_eq!(read_u32(&ctx, &kb, n), ek, "keys, n = {n}, bits = {bits}, {shape:?}");
         assert_eq!(
             read_u32(&ctx, &vb, n),
             ev,
-            "values (stability), n = {n}, bits = {bits}"
+            "values (stability), n = {n}, bits = {bits}, {shape:?}"
         );
     }
     common::assert_validation_clean(&ctx);

@@ -1,13 +1,12 @@
 #version 460
-// LSD radix sort, pass 1 of 3 per digit: each workgroup counts the 4-bit
-// digits of its tile of 1024 keys. Counts go digit-major,
-// histogram[digit * tile_count + tile], so that one exclusive scan of the whole
-// array gives every (digit, tile) its stable output offset.
+// LSD radix sort, pass 1 of 3 per digit: each workgroup counts the digits of
+// its tile. Counts go digit-major, histogram[digit * tile_count + tile], so
+// that one exclusive scan of the whole array gives every (digit, tile) its
+// stable output offset. Within a subgroup, equal digits are counted once
+// (ballots), so a key costs one shared atomic at most.
 // CPU twin: src/sort.rs (radix_sort_cpu).
 #include "shared/types.glsl"
-layout(local_size_x = 256) in;
-const uint TILE = 1024u;
-const uint RADIX = 16u;
+#include "sort/digits.glsl"
 
 layout(std430, set = 0, binding = 0) readonly buffer Keys { uint keys[]; };
 layout(std430, set = 0, binding = 1) writeonly buffer Histogram { uint histogram[]; };
@@ -15,21 +14,29 @@ layout(std430, set = 0, binding = 2) readonly buffer Control { SortControl contr
 
 layout(push_constant) uniform Push {
     uint shift;
+    uint digit_mask;
 } pc;
 
-shared uint s_count[RADIX];
+shared uint tile_count_of[RADIX];
 
 void main() {
     uint count = control.count.x;
     uint tile_count = control.count.y;
-    if (gl_LocalInvocationIndex < RADIX) s_count[gl_LocalInvocationIndex] = 0u;
-    barrier();
     uint tile = gl_WorkGroupID.x;
-    for (uint k = gl_LocalInvocationIndex; k < TILE; k += gl_WorkGroupSize.x) {
-        uint i = tile * TILE + k;
-        if (i < count) atomicAdd(s_count[(keys[i] >> pc.shift) & (RADIX - 1u)], 1u);
+    for (uint d = gl_LocalInvocationIndex; d < RADIX; d += WORKGROUP_SIZE) tile_count_of[d] = 0u;
+    barrier();
+    uint begin = tile * TILE;
+    uint end = min(begin + TILE, count);
+    // The counts do not depend on the order, so the workgroup strides.
+    for (uint base = begin; base < end; base += WORKGROUP_SIZE) {
+        uint i = base + gl_LocalInvocationIndex;
+        bool valid = i < end;
+        uint digit = valid ? (keys[i] >> pc.shift) & pc.digit_mask : 0u;
+        uvec4 peers = digit_peers(digit, valid);
+        if (valid && subgroupBallotFindLSB(peers) == gl_SubgroupInvocationID)
+            atomicAdd(tile_count_of[digit], subgroupBallotBitCount(peers));
     }
     barrier();
-    if (gl_LocalInvocationIndex < RADIX)
-        histogram[gl_LocalInvocationIndex * tile_count + tile] = s_count[gl_LocalInvocationIndex];
+    for (uint d = gl_LocalInvocationIndex; d < RADIX; d += WORKGROUP_SIZE)
+        histogram[d * tile_count + tile] = tile_count_of[d];
 }

@@ -1,17 +1,15 @@
 #version 460
 // LSD radix sort, pass 3 of 3 per digit: each workgroup moves its tile's keys
-// and values to their stable positions: the scanned histogram gives the
-// (digit, tile) offset and a workgroup prefix sum of per-digit flags gives each
-// key's rank among equal digits of the tile. Sixteen 16-bit counters are packed
-// into two uvec4 so that one subgroup scan serves eight digits.
+// and values to their stable positions. Each subgroup owns a contiguous run
+// of the tile: it counts its digits, the workgroup turns the counts into
+// per-(subgroup, digit) offsets from the scanned histogram, and the subgroup
+// walks its run again, each key placed at its digit's offset plus its rank
+// among the equal digits before it in the subgroup (ballots: O(1) per key, no
+// workgroup scan).
 // CPU twin: src/sort.rs (radix_sort_cpu).
-#include "shared/subgroup_scan.glsl"
+#extension GL_KHR_shader_subgroup_shuffle : require
 #include "shared/types.glsl"
-
-layout(local_size_x = 256) in;
-const uint TILE = 1024u;
-const uint CHUNK = 256u;
-const uint RADIX = 16u;
+#include "sort/digits.glsl"
 
 layout(std430, set = 0, binding = 0) readonly buffer KeysIn { uint keys_in[]; };
 layout(std430, set = 0, binding = 1) readonly buffer ValuesIn { uint values_in[]; };
@@ -22,50 +20,67 @@ layout(std430, set = 0, binding = 5) readonly buffer Control { SortControl contr
 
 layout(push_constant) uniform Push {
     uint shift;
+    uint digit_mask;
 } pc;
 
-shared uint s_base[RADIX];
-
-uint packed_counter(uvec4 lo, uvec4 hi, uint digit) {
-    uvec4 v = digit < 8u ? lo : hi;
-    uint d = digit & 7u;
-    uint word = v[d >> 1u];
-    return (word >> ((d & 1u) * 16u)) & 0xFFFFu;
-}
+// Per subgroup and digit: first its count, then its next output position.
+shared uint subgroup_digit[MAX_SUBGROUPS * RADIX];
 
 void main() {
     uint count = control.count.x;
     uint tile_count = control.count.y;
     uint tile = gl_WorkGroupID.x;
-    if (gl_LocalInvocationIndex < RADIX)
-        s_base[gl_LocalInvocationIndex] = offsets[gl_LocalInvocationIndex * tile_count + tile];
+    uint subgroups = gl_NumSubgroups;
+    for (uint k = gl_LocalInvocationIndex; k < subgroups * RADIX; k += WORKGROUP_SIZE)
+        subgroup_digit[k] = 0u;
     barrier();
-    uint rank = scan_rank();
-    for (uint chunk = 0u; chunk < TILE / CHUNK; ++chunk) {
-        uint i = tile * TILE + chunk * CHUNK + rank;
-        bool valid = i < count;
+
+    uint run = TILE / subgroups;
+    uint run_begin = tile * TILE + gl_SubgroupID * run;
+    uint run_end = min(run_begin + run, count);
+    uint row = gl_SubgroupID * RADIX;
+    uint lane = gl_SubgroupInvocationID;
+
+    for (uint base = run_begin; base < run_end; base += gl_SubgroupSize) {
+        uint i = base + lane;
+        bool valid = i < run_end;
+        uint digit = valid ? (keys_in[i] >> pc.shift) & pc.digit_mask : 0u;
+        uvec4 peers = digit_peers(digit, valid);
+        if (valid && subgroupBallotFindLSB(peers) == lane)
+            subgroup_digit[row + digit] += subgroupBallotBitCount(peers);
+        subgroupBarrier();
+    }
+    barrier();
+
+    // Counts to offsets: digit-major over the subgroups, from the tile's base.
+    for (uint d = gl_LocalInvocationIndex; d < RADIX; d += WORKGROUP_SIZE) {
+        uint next = offsets[d * tile_count + tile];
+        for (uint s = 0u; s < subgroups; ++s) {
+            uint c = subgroup_digit[s * RADIX + d];
+            subgroup_digit[s * RADIX + d] = next;
+            next += c;
+        }
+    }
+    barrier();
+
+    for (uint base = run_begin; base < run_end; base += gl_SubgroupSize) {
+        uint i = base + lane;
+        bool valid = i < run_end;
         uint key = valid ? keys_in[i] : 0u;
-        uint value = valid ? values_in[i] : 0u;
-        uint digit = (key >> pc.shift) & (RADIX - 1u);
-        uvec4 flag_lo = uvec4(0u);
-        uvec4 flag_hi = uvec4(0u);
-        if (valid) {
-            uint d = digit & 7u;
-            uvec4 one = uvec4(0u);
-            one[d >> 1u] = 1u << ((d & 1u) * 16u);
-            if (digit < 8u) flag_lo = one; else flag_hi = one;
+        uint digit = (key >> pc.shift) & pc.digit_mask;
+        uvec4 peers = digit_peers(digit, valid);
+        uint leader = valid ? subgroupBallotFindLSB(peers) : lane;
+        uint first = 0u;
+        if (valid && leader == lane) {
+            first = subgroup_digit[row + digit];
+            subgroup_digit[row + digit] = first + subgroupBallotBitCount(peers);
         }
-        uvec4 total_lo, total_hi;
-        uvec4 prefix_lo = workgroup_exclusive_add(flag_lo, total_lo);
-        uvec4 prefix_hi = workgroup_exclusive_add(flag_hi, total_hi);
+        first = subgroupShuffle(first, leader);
         if (valid) {
-            uint dst = s_base[digit] + packed_counter(prefix_lo, prefix_hi, digit);
+            uint dst = first + subgroupBallotExclusiveBitCount(peers);
             keys_out[dst] = key;
-            values_out[dst] = value;
+            values_out[dst] = values_in[i];
         }
-        barrier();
-        if (gl_LocalInvocationIndex < RADIX)
-            s_base[gl_LocalInvocationIndex] += packed_counter(total_lo, total_hi, gl_LocalInvocationIndex);
-        barrier();
+        subgroupBarrier();
     }
 }

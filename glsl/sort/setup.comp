@@ -9,14 +9,14 @@ layout(std430, set = 0, binding = 1) writeonly buffer Control { SortControl cont
 layout(push_constant) uniform Push {
     uint source_index;
     uint capacity;
+    uint tile;
+    uint radix;
 } pc;
-
-const uint TILE = 1024u;
 
 void main() {
     uint n = min(source[pc.source_index], pc.capacity);
-    uint tiles = (n + TILE - 1u) / TILE;
-    control.count = uvec4(n, tiles, tiles * 16u, 0u);
+    uint tiles = (n + pc.tile - 1u) / pc.tile;
+    control.count = uvec4(n, tiles, tiles * pc.radix, 0u);
     // Even a single pair goes through the passes: the ping-pong parity must hold.
     control.groups = uvec4(tiles, 1u, 1u, 0u);
 }

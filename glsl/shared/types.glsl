@@ -65,7 +65,7 @@ struct ScanControl {
 
 // Control block of one radix sort (sort/setup.comp writes it).
 struct SortControl {
-    uvec4 count;        // x: pairs to sort, y: tiles, z: histogram entries (16 per tile)
+    uvec4 count;        // x: pairs to sort, y: tiles, z: histogram entries (RADIX per tile)
     uvec4 groups;       // xyz: VkDispatchIndirectCommand of histogram and scatter
 };
 

@@ -172,7 +172,6 @@ pub struct Octree {
     spread_counts: Buffer,
     pub entry_keys: Buffer,
     pub entry_values: Buffer,
-    flags: Buffer,
     pub occupied_keys: Buffer,
     pub occupied_start: Buffer,
     ancestor_keys: Buffer,
@@ -249,7 +248,6 @@ impl Octree {
             spread_counts: b("spread counts", c.particles as u64, 4)?,
             entry_keys: b("influence keys", c.entries as u64, 4)?,
             entry_values: b("influence values", c.entries as u64, 4)?.with_texel_format(U32)?,
-            flags: b("unique flags", biggest as u64, 4)?,
             occupied_keys: b("occupied keys", c.occupied as u64, 4)?,
             occupied_start: b("occupied start", c.occupied as u64, 4)?,
             ancestor_keys: b("ancestor keys", slots, 4)?,
@@ -295,7 +293,6 @@ impl Octree {
             &self.spread_counts,
             &self.entry_keys,
             &self.entry_values,
-            &self.flags,
             &self.occupied_keys,
             &self.occupied_start,
             &self.ancestor_keys,
@@ -467,7 +464,10 @@ impl OctreePipelines {
         slot: u32,
     ) {
         let args = self.record_groups(ctx, cmd, tree, slot, count_counter, 256);
-        let bufs = [sorted, &tree.flags, keys, starts, &tree.counters];
+        // The flags live in the sort's ping-pong keys: every unique pass
+        // consumes its flags before the next sort runs.
+        let flags = tree.sort_scratch.spare_keys();
+        let bufs = [sorted, flags, keys, starts, &tree.counters];
         self.unique.dispatch_indirect(
             cmd,
             &bufs,
@@ -479,7 +479,7 @@ impl OctreePipelines {
         self.scan.record(
             ctx,
             cmd,
-            &tree.flags,
+            flags,
             CountSource {
                 buffer: &tree.counters,
                 index: count_counter as u32,
@@ -891,6 +891,28 @@ fn stats_from(
 }
 
 impl OctreePipelines {
+    /// The radix sort's digit size and workgroup on this device.
+    pub fn sort_shape(&self) -> crate::sort::SortShape {
+        self.sort.shape()
+    }
+
+    /// `runs` timed rebuilds of a built tree on its right-sized buffers, as
+    /// every frame of a simulation would rebuild it: each run's stage timings.
+    pub fn timed_rebuilds(
+        &self,
+        ctx: &Context,
+        built: &mut BuiltOctree,
+        runs: u32,
+    ) -> Result<Vec<Vec<(String, f64)>>> {
+        let mut timer = GpuTimer::new(ctx, 16)?;
+        let mut out = Vec::new();
+        for _ in 0..runs.max(1) {
+            built.stats = self.build(ctx, &built.particles, &mut built.tree, &mut timer)?;
+            out.push(timer.read()?);
+        }
+        Ok(out)
+    }
+
     /// Eq. (1) at `points` through a built tree, at full detail (no LOD):
     /// (numerator, denominator) per point.
     #[allow(clippy::too_many_arguments)]

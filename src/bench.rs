@@ -189,6 +189,19 @@ pub struct SceneView {
     pub steps_per_ray: u32,
     /// Whether some slab's footprint outgrows a leaf, so that LOD can engage.
     pub lod_can_engage: bool,
+    /// Keys the tree's sort stage sorts (the influence references), and
+    /// their rate: median of timed rebuilds.
+    pub sort_keys: u32,
+    pub sort_keys_per_s: f64,
+}
+
+/// Keys per second of a sort of `keys` keys that took `ms`.
+pub fn keys_per_s(keys: u32, ms: f64) -> f64 {
+    if ms > 0.0 {
+        keys as f64 / (ms * 1e-3)
+    } else {
+        0.0
+    }
 }
 
 /// One tc run of the LOD-bias or step sweep.
@@ -593,7 +606,16 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
 
     for spec in subject_specs(options) {
         let s = Subject::named(ctx, options, &spec)?;
-        let built = bench.build(&s)?;
+        let mut built = bench.build(&s)?;
+        let sort_ms: Vec<f64> = bench
+            .tc
+            .octree
+            .timed_rebuilds(ctx, &mut built, runs.clamp(1, 3) as u32)?
+            .iter()
+            .map(|r| stage_ms(r, "sort"))
+            .collect();
+        let sort_keys = built.stats.influence_entries;
+        let sort_keys_per_s = keys_per_s(sort_keys, Spread::of(&sort_ms).median_ms);
         let target = bench.target(&bench.tc, w, h)?;
         for &distance in &options.camera_distances {
             let camera = s.camera.moved_away(distance)?;
@@ -617,6 +639,8 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
                     bench.tc.shape,
                     leaf_edge(&built.stats),
                 ),
+                sort_keys,
+                sort_keys_per_s,
             });
             let (m, truth) = bench.reference(&s, &settings, runs.clamp(1, 3))?;
             bench.progress.inc(1);
@@ -1131,8 +1155,8 @@ pub fn table_markdown(r: &BenchResults) -> String {
         s.push_str(&format!(
             "### Table 1 layout, camera at {d}x the scene's distance: times in ms (this run), the paper's GTX 280 (GTX 480) below each scene\n\n"
         ));
-        s.push_str("| Simulation | #steps | #ptcls | #nodes | tree | tc_cast | no_nc | no_ic | no_sc | no_lod | basic | LOD can engage |\n");
-        s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+        s.push_str("| Simulation | #steps | #ptcls | #nodes | tree | tc_cast | no_nc | no_ic | no_sc | no_lod | basic | LOD can engage | sort keys | sort keys/s |\n");
+        s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
         for v in r.views.iter().filter(|v| v.camera_distance == *d) {
             let row = |m: &str| {
                 r.rows
@@ -1151,14 +1175,16 @@ pub fn table_markdown(r: &BenchResults) -> String {
                 })
                 .collect();
             s.push_str(&format!(
-                "| {} | {} | {} | {} | {} | {} | {} |\n",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {:.2e} |\n",
                 v.scene,
                 v.steps_per_ray,
                 thousands(v.particles as f64),
                 thousands(v.nodes as f64),
                 tree,
                 cells.join(" | "),
-                if v.lod_can_engage { "yes" } else { "no" }
+                if v.lod_can_engage { "yes" } else { "no" },
+                thousands(v.sort_keys as f64),
+                v.sort_keys_per_s
             ));
             if let Some((_, p)) = PAPER.iter().find(|(n, _)| *n == v.scene) {
                 s.push_str(&format!("| {} (paper) | {} | |\n", v.scene, p.join(" | ")));

@@ -895,12 +895,7 @@ fn cmd_tree(args: TreeArgs) -> Result<()> {
     let mut built =
         topocast::octree::build_for(&ctx, &pipelines, &loaded.particles, values, args.max_depth)?;
     // Timed rebuilds on the now right-sized buffers, as every frame of a simulation would.
-    let mut timer = topocast::gpu::GpuTimer::new(&ctx, 16)?;
-    let mut runs: Vec<Vec<(String, f64)>> = Vec::new();
-    for _ in 0..args.runs.max(1) {
-        built.stats = pipelines.build(&ctx, &built.particles, &mut built.tree, &mut timer)?;
-        runs.push(timer.read()?);
-    }
+    let runs = pipelines.timed_rebuilds(&ctx, &mut built, args.runs.min(1000) as u32)?;
     let stage_names: Vec<String> = runs[0].iter().map(|(n, _)| n.clone()).collect();
     let mut timings = serde_json::Map::new();
     let mut total = Vec::new();
@@ -919,6 +914,9 @@ fn cmd_tree(args: TreeArgs) -> Result<()> {
         serde_json::json!(topocast::bench::Spread::of(&total).median_ms),
     );
     let s = &built.stats;
+    // The "sort" stage sorts the influence references by node key.
+    let sort_ms = timings.get("sort").and_then(|v| v.as_f64()).unwrap_or(0.0);
+    let sort_keys = s.influence_entries;
     let json = serde_json::json!({
         "scene": loaded.label,
         "particles": loaded.particles.len(),
@@ -937,6 +935,9 @@ fn cmd_tree(args: TreeArgs) -> Result<()> {
         "octree_bytes": s.memory_bytes,
         "particle_bytes": built.particles.bytes(),
         "runs": runs.len(),
+        "sort_keys": sort_keys,
+        "sort_keys_per_s": topocast::bench::keys_per_s(sort_keys, sort_ms),
+        "sort_digit_bits": pipelines.sort_shape().digit_bits,
         "timings_ms": timings,
     });
     if let Some(p) = &args.stats {

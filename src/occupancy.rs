@@ -407,7 +407,8 @@ pub struct PipelineReport {
     pub pipelines: Vec<PipelineUse>,
 }
 
-/// Every pipeline of the build manifest at its default specialization, then
+/// Every pipeline of the build manifest at its default specialization (tc
+/// and the radix sort as they are built on this device), then
 /// tc's Table-1 variants, modelled on gtx280, gtx480, h100 and this device.
 /// `assumed_registers` stands in for registers the driver does not report.
 pub fn pipeline_report(
@@ -440,6 +441,9 @@ pub fn pipeline_report(
         .map(|s| {
             let spec = if s.name == "raycast/tc" {
                 tc_default.to_vec()
+            } else if s.name == "sort/histogram" || s.name == "sort/scatter" {
+                // As the sort builds them on this device.
+                crate::sort::SortShape::for_device(info).specialization().to_vec()
             } else {
                 Vec::new()
             };

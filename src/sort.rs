@@ -57,7 +57,8 @@ impl SortShape {
         }
     }
 
-    fn specialization(&self) -> [(u32, u32); 3] {
+    /// The specialization constants of `sort/histogram` and `sort/scatter`.
+    pub fn specialization(&self) -> [(u32, u32); 3] {
         [
             (0, self.workgroup_size),
             (1, self.max_subgroups),

@@ -442,12 +442,12 @@ fn occupancy_reports_every_pipeline_with_its_declared_shared_memory() {
     assert_eq!(var("slab_num") + var("slab_den"), 2 * 768);
     // As tc builds it: one 8x8 packet per workgroup.
     assert_eq!(tc["threads"].as_u64(), Some(64));
-    // scan/scan_blocks declares 128 uvec4 subgroup totals.
+    // scan/scan_blocks declares 128 uvec4 subgroup totals and the workgroup total.
     let scan = pipelines
         .iter()
         .find(|p| p["name"] == "scan/scan_blocks")
         .unwrap();
-    assert_eq!(scan["shared_bytes"].as_u64(), Some(128 * 16));
+    assert_eq!(scan["shared_bytes"].as_u64(), Some(129 * 16));
     // The tc variants of Table 1 are listed too; the node cache and key stack
     // are in registers, so no variant needs more shared memory than tc.
     let no_ic = pipelines

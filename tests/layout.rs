@@ -26,10 +26,14 @@ fn manifest_reflects_workgroups_bindings_and_shared_memory() {
     assert_eq!(scan.workgroup_size, [256, 1, 1]);
     assert_eq!(scan.bindings.len(), 3);
     assert_eq!(scan.push_constant_bytes, 4);
-    // 128 uvec4 subgroup totals in glsl/shared/subgroup_scan.glsl.
-    assert_eq!(scan.shared_bytes, 128 * 16);
+    // 128 uvec4 subgroup totals and the workgroup total in
+    // glsl/shared/subgroup_scan.glsl.
+    assert_eq!(scan.shared_bytes, 129 * 16);
+    // The sort's default specialization: 8-bit digits, 8 subgroups.
     let hist = topocast::shaders::find("sort/histogram").unwrap();
-    assert_eq!(hist.shared_bytes, 16 * 4);
+    assert_eq!(hist.shared_bytes, 256 * 4);
+    let scatter = topocast::shaders::find("sort/scatter").unwrap();
+    assert_eq!(scatter.shared_bytes, 8 * 256 * 4);
     let raycast = topocast::shaders::find("raycast/basic").unwrap();
     assert_eq!(raycast.workgroup_size, [8, 8, 1]);
     assert_eq!(raycast.bindings.len(), 14);

@@ -10,8 +10,8 @@
 // The host sizes these (src/sort.rs: SortShape): the workgroup is eight
 // subgroups of the device's smallest size, so the per-subgroup digit counts
 // of the scatter fit in a few KiB at any subgroup size.
-layout(local_size_x_id = 0) in;
-layout(constant_id = 0) const uint WORKGROUP_SIZE = 256u;
+layout(local_size_x = 256, local_size_x_id = 0) in;
+const uint WORKGROUP_SIZE = gl_WorkGroupSize.x;
 layout(constant_id = 1) const uint MAX_SUBGROUPS = 8u;
 // 8-bit digits; 4 where shared memory cannot hold 2^8 counts per subgroup.
 layout(constant_id = 2) const uint DIGIT_BITS = 8u;

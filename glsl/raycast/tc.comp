@@ -192,20 +192,23 @@ bool lod_counts_here(vec4 p, uint corner, uint visited) {
 // (home) particles count. Returns the loop iterations spent.
 uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, ivec3 kc, uint corner, uint visited) {
     uint cost = 1u;
-    uint size = gl_SubgroupSize;
-    uint round_refs = max(64u, size);
+    // A round reads 64 references: 64 bits of `kept`, the chunks of a
+    // subgroup of 8 or 32 at their places, a subgroup of 64 in one chunk (a
+    // subgroup of 128 uses its first 64 invocations).
+    uint size = min(gl_SubgroupSize, 64u);
+    const uint round_refs = 64u;
     // A particle referenced by several nodes of its level that all meet the
     // box counts from the lowest of them: along each axis the larger of the
     // lowest node its support overlaps and the lowest node the box meets.
     ivec3 box_lo_c = node_coords(tree, box_lo, level);
     for (uint base = 0u; base < count; base += round_refs) {
         ++cost;
-        uvec4 kept = uvec4(0u);   // bit b: reference base + b is kept
+        uvec2 kept = uvec2(0u);   // bit b: reference base + b is kept
         uint chunk = 0u;
         do {
             uint e = base + chunk * size + gl_SubgroupInvocationID;
             bool keep = false;
-            if (e < count) {
+            if (e < count && gl_SubgroupInvocationID < size) {
                 ++work_refs;
                 uint v = lod ? texelFetch(lod_entry_values, int(start + e)).x : texelFetch(entry_values, int(start + e)).x;
                 uint j = v & ~HOME_FLAG;
@@ -216,31 +219,25 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
                     else keep = keep && all(equal(kc, max(node_coords(tree, p.xyz - p.w, level), box_lo_c)));
                 }
             }
-            // The chunk's bits at their place (no loop: subgroups of 64 or
-            // 128 have a single chunk per round, their ballot's words as they are).
+            // The chunk's bits at their place (a subgroup of 64 has a single
+            // chunk per round, its ballot's words as they are).
             uvec4 b = subgroupBallot(keep);
             uint at = chunk * size;
             uint bits = (size >= 32u ? b.x : b.x & ((1u << size) - 1u)) << (at % 32u);
-            uint slot = at / 32u;
-            kept.x |= slot == 0u ? bits : 0u;
-            kept.y |= slot == 1u ? bits : (size >= 64u ? b.y : 0u);
-            kept.z |= slot == 2u ? bits : (size >= 128u ? b.z : 0u);
-            kept.w |= slot == 3u ? bits : (size >= 128u ? b.w : 0u);
+            bool high = at >= 32u;
+            kept.x |= high ? 0u : bits;
+            kept.y |= high ? bits : (size >= 64u ? b.y : 0u);
             ++chunk;
             cost += 2u;
         } while (chunk * size < round_refs && base + chunk * size < count);
         // The kept particles, one per iteration, the same texel in every invocation.
-        for (uint guard = 0u; any(notEqual(kept, uvec4(0u))) && guard < 128u; ++guard) {
+        for (uint guard = 0u; (kept.x | kept.y) != 0u && guard < 64u; ++guard) {
             ++cost;
-            uint word = kept.x != 0u ? 0u : kept.y != 0u ? 1u : kept.z != 0u ? 2u : 3u;
-            uint bits = word == 0u ? kept.x : word == 1u ? kept.y : word == 2u ? kept.z : kept.w;
-            uint bit = uint(findLSB(bits));
+            bool low = kept.x != 0u;
+            uint bits = low ? kept.x : kept.y;
+            uint e = start + base + (low ? 0u : 32u) + uint(findLSB(bits));
             bits &= bits - 1u;
-            if (word == 0u) kept.x = bits;
-            if (word == 1u) kept.y = bits;
-            if (word == 2u) kept.z = bits;
-            if (word == 3u) kept.w = bits;
-            uint e = start + base + 32u * word + bit;
+            kept = low ? uvec2(bits, kept.y) : uvec2(0u, bits);
             uint j = (lod ? texelFetch(lod_entry_values, int(e)).x : texelFetch(entry_values, int(e)).x) & ~HOME_FLAG;
             vec4 p = lod ? texelFetch(lod_pos_h, int(j)) : texelFetch(pos_h, int(j));
             float q = lod ? texelFetch(lod_value, int(j)).x : texelFetch(value, int(j)).x;

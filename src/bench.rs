@@ -610,7 +610,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
         let sort_ms: Vec<f64> = bench
             .tc
             .octree
-            .timed_rebuilds(ctx, &mut built, runs.clamp(1, 3) as u32)?
+            .timed_rebuilds(ctx, &mut built, runs.clamp(1, 3))?
             .iter()
             .map(|r| stage_ms(r, "sort"))
             .collect();

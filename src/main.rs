@@ -895,7 +895,7 @@ fn cmd_tree(args: TreeArgs) -> Result<()> {
     let mut built =
         topocast::octree::build_for(&ctx, &pipelines, &loaded.particles, values, args.max_depth)?;
     // Timed rebuilds on the now right-sized buffers, as every frame of a simulation would.
-    let runs = pipelines.timed_rebuilds(&ctx, &mut built, args.runs.min(1000) as u32)?;
+    let runs = pipelines.timed_rebuilds(&ctx, &mut built, args.runs)?;
     let stage_names: Vec<String> = runs[0].iter().map(|(n, _)| n.clone()).collect();
     let mut timings = serde_json::Map::new();
     let mut total = Vec::new();

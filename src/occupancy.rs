@@ -443,7 +443,9 @@ pub fn pipeline_report(
                 tc_default.to_vec()
             } else if s.name == "sort/histogram" || s.name == "sort/scatter" {
                 // As the sort builds them on this device.
-                crate::sort::SortShape::for_device(info).specialization().to_vec()
+                crate::sort::SortShape::for_device(info)
+                    .specialization()
+                    .to_vec()
             } else {
                 Vec::new()
             };

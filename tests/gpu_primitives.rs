@@ -67,8 +67,9 @@ fn radix_sort_is_stable_and_matches_cpu() {
     ];
     assert_eq!(shapes[0].digit_bits, 8, "{:?}", shapes[0]);
     assert_eq!(shapes[1].digit_bits, 4);
+    let sorts = shapes.map(|shape| (shape, RadixSort::with_shape(&ctx, shape).unwrap()));
     let mut rng = rand_pcg::Pcg64::seed_from_u64(2);
-    for (shape, n, bits) in shapes.into_iter().flat_map(|shape| {
+    for (shape, sort, n, bits) in sorts.iter().flat_map(|(shape, sort)| {
         [
             (2usize, 4u32),
             (1023, 7),
@@ -80,9 +81,8 @@ fn radix_sort_is_stable_and_matches_cpu() {
             (20_000, 32),
             (200_000, 24),
         ]
-        .map(|(n, bits)| (shape, n, bits))
+        .map(|(n, bits)| (shape, sort, n, bits))
     }) {
-        let sort = RadixSort::with_shape(&ctx, shape).unwrap();
         let mask = if bits == 32 {
             u32::MAX
         } else {
@@ -119,7 +119,11 @@ fn radix_sort_is_stable_and_matches_cpu() {
         .unwrap();
         let (mut ek, mut ev) = (keys.clone(), values.clone());
         radix_sort_cpu(&mut ek, &mut ev, bits);
-        assert_eq!(read_u32(&ctx, &kb, n), ek, "keys, n = {n}, bits = {bits}, {shape:?}");
+        assert_eq!(
+            read_u32(&ctx, &kb, n),
+            ek,
+            "keys, n = {n}, bits = {bits}, {shape:?}"
+        );
         assert_eq!(
             read_u32(&ctx, &vb, n),
             ev,

@@ -377,18 +377,6 @@ fn field_through_the_octree_agrees_with_reference() {
     common::assert_validation_clean(&ctx);
 }
 
-fn key_coords(prefixed: u32) -> [i32; 3] {
-    let level = cpu::key_level(prefixed);
-    let key = prefixed ^ (1 << (3 * level));
-    let mut c = [0i32; 3];
-    for b in 0..level {
-        c[0] |= (((key >> (3 * b + 2)) & 1) as i32) << b;
-        c[1] |= (((key >> (3 * b + 1)) & 1) as i32) << b;
-        c[2] |= (((key >> (3 * b)) & 1) as i32) << b;
-    }
-    c
-}
-
 #[test]
 fn neighbour_links_point_at_the_adjacent_node_of_the_same_level() {
     let set = scenes::random_set(3000, 0.01, 0.03, 17);
@@ -405,7 +393,7 @@ fn neighbour_links_point_at_the_adjacent_node_of_the_same_level() {
         .map(|(i, n)| (n.key, i))
         .collect();
     for (i, n) in tree.nodes.iter().enumerate() {
-        let c = key_coords(n.key);
+        let c = cpu::key_coords(n.key);
         for j in 0..27u32 {
             let d = cpu::neighbour_direction(j);
             let target = [c[0] + d[0], c[1] + d[1], c[2] + d[2]];

@@ -902,7 +902,7 @@ impl OctreePipelines {
         &self,
         ctx: &Context,
         built: &mut BuiltOctree,
-        runs: u32,
+        runs: usize,
     ) -> Result<Vec<Vec<(String, f64)>>> {
         let mut timer = GpuTimer::new(ctx, 16)?;
         let mut out = Vec::new();

@@ -63,6 +63,24 @@ fn check_against_twin(
     let values: Vec<u32> = read(ctx, &tree.entry_values, e);
     let gpu_entries: Vec<(u32, u32)> = keys.into_iter().zip(values).collect();
     assert_eq!(gpu_entries, twin.entries, "{name}: sorted influence cache");
+    // The particles were spread in Morton order, and each chunk's box bounds its supports.
+    let order = cpu::morton_order(&params, &ph);
+    assert_eq!(
+        read::<u32>(ctx, &tree.particle_order, set.len()),
+        order,
+        "{name}: Morton order"
+    );
+    let chunks = e.div_ceil(octree::CHUNK as usize);
+    let gpu_chunks: Vec<[f32; 4]> = read(ctx, &tree.chunk_bounds, 2 * chunks);
+    let twin_values: Vec<u32> = twin.entries.iter().map(|e| e.1).collect();
+    for (c, b) in cpu::chunk_bounds(&twin_values, &ph).iter().enumerate() {
+        let (lo, hi) = (gpu_chunks[2 * c], gpu_chunks[2 * c + 1]);
+        assert_eq!(
+            [[lo[0], lo[1], lo[2]], [hi[0], hi[1], hi[2]]],
+            *b,
+            "{name}: chunk {c} bounds"
+        );
+    }
 
     // Stage 4-5: occupied and internal nodes.
     let u = counters[counter::OCCUPIED] as usize;
@@ -145,7 +163,9 @@ fn check_against_twin(
     }
     // LOD influence cache: the CPU spread of the GPU's LOD particles, as sets.
     let le = counters[counter::LOD_ENTRIES] as usize;
-    let mut lod_twin = cpu::spread(&params, &lod_pos, |r| cpu::key_level(twin.internal[r]));
+    let mut lod_twin = cpu::spread(&params, &lod_pos, None, |r| {
+        cpu::key_level(twin.internal[r])
+    });
     cpu::sort(&mut lod_twin);
     let lk: Vec<u32> = read(ctx, &tree.lod_entry_keys, le);
     let lv: Vec<u32> = read(ctx, &tree.lod_entry_values, le);

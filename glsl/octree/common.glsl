@@ -7,6 +7,8 @@
 const uint NONE = 0xFFFFFFFFu;
 const uint INVALID_KEY = 0xFFFFFFFFu;
 const uint HOME_FLAG = 0x80000000u;
+// Influence entries per chunk of chunk_bounds.comp (src/octree/mod.rs: CHUNK).
+const uint CHUNK = 8u;
 
 // Indices into the counters buffer (src/octree/mod.rs mirrors them).
 const uint C_PARTICLES = 0u;

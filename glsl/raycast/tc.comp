@@ -103,6 +103,8 @@ layout(std430, set = 0, binding = 19) buffer Unfinished { uvec4 unfinished[]; };
 layout(set = 0, binding = 20) uniform samplerBuffer lod_count;   // multiplicity of a LOD particle's weight
 // Two lists of unfinished packets: pass p appends to list p % 2, and pass p + 1 runs that list.
 layout(std430, set = 0, binding = 21) buffer ActivePackets { uint active_packets[]; };
+// Per chunk of CHUNK influence entries, the box of its supports (octree/chunk_bounds.comp).
+layout(set = 0, binding = 22) uniform samplerBuffer chunk_bounds;
 
 layout(push_constant) uniform Push {
     uint pass;      // 0: first pass (initialises the packet), > 0: resume
@@ -192,25 +194,49 @@ bool lod_counts_here(vec4 p, uint corner, uint visited) {
 // (home) particles count. Returns the loop iterations spent.
 uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, ivec3 kc, uint corner, uint visited) {
     uint cost = 1u;
-    // A round reads 64 references: 64 bits of `kept`, the chunks of a
-    // subgroup of 8 or 32 at their places, a subgroup of 64 in one chunk (a
-    // subgroup of 128 uses its first 64 invocations).
+    // A round reads 64 references, 8 chunks of CHUNK: 64 bits of `kept`.
+    // Each invocation reads one reference per pass over the round's live
+    // chunks, so a pass takes size / CHUNK chunks (a subgroup of 128 uses
+    // its first 64 invocations).
     uint size = min(gl_SubgroupSize, 64u);
+    uint lane = gl_SubgroupInvocationID;
     const uint round_refs = 64u;
+    const uint round_chunks = round_refs / CHUNK;
+    uint per_pass = max(size / CHUNK, 1u);
+    // Chunk culling needs a chunk per invocation (subgroups of 8 or more) and
+    // the chunks' boxes of the original entries (LOD lists are short).
+    bool cull = !lod && size >= round_chunks;
     // A particle referenced by several nodes of its level that all meet the
     // box counts from the lowest of them: along each axis the larger of the
     // lowest node its support overlaps and the lowest node the box meets.
     ivec3 box_lo_c = node_coords(tree, box_lo, level);
-    for (uint base = 0u; base < count; base += round_refs) {
+    uint end = start + count;
+    // Rounds start at a chunk boundary; references outside the list are masked.
+    for (uint base = count == 0u ? end : start & ~(CHUNK - 1u); base < end; base += round_refs) {
         ++cost;
+        // The round's chunks whose box meets the sub-box, one per invocation.
+        uint live = 0u;
+        {
+            uint c = base / CHUNK + lane;
+            bool meets = lane < round_chunks && base + lane * CHUNK < end;
+            if (cull && meets) {
+                vec3 lo = texelFetch(chunk_bounds, int(2u * c)).xyz, hi = texelFetch(chunk_bounds, int(2u * c + 1u)).xyz;
+                meets = all(lessThanEqual(lo, box_hi)) && all(greaterThanEqual(hi, box_lo));
+            }
+            live = cull ? subgroupBallot(meets).x : (0xFFu >> (8u - min((end - base + CHUNK - 1u) / CHUNK, 8u)));
+        }
         uvec2 kept = uvec2(0u);   // bit b: reference base + b is kept
-        uint chunk = 0u;
-        do {
-            uint e = base + chunk * size + gl_SubgroupInvocationID;
+        for (uint guard = 0u; live != 0u && guard < round_chunks; ++guard) {
+            cost += 2u;
+            // This invocation's chunk: the (lane / CHUNK)-th live one.
+            uint mine = live;
+            [[unroll]] for (uint i = 0u; i < 7u; ++i) if (i < lane / CHUNK) mine &= mine - 1u;
+            uint c = mine == 0u ? 0u : uint(findLSB(mine));
+            uint e = base + c * CHUNK + lane % CHUNK;
             bool keep = false;
-            if (e < count && gl_SubgroupInvocationID < size) {
+            if (mine != 0u && lane < per_pass * CHUNK && e >= start && e < end) {
                 ++work_refs;
-                uint v = lod ? texelFetch(lod_entry_values, int(start + e)).x : texelFetch(entry_values, int(start + e)).x;
+                uint v = lod ? texelFetch(lod_entry_values, int(e)).x : texelFetch(entry_values, int(e)).x;
                 uint j = v & ~HOME_FLAG;
                 vec4 p = lod ? texelFetch(lod_pos_h, int(j)) : texelFetch(pos_h, int(j));
                 keep = (!home_only || (v & HOME_FLAG) != 0u) && p.w > 0.0 && support_meets_box(p, box_lo, box_hi);
@@ -219,23 +245,23 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
                     else keep = keep && all(equal(kc, max(node_coords(tree, p.xyz - p.w, level), box_lo_c)));
                 }
             }
-            // The chunk's bits at their place (a subgroup of 64 has a single
-            // chunk per round, its ballot's words as they are).
+            // The pass's kept bits, chunk by chunk, at their chunks' places.
             uvec4 b = subgroupBallot(keep);
-            uint at = chunk * size;
-            uint bits = (size >= 32u ? b.x : b.x & ((1u << size) - 1u)) << (at % 32u);
-            bool high = at >= 32u;
-            kept.x |= high ? 0u : bits;
-            kept.y |= high ? bits : (size >= 64u ? b.y : 0u);
-            ++chunk;
-            cost += 2u;
-        } while (chunk * size < round_refs && base + chunk * size < count);
+            [[unroll]] for (uint i = 0u; i < 8u; ++i) {
+                if (i < per_pass && live != 0u) {
+                    uint ci = uint(findLSB(live));
+                    live &= live - 1u;
+                    uint bits = ((i < 4u ? b.x : b.y) >> ((i % 4u) * CHUNK)) & 0xFFu;
+                    if (ci < 4u) kept.x |= bits << (ci * CHUNK); else kept.y |= bits << ((ci - 4u) * CHUNK);
+                }
+            }
+        }
         // The kept particles, one per iteration, the same texel in every invocation.
         for (uint guard = 0u; (kept.x | kept.y) != 0u && guard < 64u; ++guard) {
             ++cost;
             bool low = kept.x != 0u;
             uint bits = low ? kept.x : kept.y;
-            uint e = start + base + (low ? 0u : 32u) + uint(findLSB(bits));
+            uint e = base + (low ? 0u : 32u) + uint(findLSB(bits));
             bits &= bits - 1u;
             kept = low ? uvec2(bits, kept.y) : uvec2(0u, bits);
             uint j = (lod ? texelFetch(lod_entry_values, int(e)).x : texelFetch(entry_values, int(e)).x) & ~HOME_FLAG;

@@ -87,15 +87,56 @@ pub fn key_level(prefixed: u32) -> u32 {
     (31 - prefixed.leading_zeros()) / 3
 }
 
+/// `glsl/octree/chunk_bounds.comp`: per chunk of `CHUNK` entries, the box
+/// (lo, hi) holding the supports of the particles they reference.
+pub fn chunk_bounds(entry_values: &[u32], pos_h: &[[f32; 4]]) -> Vec<[[f32; 3]; 2]> {
+    entry_values
+        .chunks(super::CHUNK as usize)
+        .map(|chunk| {
+            let mut b = [[3.0e38f32; 3], [-3.0e38f32; 3]];
+            for v in chunk {
+                let p = pos_h[(v & !HOME_FLAG) as usize];
+                for a in 0..3 {
+                    b[0][a] = b[0][a].min(p[a] - p[3]);
+                    b[1][a] = b[1][a].max(p[a] + p[3]);
+                }
+            }
+            b
+        })
+        .collect()
+}
+
+/// `glsl/octree/spread.comp` pass 2 and the sort after it: the particles'
+/// indices in the (stable) order of their Morton keys at `ORDER_LEVEL`.
+pub fn morton_order(t: &OctreeParams, pos_h: &[[f32; 4]]) -> Vec<u32> {
+    let level = super::ORDER_LEVEL;
+    let mut keyed: Vec<(u32, u32)> = pos_h
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            (
+                shuffled_key(node_coords(t, [p[0], p[1], p[2]], level), level),
+                i as u32,
+            )
+        })
+        .collect();
+    sort(&mut keyed);
+    keyed.into_iter().map(|(_, i)| i).collect()
+}
+
 /// `glsl/octree/spread.comp`: (node key, particle | home flag) for every node
-/// of `level_of(i)` that particle i's support overlaps, in particle order.
+/// of `level_of(i)` that particle i's support overlaps, slot by slot (slot s
+/// spreads particle `order[s]`, or s without an order).
 pub fn spread(
     t: &OctreeParams,
     pos_h: &[[f32; 4]],
+    order: Option<&[u32]>,
     level_of: impl Fn(usize) -> u32,
 ) -> Vec<(u32, u32)> {
     let mut out = Vec::new();
-    for (i, p) in pos_h.iter().enumerate() {
+    for slot in 0..pos_h.len() {
+        let i = order.map_or(slot, |o| o[slot] as usize);
+        let p = &pos_h[i];
         if !(p[3] > 0.0) {
             continue;
         }
@@ -394,7 +435,8 @@ pub fn build(
     volume: &[f32],
 ) -> CpuOctree {
     let t = params;
-    let mut entries = spread(&t, pos_h, |i| home_level(&t, pos_h[i][3]));
+    let order = morton_order(&t, pos_h);
+    let mut entries = spread(&t, pos_h, Some(&order), |i| home_level(&t, pos_h[i][3]));
     sort(&mut entries);
     let keys: Vec<u32> = entries.iter().map(|e| e.0).collect();
     let (occupied, occupied_start) = unique(&keys);
@@ -409,7 +451,7 @@ pub fn build(
         (pos_h[i], value[i], mass[i], volume[i])
     });
     let lod_pos: Vec<[f32; 4]> = lod.iter().map(|l| l.pos_h).collect();
-    let mut lod_entries = spread(&t, &lod_pos, |r| key_level(internal[r]));
+    let mut lod_entries = spread(&t, &lod_pos, None, |r| key_level(internal[r]));
     sort(&mut lod_entries);
     let lod_keys: Vec<u32> = lod_entries.iter().map(|e| e.0).collect();
     let (lod_occ, lod_start) = unique(&lod_keys);

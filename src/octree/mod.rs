@@ -39,6 +39,10 @@ pub const DEFAULT_MAX_DEPTH: u32 = 8;
 pub const MAX_SUPPORTED_DEPTH: u32 = 9;
 pub const NONE: u32 = u32::MAX;
 pub const HOME_FLAG: u32 = 0x8000_0000;
+/// Influence entries per chunk of `chunk_bounds` (glsl/octree/common.glsl: CHUNK).
+pub const CHUNK: u32 = 8;
+/// Level of the particles' Morton keys (glsl/octree/spread.comp: ORDER_LEVEL).
+pub const ORDER_LEVEL: u32 = 10;
 
 /// Indices into the counters buffer (glsl/octree/common.glsl).
 pub mod counter {
@@ -86,6 +90,7 @@ pub struct OctreePipelines {
     neighbours: ComputeStage,
     lod_merge: ComputeStage,
     lod_ranges: ComputeStage,
+    chunk_bounds: ComputeStage,
     groups: ComputeStage,
     scan: Scan,
     sort: RadixSort,
@@ -170,8 +175,14 @@ pub struct Octree {
     bounds_partials: Buffer,
     pub bounds: Buffer,
     spread_counts: Buffer,
+    /// The particles' Morton keys and, once sorted, their order: spreading
+    /// in that order makes every node's list spatially coherent.
+    particle_keys: Buffer,
+    pub particle_order: Buffer,
     pub entry_keys: Buffer,
     pub entry_values: Buffer,
+    /// Per chunk of CHUNK entries, the box of its particles' supports (2 RGBA32F texels).
+    pub chunk_bounds: Buffer,
     pub occupied_keys: Buffer,
     pub occupied_start: Buffer,
     ancestor_keys: Buffer,
@@ -246,8 +257,16 @@ impl Octree {
             )?,
             bounds: b("bounds", 1, std::mem::size_of::<Bounds>() as u64)?,
             spread_counts: b("spread counts", c.particles as u64, 4)?,
+            particle_keys: b("particle morton keys", c.particles as u64, 4)?,
+            particle_order: b("particle morton order", c.particles as u64, 4)?,
             entry_keys: b("influence keys", c.entries as u64, 4)?,
             entry_values: b("influence values", c.entries as u64, 4)?.with_texel_format(U32)?,
+            chunk_bounds: b(
+                "influence chunk bounds",
+                2 * c.entries.div_ceil(CHUNK) as u64,
+                16,
+            )?
+            .with_texel_format(vk::Format::R32G32B32A32_SFLOAT)?,
             occupied_keys: b("occupied keys", c.occupied as u64, 4)?,
             occupied_start: b("occupied start", c.occupied as u64, 4)?,
             ancestor_keys: b("ancestor keys", slots, 4)?,
@@ -275,7 +294,7 @@ impl Octree {
             sort_scratch: SortScratch::new(
                 ctx,
                 "octree",
-                [c.entries, c.ancestor_slots(), c.lod_entries]
+                [c.entries, c.ancestor_slots(), c.lod_entries, c.particles]
                     .into_iter()
                     .max()
                     .unwrap_or(1),
@@ -291,8 +310,11 @@ impl Octree {
             &self.bounds_partials,
             &self.bounds,
             &self.spread_counts,
+            &self.particle_keys,
+            &self.particle_order,
             &self.entry_keys,
             &self.entry_values,
+            &self.chunk_bounds,
             &self.occupied_keys,
             &self.occupied_start,
             &self.ancestor_keys,
@@ -396,6 +418,7 @@ impl OctreePipelines {
             neighbours: s("octree/neighbours")?,
             lod_merge: s("octree/lod_merge")?,
             lod_ranges: s("octree/lod_ranges")?,
+            chunk_bounds: s("octree/chunk_bounds")?,
             groups: s("indirect/groups")?,
             scan: Scan::new(ctx)?,
             sort: RadixSort::new(ctx)?,
@@ -548,7 +571,39 @@ impl OctreePipelines {
         ctx.compute_barrier(cmd);
         mark(cmd, "bounds");
 
-        // Spread the original particles (count, scan, write).
+        // The particles in Morton order: their keys, sorted with their indices.
+        let groups = [n.div_ceil(256), 1, 1];
+        self.spread.dispatch(
+            cmd,
+            &[
+                &tree.params,
+                &particles.pos_h,
+                &tree.spread_counts,
+                &tree.particle_keys,
+                &tree.particle_order,
+                &tree.counters,
+                &tree.internal_keys,
+                &tree.particle_order,
+            ],
+            push(&[2u32, 0, c.particles, counter::PARTICLES as u32, 0]),
+            groups,
+        );
+        ctx.compute_barrier(cmd);
+        self.sort.record(
+            ctx,
+            cmd,
+            &tree.particle_keys,
+            &tree.particle_order,
+            CountSource {
+                buffer: &tree.counters,
+                index: counter::PARTICLES as u32,
+            },
+            3 * ORDER_LEVEL,
+            &tree.sort_scratch,
+        );
+        mark(cmd, "order");
+
+        // Spread the original particles in that order (count, scan, write).
         let spread_bufs = [
             &tree.params,
             &particles.pos_h,
@@ -557,12 +612,12 @@ impl OctreePipelines {
             &tree.entry_values,
             &tree.counters,
             &tree.internal_keys,
+            &tree.particle_order,
         ];
-        let groups = [n.div_ceil(256), 1, 1];
         self.spread.dispatch(
             cmd,
             &spread_bufs,
-            push(&[0u32, 0, c.entries, counter::PARTICLES as u32]),
+            push(&[0u32, 0, c.entries, counter::PARTICLES as u32, 1]),
             groups,
         );
         ctx.compute_barrier(cmd);
@@ -590,7 +645,7 @@ impl OctreePipelines {
         self.spread.dispatch(
             cmd,
             &spread_bufs,
-            push(&[1u32, 0, c.entries, counter::PARTICLES as u32]),
+            push(&[1u32, 0, c.entries, counter::PARTICLES as u32, 1]),
             groups,
         );
         ctx.compute_barrier(cmd);
@@ -624,6 +679,23 @@ impl OctreePipelines {
             0,
         );
         mark(cmd, "unique");
+
+        // The chunks' bounds, over the sorted entries.
+        let args = self.record_groups(ctx, cmd, tree, 7, counter::ENTRIES, 64 * CHUNK);
+        self.chunk_bounds.dispatch_indirect(
+            cmd,
+            &[
+                &tree.counters,
+                &tree.entry_values,
+                &particles.pos_h,
+                &tree.chunk_bounds,
+            ],
+            push(&c.entries),
+            &tree.args,
+            args,
+        );
+        ctx.compute_barrier(cmd);
+        mark(cmd, "chunks");
 
         // Internal nodes: every ancestor of an occupied node, sorted and unique.
         let args = self.record_groups(ctx, cmd, tree, 1, counter::OCCUPIED, 256);
@@ -748,12 +820,13 @@ impl OctreePipelines {
             &tree.lod_entry_values,
             &tree.counters,
             &tree.internal_keys,
+            &tree.particle_order,
         ];
         let args = self.record_groups(ctx, cmd, tree, 5, counter::INTERNAL, 256);
         self.spread.dispatch_indirect(
             cmd,
             &lod_spread_bufs,
-            push(&[0u32, 1, c.lod_entries, counter::INTERNAL as u32]),
+            push(&[0u32, 1, c.lod_entries, counter::INTERNAL as u32, 0]),
             &tree.args,
             args,
         );
@@ -782,7 +855,7 @@ impl OctreePipelines {
         self.spread.dispatch_indirect(
             cmd,
             &lod_spread_bufs,
-            push(&[1u32, 1, c.lod_entries, counter::INTERNAL as u32]),
+            push(&[1u32, 1, c.lod_entries, counter::INTERNAL as u32, 0]),
             &tree.args,
             args,
         );

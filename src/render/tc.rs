@@ -418,6 +418,7 @@ impl TcRenderer {
             &target.unfinished,
             &tree.lod_count,
             &target.active,
+            &tree.chunk_bounds,
         ];
         if first == 0 {
             // A frame starts from a clean target: nothing of an earlier frame's

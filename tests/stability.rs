@@ -44,14 +44,18 @@ fn every_method_in_every_regime_holds_its_bound_or_says_why() {
                 c.message
             );
         }
-        // basic's passes keep every batch under lavapipe's limit (the canary never fires).
-        let basic = report.cell(&r.name, "basic").unwrap();
-        assert!(
-            basic.fallbacks.iter().all(|f| !f.contains("may be wrong")),
-            "{}: {:?}",
-            r.name,
-            basic.fallbacks
-        );
+        // Every method's passes keep every batch under lavapipe's limit (the
+        // canary never fires): basic resumes between rays' cells, tc between
+        // slabs and, in a slab too large for one pass, between rounds.
+        for c in &r.cells {
+            assert!(
+                c.fallbacks.iter().all(|f| !f.contains("may be wrong")),
+                "{} / {}: {:?}",
+                r.name,
+                c.method,
+                c.fallbacks
+            );
+        }
         // The exact methods are exact everywhere.
         for exact in ["basic", "tc --no-lod"] {
             let c = report.cell(&r.name, exact).unwrap();

@@ -110,6 +110,53 @@ fn every_switch_removes_a_mechanism_but_not_accuracy() {
     common::assert_validation_clean(&ctx);
 }
 
+/// Supports half the cube wide: every list holds nearly every particle, so a
+/// slab needs more loop iterations than one pass may spend. Its subgroup
+/// pauses between two rounds of references and the next pass goes on from
+/// its partial sums: exact, and no batch is cut, with every switch.
+#[test]
+fn a_slab_too_large_for_one_pass_pauses_and_stays_exact() {
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let set = scenes::random_set(20_000, 0.5, 0.5, 81);
+    let field = set.field("value").unwrap();
+    let camera = topocast::Camera::three_quarter_view(&set);
+    let domain = topocast::ParticleSet::field_range(field);
+    let tf = topocast::TransferFunction::preset("coolwarm", domain).unwrap();
+    let settings = RenderSettings::for_particles(&set, camera, tf, 64, 48);
+    let (cpu, _) = reference::render(&set, field, &settings).unwrap();
+    for switches in [
+        no_lod(),
+        TcSwitches {
+            node_cache: false,
+            ..no_lod()
+        },
+        TcSwitches {
+            slab_cache: false,
+            ..no_lod()
+        },
+    ] {
+        let (gpu, report) = tc.render(&ctx, &set, field, &settings, &switches).unwrap();
+        let err = metrics::compare(&gpu, &cpu).unwrap();
+        let label = switches.label();
+        assert!(err.rmse <= 1e-6, "{label}: {err:?} {:?}", report.fallbacks);
+        assert!(
+            report
+                .fallbacks
+                .iter()
+                .any(|f| f.contains("paused inside a slab")),
+            "{label}: no slab paused {:?}",
+            report.fallbacks
+        );
+        assert!(
+            report.fallbacks.iter().all(|f| !f.contains("may be wrong")),
+            "{label}: {:?}",
+            report.fallbacks
+        );
+    }
+    common::assert_validation_clean(&ctx);
+}
+
 #[test]
 fn tc_renders_are_deterministic_and_finite() {
     let ctx = common::gpu();

@@ -105,6 +105,11 @@ layout(set = 0, binding = 20) uniform samplerBuffer lod_count;   // multiplicity
 layout(std430, set = 0, binding = 21) buffer ActivePackets { uint active_packets[]; };
 // Per chunk of CHUNK influence entries, the box of its supports (octree/chunk_bounds.comp).
 layout(set = 0, binding = 22) uniform samplerBuffer chunk_bounds;
+// A slab too large for one pass (DVR): its subgroup stops between two rounds
+// of references, keeps its partial sums in a slot here and the next pass goes
+// on from that round. Word 0 counts the slots taken this frame; slot i holds,
+// per invocation, (rounds done, num[SLICES], den[SLICES]).
+layout(std430, set = 0, binding = 23) buffer TcPartial { uint partial[]; };
 
 layout(push_constant) uniform Push {
     uint pass;      // 0: first pass (initialises the packet), > 0: resume
@@ -148,6 +153,15 @@ vec3 box_lo, box_hi;
 uint target_level, leaf_depth, coarsest_home;
 uint interpolant;
 uint interest;   // the subgroup's node of interest: where the next walk starts
+// Pausing inside a slab (uniform over the subgroup): the rounds of references
+// the slab has gone through (counted across all its lists), those an earlier
+// pass already summed, the loop iterations spent before the slab and in its
+// lists so far, and this subgroup's slot in TcPartial.
+uint slab_round, skip_rounds, pass_spent, lists_cost, my_slot;
+bool may_pause, mid_paused;
+uint partial_stride() { return 1u + 2u * SLICES; }
+uint partial_slots() { return (uint(partial.length()) - 1u) / (gl_SubgroupSize * partial_stride()); }
+uint partial_at() { return 1u + (my_slot * gl_SubgroupSize + gl_SubgroupInvocationID) * partial_stride(); }
 
 void exchange_clear(uint at) {
     exchange[at * X_WORDS + X_STOP] = 1u;
@@ -212,7 +226,26 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
     ivec3 box_lo_c = node_coords(tree, box_lo, level);
     uint end = start + count;
     // Rounds start at a chunk boundary; references outside the list are masked.
-    for (uint base = count == 0u ? end : start & ~(CHUNK - 1u); base < end; base += round_refs) {
+    uint first = count == 0u ? end : start & ~(CHUNK - 1u);
+    uint rounds = (end - first + round_refs - 1u) / round_refs;
+    // Rounds an earlier pass summed are skipped whole; a paused slab reads nothing more.
+    uint r0 = 0u;
+    if (mid_paused) rounds = 0u;
+    else if (slab_round + rounds <= skip_rounds) { slab_round += rounds; rounds = 0u; }
+    else { r0 = skip_rounds > slab_round ? skip_rounds - slab_round : 0u; slab_round += r0; }
+    for (uint r = r0; r < rounds; ++r) {
+        uint base = first + r * round_refs;
+        // Past the pass's budget after a round of its own, the slab pauses (a slot permitting).
+        if (may_pause && slab_round > skip_rounds && pass_spent + lists_cost + cost > pc.budget) {
+            if (my_slot == NONE) {
+                uint slot = 0u;
+                if (subgroupElect()) slot = atomicAdd(partial[0], 1u);
+                slot = subgroupBroadcastFirst(slot);
+                if (slot < partial_slots()) my_slot = slot; else may_pause = false;
+            }
+            if (my_slot != NONE) { mid_paused = true; break; }
+        }
+        ++slab_round;
         ++cost;
         // The round's chunks whose box meets the sub-box, one per invocation.
         uint live = 0u;
@@ -292,6 +325,7 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
             work_kernels += SLICES;
         }
     }
+    lists_cost += cost;
     return cost;
 }
 
@@ -494,6 +528,10 @@ void main() {
     float prev_value = uintBitsToFloat(state.w);
     bool prev_covered = (state.z & 2u) != 0u;
     interest = state.y;
+    // DVR keeps its slot in TcPartial where iso and mixed keep the previous sample.
+    my_slot = (mode == 0u && pc.pass > 0u) ? state.w - 1u : NONE;
+    bool resume_mid = mode == 0u && pc.pass > 0u && (state.z & 4u) != 0u;
+    mid_paused = false;
 
     // The subgroup's pixel rectangle, its four corner rays and the bulge of
     // the sphere their points at distance t span (second order in the angle).
@@ -566,7 +604,7 @@ void main() {
             float want = footprint * exp2(cfg.lod.x);
             while (target_level > 0u && level_edge(tree, target_level) < want) --target_level;
             // Reported: a coarser level is an approximation (STABILITY.md gives its error).
-            if (target_level < leaf_depth && subgroup_in_image && subgroupElect()) atomicAdd(flags.lod_slabs, 1u);
+            if (target_level < leaf_depth && subgroup_in_image && !resume_mid && subgroupElect()) atomicAdd(flags.lod_slabs, 1u);
         }
 
         // This ray's samples of the slab.
@@ -578,7 +616,21 @@ void main() {
             bool live = (mode == 0u ? !done : hits) && int(k + s) >= k0 && int(k + s) <= k1;
             if (live) own_live |= 1u << s;
         }
-        work_samples += bitCount(own_live);
+        // A slab paused in the previous pass goes on from its partial sums.
+        slab_round = 0u; skip_rounds = 0u; lists_cost = 0u;
+        pass_spent = spent + lane_cost;
+        may_pause = mode == 0u;
+        if (resume_mid) {
+            uint at = partial_at();
+            skip_rounds = partial[at];
+            [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
+                acc_num[s] = uintBitsToFloat(partial[at + 1u + s]);
+                acc_den[s] = uintBitsToFloat(partial[at + 1u + SLICES + s]);
+            }
+            resume_mid = false;
+        } else {
+            work_samples += bitCount(own_live);
+        }
 
         // Field reconstruction over sub-boxes: the subgroup's whole slab when
         // it fits the node cache; otherwise, or without the node cache, each
@@ -623,6 +675,17 @@ void main() {
             } while (++piece < pieces);
             ++sub;
         } while (sub < rays_n * slices_n);
+        if (mid_paused) {
+            // Out of budget inside the slab: keep the sums and the rounds done; the next pass goes on.
+            uint at = partial_at();
+            partial[at] = slab_round;
+            [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
+                partial[at + 1u + s] = floatBitsToUint(acc_num[s]);
+                partial[at + 1u + SLICES + s] = floatBitsToUint(acc_den[s]);
+            }
+            spent += lane_cost;
+            break;
+        }
         float num[SLICES], den[SLICES];
         [[unroll]] for (uint s = 0u; s < SLICES; ++s) { num[s] = acc_num[s]; den[s] = acc_den[s]; }
 
@@ -721,7 +784,8 @@ void main() {
     // The safety net under the cost accounting: a batch lavapipe cut is reported.
     if (loop_limiter_fired(min(pc.budget, 2u) + 1u) && subgroupElect()) atomicAdd(flags.slab_loop_exceeded, 1u);
     if (writes) image[pixel.y * p.image.x + pixel.x] = acc;
-    tc_rays[packet * RAYS + lid] = uvec4(k, interest, (finished ? 0u : 1u) | (prev_covered ? 2u : 0u), floatBitsToUint(prev_value));
+    tc_rays[packet * RAYS + lid] = uvec4(k, interest, (finished ? 0u : 1u) | (prev_covered ? 2u : 0u) | (mid_paused ? 4u : 0u),
+                                         mode == 0u ? my_slot + 1u : floatBitsToUint(prev_value));
     if (!finished && subgroupElect()) atomicOr(packet_unfinished, 1u);
     work_add_subgroup(WORK_CANDIDATE_TESTS, work_tests);
     work_add_subgroup(WORK_USEFUL_PAIRS, work_useful);

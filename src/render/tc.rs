@@ -121,6 +121,11 @@ pub struct TcTarget {
     pub unfinished: Buffer,
     /// Two lists of unfinished packets (pass p writes list p % 2, pass p + 1 reads it).
     pub active: Buffer,
+    /// Slots for slabs paused between two rounds of references (DVR): a
+    /// counter, then per slot and invocation the rounds done and the partial
+    /// sums (`TcPartial`). Sized for `PAUSE_SLOTS` subgroups at any slab depth;
+    /// a slab that finds no slot left runs whole and is reported if cut.
+    pub partial: Buffer,
     pub packets: [u32; 2],
     /// Pixels between packets: the slab edge, or 2 fewer in iso and mixed
     /// modes, whose border rays overlap the neighbouring packets for gradients.
@@ -128,6 +133,9 @@ pub struct TcTarget {
 }
 
 /// Packet stride of a render mode: iso and mixed packets overlap by one ray on each side.
+/// Subgroups of a frame that may pause inside a slab (`TcTarget::partial`).
+pub const PAUSE_SLOTS: u32 = 128;
+
 pub fn packet_stride(edge: u32, mode: RenderMode) -> u32 {
     if mode == RenderMode::Dvr {
         edge
@@ -157,9 +165,21 @@ impl TcTarget {
                 "tc unfinished packet lists",
                 2 * packets[0] as u64 * packets[1] as u64 * 4,
             )?,
+            partial: ctx.storage_buffer(
+                "tc paused slab sums",
+                4 * (1 + PAUSE_SLOTS as u64
+                    * ctx.info().max_subgroup_size.max(1) as u64
+                    * (1 + 2 * 16)),
+            )?,
             packets,
             stride,
         })
+    }
+
+    /// Subgroups of the last frame that paused inside a slab (each once, however often).
+    pub fn paused_subgroups(&self, ctx: &Context) -> Result<u32> {
+        let word = ctx.read_buffer(&self.partial, 0, 4)?;
+        Ok(bytemuck::pod_read_unaligned(&word))
     }
 
     pub fn bytes(&self) -> u64 {
@@ -168,6 +188,7 @@ impl TcTarget {
             + self.rays.size()
             + self.unfinished.size()
             + self.active.size()
+            + self.partial.size()
     }
 }
 
@@ -419,11 +440,13 @@ impl TcRenderer {
             &tree.lod_count,
             &target.active,
             &tree.chunk_bounds,
+            &target.partial,
         ];
         if first == 0 {
             // A frame starts from a clean target: nothing of an earlier frame's
             // packets (their paused state, lists, pixels) may be read again.
             ctx.cmd_fill(cmd, &target.rays, 0);
+            ctx.cmd_fill(cmd, &target.partial, 0);
             ctx.cmd_fill(cmd, &target.active, 0);
             ctx.cmd_fill(cmd, &target.frame.image, 0);
         }
@@ -629,6 +652,12 @@ impl TcRenderer {
             ..Default::default()
         };
         report.fallbacks = super::flag_fallbacks(&flags, settings);
+        let paused = target.paused_subgroups(ctx)?;
+        if paused > 0 {
+            report.fallbacks.push(format!(
+                "tc: {paused} subgroups paused inside a slab too large for one pass and resumed it from its partial sums (exact)"
+            ));
+        }
         if image.has_non_finite() {
             return Err(Error::Unsupported(
                 "the tc raycaster produced non-finite pixels; please report this input".into(),

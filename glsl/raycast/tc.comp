@@ -233,18 +233,13 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
     if (mid_paused) rounds = 0u;
     else if (slab_round + rounds <= skip_rounds) { slab_round += rounds; rounds = 0u; }
     else { r0 = skip_rounds > slab_round ? skip_rounds - slab_round : 0u; slab_round += r0; }
-    for (uint r = r0; r < rounds; ++r) {
+    // Past the pass's budget after a round of its own, the slab pauses (one
+    // compare per round: the slot is taken after the slab loop).
+    uint allowed = may_pause ? pc.budget - min(pass_spent + lists_cost, pc.budget) : 0xFFFFFFFFu;
+    uint r = r0;
+    for (; r < rounds; ++r) {
+        if (cost > allowed && slab_round > skip_rounds) break;
         uint base = first + r * round_refs;
-        // Past the pass's budget after a round of its own, the slab pauses (a slot permitting).
-        if (may_pause && slab_round > skip_rounds && pass_spent + lists_cost + cost > pc.budget) {
-            if (my_slot == NONE) {
-                uint slot = 0u;
-                if (subgroupElect()) slot = atomicAdd(partial[0], 1u);
-                slot = subgroupBroadcastFirst(slot);
-                if (slot < partial_slots()) my_slot = slot; else may_pause = false;
-            }
-            if (my_slot != NONE) { mid_paused = true; break; }
-        }
         ++slab_round;
         ++cost;
         // The round's chunks whose box meets the sub-box, one per invocation.
@@ -325,6 +320,7 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
             work_kernels += SLICES;
         }
     }
+    if (r < rounds) mid_paused = true;
     lists_cost += cost;
     return cost;
 }
@@ -532,6 +528,18 @@ void main() {
     my_slot = (mode == 0u && pc.pass > 0u) ? state.w - 1u : NONE;
     bool resume_mid = mode == 0u && pc.pass > 0u && (state.z & 4u) != 0u;
     mid_paused = false;
+    // A slab may pause where this subgroup has a slot or one is left (read
+    // once per pass; a race for the last slots is settled when one is taken).
+    may_pause = mode == 0u && (my_slot != NONE || partial[0] < partial_slots());
+    skip_rounds = 0u;
+    if (resume_mid) {
+        uint at = partial_at();
+        skip_rounds = partial[at];
+        [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
+            acc_num[s] = uintBitsToFloat(partial[at + 1u + s]);
+            acc_den[s] = uintBitsToFloat(partial[at + 1u + SLICES + s]);
+        }
+    }
 
     // The subgroup's pixel rectangle, its four corner rays and the bulge of
     // the sphere their points at distance t span (second order in the angle).
@@ -611,26 +619,17 @@ void main() {
         uint own_live = 0u;
         [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
             ts[s] = float(k + s) * step;
-            acc_num[s] = 0.0;
-            acc_den[s] = 0.0;
+            // (A slab paused in the previous pass goes on from its partial sums.)
+            acc_num[s] = resume_mid ? acc_num[s] : 0.0;
+            acc_den[s] = resume_mid ? acc_den[s] : 0.0;
             bool live = (mode == 0u ? !done : hits) && int(k + s) >= k0 && int(k + s) <= k1;
             if (live) own_live |= 1u << s;
         }
-        // A slab paused in the previous pass goes on from its partial sums.
-        slab_round = 0u; skip_rounds = 0u; lists_cost = 0u;
+        slab_round = 0u; lists_cost = 0u;
+        skip_rounds = resume_mid ? skip_rounds : 0u;
         pass_spent = spent + lane_cost;
-        may_pause = mode == 0u;
-        if (resume_mid) {
-            uint at = partial_at();
-            skip_rounds = partial[at];
-            [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
-                acc_num[s] = uintBitsToFloat(partial[at + 1u + s]);
-                acc_den[s] = uintBitsToFloat(partial[at + 1u + SLICES + s]);
-            }
-            resume_mid = false;
-        } else {
-            work_samples += bitCount(own_live);
-        }
+        if (!resume_mid) work_samples += bitCount(own_live);
+        resume_mid = false;
 
         // Field reconstruction over sub-boxes: the subgroup's whole slab when
         // it fits the node cache; otherwise, or without the node cache, each
@@ -675,17 +674,7 @@ void main() {
             } while (++piece < pieces);
             ++sub;
         } while (sub < rays_n * slices_n);
-        if (mid_paused) {
-            // Out of budget inside the slab: keep the sums and the rounds done; the next pass goes on.
-            uint at = partial_at();
-            partial[at] = slab_round;
-            [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
-                partial[at + 1u + s] = floatBitsToUint(acc_num[s]);
-                partial[at + 1u + SLICES + s] = floatBitsToUint(acc_den[s]);
-            }
-            spent += lane_cost;
-            break;
-        }
+        if (mid_paused) { spent += lane_cost; break; }   // its sums are kept below
         float num[SLICES], den[SLICES];
         [[unroll]] for (uint s = 0u; s < SLICES; ++s) { num[s] = acc_num[s]; den[s] = acc_den[s]; }
 
@@ -779,6 +768,24 @@ void main() {
             k = next;
             spent += packet_cost;
             if (packet_cost > 60000u && lid == 0u) atomicAdd(flags.slab_loop_exceeded, 1u);
+        }
+    }
+    // A paused slab keeps its sums and the rounds done in its slot; the next
+    // pass goes on from them. Without a slot (the last ones went to other
+    // subgroups) it is not marked paused: the next pass computes it again
+    // from its start, and no slot being left, without pausing.
+    if (mid_paused && my_slot == NONE) {
+        uint slot = 0u;
+        if (subgroupElect()) slot = atomicAdd(partial[0], 1u);
+        slot = subgroupBroadcastFirst(slot);
+        if (slot < partial_slots()) my_slot = slot; else mid_paused = false;
+    }
+    if (mid_paused) {
+        uint at = partial_at();
+        partial[at] = slab_round;
+        [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
+            partial[at + 1u + s] = floatBitsToUint(acc_num[s]);
+            partial[at + 1u + SLICES + s] = floatBitsToUint(acc_den[s]);
         }
     }
     // The safety net under the cost accounting: a batch lavapipe cut is reported.

@@ -61,6 +61,11 @@ layout(constant_id = 7) const bool LEVEL_OF_DETAIL = true;
 layout(constant_id = 8) const uint MODE = 0u;   // 0 dvr, 1 iso, 2 mixed
 layout(constant_id = 9) const uint KERNEL = 0u; // KERNEL_WENDLAND_C2 or KERNEL_CUBIC_SPLINE
 layout(constant_id = 10) const uint INTERPOLANT = 0u; // 0 Shepard, 1 SPH
+// Chunks of references one pass of a round reads: the subgroup size over
+// CHUNK where the host knows that every subgroup has the device's one size
+// (lavapipe 8: 1, NVIDIA 32: 4, AMD 64: 8), so the per-pass loops fold away;
+// 0 where subgroup sizes may vary: computed at run time.
+layout(constant_id = 11) const uint CHUNKS_PER_PASS = 0u;
 // A 1-D workgroup of SLAB_EDGE^2 invocations (ray i is pixel (i % edge, i / edge)
 // of the packet): lavapipe numbers subgroups reliably only in 1-D workgroups.
 layout(local_size_x_id = 3) in;   // the host sets it to SLAB_EDGE * SLAB_EDGE
@@ -216,10 +221,10 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
     uint lane = gl_SubgroupInvocationID;
     const uint round_refs = 64u;
     const uint round_chunks = round_refs / CHUNK;
-    uint per_pass = max(size / CHUNK, 1u);
-    // Chunk culling needs a chunk per invocation (subgroups of 8 or more) and
-    // the chunks' boxes of the original entries (LOD lists are short).
-    bool cull = !lod && size >= round_chunks;
+    // (tc runs on subgroups of CHUNK invocations or more: the host checks.)
+    uint per_pass = CHUNKS_PER_PASS != 0u ? CHUNKS_PER_PASS : size / CHUNK;
+    // Chunk culling uses the chunks' boxes of the original entries (LOD lists are short).
+    bool cull = !lod;
     // A particle referenced by several nodes of its level that all meet the
     // box counts from the lowest of them: along each axis the larger of the
     // lowest node its support overlaps and the lowest node the box meets.
@@ -258,7 +263,7 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
             cost += 2u;
             // This invocation's chunk: the (lane / CHUNK)-th live one.
             uint mine = live;
-            [[unroll]] for (uint i = 0u; i < 7u; ++i) if (i < lane / CHUNK) mine &= mine - 1u;
+            [[unroll]] for (uint i = 0u; i < 7u; ++i) if (i + 1u < per_pass && i < lane / CHUNK) mine &= mine - 1u;
             uint c = mine == 0u ? 0u : uint(findLSB(mine));
             uint e = base + c * CHUNK + lane % CHUNK;
             bool keep = false;

@@ -294,9 +294,9 @@ impl TcRenderer {
         shape: SlabShape,
         octree: Rc<OctreePipelines>,
     ) -> Result<Self> {
-        if ctx.info().min_subgroup_size < 4 {
+        if ctx.info().min_subgroup_size < crate::octree::CHUNK {
             return Err(Error::Unsupported(format!(
-                "tc keeps its key stack in registers across a subgroup and needs subgroups of at least 4 invocations; {} may use {}",
+                "tc keeps its key stack in registers across a subgroup and reads a chunk of 8 references per invocation group, so it needs subgroups of at least 8 invocations; {} may use {}",
                 ctx.info().name,
                 ctx.info().min_subgroup_size
             )));
@@ -344,11 +344,13 @@ impl TcRenderer {
         if let Some((_, stage)) = self.variants.borrow().iter().find(|(k, _)| *k == key) {
             return Ok(stage.clone());
         }
-        let stage = Rc::new(ComputeStage::new(
-            ctx,
-            "raycast/tc",
-            &specialization_with_kernel(self.shape, switches, mode, kernel, interpolant),
-        )?);
+        let mut spec =
+            specialization_with_kernel(self.shape, switches, mode, kernel, interpolant).to_vec();
+        let info = ctx.info();
+        if info.min_subgroup_size == info.max_subgroup_size {
+            spec.push((11, info.subgroup_size.min(64) / crate::octree::CHUNK));
+        }
+        let stage = Rc::new(ComputeStage::new(ctx, "raycast/tc", &spec)?);
         self.variants.borrow_mut().push((key, stage.clone()));
         Ok(stage)
     }

@@ -15,6 +15,25 @@ fn no_lod() -> TcSwitches {
     }
 }
 
+/// The exact variants: without LOD, and without LOD with each other switch off.
+fn exact_switch_sets() -> [TcSwitches; 4] {
+    [
+        no_lod(),
+        TcSwitches {
+            node_cache: false,
+            ..no_lod()
+        },
+        TcSwitches {
+            influence_cache: false,
+            ..no_lod()
+        },
+        TcSwitches {
+            slab_cache: false,
+            ..no_lod()
+        },
+    ]
+}
+
 /// The same view rendered by tc with LOD (the default switches) and without it.
 fn with_and_without_lod(
     ctx: &topocast::Context,
@@ -81,21 +100,7 @@ fn every_switch_removes_a_mechanism_but_not_accuracy() {
     let settings =
         RenderSettings::for_particles(&scene.particles, camera, scene.transfer.clone(), 96, 72);
     let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
-    for switches in [
-        no_lod(),
-        TcSwitches {
-            node_cache: false,
-            ..no_lod()
-        },
-        TcSwitches {
-            influence_cache: false,
-            ..no_lod()
-        },
-        TcSwitches {
-            slab_cache: false,
-            ..no_lod()
-        },
-    ] {
+    for switches in exact_switch_sets() {
         let (gpu, report) = tc
             .render(&ctx, &scene.particles, field, &settings, &switches)
             .unwrap();
@@ -113,7 +118,7 @@ fn every_switch_removes_a_mechanism_but_not_accuracy() {
 /// Supports half the cube wide: every list holds nearly every particle, so a
 /// slab needs more loop iterations than one pass may spend. Its subgroup
 /// pauses between two rounds of references and the next pass goes on from
-/// its partial sums: exact, and no batch is cut, with every switch.
+/// its partial sums: exact, and no batch is cut, with every switch (LOD off).
 #[test]
 fn a_slab_too_large_for_one_pass_pauses_and_stays_exact() {
     let ctx = common::gpu();
@@ -125,17 +130,7 @@ fn a_slab_too_large_for_one_pass_pauses_and_stays_exact() {
     let tf = topocast::TransferFunction::preset("coolwarm", domain).unwrap();
     let settings = RenderSettings::for_particles(&set, camera, tf, 64, 48);
     let (cpu, _) = reference::render(&set, field, &settings).unwrap();
-    for switches in [
-        no_lod(),
-        TcSwitches {
-            node_cache: false,
-            ..no_lod()
-        },
-        TcSwitches {
-            slab_cache: false,
-            ..no_lod()
-        },
-    ] {
+    for switches in exact_switch_sets() {
         let (gpu, report) = tc.render(&ctx, &set, field, &settings, &switches).unwrap();
         let err = metrics::compare(&gpu, &cpu).unwrap();
         let label = switches.label();

@@ -112,7 +112,8 @@ layout(std430, set = 0, binding = 21) buffer ActivePackets { uint active_packets
 layout(set = 0, binding = 22) uniform samplerBuffer chunk_bounds;
 // A slab too large for one pass (DVR): its subgroup stops between two rounds
 // of references, keeps its partial sums in a slot here and the next pass goes
-// on from that round. Word 0 counts the slots taken this frame; slot i holds,
+// on from that round. Word 0 counts the slots taken this frame (a subgroup
+// that found none left gives its increment back); slot i holds,
 // per invocation, (rounds done, num[SLICES], den[SLICES]).
 layout(std430, set = 0, binding = 23) buffer TcPartial { uint partial[]; };
 
@@ -783,7 +784,12 @@ void main() {
         uint slot = 0u;
         if (subgroupElect()) slot = atomicAdd(partial[0], 1u);
         slot = subgroupBroadcastFirst(slot);
-        if (slot < partial_slots()) my_slot = slot; else mid_paused = false;
+        if (slot < partial_slots()) my_slot = slot;
+        else {
+            // Give the count back, so that word 0 ends as the slots taken.
+            mid_paused = false;
+            if (subgroupElect()) atomicAdd(partial[0], 0xFFFFFFFFu);
+        }
     }
     if (mid_paused) {
         uint at = partial_at();

@@ -135,6 +135,8 @@ pub struct TcTarget {
 /// Packet stride of a render mode: iso and mixed packets overlap by one ray on each side.
 /// Subgroups of a frame that may pause inside a slab (`TcTarget::partial`).
 pub const PAUSE_SLOTS: u32 = 128;
+/// The deepest slab a [`SlabShape`] may have (slices per slab).
+pub const MAX_SLICES: u32 = 16;
 
 pub fn packet_stride(edge: u32, mode: RenderMode) -> u32 {
     if mode == RenderMode::Dvr {
@@ -169,7 +171,7 @@ impl TcTarget {
                 "tc paused slab sums",
                 4 * (1 + PAUSE_SLOTS as u64
                     * ctx.info().max_subgroup_size.max(1) as u64
-                    * (1 + 2 * 16)),
+                    * (1 + 2 * MAX_SLICES as u64)),
             )?,
             packets,
             stride,
@@ -302,7 +304,7 @@ impl TcRenderer {
             )));
         }
         if !(2..=16).contains(&shape.edge)
-            || !(1..=16).contains(&shape.slices)
+            || !(1..=MAX_SLICES).contains(&shape.slices)
             || shape.edge * shape.edge > ctx.info().max_workgroup_invocations
         {
             return Err(Error::Invalid(format!(

@@ -66,8 +66,9 @@ layout(constant_id = 10) const uint INTERPOLANT = 0u; // 0 Shepard, 1 SPH
 // (lavapipe 8: 1, NVIDIA 32: 4, AMD 64: 8), so the per-pass loops fold away;
 // 0 where subgroup sizes may vary: computed at run time.
 layout(constant_id = 11) const uint CHUNKS_PER_PASS = 0u;
-// A 1-D workgroup of SLAB_EDGE^2 invocations (ray i is pixel (i % edge, i / edge)
-// of the packet): lavapipe numbers subgroups reliably only in 1-D workgroups.
+// A 1-D workgroup of SLAB_EDGE^2 invocations, each subgroup a compact block of
+// the packet's rays (main): lavapipe numbers subgroups reliably only in 1-D
+// workgroups.
 layout(local_size_x_id = 3) in;   // the host sets it to SLAB_EDGE * SLAB_EDGE
 
 const uint RAYS = SLAB_EDGE * SLAB_EDGE;
@@ -495,7 +496,17 @@ void main() {
     uint lid = gl_LocalInvocationIndex;
     uint lane = gl_SubgroupInvocationID;
     uint size = gl_SubgroupSize;
-    uvec2 local = uvec2(lid % SLAB_EDGE, lid / SLAB_EDGE);
+    // The subgroup's rays are a block of the packet as near square as its
+    // size allows (8: 4x2, 16: 4x4, 32: 8x4, 64: 8x8): its slab box, and so
+    // the particles whose support meets it, is smallest for a compact block.
+    // `ray` is the pixel's index in the packet (row major).
+    uint block_w = min(SLAB_EDGE, 1u << ((uint(findMSB(size)) + 1u) / 2u));
+    uint block_h = max(size / block_w, 1u);
+    bool blocks = size < RAYS && SLAB_EDGE % block_w == 0u && SLAB_EDGE % block_h == 0u;
+    uint sg = lid / size, sl = lid % size, blocks_x = SLAB_EDGE / block_w;
+    uvec2 local = blocks ? uvec2((sg % blocks_x) * block_w + sl % block_w, (sg / blocks_x) * block_h + sl / block_w)
+                         : uvec2(lid % SLAB_EDGE, lid / SLAB_EDGE);
+    uint ray = local.y * SLAB_EDGE + local.x;
     // Pass 0 runs every packet (a 2-D grid of workgroups); pass p > 0 the
     // packets that pass p - 1 left unfinished, one workgroup each.
     uint packet_count = pc.packets_x * ((p.image.y + stride - 1u) / stride);
@@ -687,8 +698,8 @@ void main() {
         if (mode != 0u) {
             // The slab cache in shared memory, for the gradients of iso and mixed shading.
             [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
-                slab_num[s * RAYS + lid] = num[s];
-                slab_den[s * RAYS + lid] = den[s];
+                slab_num[s * RAYS + ray] = num[s];
+                slab_den[s * RAYS + ray] = den[s];
             }
             packet_barrier();
         }
@@ -706,10 +717,10 @@ void main() {
                     // Section 6: the eye-space gradient from the slab cache, central
                     // differences with the neighbouring rays' samples k (spaced
                     // t * pixel apart) and the backward difference along the ray.
-                    float right = local.x + 1u < SLAB_EDGE ? slab_value(s, lid + 1u, v) : v;
-                    float left = local.x > 0u ? slab_value(s, lid - 1u, v) : v;
-                    float below = local.y + 1u < SLAB_EDGE ? slab_value(s, lid + SLAB_EDGE, v) : v;
-                    float above = local.y > 0u ? slab_value(s, lid - SLAB_EDGE, v) : v;
+                    float right = local.x + 1u < SLAB_EDGE ? slab_value(s, ray + 1u, v) : v;
+                    float left = local.x > 0u ? slab_value(s, ray - 1u, v) : v;
+                    float below = local.y + 1u < SLAB_EDGE ? slab_value(s, ray + SLAB_EDGE, v) : v;
+                    float above = local.y > 0u ? slab_value(s, ray - SLAB_EDGE, v) : v;
                     float spacing = max(float(ks) * step * cfg.lod.w, 1e-30);
                     vec3 g = vec3((right - left) / (2.0 * spacing), (above - below) / (2.0 * spacing), (v - prev_value) / step);
                     composite_surface(p, iso, view_alignment(g), mode == 1u ? 1.0 : cfg.lod.z, acc);

@@ -150,6 +150,7 @@ impl EmbeddedTc {
             settings.mode,
             settings.kernel,
             settings.interpolant,
+            self.tree.entry_copies,
         )?;
         self.tc
             .record_frame_setup(ctx, cmd, &self.target, settings, switches)?;

@@ -692,6 +692,7 @@ impl State {
                 mode,
                 self.settings.kernel,
                 self.settings.interpolant,
+                self.tree.entry_copies,
             )?;
             self.tc.record_cast(
                 ctx,

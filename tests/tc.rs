@@ -574,3 +574,49 @@ fn frames_on_a_reused_target_do_not_see_earlier_frames() {
     }
     common::assert_validation_clean(&ctx);
 }
+
+/// Where the tree has no room for its entries' copies of their particles, the
+/// cast reads each particle through its index: the same particles in the same
+/// order, so the same image to the bit.
+#[test]
+fn a_tree_without_entry_copies_renders_the_same_image() {
+    use topocast::render::tc::{SlabShape, TcTarget};
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let set = scenes::random_set(6000, 0.05, 0.08, 23);
+    let field = set.field("value").unwrap().to_vec();
+    let camera = topocast::Camera::three_quarter_view(&set);
+    let transfer =
+        topocast::TransferFunction::preset("coolwarm", topocast::ParticleSet::field_range(&field))
+            .unwrap();
+    let settings = RenderSettings::for_particles(&set, camera, transfer, 64, 48);
+    let mut built = topocast::octree::build_for(&ctx, &tc.octree, &set, &field, 8).unwrap();
+    assert!(built.tree.entry_copies, "a small set's tree has room for the copies");
+    let target = TcTarget::new(&ctx, 64, 48, SlabShape::default().edge, RenderMode::Dvr).unwrap();
+    let mut timer = topocast::gpu::GpuTimer::new(&ctx, 8).unwrap();
+    for switches in TcSwitches::table1() {
+        let mut images = Vec::new();
+        for copies in [true, false] {
+            built.tree.entry_copies = copies;
+            tc.render_frame(
+                &ctx,
+                &built.particles,
+                &built.tree,
+                &target,
+                &settings,
+                &switches,
+                false,
+                &mut timer,
+            )
+            .unwrap();
+            images.push(target.frame.read_image(&ctx).unwrap());
+        }
+        assert!(images[0].pixels.iter().any(|p| p[3] > 0.0), "{}: something is drawn", switches.label());
+        assert!(
+            images[0].pixels == images[1].pixels,
+            "{}: the image depends on the entries' copies",
+            switches.label()
+        );
+    }
+    common::assert_validation_clean(&ctx);
+}

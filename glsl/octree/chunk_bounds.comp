@@ -6,7 +6,12 @@
 // holds (lists are in the order the particles were spread: Morton order).
 // Chunks are fixed blocks of the entry array, not of one list, so a chunk at
 // a list's end also bounds the next list's first particles (a looser box,
-// never a missed one). CPU twin: src/octree/cpu.rs (chunk_bounds).
+// never a missed one).
+// The same pass copies each entry's particle next to it (position and
+// support radius, value and volume) where the tree has room for the copies:
+// the cast then reads a reference's particle in one fetch, not through its
+// index. CPU twins: src/octree/cpu.rs
+// (chunk_bounds, entry_particles).
 #include "common.glsl"
 layout(local_size_x = 64) in;
 
@@ -14,9 +19,14 @@ layout(std430, set = 0, binding = 0) readonly buffer Counters { uint counters[];
 layout(std430, set = 0, binding = 1) readonly buffer Values { uint entry_values[]; };
 layout(std430, set = 0, binding = 2) readonly buffer Particles { vec4 pos_h[]; };
 layout(std430, set = 0, binding = 3) writeonly buffer Chunks { vec4 chunk_bounds[]; };   // lo.xyz, hi.xyz per chunk
+layout(std430, set = 0, binding = 4) readonly buffer ParticleValues { float value[]; };
+layout(std430, set = 0, binding = 5) readonly buffer Volumes { float volume[]; };
+layout(std430, set = 0, binding = 6) writeonly buffer EntryPosH { vec4 entry_pos_h[]; };
+layout(std430, set = 0, binding = 7) writeonly buffer EntryValueCopies { vec2 entry_value[]; };   // value, volume
 
 layout(push_constant) uniform Push {
     uint capacity;   // entries the value buffer holds
+    uint copies;     // 1: write each entry's copy of its particle (the tree has room for them)
 } pc;
 
 void main() {
@@ -26,7 +36,12 @@ void main() {
     if (first >= entries) return;
     vec3 lo = vec3(3.0e38), hi = vec3(-3.0e38);
     for (uint e = first; e < min(first + CHUNK, entries); ++e) {
-        vec4 p = pos_h[entry_values[e] & ~HOME_FLAG];
+        uint j = entry_values[e] & ~HOME_FLAG;
+        vec4 p = pos_h[j];
+        if (pc.copies != 0u) {
+            entry_pos_h[e] = p;
+            entry_value[e] = vec2(value[j], volume[j]);
+        }
         lo = min(lo, p.xyz - p.w);
         hi = max(hi, p.xyz + p.w);
     }

@@ -66,6 +66,9 @@ layout(constant_id = 10) const uint INTERPOLANT = 0u; // 0 Shepard, 1 SPH
 // (lavapipe 8: 1, NVIDIA 32: 4, AMD 64: 8), so the per-pass loops fold away;
 // 0 where subgroup sizes may vary: computed at run time.
 layout(constant_id = 11) const uint CHUNKS_PER_PASS = 0u;
+// Whether the tree's entries carry copies of their particles (entry_pos_h,
+// entry_value); without them a reference's particle is read through its index.
+layout(constant_id = 12) const bool ENTRY_COPIES = true;
 // A 1-D workgroup of SLAB_EDGE^2 invocations, each subgroup a compact block of
 // the packet's rays (main): lavapipe numbers subgroups reliably only in 1-D
 // workgroups.
@@ -117,6 +120,10 @@ layout(set = 0, binding = 22) uniform samplerBuffer chunk_bounds;
 // that found none left gives its increment back); slot i holds,
 // per invocation, (rounds done, num[SLICES], den[SLICES]).
 layout(std430, set = 0, binding = 23) buffer TcPartial { uint partial[]; };
+// Per influence entry, a copy of its particle (octree/chunk_bounds.comp): a
+// reference's particle is one fetch, not two in a chain through its index.
+layout(set = 0, binding = 24) uniform samplerBuffer entry_pos_h;   // xyz, h
+layout(set = 0, binding = 25) uniform samplerBuffer entry_value;   // value, volume
 
 layout(push_constant) uniform Push {
     uint pass;      // 0: first pass (initialises the packet), > 0: resume
@@ -271,9 +278,10 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
             bool keep = false;
             if (mine != 0u && lane < per_pass * CHUNK && e >= start && e < end) {
                 ++work_refs;
-                uint v = lod ? texelFetch(lod_entry_values, int(e)).x : texelFetch(entry_values, int(e)).x;
-                uint j = v & ~HOME_FLAG;
-                vec4 p = lod ? texelFetch(lod_pos_h, int(j)) : texelFetch(pos_h, int(j));
+                // (With the copies only the home flag needs the entry itself: without the influence cache.)
+                bool copy = !lod && ENTRY_COPIES;
+                uint v = lod ? texelFetch(lod_entry_values, int(e)).x : (home_only || !copy) ? texelFetch(entry_values, int(e)).x : 0u;
+                vec4 p = lod ? texelFetch(lod_pos_h, int(v & ~HOME_FLAG)) : copy ? texelFetch(entry_pos_h, int(e)) : texelFetch(pos_h, int(v & ~HOME_FLAG));
                 keep = (!home_only || (v & HOME_FLAG) != 0u) && p.w > 0.0 && support_meets_box(p, box_lo, box_hi);
                 if (!home_only) {
                     if (lod) keep = keep && lod_counts_here(p, corner, visited);
@@ -299,16 +307,20 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
             uint e = base + (low ? 0u : 32u) + uint(findLSB(bits));
             bits &= bits - 1u;
             kept = low ? uvec2(bits, kept.y) : uvec2(0u, bits);
-            uint j = (lod ? texelFetch(lod_entry_values, int(e)).x : texelFetch(entry_values, int(e)).x) & ~HOME_FLAG;
-            vec4 p = lod ? texelFetch(lod_pos_h, int(j)) : texelFetch(pos_h, int(j));
-            float q = lod ? texelFetch(lod_value, int(j)).x : texelFetch(value, int(j)).x;
+            bool copy = !lod && ENTRY_COPIES;
+            uint j = copy ? 0u : (lod ? texelFetch(lod_entry_values, int(e)).x : texelFetch(entry_values, int(e)).x) & ~HOME_FLAG;
+            vec4 p = lod ? texelFetch(lod_pos_h, int(j)) : copy ? texelFetch(entry_pos_h, int(e)) : texelFetch(pos_h, int(j));
+            vec2 qv = copy ? texelFetch(entry_value, int(e)).xy
+                    : lod ? vec2(texelFetch(lod_value, int(j)).x, interpolant == 1u ? texelFetch(lod_volume, int(j)).x : 0.0)
+                          : vec2(texelFetch(value, int(j)).x, interpolant == 1u ? texelFetch(volume, int(j)).x : 0.0);
+            float q = qv.x;
             float m = lod ? texelFetch(lod_count, int(j)).x : 1.0;   // a LOD particle's weight counts its multiplicity
             // The particle's factors: its value and weight with the kernel's
             // norm and 1 / h^3 folded in (once per particle, not per sample).
             float inv_h = 1.0 / p.w;
             float norm = kernel_norm(KERNEL) * inv_h * inv_h * inv_h;
             // Shepard: sum m q W / sum m W; SPH: sum V q W (V of a LOD particle is already a sum).
-            float vq = interpolant == 1u ? q * (lod ? texelFetch(lod_volume, int(j)).x : texelFetch(volume, int(j)).x) : q * m;
+            float vq = interpolant == 1u ? q * qv.y : q * m;
             float fa = vq * norm, fb = m * norm;
             vec3 rel = p.xyz - ray_origin;
             float tp = dot(rel, ray_dir);

@@ -106,6 +106,23 @@ pub fn chunk_bounds(entry_values: &[u32], pos_h: &[[f32; 4]]) -> Vec<[[f32; 3]; 
         .collect()
 }
 
+/// `glsl/octree/chunk_bounds.comp`: per entry, its particle's position and
+/// support radius, and its value and volume.
+pub fn entry_particles(
+    entry_values: &[u32],
+    pos_h: &[[f32; 4]],
+    value: &[f32],
+    volume: &[f32],
+) -> (Vec<[f32; 4]>, Vec<[f32; 2]>) {
+    entry_values
+        .iter()
+        .map(|v| {
+            let j = (v & !HOME_FLAG) as usize;
+            (pos_h[j], [value[j], volume[j]])
+        })
+        .unzip()
+}
+
 /// `glsl/octree/spread.comp` pass 2 and the sort after it: the particles'
 /// indices in the (stable) order of their Morton keys at `ORDER_LEVEL`.
 pub fn morton_order(t: &OctreeParams, pos_h: &[[f32; 4]]) -> Vec<u32> {

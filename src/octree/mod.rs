@@ -183,6 +183,15 @@ pub struct Octree {
     pub entry_values: Buffer,
     /// Per chunk of CHUNK entries, the box of its particles' supports (2 RGBA32F texels).
     pub chunk_bounds: Buffer,
+    /// Per influence entry, its particle's position and support radius (RGBA32F),
+    /// where `entry_copies`.
+    pub entry_pos_h: Buffer,
+    /// Per influence entry, its particle's value and volume (RG32F), where `entry_copies`.
+    pub entry_value: Buffer,
+    /// Whether the entries carry copies of their particles: where the copies
+    /// would pass the device's largest storage buffer they are left out, and
+    /// the cast reads a particle through its index (one fetch more).
+    pub entry_copies: bool,
     pub occupied_keys: Buffer,
     pub occupied_start: Buffer,
     ancestor_keys: Buffer,
@@ -235,6 +244,8 @@ impl Octree {
         };
         let slots = c.ancestor_slots() as u64;
         let nodes = c.nodes() as u64;
+        let entry_copies = c.entries.max(1) as u64 * 16 <= ctx.info().max_storage_buffer_range as u64;
+        let copies = if entry_copies { c.entries as u64 } else { 1 };
         let biggest = [
             c.entries,
             c.ancestor_slots(),
@@ -267,6 +278,11 @@ impl Octree {
                 16,
             )?
             .with_texel_format(vk::Format::R32G32B32A32_SFLOAT)?,
+            entry_pos_h: b("influence particles pos_h", copies, 16)?
+                .with_texel_format(vk::Format::R32G32B32A32_SFLOAT)?,
+            entry_value: b("influence particles value", copies, 8)?
+                .with_texel_format(vk::Format::R32G32_SFLOAT)?,
+            entry_copies,
             occupied_keys: b("occupied keys", c.occupied as u64, 4)?,
             occupied_start: b("occupied start", c.occupied as u64, 4)?,
             ancestor_keys: b("ancestor keys", slots, 4)?,
@@ -315,6 +331,8 @@ impl Octree {
             &self.entry_keys,
             &self.entry_values,
             &self.chunk_bounds,
+            &self.entry_pos_h,
+            &self.entry_value,
             &self.occupied_keys,
             &self.occupied_start,
             &self.ancestor_keys,
@@ -680,7 +698,7 @@ impl OctreePipelines {
         );
         mark(cmd, "unique");
 
-        // The chunks' bounds, over the sorted entries.
+        // The chunks' bounds and the entries' particles, over the sorted entries.
         let args = self.record_groups(ctx, cmd, tree, 7, counter::ENTRIES, 64 * CHUNK);
         self.chunk_bounds.dispatch_indirect(
             cmd,
@@ -689,8 +707,12 @@ impl OctreePipelines {
                 &tree.entry_values,
                 &particles.pos_h,
                 &tree.chunk_bounds,
+                &particles.value,
+                &particles.volume,
+                &tree.entry_pos_h,
+                &tree.entry_value,
             ],
-            push(&c.entries),
+            push(&[c.entries, tree.entry_copies as u32]),
             &tree.args,
             args,
         );

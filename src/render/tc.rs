@@ -330,6 +330,7 @@ impl TcRenderer {
         mode: RenderMode,
         kernel: crate::Kernel,
         interpolant: crate::Interpolant,
+        entry_copies: bool,
     ) -> Result<Rc<ComputeStage>> {
         if self.shape.edge < 4 && mode != RenderMode::Dvr {
             return Err(Error::Invalid(
@@ -342,7 +343,8 @@ impl TcRenderer {
             | (switches.lod as u32) << 3
             | mode.code() << 4
             | kernel.gpu_id() << 6
-            | interpolant.gpu_id() << 7;
+            | interpolant.gpu_id() << 7
+            | (entry_copies as u32) << 8;
         if let Some((_, stage)) = self.variants.borrow().iter().find(|(k, _)| *k == key) {
             return Ok(stage.clone());
         }
@@ -352,6 +354,7 @@ impl TcRenderer {
         if info.min_subgroup_size == info.max_subgroup_size {
             spec.push((11, info.subgroup_size.min(64) / crate::octree::CHUNK));
         }
+        spec.push((12, entry_copies as u32));
         let stage = Rc::new(ComputeStage::new(ctx, "raycast/tc", &spec)?);
         self.variants.borrow_mut().push((key, stage.clone()));
         Ok(stage)
@@ -445,6 +448,8 @@ impl TcRenderer {
             &target.active,
             &tree.chunk_bounds,
             &target.partial,
+            &tree.entry_pos_h,
+            &tree.entry_value,
         ];
         if first == 0 {
             // A frame starts from a clean target: nothing of an earlier frame's
@@ -543,6 +548,7 @@ impl TcRenderer {
             settings.mode,
             settings.kernel,
             settings.interpolant,
+            tree.entry_copies,
         )?;
         ctx.submit_and_wait("tc frame", |cmd| {
             self.record_frame_setup(ctx, cmd, target, settings, switches)?;

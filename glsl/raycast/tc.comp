@@ -43,6 +43,7 @@
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_KHR_shader_subgroup_vote : require
 #extension GL_KHR_shader_subgroup_ballot : require
+#extension GL_KHR_shader_subgroup_shuffle : require
 // [[unroll]]: a loop over the slab's slices or a box's corners indexes small
 // private arrays, which unrolled stay in registers (indexed at run time they
 // would go to per-invocation scratch memory).
@@ -535,6 +536,9 @@ void main() {
 
     ray_origin = p.eye.xyz;
     ray_dir = camera_ray(p, pixel);
+    // (An identity shuffle: the ray's direction is computed here once; the
+    // compiler would otherwise recompute it, three divisions, per particle.)
+    ray_dir = subgroupShuffle(ray_dir, gl_SubgroupInvocationID);
     Bounds b = bounds;
     coarsest_home = home_level(tree, b.lo.w);
     float t_enter, t_exit;

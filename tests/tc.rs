@@ -531,20 +531,11 @@ fn far_camera_engages_lod_at_full_size() {
 /// not hit that case (it passes with and without the fix).
 #[test]
 fn frames_on_a_reused_target_do_not_see_earlier_frames() {
-    use topocast::render::tc::{lod_cannot_engage, SlabShape, TcTarget};
+    use topocast::render::tc::{lod_cannot_engage, SlabShape};
     let ctx = common::gpu();
     let tc = TcRenderer::new(&ctx).unwrap();
     // Large supports: heavy gathers, so packets pause and resume across passes.
-    let set = scenes::random_set(6000, 0.12, 0.12, 17);
-    let field = set.field("value").unwrap().to_vec();
-    let camera = topocast::Camera::three_quarter_view(&set);
-    let transfer =
-        topocast::TransferFunction::preset("coolwarm", topocast::ParticleSet::field_range(&field))
-            .unwrap();
-    let settings = RenderSettings::for_particles(&set, camera, transfer, 64, 48);
-    let built = topocast::octree::build_for(&ctx, &tc.octree, &set, &field, 8).unwrap();
-    let target = TcTarget::new(&ctx, 64, 48, SlabShape::default().edge, RenderMode::Dvr).unwrap();
-    let mut timer = topocast::gpu::GpuTimer::new(&ctx, 8).unwrap();
+    let (set, settings, built, target, mut timer) = random_frame(&ctx, &tc, 0.12, 0.12, 17);
     let leaf = built.stats.root_edge / (1u32 << built.stats.depth) as f32;
     for switches in TcSwitches::table1() {
         let idle = lod_cannot_engage(&set, &settings, &switches, SlabShape::default(), leaf);
@@ -580,20 +571,10 @@ fn frames_on_a_reused_target_do_not_see_earlier_frames() {
 /// order, so the same image to the bit.
 #[test]
 fn a_tree_without_entry_copies_renders_the_same_image() {
-    use topocast::render::tc::{SlabShape, TcTarget};
     let ctx = common::gpu();
     let tc = TcRenderer::new(&ctx).unwrap();
-    let set = scenes::random_set(6000, 0.05, 0.08, 23);
-    let field = set.field("value").unwrap().to_vec();
-    let camera = topocast::Camera::three_quarter_view(&set);
-    let transfer =
-        topocast::TransferFunction::preset("coolwarm", topocast::ParticleSet::field_range(&field))
-            .unwrap();
-    let settings = RenderSettings::for_particles(&set, camera, transfer, 64, 48);
-    let mut built = topocast::octree::build_for(&ctx, &tc.octree, &set, &field, 8).unwrap();
+    let (_, settings, mut built, target, mut timer) = random_frame(&ctx, &tc, 0.05, 0.08, 23);
     assert!(built.tree.entry_copies, "a small set's tree has room for the copies");
-    let target = TcTarget::new(&ctx, 64, 48, SlabShape::default().edge, RenderMode::Dvr).unwrap();
-    let mut timer = topocast::gpu::GpuTimer::new(&ctx, 8).unwrap();
     for switches in TcSwitches::table1() {
         let mut images = Vec::new();
         for copies in [true, false] {
@@ -619,4 +600,33 @@ fn a_tree_without_entry_copies_renders_the_same_image() {
         );
     }
     common::assert_validation_clean(&ctx);
+}
+
+/// 6,000 random particles with supports in [h_min, h_max], the three-quarter
+/// view at 64x48, the tree built, a DVR target and a timer.
+fn random_frame(
+    ctx: &topocast::gpu::Context,
+    tc: &TcRenderer,
+    h_min: f32,
+    h_max: f32,
+    seed: u64,
+) -> (
+    topocast::ParticleSet,
+    RenderSettings,
+    topocast::octree::BuiltOctree,
+    topocast::render::tc::TcTarget,
+    topocast::gpu::GpuTimer,
+) {
+    use topocast::render::tc::{SlabShape, TcTarget};
+    let set = scenes::random_set(6000, h_min, h_max, seed);
+    let field = set.field("value").unwrap().to_vec();
+    let camera = topocast::Camera::three_quarter_view(&set);
+    let transfer =
+        topocast::TransferFunction::preset("coolwarm", topocast::ParticleSet::field_range(&field))
+            .unwrap();
+    let settings = RenderSettings::for_particles(&set, camera, transfer, 64, 48);
+    let built = topocast::octree::build_for(ctx, &tc.octree, &set, &field, 8).unwrap();
+    let target = TcTarget::new(ctx, 64, 48, SlabShape::default().edge, RenderMode::Dvr).unwrap();
+    let timer = topocast::gpu::GpuTimer::new(ctx, 8).unwrap();
+    (set, settings, built, target, timer)
 }

@@ -82,10 +82,21 @@ fn check_against_twin(
         );
     }
     // Each entry carries a copy of its particle.
-    assert!(tree.entry_copies, "{name}: a test set's tree has room for the entries' copies");
+    assert!(
+        tree.entry_copies,
+        "{name}: a test set's tree has room for the entries' copies"
+    );
     let (twin_pos_h, twin_value) = cpu::entry_particles(&twin_values, &ph, field, &volume);
-    assert_eq!(read::<[f32; 4]>(ctx, &tree.entry_pos_h, e), twin_pos_h, "{name}: entry particles");
-    assert_eq!(read::<[f32; 2]>(ctx, &tree.entry_value, e), twin_value, "{name}: entry values");
+    assert_eq!(
+        read::<[f32; 4]>(ctx, &tree.entry_pos_h, e),
+        twin_pos_h,
+        "{name}: entry particles"
+    );
+    assert_eq!(
+        read::<[f32; 2]>(ctx, &tree.entry_value, e),
+        twin_value,
+        "{name}: entry values"
+    );
 
     // Stage 4-5: occupied and internal nodes.
     let u = counters[counter::OCCUPIED] as usize;

@@ -574,7 +574,10 @@ fn a_tree_without_entry_copies_renders_the_same_image() {
     let ctx = common::gpu();
     let tc = TcRenderer::new(&ctx).unwrap();
     let (_, settings, mut built, target, mut timer) = random_frame(&ctx, &tc, 0.05, 0.08, 23);
-    assert!(built.tree.entry_copies, "a small set's tree has room for the copies");
+    assert!(
+        built.tree.entry_copies,
+        "a small set's tree has room for the copies"
+    );
     for switches in TcSwitches::table1() {
         let mut images = Vec::new();
         for copies in [true, false] {
@@ -592,7 +595,11 @@ fn a_tree_without_entry_copies_renders_the_same_image() {
             .unwrap();
             images.push(target.frame.read_image(&ctx).unwrap());
         }
-        assert!(images[0].pixels.iter().any(|p| p[3] > 0.0), "{}: something is drawn", switches.label());
+        assert!(
+            images[0].pixels.iter().any(|p| p[3] > 0.0),
+            "{}: something is drawn",
+            switches.label()
+        );
         assert!(
             images[0].pixels == images[1].pixels,
             "{}: the image depends on the entries' copies",

@@ -244,7 +244,8 @@ impl Octree {
         };
         let slots = c.ancestor_slots() as u64;
         let nodes = c.nodes() as u64;
-        let entry_copies = c.entries.max(1) as u64 * 16 <= ctx.info().max_storage_buffer_range as u64;
+        let entry_copies =
+            c.entries.max(1) as u64 * 16 <= ctx.info().max_storage_buffer_range as u64;
         let copies = if entry_copies { c.entries as u64 } else { 1 };
         let biggest = [
             c.entries,

@@ -10,8 +10,7 @@
 // The same pass copies each entry's particle next to it (position and
 // support radius, value and volume) where the tree has room for the copies:
 // the cast then reads a reference's particle in one fetch, not through its
-// index. CPU twins: src/octree/cpu.rs
-// (chunk_bounds, entry_particles).
+// index. CPU twins: src/octree/cpu.rs (chunk_bounds, entry_particles).
 #include "common.glsl"
 layout(local_size_x = 64) in;
 

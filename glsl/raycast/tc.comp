@@ -212,6 +212,18 @@ bool lod_counts_here(vec4 p, uint corner, uint visited) {
     return here;
 }
 
+// Reference e of a node's own list or (`lod`) of a LOD list: its entry
+// (particle | HOME_FLAG), whether its particle is copied next to it (own
+// lists, where the tree has the copies), and its particle's position and h,
+// from the copy or through the entry's particle j.
+uint entry_value_of(uint e, bool lod) {
+    return lod ? texelFetch(lod_entry_values, int(e)).x : texelFetch(entry_values, int(e)).x;
+}
+bool entry_copied(bool lod) { return !lod && ENTRY_COPIES; }
+vec4 entry_pos_h_of(uint e, uint j, bool lod) {
+    return lod ? texelFetch(lod_pos_h, int(j)) : entry_copied(lod) ? texelFetch(entry_pos_h, int(e)) : texelFetch(pos_h, int(j));
+}
+
 // Adds one list (a node's own or LOD references) to this ray's samples that
 // `live_bits` names, for the whole subgroup (uniform control flow). Rounds of
 // references: each invocation reads one reference per chunk, the subgroup
@@ -280,9 +292,8 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
             if (mine != 0u && lane < per_pass * CHUNK && e >= start && e < end) {
                 ++work_refs;
                 // (With the copies only the home flag needs the entry itself: without the influence cache.)
-                bool copy = !lod && ENTRY_COPIES;
-                uint v = lod ? texelFetch(lod_entry_values, int(e)).x : (home_only || !copy) ? texelFetch(entry_values, int(e)).x : 0u;
-                vec4 p = lod ? texelFetch(lod_pos_h, int(v & ~HOME_FLAG)) : copy ? texelFetch(entry_pos_h, int(e)) : texelFetch(pos_h, int(v & ~HOME_FLAG));
+                uint v = (home_only || !entry_copied(lod)) ? entry_value_of(e, lod) : 0u;
+                vec4 p = entry_pos_h_of(e, v & ~HOME_FLAG, lod);
                 keep = (!home_only || (v & HOME_FLAG) != 0u) && p.w > 0.0 && support_meets_box(p, box_lo, box_hi);
                 if (!home_only) {
                     if (lod) keep = keep && lod_counts_here(p, corner, visited);
@@ -308,9 +319,9 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
             uint e = base + (low ? 0u : 32u) + uint(findLSB(bits));
             bits &= bits - 1u;
             kept = low ? uvec2(bits, kept.y) : uvec2(0u, bits);
-            bool copy = !lod && ENTRY_COPIES;
-            uint j = copy ? 0u : (lod ? texelFetch(lod_entry_values, int(e)).x : texelFetch(entry_values, int(e)).x) & ~HOME_FLAG;
-            vec4 p = lod ? texelFetch(lod_pos_h, int(j)) : copy ? texelFetch(entry_pos_h, int(e)) : texelFetch(pos_h, int(j));
+            bool copy = entry_copied(lod);
+            uint j = copy ? 0u : entry_value_of(e, lod) & ~HOME_FLAG;
+            vec4 p = entry_pos_h_of(e, j, lod);
             vec2 qv = copy ? texelFetch(entry_value, int(e)).xy
                     : lod ? vec2(texelFetch(lod_value, int(j)).x, interpolant == 1u ? texelFetch(lod_volume, int(j)).x : 0.0)
                           : vec2(texelFetch(value, int(j)).x, interpolant == 1u ? texelFetch(volume, int(j)).x : 0.0);

@@ -20,7 +20,7 @@
 //    node of its level that meets the box), and then every invocation takes
 //    each kept particle (the same texel for all) and adds it to its SLICES
 //    samples from the particle's distance along the ray and from the ray. No
-//    shared memory holds particles and no barrier sits in the particle loop.
+//    shared memory holds particles and DVR has no barrier at all.
 //    The slab's weighted sums stay in registers; iso and mixed modes put them
 //    in shared memory for the gradients.
 //  - LOD (section 4.3): the slab's footprint picks the level whose node edge
@@ -617,9 +617,6 @@ void main() {
         k_last = int(exchange[2u * X_WORDS + X_COST]) - 1;
         packet_barrier();
         if (lid == 0u) { exchange_clear(2u); }
-    } else {
-        if (lid == 0u) packet_unfinished = 0u;
-        packet_barrier();
     }
     uint k = pc.pass == 0u ? uint(max(k_first == 0x7fffffff ? 0 : k_first, 0)) : state.x;
     uint k_end = k_last < 0 ? 0u : uint(k_last);
@@ -842,16 +839,28 @@ void main() {
     if (writes) image[pixel.y * p.image.x + pixel.x] = acc;
     tc_rays[packet * RAYS + lid] = uvec4(k, interest, (finished ? 0u : 1u) | (prev_covered ? 2u : 0u) | (mid_paused ? 4u : 0u),
                                          mode == 0u ? my_slot + 1u : floatBitsToUint(prev_value));
-    if (!finished && subgroupElect()) atomicOr(packet_unfinished, 1u);
+    // An unfinished packet goes on the next pass's list once. DVR's subgroups
+    // never wait for each other: the first of them to stop unfinished in this
+    // pass marks the packet (its mark word: the last pass + 1 that listed it)
+    // and lists it; iso and mixed modes gather the packet's answer in shared
+    // memory behind the barrier below.
+    if (mode == 0u) {
+        if (!finished && subgroupElect()) {
+            uint mark = atomicMax(active_packets[2u * packet_count + packet], pc.pass + 1u);
+            if (mark < pc.pass + 1u) active_packets[(pc.pass & 1u) * packet_count + atomicAdd(unfinished[pc.pass].x, 1u)] = packet;
+        }
+    } else if (!finished && subgroupElect()) atomicOr(packet_unfinished, 1u);
     work_add_subgroup(WORK_CANDIDATE_TESTS, work_tests);
     work_add_subgroup(WORK_USEFUL_PAIRS, work_useful);
     work_add_subgroup(WORK_KERNEL_EVALUATIONS, work_kernels);
     work_add_subgroup(WORK_REFERENCES_READ, work_refs);
     work_add_subgroup(WORK_SAMPLES, work_samples);
     if (subgroupElect()) work_add(WORK_NODE_CACHE_FILLS, work_fills);
-    packet_barrier();
-    if (lid == 0u) {
-        work_add(WORK_BARRIERS, work_barriers);
-        if (packet_unfinished != 0u) active_packets[(pc.pass & 1u) * packet_count + atomicAdd(unfinished[pc.pass].x, 1u)] = packet;
+    if (mode != 0u) {
+        packet_barrier();
+        if (lid == 0u) {
+            work_add(WORK_BARRIERS, work_barriers);
+            if (packet_unfinished != 0u) active_packets[(pc.pass & 1u) * packet_count + atomicAdd(unfinished[pc.pass].x, 1u)] = packet;
+        }
     }
 }

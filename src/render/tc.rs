@@ -119,7 +119,9 @@ pub struct TcTarget {
     /// Per pass p: `VkDispatchIndirectCommand` (x = packets still unfinished
     /// after pass p, 1, 1) and a pad word; pass p + 1 dispatches that many.
     pub unfinished: Buffer,
-    /// Two lists of unfinished packets (pass p writes list p % 2, pass p + 1 reads it).
+    /// Two lists of unfinished packets (pass p writes list p % 2, pass p + 1
+    /// reads it), then per packet the last pass + 1 that listed it (DVR lists
+    /// a packet from its first unfinished subgroup, with no barrier).
     pub active: Buffer,
     /// Slots for slabs paused between two rounds of references (DVR): a
     /// counter, then per slot and invocation the rounds done and the partial
@@ -165,7 +167,7 @@ impl TcTarget {
                 .storage_buffer("tc unfinished packets per pass", MAX_PASSES as u64 * 16)?,
             active: ctx.storage_buffer(
                 "tc unfinished packet lists",
-                2 * packets[0] as u64 * packets[1] as u64 * 4,
+                3 * packets[0] as u64 * packets[1] as u64 * 4,
             )?,
             partial: ctx.storage_buffer(
                 "tc paused slab sums",

@@ -16,8 +16,8 @@
 //  - Slab cache (section 6): each particle read contributes to every sample
 //    of the slab its support reaches. The subgroup reads a cached node's list
 //    in rounds of references, one per invocation, keeps by ballot the
-//    particles whose support meets its slab box (each once: from the lowest
-//    node of its level that meets the box), and then every invocation takes
+//    particles whose support meets its rays' capsule (each once: from the
+//    lowest node of its level that meets the slab's box), and then every invocation takes
 //    each kept particle (the same texel for all) and adds it to its SLICES
 //    samples from the particle's distance along the ray and from the ray. No
 //    shared memory holds particles and DVR has no barrier at all.
@@ -224,11 +224,30 @@ vec4 entry_pos_h_of(uint e, uint j, bool lod) {
     return lod ? texelFetch(lod_pos_h, int(j)) : entry_copied(lod) ? texelFetch(entry_pos_h, int(e)) : texelFetch(pos_h, int(j));
 }
 
+// The subgroup's rays as a capsule: every direction of its block lies within
+// `cone_chord` (a chord of the unit sphere) of `cone_dir`, so its samples at
+// t_a..t_b lie within t_b * cone_chord of the segment cone_dir * [t_a, t_b].
+// A particle whose support misses that capsule meets none of them: on an
+// oblique view the capsule is much tighter than the segment's box.
+vec3 cone_dir;
+float cone_chord;
+vec3 cap_dir;
+float cap_ta, cap_tb, cap_r;
+
+// Whether a support (centre p.xyz, radius p.w) reaches into the sub-box's capsule.
+bool support_meets_capsule(vec4 p) {
+    vec3 rel = p.xyz - ray_origin;
+    float t = clamp(dot(rel, cap_dir), cap_ta, cap_tb);
+    vec3 off = rel - t * cap_dir;
+    float r = p.w + cap_r;
+    return dot(off, off) < r * r;
+}
+
 // Adds one list (a node's own or LOD references) to this ray's samples that
 // `live_bits` names, for the whole subgroup (uniform control flow). Rounds of
 // references: each invocation reads one reference per chunk, the subgroup
-// keeps by ballot those whose support meets the sub-box and that this node
-// counts, then every invocation takes each kept particle (a uniform texel
+// keeps by ballot those whose support meets the sub-box's capsule and that
+// this node counts, then every invocation takes each kept particle (a uniform texel
 // fetch) and adds it to its samples: per particle the distance along the ray
 // t_p and the squared distance from it b2 once, then r^2 = (t - t_p)^2 + b2
 // per sample. `home_only`: without the influence cache only a node's own
@@ -294,7 +313,7 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
                 // (With the copies only the home flag needs the entry itself: without the influence cache.)
                 uint v = (home_only || !entry_copied(lod)) ? entry_value_of(e, lod) : 0u;
                 vec4 p = entry_pos_h_of(e, v & ~HOME_FLAG, lod);
-                keep = (!home_only || (v & HOME_FLAG) != 0u) && p.w > 0.0 && support_meets_box(p, box_lo, box_hi);
+                keep = (!home_only || (v & HOME_FLAG) != 0u) && p.w > 0.0 && support_meets_capsule(p);
                 if (!home_only) {
                     if (lod) keep = keep && lod_counts_here(p, corner, visited);
                     else keep = keep && all(equal(kc, max(node_coords(tree, p.xyz - p.w, level), box_lo_c)));
@@ -495,6 +514,8 @@ void sub_box(float t_a, float t_b, float bulge, uint lane) {
         vec3 dl = subgroupBroadcast(ray_dir, lane);
         vec3 a = ray_origin + t_a * dl, b = ray_origin + t_b * dl;
         lo = min(a, b); hi = max(a, b);
+        cap_dir = dl;
+        cap_r = 0.0;
     } else {
         vec3 a0 = ray_origin + t_a * corner_dir0, b0 = ray_origin + t_b * corner_dir0;
         vec3 a1 = ray_origin + t_a * corner_dir1, b1 = ray_origin + t_b * corner_dir1;
@@ -503,11 +524,15 @@ void sub_box(float t_a, float t_b, float bulge, uint lane) {
         lo = min(min(min(a0, b0), min(a1, b1)), min(min(a2, b2), min(a3, b3)));
         hi = max(max(max(a0, b0), max(a1, b1)), max(max(a2, b2), max(a3, b3)));
         lo -= vec3(t_b * bulge); hi += vec3(t_b * bulge);
+        cap_dir = cone_dir;
+        cap_r = abs(t_b) * cone_chord;
     }
     // f32 rounding of the samples' positions.
     float eps = 4.0e-7 * (length(ray_origin) + abs(t_b)) + 1.0e-30;
     box_lo = lo - eps;
     box_hi = hi + eps;
+    cap_ta = t_a; cap_tb = t_b;
+    cap_r = cap_r * (1.0 + 1.0e-5) + 4.0 * eps;
 }
 
 void main() {
@@ -597,6 +622,9 @@ void main() {
     corner_dir3 = camera_ray(p, uvec2(rect_hi));
     vec2 span_tan = 2.0 * p.eye.w * vec2(p.right.w, 1.0) * vec2(rect_hi - rect_lo + 1) / vec2(p.image.xy);
     float bulge = 2.0 * dot(span_tan, span_tan);
+    cone_dir = normalize(corner_dir0 + corner_dir1 + corner_dir2 + corner_dir3);
+    cone_chord = max(max(length(corner_dir0 - cone_dir), length(corner_dir1 - cone_dir)),
+                     max(length(corner_dir2 - cone_dir), length(corner_dir3 - cone_dir)));
 
     // Where the subgroup (DVR) or the packet (iso, mixed) starts and ends: the
     // first and last sample any of its rays needs. In iso and mixed modes a

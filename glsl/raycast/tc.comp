@@ -260,6 +260,10 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
     // its first 64 invocations).
     uint size = min(gl_SubgroupSize, 64u);
     uint lane = gl_SubgroupInvocationID;
+    // The samples this list serves; the others lie so far along the ray
+    // (finite: the kernel's factors stay finite) that no support reaches them.
+    float t_live[SLICES];
+    [[unroll]] for (uint s = 0u; s < SLICES; ++s) t_live[s] = ((live_bits >> s) & 1u) != 0u ? ts[s] : 1.0e18;
     const uint round_refs = 64u;
     const uint round_chunks = round_refs / CHUNK;
     // (tc runs on subgroups of CHUNK invocations or more: the host checks.)
@@ -330,6 +334,10 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
                 }
             }
         }
+        // (Counted once per round: every kept particle is tested at the live samples.)
+        uint kept_n = uint(bitCount(kept.x) + bitCount(kept.y));
+        work_tests += kept_n * uint(bitCount(live_bits));
+        work_kernels += kept_n * SLICES;
         // The kept particles, one per iteration, the same texel in every invocation.
         for (uint guard = 0u; (kept.x | kept.y) != 0u && guard < 64u; ++guard) {
             ++cost;
@@ -358,16 +366,13 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
             vec3 off = rel - tp * ray_dir;
             float b2 = dot(off, off);
             [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
-                float dt = ts[s] - tp;
+                float dt = t_live[s] - tp;
                 float qs = sqrt(dt * dt + b2) * inv_h;
-                bool live = ((live_bits >> s) & 1u) != 0u;
-                float wk = live ? kernel_shape(KERNEL, qs) : 0.0;
+                float wk = kernel_shape(KERNEL, qs);
                 acc_num[s] += fa * wk;
                 acc_den[s] += fb * wk;
-                work_useful += (live && qs < 1.0) ? 1u : 0u;
+                work_useful += qs < 1.0 ? 1u : 0u;
             }
-            work_tests += bitCount(live_bits);
-            work_kernels += SLICES;
         }
     }
     if (r < rounds) mid_paused = true;

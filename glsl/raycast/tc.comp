@@ -304,7 +304,10 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
             live = cull ? subgroupBallot(meets).x : (0xFFu >> (8u - min((end - base + CHUNK - 1u) / CHUNK, 8u)));
         }
         uvec2 kept = uvec2(0u);   // bit b: reference base + b is kept
-        for (uint guard = 0u; live != 0u && guard < round_chunks; ++guard) {
+        // (Do-whiles behind an `if`: on a driver that runs every loop one more
+        // body than its longest lane needs, a while loop would run a dead one.)
+        uint guard = 0u;
+        if (live != 0u) do {
             cost += 2u;
             // This invocation's chunk: the (lane / CHUNK)-th live one.
             uint mine = live;
@@ -333,13 +336,14 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
                     if (ci < 4u) kept.x |= bits << (ci * CHUNK); else kept.y |= bits << ((ci - 4u) * CHUNK);
                 }
             }
-        }
+        } while (live != 0u && ++guard < round_chunks);
         // (Counted once per round: every kept particle is tested at the live samples.)
         uint kept_n = uint(bitCount(kept.x) + bitCount(kept.y));
         work_tests += kept_n * uint(bitCount(live_bits));
         work_kernels += kept_n * SLICES;
         // The kept particles, one per iteration, the same texel in every invocation.
-        for (uint guard = 0u; (kept.x | kept.y) != 0u && guard < 64u; ++guard) {
+        guard = 0u;
+        if ((kept.x | kept.y) != 0u) do {
             ++cost;
             bool low = kept.x != 0u;
             uint bits = low ? kept.x : kept.y;
@@ -373,7 +377,7 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
                 acc_den[s] += fb * wk;
                 work_useful += qs < 1.0 ? 1u : 0u;
             }
-        }
+        } while ((kept.x | kept.y) != 0u && ++guard < 64u);
     }
     if (r < rounds) mid_paused = true;
     lists_cost += cost;

@@ -417,22 +417,19 @@ fn lod_is_skipped_only_where_it_cannot_engage() {
         topocast::render::tc::TcTarget::new(&ctx, 800, 600, tc.shape.edge, RenderMode::Dvr)
             .unwrap();
     let mut timer = topocast::gpu::GpuTimer::new(&ctx, 8).unwrap();
-    let mut image = |switches: &TcSwitches| {
-        tc.render_frame(
-            &ctx,
-            &built.particles,
-            &built.tree,
-            &target,
-            &settings,
-            switches,
-            false,
-            &mut timer,
-        )
-        .unwrap();
-        target.frame.read_image(&ctx).unwrap()
-    };
-    let with_lod = image(&lod);
-    let without = image(&no_lod());
+    let with_lod = cast_image(
+        &ctx, &tc, &built, &target, &settings, &lod, false, &mut timer,
+    );
+    let without = cast_image(
+        &ctx,
+        &tc,
+        &built,
+        &target,
+        &settings,
+        &no_lod(),
+        false,
+        &mut timer,
+    );
     assert_eq!(
         with_lod.pixels, without.pixels,
         "LOD engaged where it was said not to"
@@ -541,18 +538,9 @@ fn frames_on_a_reused_target_do_not_see_earlier_frames() {
         let idle = lod_cannot_engage(&set, &settings, &switches, SlabShape::default(), leaf);
         let mut first = None;
         for frame in 0..3 {
-            tc.render_frame(
-                &ctx,
-                &built.particles,
-                &built.tree,
-                &target,
-                &settings,
-                &switches,
-                idle,
-                &mut timer,
-            )
-            .unwrap();
-            let image = target.frame.read_image(&ctx).unwrap();
+            let image = cast_image(
+                &ctx, &tc, &built, &target, &settings, &switches, idle, &mut timer,
+            );
             match &first {
                 None => first = Some(image),
                 Some(f) => assert!(
@@ -582,18 +570,9 @@ fn a_tree_without_entry_copies_renders_the_same_image() {
         let mut images = Vec::new();
         for copies in [true, false] {
             built.tree.entry_copies = copies;
-            tc.render_frame(
-                &ctx,
-                &built.particles,
-                &built.tree,
-                &target,
-                &settings,
-                &switches,
-                false,
-                &mut timer,
-            )
-            .unwrap();
-            images.push(target.frame.read_image(&ctx).unwrap());
+            images.push(cast_image(
+                &ctx, &tc, &built, &target, &settings, &switches, false, &mut timer,
+            ));
         }
         assert!(
             images[0].pixels.iter().any(|p| p[3] > 0.0),
@@ -611,6 +590,32 @@ fn a_tree_without_entry_copies_renders_the_same_image() {
 
 /// 6,000 random particles with supports in [h_min, h_max], the three-quarter
 /// view at 64x48, the tree built, a DVR target and a timer.
+/// One tc frame on a built tree and target, and the image it leaves there.
+#[allow(clippy::too_many_arguments)]
+fn cast_image(
+    ctx: &topocast::gpu::Context,
+    tc: &TcRenderer,
+    built: &topocast::octree::BuiltOctree,
+    target: &topocast::render::tc::TcTarget,
+    settings: &RenderSettings,
+    switches: &TcSwitches,
+    lod_idle: bool,
+    timer: &mut topocast::gpu::GpuTimer,
+) -> topocast::Image {
+    tc.render_frame(
+        ctx,
+        &built.particles,
+        &built.tree,
+        target,
+        settings,
+        switches,
+        lod_idle,
+        timer,
+    )
+    .unwrap();
+    target.frame.read_image(ctx).unwrap()
+}
+
 fn random_frame(
     ctx: &topocast::gpu::Context,
     tc: &TcRenderer,

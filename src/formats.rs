@@ -666,7 +666,7 @@ fn read_bgeo(bytes: &[u8], path: &Path) -> Result<Points> {
     // is allocated for it: x, y, z, w and every attribute's words per point.
     let record_words = 4 + attrs.iter().map(|(_, size, _)| *size).sum::<usize>();
     let needed = n.checked_mul(record_words * 4);
-    if needed.is_none_or(|b| b > data.len() - r.pos) {
+    if needed.map_or(true, |b| b > data.len() - r.pos) {
         return Err(r.error(format!(
             "truncated: {n} points of {} bytes each need more than the {} bytes left",
             record_words * 4,

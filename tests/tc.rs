@@ -588,8 +588,6 @@ fn a_tree_without_entry_copies_renders_the_same_image() {
     common::assert_validation_clean(&ctx);
 }
 
-/// 6,000 random particles with supports in [h_min, h_max], the three-quarter
-/// view at 64x48, the tree built, a DVR target and a timer.
 /// One tc frame on a built tree and target, and the image it leaves there.
 #[allow(clippy::too_many_arguments)]
 fn cast_image(
@@ -616,6 +614,8 @@ fn cast_image(
     target.frame.read_image(ctx).unwrap()
 }
 
+/// 6,000 random particles with supports in [h_min, h_max], the three-quarter
+/// view at 64x48, the tree built, a DVR target and a timer.
 fn random_frame(
     ctx: &topocast::gpu::Context,
     tc: &TcRenderer,

@@ -46,10 +46,4 @@ float kernel_shape(uint kernel, float q) {
     return t2 * t2 * (1.0 + 4.0 * q);
 }
 
-// Whether a support (centre p.xyz, radius p.w) reaches into the box [lo, hi].
-bool support_meets_box(vec4 p, vec3 lo, vec3 hi) {
-    vec3 d = max(max(lo - p.xyz, p.xyz - hi), vec3(0.0));
-    return dot(d, d) < p.w * p.w;
-}
-
 #endif

@@ -129,6 +129,11 @@ struct RenderArgs {
     /// (1 is SPLASH's rule; 0, the default, renders the particles as given).
     #[arg(long, default_value_t = 0.0)]
     min_support_pixels: f64,
+    /// tc: rays each invocation carries (a power of two; default: as many as
+    /// make a subgroup carry 32 rays, 4 on lavapipe, 1 on GPUs). The image is
+    /// the same; for profiling the GPU's layout on a CPU driver.
+    #[arg(long, value_name = "N")]
+    rays_per_invocation: Option<u32>,
     #[command(flatten)]
     tc: TcArgs,
 }
@@ -475,6 +480,7 @@ fn render_with(
     loaded: &Loaded,
     settings: &RenderSettings,
     switches: &topocast::render::tc::TcSwitches,
+    rays_per_invocation: Option<u32>,
 ) -> Result<(Image, RenderReport)> {
     let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
     match method {
@@ -485,13 +491,9 @@ fn render_with(
         }
         Method::Tc => {
             let ctx = ctx.ok_or_else(|| Error::Unsupported("no GPU context".into()))?;
-            topocast::render::tc::TcRenderer::new(ctx)?.render(
-                ctx,
-                &loaded.particles,
-                values,
-                settings,
-                switches,
-            )
+            let mut tc = topocast::render::tc::TcRenderer::new(ctx)?;
+            tc.set_rays_per_invocation(ctx, rays_per_invocation)?;
+            tc.render(ctx, &loaded.particles, values, settings, switches)
         }
     }
 }
@@ -664,7 +666,14 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
         .map(|c| (c.info().name.clone(), c.info().driver_info.clone()))
         .unwrap_or(("CPU".into(), String::new()));
     let switches = args.tc.switches();
-    let (image, report) = render_with(args.method, ctx.as_ref(), &loaded, &settings, &switches)?;
+    let (image, report) = render_with(
+        args.method,
+        ctx.as_ref(),
+        &loaded,
+        &settings,
+        &switches,
+        args.rays_per_invocation,
+    )?;
     let out = out
         .or_else(|| args.out.clone())
         .unwrap_or_else(|| PathBuf::from(format!("{}-{}.png", loaded.label, args.method.name())));
@@ -680,6 +689,7 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
             &loaded,
             &settings,
             &topocast::render::tc::TcSwitches::default(),
+            None,
         )?;
         if let Some(p) = &args.compare_out {
             ref_image.save_png(p)?;
@@ -708,6 +718,15 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
         step: settings.step,
         mode: settings.mode,
         iso_value: (settings.mode != RenderMode::Dvr).then_some(settings.iso_value),
+        rays_per_invocation: match (args.method, ctx.as_ref()) {
+            (Method::Tc, Some(c)) => Some(args.rays_per_invocation.unwrap_or_else(|| {
+                topocast::render::tc::rays_per_invocation(
+                    topocast::render::tc::SlabShape::default(),
+                    c.info(),
+                )
+            })),
+            _ => None,
+        },
         timing_source: if args.method == Method::Reference {
             "CPU wall clock".into()
         } else {

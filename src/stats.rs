@@ -29,6 +29,9 @@ pub struct RenderStats {
     pub mode: crate::render::RenderMode,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub iso_value: Option<f32>,
+    /// tc: rays each invocation of the cast carried.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rays_per_invocation: Option<u32>,
     /// Where the times come from: GPU timestamps or CPU wall clock.
     pub timing_source: String,
     pub timings_ms: Timings,

@@ -554,6 +554,77 @@ fn frames_on_a_reused_target_do_not_see_earlier_frames() {
     common::assert_validation_clean(&ctx);
 }
 
+/// An invocation may carry several rays (4 on lavapipe, 1 on GPUs with
+/// subgroups of 32): every count renders the image of one ray per invocation,
+/// the layout a GPU runs, in each mode and without each cache.
+#[test]
+fn every_count_of_rays_per_invocation_renders_the_same_image() {
+    let ctx = common::gpu();
+    let mut tc = TcRenderer::new(&ctx).unwrap();
+    let auto = tc.rays_per_invocation(&ctx);
+    if ctx.info().subgroup_size == 8 {
+        assert_eq!(auto, 4, "subgroups of 8 carry 32 rays, as a warp does");
+    }
+    let scene = scenes::by_name("dam", scenes::DEFAULT_SEED).unwrap();
+    let field = scene.particles.field(&scene.field).unwrap();
+    for mode in [RenderMode::Dvr, RenderMode::Iso, RenderMode::Mixed] {
+        let settings = RenderSettings::for_particles(
+            &scene.particles,
+            scene.camera,
+            scene.transfer.clone(),
+            72,
+            56,
+        )
+        .with_mode(mode, None);
+        let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
+        let switch_sets: &[TcSwitches] = if mode == RenderMode::Dvr {
+            &exact_switch_sets()
+        } else {
+            &exact_switch_sets()[..1]
+        };
+        for switches in switch_sets {
+            let mut images = Vec::new();
+            // (Every count on the plainest variant; the GPU's and lavapipe's on the others.)
+            let counts: &[u32] = if switches.label() == no_lod().label() && mode == RenderMode::Dvr
+            {
+                &[1, 2, 4, 8]
+            } else {
+                &[1, 4]
+            };
+            for &rays in counts {
+                tc.set_rays_per_invocation(&ctx, Some(rays)).unwrap();
+                let (image, _) = tc
+                    .render(&ctx, &scene.particles, field, &settings, switches)
+                    .unwrap();
+                let err = metrics::compare(&image, &cpu).unwrap();
+                assert!(
+                    err.max_abs <= MAX_ABS,
+                    "{mode:?} {} at {rays} rays per invocation: {err:?}",
+                    switches.label()
+                );
+                images.push((rays, image));
+            }
+            assert!(
+                images[0].1.pixels.iter().any(|p| p[3] > 0.1),
+                "something is drawn"
+            );
+            for (rays, image) in &images[1..] {
+                let err = metrics::compare(image, &images[0].1).unwrap();
+                assert!(
+                    err.max_abs <= 1e-5,
+                    "{mode:?} {}: {rays} rays per invocation against 1: {err:?}",
+                    switches.label()
+                );
+            }
+        }
+    }
+    assert!(tc.set_rays_per_invocation(&ctx, Some(3)).is_err());
+    assert!(tc.set_rays_per_invocation(&ctx, Some(16)).is_err());
+    tc.set_rays_per_invocation(&ctx, None).unwrap();
+    assert_eq!(tc.rays_per_invocation(&ctx), auto);
+    common::assert_validation_clean(&ctx);
+}
+
 /// Where the tree has no room for its entries' copies of their particles, the
 /// cast reads each particle through its index: the same particles in the same
 /// order, so the same image to the bit.

@@ -70,12 +70,20 @@ layout(constant_id = 11) const uint CHUNKS_PER_PASS = 0u;
 // Whether the tree's entries carry copies of their particles (entry_pos_h,
 // entry_value); without them a reference's particle is read through its index.
 layout(constant_id = 12) const bool ENTRY_COPIES = true;
-// A 1-D workgroup of SLAB_EDGE^2 invocations, each subgroup a compact block of
-// the packet's rays (main): lavapipe numbers subgroups reliably only in 1-D
-// workgroups.
-layout(local_size_x_id = 3) in;   // the host sets it to SLAB_EDGE * SLAB_EDGE
+// Rays per invocation: the host picks it so that a subgroup carries about 32
+// rays on every device (lavapipe 8: 4, 16-wide subgroups: 2, NVIDIA 32 and
+// AMD 64: 1). A node-cache fill, its walks and its reads of the lists then
+// serve as many rays on a narrow SIMD as on a GPU's warp; an invocation's
+// rays share each particle it takes (one read, one t_p and b^2 per ray).
+layout(constant_id = 13) const uint RAYS_PER_LANE = 1u;
+// A 1-D workgroup of SLAB_EDGE^2 / RAYS_PER_LANE invocations, each subgroup a
+// compact block of the packet's rays (main): lavapipe numbers subgroups
+// reliably only in 1-D workgroups.
+layout(local_size_x_id = 3) in;   // the host sets it to SLAB_EDGE * SLAB_EDGE / RAYS_PER_LANE
 
 const uint RAYS = SLAB_EDGE * SLAB_EDGE;
+// An invocation's samples of a slab: ray r's slice s is sample r * SLICES + s.
+const uint LANE_SAMPLES = RAYS_PER_LANE * SLICES;
 
 // Small parameter blocks are uniform buffers: read once per invocation, a
 // uniform-buffer load at a uniform offset is one scalar load (a storage-buffer
@@ -156,11 +164,13 @@ void packet_barrier() {
     ++work_barriers;
 }
 
-// This invocation's ray and slab: its samples' distances, their weighted sums,
-// and which of them the sub-box being gathered serves (bit s: slice s).
-vec3 ray_origin, ray_dir;
+// This invocation's rays and slab: their directions, the slices' distances,
+// the samples' weighted sums, and which of them the sub-box being gathered
+// serves (bit r * SLICES + s: ray r's slice s).
+vec3 ray_origin;
+vec3 ray_dirs[RAYS_PER_LANE];
 float ts[SLICES];
-float acc_num[SLICES], acc_den[SLICES];
+float acc_num[LANE_SAMPLES], acc_den[LANE_SAMPLES];
 uint live_bits;
 // The sub-box being gathered (the same in every invocation of the subgroup),
 // the target level, the leaf depth and the coarsest level any particle lives at.
@@ -174,7 +184,7 @@ uint interest;   // the subgroup's node of interest: where the next walk starts
 // lists so far, and this subgroup's slot in TcPartial.
 uint slab_round, skip_rounds, pass_spent, lists_cost, my_slot;
 bool may_pause, mid_paused;
-uint partial_stride() { return 1u + 2u * SLICES; }
+uint partial_stride() { return 1u + 2u * LANE_SAMPLES; }
 uint partial_slots() { return (uint(partial.length()) - 1u) / (gl_SubgroupSize * partial_stride()); }
 uint partial_at() { return 1u + (my_slot * gl_SubgroupSize + gl_SubgroupInvocationID) * partial_stride(); }
 
@@ -262,8 +272,8 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
     uint lane = gl_SubgroupInvocationID;
     // The samples this list serves; the others lie so far along the ray
     // (finite: the kernel's factors stay finite) that no support reaches them.
-    float t_live[SLICES];
-    [[unroll]] for (uint s = 0u; s < SLICES; ++s) t_live[s] = ((live_bits >> s) & 1u) != 0u ? ts[s] : 1.0e18;
+    float t_live[LANE_SAMPLES];
+    [[unroll]] for (uint i = 0u; i < LANE_SAMPLES; ++i) t_live[i] = ((live_bits >> i) & 1u) != 0u ? ts[i % SLICES] : 1.0e18;
     const uint round_refs = 64u;
     const uint round_chunks = round_refs / CHUNK;
     // (tc runs on subgroups of CHUNK invocations or more: the host checks.)
@@ -340,7 +350,7 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
         // (Counted once per round: every kept particle is tested at the live samples.)
         uint kept_n = uint(bitCount(kept.x) + bitCount(kept.y));
         work_tests += kept_n * uint(bitCount(live_bits));
-        work_kernels += kept_n * SLICES;
+        work_kernels += kept_n * LANE_SAMPLES;
         // The kept particles, one per iteration, the same texel in every invocation.
         guard = 0u;
         if ((kept.x | kept.y) != 0u) do {
@@ -366,16 +376,19 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
             float vq = interpolant == 1u ? q * qv.y : q * m;
             float fa = vq * norm, fb = m * norm;
             vec3 rel = p.xyz - ray_origin;
-            float tp = dot(rel, ray_dir);
-            vec3 off = rel - tp * ray_dir;
-            float b2 = dot(off, off);
-            [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
-                float dt = t_live[s] - tp;
-                float qs = sqrt(dt * dt + b2) * inv_h;
-                float wk = kernel_shape(KERNEL, qs);
-                acc_num[s] += fa * wk;
-                acc_den[s] += fb * wk;
-                work_useful += qs < 1.0 ? 1u : 0u;
+            [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
+                float tp = dot(rel, ray_dirs[r]);
+                vec3 off = rel - tp * ray_dirs[r];
+                float b2 = dot(off, off);
+                [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
+                    uint i = r * SLICES + s;
+                    float dt = t_live[i] - tp;
+                    float qs = sqrt(dt * dt + b2) * inv_h;
+                    float wk = kernel_shape(KERNEL, qs);
+                    acc_num[i] += fa * wk;
+                    acc_den[i] += fb * wk;
+                    work_useful += qs < 1.0 ? 1u : 0u;
+                }
             }
         } while ((kept.x | kept.y) != 0u && ++guard < 64u);
     }
@@ -512,15 +525,32 @@ uint gather_home_lists(out uint refs) {
     return cost;
 }
 
+// Ray r of this invocation (r uniform over the subgroup): a select, not an
+// indexed private array (which a CPU driver keeps in scratch memory).
+vec3 ray_dir_at(uint r) {
+    vec3 d = ray_dirs[0];
+    [[unroll]] for (uint i = 1u; i < RAYS_PER_LANE; ++i) if (r == i) d = ray_dirs[i];
+    return d;
+}
+// The samples of this invocation's ray r: bits r * SLICES .. r * SLICES + SLICES - 1.
+uint ray_samples(uint r) { return ((1u << SLICES) - 1u) << (r * SLICES); }
+// Slice s of every ray of this invocation.
+uint slice_samples(uint s) {
+    uint bits = 0u;
+    [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) bits |= 1u << (r * SLICES + s);
+    return bits;
+}
+
 // The subgroup's box of the samples t_a..t_b of the rays through its pixel
 // rectangle (the four corner rays `d`, whose points bound every ray's up to
-// the sphere's bulge, padded) or, for one invocation's ray (`lane` < size),
+// the sphere's bulge, padded) or, for one ray of the subgroup (`sub_ray` <
+// size * RAYS_PER_LANE: invocation sub_ray % size, its ray sub_ray / size),
 // of that ray alone.
 vec3 corner_dir0, corner_dir1, corner_dir2, corner_dir3;   // the subgroup's corner rays
-void sub_box(float t_a, float t_b, float bulge, uint lane) {
+void sub_box(float t_a, float t_b, float bulge, uint sub_ray) {
     vec3 lo, hi;
-    if (lane < gl_SubgroupSize) {
-        vec3 dl = subgroupBroadcast(ray_dir, lane);
+    if (sub_ray < gl_SubgroupSize * RAYS_PER_LANE) {
+        vec3 dl = subgroupBroadcast(ray_dir_at(sub_ray / gl_SubgroupSize), sub_ray % gl_SubgroupSize);
         vec3 a = ray_origin + t_a * dl, b = ray_origin + t_b * dl;
         lo = min(a, b); hi = max(a, b);
         cap_dir = dl;
@@ -555,56 +585,75 @@ void main() {
     uint lane = gl_SubgroupInvocationID;
     uint size = gl_SubgroupSize;
     // The subgroup's rays are a block of the packet as near square as its
-    // size allows (8: 4x2, 16: 4x4, 32: 8x4, 64: 8x8): its slab box, and so
-    // the particles whose support meets it, is smallest for a compact block.
-    // `ray` is the pixel's index in the packet (row major).
-    uint block_w = min(SLAB_EDGE, 1u << ((uint(findMSB(size)) + 1u) / 2u));
-    uint block_h = max(size / block_w, 1u);
-    bool blocks = size < RAYS && SLAB_EDGE % block_w == 0u && SLAB_EDGE % block_h == 0u;
+    // ray count allows (8: 4x2, 16: 4x4, 32: 8x4, 64: 8x8): its slab box, and
+    // so the particles whose support meets it, is smallest for a compact
+    // block. An invocation's ray r is ray r * size + lane of its subgroup's
+    // block (row major), so each of its rays lies in its own band of the block.
+    // `ray[r]` is the pixel's index in the packet (row major).
+    uint sub_rays = size * RAYS_PER_LANE;
+    uint block_w = min(SLAB_EDGE, 1u << ((uint(findMSB(sub_rays)) + 1u) / 2u));
+    uint block_h = max(sub_rays / block_w, 1u);
+    bool blocks = sub_rays < RAYS && SLAB_EDGE % block_w == 0u && SLAB_EDGE % block_h == 0u;
     uint sg = lid / size, sl = lid % size, blocks_x = SLAB_EDGE / block_w;
-    uvec2 local = blocks ? uvec2((sg % blocks_x) * block_w + sl % block_w, (sg / blocks_x) * block_h + sl / block_w)
-                         : uvec2(lid % SLAB_EDGE, lid / SLAB_EDGE);
-    uint ray = local.y * SLAB_EDGE + local.x;
+    uint invocations = RAYS / RAYS_PER_LANE;
     // Pass 0 runs every packet (a 2-D grid of workgroups); pass p > 0 the
     // packets that pass p - 1 left unfinished, one workgroup each.
     uint packet_count = pc.packets_x * ((p.image.y + stride - 1u) / stride);
     uint packet = pc.pass == 0u ? gl_WorkGroupID.y * pc.packets_x + gl_WorkGroupID.x
                                 : active_packets[((pc.pass - 1u) & 1u) * packet_count + gl_WorkGroupID.x];
     uvec2 packet_xy = uvec2(packet % pc.packets_x, packet / pc.packets_x);
-    ivec2 pixel_i = ivec2(packet_xy * stride + local) - int(border);
-    bool in_image = pixel_i.x >= 0 && pixel_i.y >= 0 && pixel_i.x < int(p.image.x) && pixel_i.y < int(p.image.y);
-    bool writes = in_image && local.x >= border && local.y >= border && local.x < border + stride && local.y < border + stride;
-    uvec2 pixel = uvec2(clamp(pixel_i, ivec2(0), ivec2(p.image.xy) - 1));
     leaf_depth = tree.depth.x;
     interpolant = INTERPOLANT;
     float step = p.up.w;
-
     ray_origin = p.eye.xyz;
-    ray_dir = camera_ray(p, pixel);
-    // (An identity shuffle: the ray's direction is computed here once; the
-    // compiler would otherwise recompute it, three divisions, per particle.)
-    ray_dir = subgroupShuffle(ray_dir, gl_SubgroupInvocationID);
     Bounds b = bounds;
     coarsest_home = home_level(tree, b.lo.w);
-    float t_enter, t_exit;
-    bool hits = in_image && b.count.x > 0u && ray_box(ray_origin, ray_dir, b.lo.xyz, b.hi.xyz, t_enter, t_exit);
-    int k0 = hits ? int(ceil(t_enter / step)) : 0x7fffffff;
-    int k1 = hits ? int(floor(t_exit / step)) : -1;
-    if (hits && k1 - k0 + 1 > int(p.limits.x)) {
-        if (pc.pass == 0u) atomicAdd(flags.ray_steps_exceeded, 1u);
-        k1 = k0 + int(p.limits.x) - 1;
+
+    // Per ray of this invocation: its place in the packet and the image, its
+    // direction, its samples' range, its colour and (iso, mixed) its previous sample.
+    uvec2 local[RAYS_PER_LANE];
+    uint ray[RAYS_PER_LANE];
+    uvec2 pixel[RAYS_PER_LANE];
+    bool in_image[RAYS_PER_LANE], writes[RAYS_PER_LANE], hits[RAYS_PER_LANE], done[RAYS_PER_LANE];
+    int k0[RAYS_PER_LANE], k1[RAYS_PER_LANE];
+    vec4 acc[RAYS_PER_LANE];
+    float prev_value[RAYS_PER_LANE];
+    bool prev_covered[RAYS_PER_LANE];
+    uvec4 state0 = uvec4(0u, NONE, 1u, 0u);   // ray 0's saved state: the subgroup's (uniform) part
+    [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
+        uint j = r * size + sl;
+        uint at = r * invocations + lid;
+        local[r] = blocks ? uvec2((sg % blocks_x) * block_w + j % block_w, (sg / blocks_x) * block_h + j / block_w)
+                          : uvec2(at % SLAB_EDGE, at / SLAB_EDGE);
+        ray[r] = local[r].y * SLAB_EDGE + local[r].x;
+        ivec2 pixel_i = ivec2(packet_xy * stride + local[r]) - int(border);
+        in_image[r] = pixel_i.x >= 0 && pixel_i.y >= 0 && pixel_i.x < int(p.image.x) && pixel_i.y < int(p.image.y);
+        writes[r] = in_image[r] && local[r].x >= border && local[r].y >= border && local[r].x < border + stride && local[r].y < border + stride;
+        pixel[r] = uvec2(clamp(pixel_i, ivec2(0), ivec2(p.image.xy) - 1));
+        // (An identity shuffle: the ray's direction is computed here once; the
+        // compiler would otherwise recompute it, three divisions, per particle.)
+        ray_dirs[r] = subgroupShuffle(camera_ray(p, pixel[r]), gl_SubgroupInvocationID);
+        float t_enter, t_exit;
+        hits[r] = in_image[r] && b.count.x > 0u && ray_box(ray_origin, ray_dirs[r], b.lo.xyz, b.hi.xyz, t_enter, t_exit);
+        k0[r] = hits[r] ? int(ceil(t_enter / step)) : 0x7fffffff;
+        k1[r] = hits[r] ? int(floor(t_exit / step)) : -1;
+        if (hits[r] && k1[r] - k0[r] + 1 > int(p.limits.x)) {
+            if (pc.pass == 0u) atomicAdd(flags.ray_steps_exceeded, 1u);
+            k1[r] = k0[r] + int(p.limits.x) - 1;
+        }
+        uvec4 state = pc.pass == 0u ? uvec4(0u, NONE, 1u, 0u) : tc_rays[packet * RAYS + ray[r]];
+        if (r == 0u) state0 = state;
+        acc[r] = (pc.pass == 0u || !writes[r]) ? vec4(0.0) : image[pixel[r].y * p.image.x + pixel[r].x];
+        done[r] = !hits[r] || k1[r] < k0[r] || acc[r].a >= p.tf_domain.z || (state.z & 1u) == 0u;
+        // Iso and mixed modes: the previous sample's value along this ray (for the
+        // crossing and the gradient along the ray), kept between passes.
+        prev_value[r] = uintBitsToFloat(state.w);
+        prev_covered[r] = (state.z & 2u) != 0u;
     }
-    uvec4 state = pc.pass == 0u ? uvec4(0u, NONE, 1u, 0u) : tc_rays[packet * RAYS + lid];
-    vec4 acc = (pc.pass == 0u || !writes) ? vec4(0.0) : image[pixel.y * p.image.x + pixel.x];
-    bool done = !hits || k1 < k0 || acc.a >= p.tf_domain.z || (state.z & 1u) == 0u;
-    // Iso and mixed modes: the previous sample's value along this ray (for the
-    // crossing and the gradient along the ray), kept between passes.
-    float prev_value = uintBitsToFloat(state.w);
-    bool prev_covered = (state.z & 2u) != 0u;
-    interest = state.y;
+    interest = state0.y;
     // DVR keeps its slot in TcPartial where iso and mixed keep the previous sample.
-    my_slot = (mode == 0u && pc.pass > 0u) ? state.w - 1u : NONE;
-    bool resume_mid = mode == 0u && pc.pass > 0u && (state.z & 4u) != 0u;
+    my_slot = (mode == 0u && pc.pass > 0u) ? state0.w - 1u : NONE;
+    bool resume_mid = mode == 0u && pc.pass > 0u && (state0.z & 4u) != 0u;
     mid_paused = false;
     // A slab may pause where this subgroup has a slot or one is left (read
     // once per pass; a race for the last slots is settled when one is taken).
@@ -613,16 +662,20 @@ void main() {
     if (resume_mid) {
         uint at = partial_at();
         skip_rounds = partial[at];
-        [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
-            acc_num[s] = uintBitsToFloat(partial[at + 1u + s]);
-            acc_den[s] = uintBitsToFloat(partial[at + 1u + SLICES + s]);
+        [[unroll]] for (uint i = 0u; i < LANE_SAMPLES; ++i) {
+            acc_num[i] = uintBitsToFloat(partial[at + 1u + i]);
+            acc_den[i] = uintBitsToFloat(partial[at + 1u + LANE_SAMPLES + i]);
         }
     }
 
     // The subgroup's pixel rectangle, its four corner rays and the bulge of
     // the sphere their points at distance t span (second order in the angle).
-    ivec2 rect_lo = subgroupMin(in_image ? ivec2(pixel) : ivec2(0x7fffffff));
-    ivec2 rect_hi = subgroupMax(in_image ? ivec2(pixel) : ivec2(-1));
+    ivec2 own_lo = ivec2(0x7fffffff), own_hi = ivec2(-1);
+    [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
+        if (in_image[r]) { own_lo = min(own_lo, ivec2(pixel[r])); own_hi = max(own_hi, ivec2(pixel[r])); }
+    }
+    ivec2 rect_lo = subgroupMin(own_lo);
+    ivec2 rect_hi = subgroupMax(own_hi);
     bool subgroup_in_image = rect_lo.x <= rect_hi.x;
     rect_lo = subgroup_in_image ? rect_lo : ivec2(0); rect_hi = subgroup_in_image ? rect_hi : ivec2(0);
     corner_dir0 = camera_ray(p, uvec2(rect_lo));
@@ -639,9 +692,13 @@ void main() {
     // first and last sample any of its rays needs. In iso and mixed modes a
     // ray keeps sampling after its own early termination while the packet
     // runs (its neighbours' gradients read its samples).
-    bool sampling = mode == 0u ? !done : (hits && k1 >= k0 && (state.z & 1u) != 0u);
-    int k_first = subgroupMin(sampling ? k0 : 0x7fffffff);
-    int k_last = subgroupMax(sampling ? k1 : -1);
+    int own_first = 0x7fffffff, own_last = -1;
+    [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
+        bool sampling = mode == 0u ? !done[r] : (hits[r] && k1[r] >= k0[r] && (state0.z & 1u) != 0u);
+        if (sampling) { own_first = min(own_first, k0[r]); own_last = max(own_last, k1[r]); }
+    }
+    int k_first = subgroupMin(own_first);
+    int k_last = subgroupMax(own_last);
     if (mode != 0u) {
         if (lid == 0u) { exchange_clear_all(); packet_unfinished = 0u; }
         packet_barrier();
@@ -655,7 +712,7 @@ void main() {
         packet_barrier();
         if (lid == 0u) { exchange_clear(2u); }
     }
-    uint k = pc.pass == 0u ? uint(max(k_first == 0x7fffffff ? 0 : k_first, 0)) : state.x;
+    uint k = pc.pass == 0u ? uint(max(k_first == 0x7fffffff ? 0 : k_first, 0)) : state0.x;
     uint k_end = k_last < 0 ? 0u : uint(k_last);
     bool started = k_first != 0x7fffffff;
     uint spent = 0u;    // loop iterations spent in this pass (uniform over the subgroup, or the packet)
@@ -668,7 +725,9 @@ void main() {
         bool stop;
         uint cost = 0u;
         if (mode == 0u) {
-            stop = subgroupAll(!writes || done || int(k) > k1) || k > k_end;
+            bool idle = true;
+            [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) idle = idle && (!writes[r] || done[r] || int(k) > k1[r]);
+            stop = subgroupAll(idle) || k > k_end;
         } else {
             uint at = iteration % 3u;
             stop = iteration > 0u && exchange[at * X_WORDS + X_STOP] != 0u;
@@ -693,15 +752,18 @@ void main() {
             if (target_level < leaf_depth && subgroup_in_image && !resume_mid && subgroupElect()) atomicAdd(flags.lod_slabs, 1u);
         }
 
-        // This ray's samples of the slab.
+        // This invocation's samples of the slab.
         uint own_live = 0u;
-        [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
-            ts[s] = float(k + s) * step;
-            // (A slab paused in the previous pass goes on from its partial sums.)
-            acc_num[s] = resume_mid ? acc_num[s] : 0.0;
-            acc_den[s] = resume_mid ? acc_den[s] : 0.0;
-            bool live = (mode == 0u ? !done : hits) && int(k + s) >= k0 && int(k + s) <= k1;
-            if (live) own_live |= 1u << s;
+        [[unroll]] for (uint s = 0u; s < SLICES; ++s) ts[s] = float(k + s) * step;
+        [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
+            [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
+                uint i = r * SLICES + s;
+                // (A slab paused in the previous pass goes on from its partial sums.)
+                acc_num[i] = resume_mid ? acc_num[i] : 0.0;
+                acc_den[i] = resume_mid ? acc_den[i] : 0.0;
+                bool live = (mode == 0u ? !done[r] : hits[r]) && int(k + s) >= k0[r] && int(k + s) <= k1[r];
+                if (live) own_live |= 1u << i;
+            }
         }
         slab_round = 0u; lists_cost = 0u;
         skip_rounds = resume_mid ? skip_rounds : 0u;
@@ -719,7 +781,7 @@ void main() {
         bool whole_fits = box_fits(clo, chi);
         bool per_ray = !NODE_CACHE || !whole_fits;
         bool per_sample = !SLAB_CACHE || !whole_fits;
-        uint rays_n = per_ray ? size : 1u, slices_n = per_sample ? SLICES : 1u;
+        uint rays_n = per_ray ? sub_rays : 1u, slices_n = per_sample ? SLICES : 1u;
         uint sub = 0u;
         uint refs_total = 0u;
         do {
@@ -741,9 +803,9 @@ void main() {
                     fits = box_fits(blo, bhi);
                 }
                 live_bits = own_live;
-                if (per_ray && lane != sub_ray) live_bits = 0u;
-                if (per_sample) live_bits &= 1u << sub_slice;
-                if (pieces > 1u) live_bits &= 1u << piece;
+                if (per_ray) live_bits &= lane == sub_ray % size ? ray_samples(sub_ray / size) : 0u;
+                if (per_sample) live_bits &= slice_samples(sub_slice);
+                if (pieces > 1u) live_bits &= slice_samples(piece);
                 uint refs = 0u;
                 if (INFLUENCE_CACHE) lane_cost += gather_influence(blo, bhi, refs, cn);
                 else lane_cost += gather_home_lists(refs);
@@ -753,45 +815,51 @@ void main() {
             ++sub;
         } while (sub < rays_n * slices_n);
         if (mid_paused) { spent += lane_cost; break; }   // its sums are kept below
-        float num[SLICES], den[SLICES];
-        [[unroll]] for (uint s = 0u; s < SLICES; ++s) { num[s] = acc_num[s]; den[s] = acc_den[s]; }
+        float num[LANE_SAMPLES], den[LANE_SAMPLES];
+        [[unroll]] for (uint i = 0u; i < LANE_SAMPLES; ++i) { num[i] = acc_num[i]; den[i] = acc_den[i]; }
 
         if (mode != 0u) {
             // The slab cache in shared memory, for the gradients of iso and mixed shading.
-            [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
-                slab_num[s * RAYS + ray] = num[s];
-                slab_den[s * RAYS + ray] = den[s];
+            [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
+                [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
+                    slab_num[s * RAYS + ray[r]] = num[r * SLICES + s];
+                    slab_den[s * RAYS + ray[r]] = den[r * SLICES + s];
+                }
             }
             packet_barrier();
         }
 
-        // Compositing, front to back, slice by slice.
-        [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
-            if ((own_live & (1u << s)) == 0u || (mode == 0u && done)) continue;
-            int ks = int(k + s);
-            float dsum = den[s];
-            bool covered = dsum > 0.0;
-            float v = covered ? (interpolant == 1u ? num[s] : num[s] / dsum) : 0.0;
-            if (mode != 0u) {
-                float iso = cfg.lod.y;
-                if (covered && prev_covered && ((prev_value < iso) != (v < iso)) && !done) {
-                    // Section 6: the eye-space gradient from the slab cache, central
-                    // differences with the neighbouring rays' samples k (spaced
-                    // t * pixel apart) and the backward difference along the ray.
-                    float right = local.x + 1u < SLAB_EDGE ? slab_value(s, ray + 1u, v) : v;
-                    float left = local.x > 0u ? slab_value(s, ray - 1u, v) : v;
-                    float below = local.y + 1u < SLAB_EDGE ? slab_value(s, ray + SLAB_EDGE, v) : v;
-                    float above = local.y > 0u ? slab_value(s, ray - SLAB_EDGE, v) : v;
-                    float spacing = max(float(ks) * step * cfg.lod.w, 1e-30);
-                    vec3 g = vec3((right - left) / (2.0 * spacing), (above - below) / (2.0 * spacing), (v - prev_value) / step);
-                    composite_surface(p, iso, view_alignment(g), mode == 1u ? 1.0 : cfg.lod.z, acc);
+        // Compositing, front to back, slice by slice, each ray of this invocation.
+        [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
+            [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
+                uint i = r * SLICES + s;
+                if ((own_live & (1u << i)) == 0u || (mode == 0u && done[r])) continue;
+                int ks = int(k + s);
+                float dsum = den[i];
+                bool covered = dsum > 0.0;
+                float v = covered ? (interpolant == 1u ? num[i] : num[i] / dsum) : 0.0;
+                if (mode != 0u) {
+                    float iso = cfg.lod.y;
+                    if (covered && prev_covered[r] && ((prev_value[r] < iso) != (v < iso)) && !done[r]) {
+                        // Section 6: the eye-space gradient from the slab cache, central
+                        // differences with the neighbouring rays' samples k (spaced
+                        // t * pixel apart) and the backward difference along the ray.
+                        uint at = ray[r];
+                        float right = local[r].x + 1u < SLAB_EDGE ? slab_value(s, at + 1u, v) : v;
+                        float left = local[r].x > 0u ? slab_value(s, at - 1u, v) : v;
+                        float below = local[r].y + 1u < SLAB_EDGE ? slab_value(s, at + SLAB_EDGE, v) : v;
+                        float above = local[r].y > 0u ? slab_value(s, at - SLAB_EDGE, v) : v;
+                        float spacing = max(float(ks) * step * cfg.lod.w, 1e-30);
+                        vec3 g = vec3((right - left) / (2.0 * spacing), (above - below) / (2.0 * spacing), (v - prev_value[r]) / step);
+                        composite_surface(p, iso, view_alignment(g), mode == 1u ? 1.0 : cfg.lod.z, acc[r]);
+                    }
+                    prev_value[r] = v;
+                    prev_covered[r] = covered;
                 }
-                prev_value = v;
-                prev_covered = covered;
+                if (covered && mode != 1u && !done[r]) composite(p, v, dsum, acc[r]);
+                if (acc[r].a >= p.tf_domain.z && writes[r]) done[r] = true;
+                if (ks >= k1[r]) done[r] = true;
             }
-            if (covered && mode != 1u && !done) composite(p, v, dsum, acc);
-            if (acc.a >= p.tf_domain.z && writes) done = true;
-            if (ks >= k1) done = true;
         }
 
         // Empty-space skipping: where every node the slab read is empty, each
@@ -803,36 +871,43 @@ void main() {
         bool empty_slab = INFLUENCE_CACHE && !per_ray && !per_sample && refs_total == 0u;
         uint limit = 0xFFFFFFFFu;
         if (empty_slab) {
-            if (own_live != 0u) {
-                uint s_last = uint(findMSB(own_live));
-                vec3 x = ray_origin + (float(k + s_last) * step) * ray_dir;
-                uvec3 side = uvec3(notEqual(node_coords(tree, x, target_level), clo));
-                uint c = side.x << 2u | side.y << 1u | side.z;
-                uint node = c == 0u ? cn[0] : c == 1u ? cn[1] : c == 2u ? cn[2] : c == 3u ? cn[3]
-                          : c == 4u ? cn[4] : c == 5u ? cn[5] : c == 6u ? cn[6] : cn[7];
-                limit = k + SLICES;
-                if (node != NONE) {
-                    OctreeNode n = octree_node(node);
-                    float e = level_edge(tree, n.level);
-                    vec3 nlo = tree.origin_edge.xyz + vec3(key_coords(n.key)) * e;
-                    float te, tx;
-                    if (ray_box(ray_origin, ray_dir, nlo, nlo + e, te, tx)) limit = uint(max(floor(tx / step), 0.0));
+            [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
+                uint live_r = (own_live >> (r * SLICES)) & ((1u << SLICES) - 1u);
+                uint limit_r = 0xFFFFFFFFu;
+                if (live_r != 0u) {
+                    uint s_last = uint(findMSB(live_r));
+                    vec3 x = ray_origin + (float(k + s_last) * step) * ray_dirs[r];
+                    uvec3 side = uvec3(notEqual(node_coords(tree, x, target_level), clo));
+                    uint c = side.x << 2u | side.y << 1u | side.z;
+                    uint node = c == 0u ? cn[0] : c == 1u ? cn[1] : c == 2u ? cn[2] : c == 3u ? cn[3]
+                              : c == 4u ? cn[4] : c == 5u ? cn[5] : c == 6u ? cn[6] : cn[7];
+                    limit_r = k + SLICES;
+                    if (node != NONE) {
+                        OctreeNode n = octree_node(node);
+                        float e = level_edge(tree, n.level);
+                        vec3 nlo = tree.origin_edge.xyz + vec3(key_coords(n.key)) * e;
+                        float te, tx;
+                        if (ray_box(ray_origin, ray_dirs[r], nlo, nlo + e, te, tx)) limit_r = uint(max(floor(tx / step), 0.0));
+                    }
+                } else if (!done[r] && k0[r] >= int(k + SLICES)) {
+                    limit_r = uint(k0[r]);
                 }
-            } else if (!done && k0 >= int(k + SLICES)) {
-                limit = uint(k0);
+                limit = min(limit, limit_r);
             }
         }
         limit = subgroupMin(limit);
         if (mode == 0u) {
             if (empty_slab && limit != 0xFFFFFFFFu) next = max(next, limit);
-            if (next > k + SLICES) prev_covered = false;
+            if (next > k + SLICES) { [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) prev_covered[r] = false; }
             k = next;
             spent += lane_cost;   // every loop of the slab is uniform over the subgroup
             if (lane_cost > 60000u && subgroupElect()) atomicAdd(flags.slab_loop_exceeded, 1u);
         } else {
             // The packet's decisions, from every subgroup's part.
             uint ahead = (iteration + 1u) % 3u;
-            bool subgroup_done = subgroupAll(!writes || done || int(next) > k1);
+            bool idle = true;
+            [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) idle = idle && (!writes[r] || done[r] || int(next) > k1[r]);
+            bool subgroup_done = subgroupAll(idle);
             if (subgroupElect()) {
                 if (!subgroup_done) atomicAnd(exchange[ahead * X_WORDS + X_STOP], 0u);
                 atomicMax(exchange[ahead * X_WORDS + X_COST], lane_cost);
@@ -842,7 +917,8 @@ void main() {
             uint m = exchange[ahead * X_WORDS + X_SKIP];
             uint packet_cost = exchange[ahead * X_WORDS + X_COST];
             if (m != 0xFFFFFFFFu && m != 0u) next = max(next, m);
-            if (next > k + SLICES) prev_covered = false;   // the samples skipped lie in empty nodes
+            // (The samples skipped lie in empty nodes.)
+            if (next > k + SLICES) { [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) prev_covered[r] = false; }
             k = next;
             spent += packet_cost;
             if (packet_cost > 60000u && lid == 0u) atomicAdd(flags.slab_loop_exceeded, 1u);
@@ -866,16 +942,18 @@ void main() {
     if (mid_paused) {
         uint at = partial_at();
         partial[at] = slab_round;
-        [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
-            partial[at + 1u + s] = floatBitsToUint(acc_num[s]);
-            partial[at + 1u + SLICES + s] = floatBitsToUint(acc_den[s]);
+        [[unroll]] for (uint i = 0u; i < LANE_SAMPLES; ++i) {
+            partial[at + 1u + i] = floatBitsToUint(acc_num[i]);
+            partial[at + 1u + LANE_SAMPLES + i] = floatBitsToUint(acc_den[i]);
         }
     }
     // The safety net under the cost accounting: a batch lavapipe cut is reported.
     if (loop_limiter_fired(min(pc.budget, 2u) + 1u) && subgroupElect()) atomicAdd(flags.slab_loop_exceeded, 1u);
-    if (writes) image[pixel.y * p.image.x + pixel.x] = acc;
-    tc_rays[packet * RAYS + lid] = uvec4(k, interest, (finished ? 0u : 1u) | (prev_covered ? 2u : 0u) | (mid_paused ? 4u : 0u),
-                                         mode == 0u ? my_slot + 1u : floatBitsToUint(prev_value));
+    [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
+        if (writes[r]) image[pixel[r].y * p.image.x + pixel[r].x] = acc[r];
+        tc_rays[packet * RAYS + ray[r]] = uvec4(k, interest, (finished ? 0u : 1u) | (prev_covered[r] ? 2u : 0u) | (mid_paused ? 4u : 0u),
+                                                mode == 0u ? my_slot + 1u : floatBitsToUint(prev_value[r]));
+    }
     // An unfinished packet goes on the next pass's list once. DVR's subgroups
     // never wait for each other: the first of them to stop unfinished in this
     // pass marks the packet (its mark word: the last pass + 1 that listed it)

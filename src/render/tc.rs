@@ -103,6 +103,9 @@ pub struct TcRenderer {
     /// costs its instructions).
     variants: RefCell<Vec<(u32, Rc<ComputeStage>)>>,
     pub shape: SlabShape,
+    /// Rays each invocation carries; `None`: [`rays_per_invocation`] picks
+    /// them from the device's subgroup size (see [`TcRenderer::set_rays_per_invocation`]).
+    rays_per_lane: Option<u32>,
 }
 
 pub use super::{MAX_PASSES, PASS_BUDGET};
@@ -140,6 +143,39 @@ pub const PAUSE_SLOTS: u32 = 128;
 /// The deepest slab a [`SlabShape`] may have (slices per slab).
 pub const MAX_SLICES: u32 = 16;
 
+/// The most rays one invocation of tc may carry.
+pub const MAX_RAYS_PER_INVOCATION: u32 = 8;
+
+/// Rays per invocation of tc's cast (specialization constant 13): as many as
+/// make a subgroup carry about 32 rays, as a warp of NVIDIA's does, so that
+/// a node-cache fill and its reads of the lists serve as many rays on a narrow
+/// SIMD (lavapipe's 8 lanes: 4 rays each) as on a GPU (32 or 64 lanes: 1).
+/// Only where every subgroup has the device's one size, the packet's rays
+/// divide evenly, a workgroup keeps at least one full subgroup and an
+/// invocation's samples fit the 32 bits of its live mask.
+pub fn rays_per_invocation(shape: SlabShape, info: &crate::gpu::DeviceInfo) -> u32 {
+    let size = info.subgroup_size.max(1);
+    if info.min_subgroup_size != info.max_subgroup_size {
+        return 1;
+    }
+    let mut r = (32 / size).clamp(1, MAX_RAYS_PER_INVOCATION);
+    while r > 1 && !rays_per_invocation_fits(shape, size, r) {
+        r /= 2;
+    }
+    r
+}
+
+/// Whether invocations of `r` rays each divide the packet into whole
+/// subgroups' worth of invocations with at most 32 samples each.
+fn rays_per_invocation_fits(shape: SlabShape, subgroup_size: u32, r: u32) -> bool {
+    let rays = shape.edge * shape.edge;
+    r.is_power_of_two()
+        && r <= MAX_RAYS_PER_INVOCATION
+        && rays % r == 0
+        && (r == 1 || rays / r >= subgroup_size)
+        && r * shape.slices <= 32
+}
+
 pub fn packet_stride(edge: u32, mode: RenderMode) -> u32 {
     if mode == RenderMode::Dvr {
         edge
@@ -173,7 +209,7 @@ impl TcTarget {
                 "tc paused slab sums",
                 4 * (1 + PAUSE_SLOTS as u64
                     * ctx.info().max_subgroup_size.max(1) as u64
-                    * (1 + 2 * MAX_SLICES as u64)),
+                    * (1 + 2 * MAX_SLICES as u64 * MAX_RAYS_PER_INVOCATION as u64)),
             )?,
             packets,
             stride,
@@ -320,7 +356,39 @@ impl TcRenderer {
             octree,
             variants: RefCell::new(Vec::new()),
             shape,
+            rays_per_lane: None,
         })
+    }
+
+    /// Rays each invocation of the cast carries: `None` lets the device's
+    /// subgroup size pick ([`rays_per_invocation`]: 4 on lavapipe, 1 on
+    /// GPUs with subgroups of 32 or more). Any other count renders the same
+    /// image; it is for profiling and for testing the GPU layout on a CPU driver.
+    pub fn set_rays_per_invocation(&mut self, ctx: &Context, rays: Option<u32>) -> Result<()> {
+        if let Some(r) = rays {
+            let info = ctx.info();
+            if info.min_subgroup_size != info.max_subgroup_size && r != 1 {
+                return Err(Error::Unsupported(format!(
+                    "{} may vary its subgroup size, so tc's invocations carry one ray each",
+                    info.name
+                )));
+            }
+            if !rays_per_invocation_fits(self.shape, info.subgroup_size.max(1), r) {
+                return Err(Error::Invalid(format!(
+                    "{r} rays per invocation do not fit a {}x{}x{} slab on subgroups of {}: a power of two up to {MAX_RAYS_PER_INVOCATION} that divides the packet's rays, leaves a subgroup's worth of invocations and at most 32 samples per invocation",
+                    self.shape.edge, self.shape.edge, self.shape.slices, info.subgroup_size
+                )));
+            }
+        }
+        self.rays_per_lane = rays;
+        self.variants.borrow_mut().clear();
+        Ok(())
+    }
+
+    /// Rays each invocation of this renderer's cast carries on `ctx`'s device.
+    pub fn rays_per_invocation(&self, ctx: &Context) -> u32 {
+        self.rays_per_lane
+            .unwrap_or_else(|| rays_per_invocation(self.shape, ctx.info()))
     }
 
     /// The raycast pipeline of these switches, render mode, kernel and
@@ -346,7 +414,8 @@ impl TcRenderer {
             | mode.code() << 4
             | kernel.gpu_id() << 6
             | interpolant.gpu_id() << 7
-            | (entry_copies as u32) << 8;
+            | (entry_copies as u32) << 8
+            | self.rays_per_invocation(ctx) << 9;
         if let Some((_, stage)) = self.variants.borrow().iter().find(|(k, _)| *k == key) {
             return Ok(stage.clone());
         }
@@ -355,6 +424,13 @@ impl TcRenderer {
         let info = ctx.info();
         if info.min_subgroup_size == info.max_subgroup_size {
             spec.push((11, info.subgroup_size.min(64) / crate::octree::CHUNK));
+        }
+        let rays_per_lane = self.rays_per_invocation(ctx);
+        spec.push((13, rays_per_lane));
+        for (id, value) in spec.iter_mut() {
+            if *id == 3 {
+                *value = self.shape.edge * self.shape.edge / rays_per_lane;
+            }
         }
         spec.push((12, entry_copies as u32));
         let stage = Rc::new(ComputeStage::new(ctx, "raycast/tc", &spec)?);

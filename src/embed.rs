@@ -151,6 +151,7 @@ impl EmbeddedTc {
             settings.kernel,
             settings.interpolant,
             self.tree.entry_copies,
+            settings.width as u64 * settings.height as u64,
         )?;
         self.tc
             .record_frame_setup(ctx, cmd, &self.target, settings, switches)?;

@@ -723,6 +723,7 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
                 topocast::render::tc::rays_per_invocation(
                     topocast::render::tc::SlabShape::default(),
                     c.info(),
+                    width as u64 * height as u64,
                 )
             })),
             _ => None,

@@ -693,6 +693,7 @@ impl State {
                 self.settings.kernel,
                 self.settings.interpolant,
                 self.tree.entry_copies,
+                self.settings.width as u64 * self.settings.height as u64,
             )?;
             self.tc.record_cast(
                 ctx,

@@ -561,10 +561,15 @@ fn frames_on_a_reused_target_do_not_see_earlier_frames() {
 fn every_count_of_rays_per_invocation_renders_the_same_image() {
     let ctx = common::gpu();
     let mut tc = TcRenderer::new(&ctx).unwrap();
-    let auto = tc.rays_per_invocation(&ctx);
+    let auto = tc.rays_per_invocation(&ctx, 800 * 600);
     if ctx.info().subgroup_size == 8 {
         assert_eq!(auto, 4, "subgroups of 8 carry 32 rays, as a warp does");
     }
+    assert_eq!(
+        tc.rays_per_invocation(&ctx, 64 * 48),
+        1,
+        "a small frame casts the leaner variant"
+    );
     let scene = scenes::by_name("dam", scenes::DEFAULT_SEED).unwrap();
     let field = scene.particles.field(&scene.field).unwrap();
     for mode in [RenderMode::Dvr, RenderMode::Iso, RenderMode::Mixed] {
@@ -621,7 +626,7 @@ fn every_count_of_rays_per_invocation_renders_the_same_image() {
     assert!(tc.set_rays_per_invocation(&ctx, Some(3)).is_err());
     assert!(tc.set_rays_per_invocation(&ctx, Some(16)).is_err());
     tc.set_rays_per_invocation(&ctx, None).unwrap();
-    assert_eq!(tc.rays_per_invocation(&ctx), auto);
+    assert_eq!(tc.rays_per_invocation(&ctx, 800 * 600), auto);
     common::assert_validation_clean(&ctx);
 }
 

@@ -146,16 +146,26 @@ pub const MAX_SLICES: u32 = 16;
 /// The most rays one invocation of tc may carry.
 pub const MAX_RAYS_PER_INVOCATION: u32 = 8;
 
+/// Frames with fewer rays cast with one ray per invocation ([`rays_per_invocation`]).
+pub const WIDE_FRAME_RAYS: u64 = 1 << 17;
+
 /// Rays per invocation of tc's cast (specialization constant 13): as many as
 /// make a subgroup carry about 32 rays, as a warp of NVIDIA's does, so that
 /// a node-cache fill and its reads of the lists serve as many rays on a narrow
 /// SIMD (lavapipe's 8 lanes: 4 rays each) as on a GPU (32 or 64 lanes: 1).
 /// Only where every subgroup has the device's one size, the packet's rays
 /// divide evenly, a workgroup keeps at least one full subgroup and an
-/// invocation's samples fit the 32 bits of its live mask.
-pub fn rays_per_invocation(shape: SlabShape, info: &crate::gpu::DeviceInfo) -> u32 {
+/// invocation's samples fit the 32 bits of its live mask; and only for frames
+/// of at least [`WIDE_FRAME_RAYS`] rays: the wider variant's code takes
+/// longer to compile (on lavapipe about 0.6-0.9 s more, once per machine
+/// with Mesa's shader cache), which a small frame's cast does not win back.
+pub fn rays_per_invocation(
+    shape: SlabShape,
+    info: &crate::gpu::DeviceInfo,
+    frame_rays: u64,
+) -> u32 {
     let size = info.subgroup_size.max(1);
-    if info.min_subgroup_size != info.max_subgroup_size {
+    if info.min_subgroup_size != info.max_subgroup_size || frame_rays < WIDE_FRAME_RAYS {
         return 1;
     }
     let mut r = (32 / size).clamp(1, MAX_RAYS_PER_INVOCATION);
@@ -385,10 +395,11 @@ impl TcRenderer {
         Ok(())
     }
 
-    /// Rays each invocation of this renderer's cast carries on `ctx`'s device.
-    pub fn rays_per_invocation(&self, ctx: &Context) -> u32 {
+    /// Rays each invocation of this renderer's cast carries on `ctx`'s
+    /// device, for a frame of `frame_rays` rays.
+    pub fn rays_per_invocation(&self, ctx: &Context, frame_rays: u64) -> u32 {
         self.rays_per_lane
-            .unwrap_or_else(|| rays_per_invocation(self.shape, ctx.info()))
+            .unwrap_or_else(|| rays_per_invocation(self.shape, ctx.info(), frame_rays))
     }
 
     /// The raycast pipeline of these switches, render mode, kernel and
@@ -401,7 +412,9 @@ impl TcRenderer {
         kernel: crate::Kernel,
         interpolant: crate::Interpolant,
         entry_copies: bool,
+        frame_rays: u64,
     ) -> Result<Rc<ComputeStage>> {
+        let rays_per_lane = self.rays_per_invocation(ctx, frame_rays);
         if self.shape.edge < 4 && mode != RenderMode::Dvr {
             return Err(Error::Invalid(
                 "iso and mixed modes need a slab edge of at least 4 rays".into(),
@@ -415,7 +428,7 @@ impl TcRenderer {
             | kernel.gpu_id() << 6
             | interpolant.gpu_id() << 7
             | (entry_copies as u32) << 8
-            | self.rays_per_invocation(ctx) << 9;
+            | rays_per_lane << 9;
         if let Some((_, stage)) = self.variants.borrow().iter().find(|(k, _)| *k == key) {
             return Ok(stage.clone());
         }
@@ -425,7 +438,6 @@ impl TcRenderer {
         if info.min_subgroup_size == info.max_subgroup_size {
             spec.push((11, info.subgroup_size.min(64) / crate::octree::CHUNK));
         }
-        let rays_per_lane = self.rays_per_invocation(ctx);
         spec.push((13, rays_per_lane));
         for (id, value) in spec.iter_mut() {
             if *id == 3 {
@@ -627,6 +639,7 @@ impl TcRenderer {
             settings.kernel,
             settings.interpolant,
             tree.entry_copies,
+            settings.width as u64 * settings.height as u64,
         )?;
         ctx.submit_and_wait("tc frame", |cmd| {
             self.record_frame_setup(ctx, cmd, target, settings, switches)?;

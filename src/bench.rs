@@ -269,6 +269,8 @@ pub struct BenchResults {
     pub height: u32,
     pub runs: usize,
     pub warmup: usize,
+    /// Rays each invocation of tc's cast carried at the bench's image size.
+    pub tc_rays_per_invocation: u32,
     /// Simulated time of the scenes (s; 0: as built).
     #[serde(default)]
     pub time: f64,
@@ -726,6 +728,11 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
         height: h,
         runs,
         warmup: options.warmup,
+        tc_rays_per_invocation: crate::render::tc::rays_per_invocation(
+            crate::render::tc::SlabShape::default(),
+            info,
+            w as u64 * h as u64,
+        ),
         time: options.time,
         views,
         rows,
@@ -1144,8 +1151,17 @@ fn thousands(n: f64) -> String {
 
 pub fn table_markdown(r: &BenchResults) -> String {
     let mut s = format!(
-        "Device: {} ({}), Vulkan {}; {}x{}, median of {} runs after {} warm-up; commit {}; {}.\n\n",
-        r.device, r.driver, r.api_version, r.width, r.height, r.runs, r.warmup, r.commit, r.date
+        "Device: {} ({}), Vulkan {}; {}x{}, median of {} runs after {} warm-up; tc casts {} rays per invocation; commit {}; {}.\n\n",
+        r.device,
+        r.driver,
+        r.api_version,
+        r.width,
+        r.height,
+        r.runs,
+        r.warmup,
+        r.tc_rays_per_invocation,
+        r.commit,
+        r.date
     );
     let mut distances: Vec<f64> = r.views.iter().map(|v| v.camera_distance).collect();
     distances.dedup();

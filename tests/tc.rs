@@ -122,7 +122,7 @@ fn every_switch_removes_a_mechanism_but_not_accuracy() {
 #[test]
 fn a_slab_too_large_for_one_pass_pauses_and_stays_exact() {
     let ctx = common::gpu();
-    let tc = TcRenderer::new(&ctx).unwrap();
+    let mut tc = TcRenderer::new(&ctx).unwrap();
     let set = scenes::random_set(20_000, 0.5, 0.5, 81);
     let field = set.field("value").unwrap();
     let camera = topocast::Camera::three_quarter_view(&set);
@@ -130,10 +130,20 @@ fn a_slab_too_large_for_one_pass_pauses_and_stays_exact() {
     let tf = topocast::TransferFunction::preset("coolwarm", domain).unwrap();
     let settings = RenderSettings::for_particles(&set, camera, tf, 64, 48);
     let (cpu, _) = reference::render(&set, field, &settings).unwrap();
-    for switches in exact_switch_sets() {
+    // One ray per invocation (what a frame this small and a GPU cast) and,
+    // where the subgroups allow, the 4 of a large frame on lavapipe.
+    let mut counts = vec![1];
+    if ctx.info().subgroup_size == 8 {
+        counts.push(4);
+    }
+    for (rays, switches) in counts
+        .iter()
+        .flat_map(|&r| exact_switch_sets().map(|s| (r, s)))
+    {
+        tc.set_rays_per_invocation(&ctx, Some(rays)).unwrap();
         let (gpu, report) = tc.render(&ctx, &set, field, &settings, &switches).unwrap();
         let err = metrics::compare(&gpu, &cpu).unwrap();
-        let label = switches.label();
+        let label = format!("{} at {rays} rays per invocation", switches.label());
         assert!(err.rmse <= 1e-6, "{label}: {err:?} {:?}", report.fallbacks);
         assert!(
             report

@@ -404,6 +404,7 @@ impl TcRenderer {
 
     /// The raycast pipeline of these switches, render mode, kernel and
     /// interpolant (compiled on first use).
+    #[allow(clippy::too_many_arguments)]
     pub fn variant(
         &self,
         ctx: &Context,

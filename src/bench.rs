@@ -728,11 +728,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
         height: h,
         runs,
         warmup: options.warmup,
-        tc_rays_per_invocation: crate::render::tc::rays_per_invocation(
-            crate::render::tc::SlabShape::default(),
-            info,
-            w as u64 * h as u64,
-        ),
+        tc_rays_per_invocation: bench.tc.rays_per_invocation(ctx, w as u64 * h as u64),
         time: options.time,
         views,
         rows,

@@ -718,16 +718,7 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
         step: settings.step,
         mode: settings.mode,
         iso_value: (settings.mode != RenderMode::Dvr).then_some(settings.iso_value),
-        rays_per_invocation: match (args.method, ctx.as_ref()) {
-            (Method::Tc, Some(c)) => Some(args.rays_per_invocation.unwrap_or_else(|| {
-                topocast::render::tc::rays_per_invocation(
-                    topocast::render::tc::SlabShape::default(),
-                    c.info(),
-                    width as u64 * height as u64,
-                )
-            })),
-            _ => None,
-        },
+        rays_per_invocation: report.rays_per_invocation,
         timing_source: if args.method == Method::Reference {
             "CPU wall clock".into()
         } else {

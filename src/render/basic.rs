@@ -259,6 +259,7 @@ impl BasicRenderer {
             memory_bytes: gpu.bytes() + grid.bytes() + target.bytes(),
             fallbacks: basic_fallbacks(&flags, settings, passes),
             work: Some(super::Work::from_flags(&flags)),
+            rays_per_invocation: None,
         };
         if image.has_non_finite() {
             return Err(Error::Unsupported(

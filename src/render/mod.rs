@@ -311,6 +311,9 @@ pub struct RenderReport {
     pub memory_bytes: u64,
     /// The cast's work counters, summed over the frame (GPU methods).
     pub work: Option<Work>,
+    /// tc: rays each invocation of the cast carried.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rays_per_invocation: Option<u32>,
 }
 
 /// Indices of the work counters in `Flags::work_lo`/`work_hi`

@@ -751,6 +751,9 @@ impl TcRenderer {
             timings_ms: stages,
             memory_bytes: built.particles.bytes() + built.tree.bytes() + target.bytes(),
             work: Some(super::Work::from_flags(&flags)),
+            rays_per_invocation: Some(
+                self.rays_per_invocation(ctx, settings.width as u64 * settings.height as u64),
+            ),
             ..Default::default()
         };
         report.fallbacks = super::flag_fallbacks(&flags, settings);

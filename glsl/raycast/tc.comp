@@ -243,6 +243,11 @@ vec3 cone_dir;
 float cone_chord;
 vec3 cap_dir;
 float cap_ta, cap_tb, cap_r;
+float slice_step;   // the slab's sample spacing
+
+// A kept particle reaches the slices within reach_per_h * h + reach_base
+// of its distance along cap_dir (gather_list; set by sub_box).
+float reach_per_h, reach_base;
 
 // Whether a support (centre p.xyz, radius p.w) reaches into the sub-box's capsule.
 bool support_meets_capsule(vec4 p) {
@@ -347,10 +352,6 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
                 }
             }
         } while (live != 0u && ++guard < round_chunks);
-        // (Counted once per round: every kept particle is tested at the live samples.)
-        uint kept_n = uint(bitCount(kept.x) + bitCount(kept.y));
-        work_tests += kept_n * uint(bitCount(live_bits));
-        work_kernels += kept_n * LANE_SAMPLES;
         // The kept particles, one per iteration, the same texel in every invocation.
         guard = 0u;
         if ((kept.x | kept.y) != 0u) do {
@@ -376,18 +377,33 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
             float vq = interpolant == 1u ? q * qv.y : q * m;
             float fa = vq * norm, fb = m * norm;
             vec3 rel = p.xyz - ray_origin;
+            // The slices it can reach: |t_s - t_p| < h on some ray, where t_p
+            // lies within |rel| * chord of its distance along the axis and
+            // |rel| < cap_tb + cap_r + h (it meets the capsule). The others
+            // are skipped by a uniform branch (lavapipe runs it masked, at
+            // no measurable cost; a GPU skips it).
+            float along = dot(rel, cap_dir);
+            float reach_t = fma(p.w, reach_per_h, reach_base);
+            uint reach = 0u;
+            [[unroll]] for (uint s = 0u; s < SLICES; ++s) reach |= abs(ts[s] - along) < reach_t ? 1u << s : 0u;
+            uint lane_reach = 0u;
+            [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) lane_reach |= reach << (r * SLICES);
+            work_tests += uint(bitCount(live_bits & lane_reach));
+            work_kernels += uint(bitCount(reach)) * RAYS_PER_LANE;
             [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
                 float tp = dot(rel, ray_dirs[r]);
                 vec3 off = rel - tp * ray_dirs[r];
                 float b2 = dot(off, off);
                 [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
                     uint i = r * SLICES + s;
-                    float dt = t_live[i] - tp;
-                    float qs = sqrt(dt * dt + b2) * inv_h;
-                    float wk = kernel_shape(KERNEL, qs);
-                    acc_num[i] += fa * wk;
-                    acc_den[i] += fb * wk;
-                    work_useful += qs < 1.0 ? 1u : 0u;
+                    if (((reach >> s) & 1u) != 0u) {
+                        float dt = t_live[i] - tp;
+                        float qs = sqrt(dt * dt + b2) * inv_h;
+                        float wk = kernel_shape(KERNEL, qs);
+                        acc_num[i] += fa * wk;
+                        acc_den[i] += fb * wk;
+                        work_useful += qs < 1.0 ? 1u : 0u;
+                    }
                 }
             }
         } while ((kept.x | kept.y) != 0u && ++guard < 64u);
@@ -572,6 +588,12 @@ void sub_box(float t_a, float t_b, float bulge, uint sub_ray) {
     box_hi = hi + eps;
     cap_ta = t_a; cap_tb = t_b;
     cap_r = cap_r * (1.0 + 1.0e-5) + 4.0 * eps;
+    // Every ray of the sub-box lies within `chord` of cap_dir, so t_p of a
+    // particle at rel differs from dot(rel, cap_dir) by at most |rel| * chord;
+    // padded for f32 rounding by a thousandth of the slab's slice spacing.
+    float chord = (sub_ray < gl_SubgroupSize * RAYS_PER_LANE ? 0.0 : cone_chord) * (1.0 + 1.0e-5) + 2.0e-6;
+    reach_per_h = 1.0 + chord;
+    reach_base = (abs(t_b) + cap_r) * chord + 4.0 * eps + 1.0e-3 * slice_step;
 }
 
 void main() {
@@ -755,6 +777,7 @@ void main() {
         // This invocation's samples of the slab.
         uint own_live = 0u;
         [[unroll]] for (uint s = 0u; s < SLICES; ++s) ts[s] = float(k + s) * step;
+        slice_step = step;
         [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
             [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
                 uint i = r * SLICES + s;

@@ -9,7 +9,7 @@
 
 const uint WORK_CANDIDATE_TESTS = 0u;     // (sample, particle) distance tests
 const uint WORK_USEFUL_PAIRS = 1u;        // ... of them inside the particle's support
-const uint WORK_KERNEL_EVALUATIONS = 2u;  // kernel evaluations executed (branch-free code evaluates every lane's slices)
+const uint WORK_KERNEL_EVALUATIONS = 2u;  // kernel evaluations executed (every lane's samples of each slice its subgroup runs)
 const uint WORK_BARRIERS = 3u;            // workgroup barriers executed, per workgroup
 const uint WORK_REFERENCES_READ = 4u;     // list entries read (influence references, grid cells' particles)
 const uint WORK_SAMPLES = 5u;             // ray samples evaluated

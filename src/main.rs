@@ -130,7 +130,7 @@ struct RenderArgs {
     #[arg(long, default_value_t = 0.0)]
     min_support_pixels: f64,
     /// tc: rays each invocation carries (a power of two; default: as many as
-    /// make a subgroup carry 32 rays, 4 on lavapipe, 1 on GPUs). The image is
+    /// make a subgroup carry 16 rays, 2 on lavapipe, 1 on GPUs). The image is
     /// the same; for profiling the GPU's layout on a CPU driver.
     #[arg(long, value_name = "N")]
     rays_per_invocation: Option<u32>,

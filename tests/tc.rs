@@ -564,8 +564,8 @@ fn frames_on_a_reused_target_do_not_see_earlier_frames() {
     common::assert_validation_clean(&ctx);
 }
 
-/// An invocation may carry several rays (4 on lavapipe, 1 on GPUs with
-/// subgroups of 32): every count renders the image of one ray per invocation,
+/// An invocation may carry several rays (2 on lavapipe, 1 on GPUs with
+/// subgroups of 16 or more): every count renders the image of one ray per invocation,
 /// the layout a GPU runs, in each mode and without each cache.
 #[test]
 fn every_count_of_rays_per_invocation_renders_the_same_image() {
@@ -573,7 +573,7 @@ fn every_count_of_rays_per_invocation_renders_the_same_image() {
     let mut tc = TcRenderer::new(&ctx).unwrap();
     let auto = tc.rays_per_invocation(&ctx, 800 * 600);
     if ctx.info().subgroup_size == 8 {
-        assert_eq!(auto, 4, "subgroups of 8 carry 32 rays, as a warp does");
+        assert_eq!(auto, 2, "subgroups of 8 carry a 4x4 block of 16 rays");
     }
     assert_eq!(
         tc.rays_per_invocation(&ctx, 64 * 48),

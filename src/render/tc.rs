@@ -149,10 +149,17 @@ pub const MAX_RAYS_PER_INVOCATION: u32 = 8;
 /// Frames with fewer rays cast with one ray per invocation ([`rays_per_invocation`]).
 pub const WIDE_FRAME_RAYS: u64 = 1 << 17;
 
+/// Rays a subgroup of tc carries at least ([`rays_per_invocation`]).
+pub const SUBGROUP_RAYS: u32 = 16;
+
 /// Rays per invocation of tc's cast (specialization constant 13): as many as
-/// make a subgroup carry about 32 rays, as a warp of NVIDIA's does, so that
-/// a node-cache fill and its reads of the lists serve as many rays on a narrow
-/// SIMD (lavapipe's 8 lanes: 4 rays each) as on a GPU (32 or 64 lanes: 1).
+/// make a subgroup carry [`SUBGROUP_RAYS`] rays, so that a node-cache fill
+/// and its reads of the lists serve a 4x4 block of rays on a narrow SIMD
+/// (lavapipe's 8 lanes: 2 rays each) as on a GPU (16 lanes or more: 1). A
+/// wider block serves more rays per fill but tests each kept particle at
+/// more rays it misses: on lavapipe at 800x600, 32 rays per subgroup cast
+/// 1.0-1.25x faster than 16 and tested 3.3-4.5 candidates per useful pair
+/// against 2.1-2.9 (ARCHITECTURE.md).
 /// Only where every subgroup has the device's one size, the packet's rays
 /// divide evenly, a workgroup keeps at least one full subgroup and an
 /// invocation's samples fit the 32 bits of its live mask; and only for frames
@@ -168,7 +175,7 @@ pub fn rays_per_invocation(
     if info.min_subgroup_size != info.max_subgroup_size || frame_rays < WIDE_FRAME_RAYS {
         return 1;
     }
-    let mut r = (32 / size).clamp(1, MAX_RAYS_PER_INVOCATION);
+    let mut r = (SUBGROUP_RAYS / size).clamp(1, MAX_RAYS_PER_INVOCATION);
     while r > 1 && !rays_per_invocation_fits(shape, size, r) {
         r /= 2;
     }
@@ -371,8 +378,8 @@ impl TcRenderer {
     }
 
     /// Rays each invocation of the cast carries: `None` lets the device's
-    /// subgroup size pick ([`rays_per_invocation`]: 4 on lavapipe, 1 on
-    /// GPUs with subgroups of 32 or more). Any other count renders the same
+    /// subgroup size pick ([`rays_per_invocation`]: 2 on lavapipe, 1 on
+    /// GPUs with subgroups of 16 or more). Any other count renders the same
     /// image; it is for profiling and for testing the GPU layout on a CPU driver.
     pub fn set_rays_per_invocation(&mut self, ctx: &Context, rays: Option<u32>) -> Result<()> {
         if let Some(r) = rays {

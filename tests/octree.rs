@@ -140,6 +140,7 @@ fn check_against_twin(
     let lod_val: Vec<f32> = read(ctx, &tree.lod_value, a);
     let lod_mass: Vec<f32> = read(ctx, &tree.lod_mass, a);
     let lod_count: Vec<f32> = read(ctx, &tree.lod_count, a);
+    let lod_range: Vec<[f32; 2]> = read(ctx, &tree.lod_range, a);
     let edge = params.origin_edge[3];
     let range = ParticleSet::field_range(field);
     let scale = (range[1] - range[0])
@@ -176,6 +177,20 @@ fn check_against_twin(
             c.mass
         );
         assert_eq!(lod_count[r], c.count, "{name}: LOD {r} multiplicity");
+        // The range of the originals' values: min and max are exact, and the
+        // merged (weighted mean) value lies within it.
+        assert_eq!(lod_range[r], c.value_range, "{name}: LOD {r} value range");
+        if c.mass > 0.0 {
+            let slack = 1e-5 * scale;
+            assert!(
+                lod_range[r][0] <= lod_range[r][1]
+                    && lod_val[r] >= lod_range[r][0] - slack
+                    && lod_val[r] <= lod_range[r][1] + slack,
+                "{name}: LOD {r} value {} outside its originals' range {:?}",
+                lod_val[r],
+                lod_range[r]
+            );
+        }
     }
     // LOD influence cache: the CPU spread of the GPU's LOD particles, as sets.
     let le = counters[counter::LOD_ENTRIES] as usize;

@@ -5,6 +5,10 @@
 // et al.): weight m (mass, or h^3 without mass), position and value weighted
 // by m, volume summed, support grown to cover the merged supports but capped
 // at the node edge so that it still spreads into at most 8 nodes of its level.
+// Each also keeps the range (min, max) of the original values beneath it: a
+// Shepard-normalised sample is a convex combination of the values in its
+// reach, so LOD particles move it by at most the range over the originals
+// they stand for and those in reach (the bound an error tolerance reads).
 // CPU twin: src/octree/cpu.rs (lod_merge).
 #include "common.glsl"
 layout(local_size_x = 64) in;
@@ -26,6 +30,7 @@ layout(std430, set = 0, binding = 12) readonly buffer Counters { uint counters[]
 // counts that many times, so the weight sums (and the edge fade) keep the
 // magnitude of the particles it replaces.
 layout(std430, set = 0, binding = 13) buffer LodCounts { float lod_count[]; };
+layout(std430, set = 0, binding = 14) buffer LodRanges { vec2 lod_range[]; };
 
 layout(push_constant) uniform Push {
     uint level;
@@ -37,6 +42,7 @@ void main() {
     uint first_child = nodes[internal_node[r]].first_child;
     float w_sum = 0.0, wq_sum = 0.0, v_sum = 0.0, n_sum = 0.0;
     vec3 wp_sum = vec3(0.0);
+    vec2 range = vec2(uintBitsToFloat(0x7f800000u), uintBitsToFloat(0xff800000u));   // (min, max) of the original values: +inf, -inf
     // Pass 1: weighted sums.
     for (uint c = 0u; c < 8u; ++c) {
         OctreeNode child = nodes[first_child + c];
@@ -44,6 +50,7 @@ void main() {
             uint rc = (child.first_child - 1u) / 8u;
             float w = lod_mass[rc];
             w_sum += w; wp_sum += w * lod_pos_h[rc].xyz; wq_sum += w * lod_value[rc]; v_sum += lod_volume[rc]; n_sum += lod_count[rc];
+            if (w > 0.0) range = vec2(min(range.x, lod_range[rc].x), max(range.y, lod_range[rc].y));
         }
         for (uint e = child.own_start; e < child.own_start + child.own_count; ++e) {
             uint v = entry_values[e];
@@ -51,11 +58,13 @@ void main() {
             uint i = v & ~HOME_FLAG;
             float w = mass[i];
             w_sum += w; wp_sum += w * pos_h[i].xyz; wq_sum += w * value[i]; v_sum += volume[i]; n_sum += 1.0;
+            range = vec2(min(range.x, value[i]), max(range.y, value[i]));
         }
     }
     if (!(w_sum > 0.0)) {   // only spilled-over supports below: no LOD particle
         lod_pos_h[r] = vec4(0.0);
         lod_value[r] = 0.0; lod_mass[r] = 0.0; lod_volume[r] = 0.0; lod_count[r] = 0.0;
+        lod_range[r] = vec2(0.0);
         return;
     }
     vec3 centre = wp_sum / w_sum;
@@ -79,4 +88,5 @@ void main() {
     lod_mass[r] = w_sum;
     lod_volume[r] = v_sum;
     lod_count[r] = n_sum;
+    lod_range[r] = range;
 }

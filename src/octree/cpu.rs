@@ -353,6 +353,8 @@ pub struct LodParticle {
     pub volume: f32,
     /// Original particles it stands for.
     pub count: f32,
+    /// (min, max) of the original values it stands for.
+    pub value_range: [f32; 2],
 }
 
 fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
@@ -376,17 +378,25 @@ pub fn lod_merge(
         let level = key_level(internal[r]);
         let first_child = nodes[internal_node[r] as usize].first_child as usize;
         let mut items: Vec<([f32; 4], f32, f32, f32, f32)> = Vec::new();
+        let mut range = [f32::INFINITY, f32::NEG_INFINITY];
         for c in 0..8 {
             let child = nodes[first_child + c];
             if child.first_child != NONE {
                 let l = lod[(child.first_child as usize - 1) / 8];
                 items.push((l.pos_h, l.value, l.mass, l.volume, l.count));
+                if l.mass > 0.0 {
+                    range = [
+                        range[0].min(l.value_range[0]),
+                        range[1].max(l.value_range[1]),
+                    ];
+                }
             }
             for e in child.own_start..child.own_start + child.own_count {
                 let v = entry_values[e as usize];
                 if v & HOME_FLAG != 0 {
                     let (p, q, m, vol) = particles((v & !HOME_FLAG) as usize);
                     items.push((p, q, m, vol, 1.0));
+                    range = [range[0].min(q), range[1].max(q)];
                 }
             }
         }
@@ -422,6 +432,7 @@ pub fn lod_merge(
             mass: w_sum,
             volume: v_sum,
             count: n_sum,
+            value_range: range,
         };
     }
     lod

@@ -207,6 +207,8 @@ pub struct Octree {
     pub lod_volume: Buffer,
     /// Originals each LOD particle stands for (its kernel weight's multiplicity).
     pub lod_count: Buffer,
+    /// (min, max) of the original values beneath each LOD particle.
+    pub lod_range: Buffer,
     lod_counts: Buffer,
     pub lod_entry_keys: Buffer,
     pub lod_entry_values: Buffer,
@@ -301,6 +303,7 @@ impl Octree {
             lod_mass: b("lod mass", c.internal as u64, 4)?,
             lod_volume: b("lod volume", c.internal as u64, 4)?.with_texel_format(F32)?,
             lod_count: b("lod multiplicity", c.internal as u64, 4)?.with_texel_format(F32)?,
+            lod_range: b("lod value range", c.internal as u64, 8)?,
             lod_counts: b("lod spread counts", c.internal as u64, 4)?,
             lod_entry_keys: b("lod influence keys", c.lod_entries as u64, 4)?,
             lod_entry_values: b("lod influence values", c.lod_entries as u64, 4)?
@@ -348,6 +351,7 @@ impl Octree {
             &self.lod_mass,
             &self.lod_volume,
             &self.lod_count,
+            &self.lod_range,
             &self.lod_counts,
             &self.lod_entry_keys,
             &self.lod_entry_values,
@@ -828,6 +832,7 @@ impl OctreePipelines {
                     &tree.lod_volume,
                     &tree.counters,
                     &tree.lod_count,
+                    &tree.lod_range,
                 ],
                 push(&level),
                 &tree.args,

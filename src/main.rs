@@ -728,6 +728,7 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
         memory_bytes: report.memory_bytes,
         fallbacks: report.fallbacks.clone(),
         work: report.work,
+        coarse_sample_share: report.work.and_then(|w| w.coarse_sample_share()),
         error,
         compared_to: args.compare_to.map(|m| m.name().to_string()),
     };

@@ -516,7 +516,18 @@ fn far_camera_engages_lod_at_full_size() {
     let camera = scene.camera.moved_away(4.0).unwrap();
     let settings =
         RenderSettings::for_particles(&scene.particles, camera, scene.transfer.clone(), 800, 600);
-    let (with_lod, exact) = with_and_without_lod(&ctx, &tc, &scene.particles, field, &settings);
+    let (with_lod, lod_report) = tc
+        .render(
+            &ctx,
+            &scene.particles,
+            field,
+            &settings,
+            &TcSwitches::default(),
+        )
+        .unwrap();
+    let (exact, exact_report) = tc
+        .render(&ctx, &scene.particles, field, &settings, &no_lod())
+        .unwrap();
     let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
     assert!(metrics::compare(&exact, &cpu).unwrap().max_abs <= MAX_ABS);
     let lod_error = metrics::compare(&with_lod, &cpu).unwrap();
@@ -524,6 +535,14 @@ fn far_camera_engages_lod_at_full_size() {
         lod_error.max_abs > 1e-2,
         "LOD engages from afar: {lod_error:?}"
     );
+    // The counters say how much of the frame LOD reconstructed, and none without it.
+    let (lod_work, exact_work) = (lod_report.work.unwrap(), exact_report.work.unwrap());
+    assert!(
+        lod_work.coarse_samples > 0 && lod_work.coarse_samples <= lod_work.samples,
+        "{lod_work:?}"
+    );
+    assert_eq!(exact_work.coarse_samples, 0, "{exact_work:?}");
+    assert_eq!(exact_work.coarse_sample_share(), Some(0.0));
     assert!(lod_error.covered_pixels > 0);
     assert!(scene.camera.moved_away(0.0).is_err());
     common::assert_validation_clean(&ctx);

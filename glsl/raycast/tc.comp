@@ -156,7 +156,7 @@ uint octree_neighbour(uint i) { return texelFetch(neighbour_texels, int(i)).x; }
 #include "raycast/tc_shared.glsl"
 
 // Per invocation, in registers: the work counters of this pass (shared/work.glsl).
-uint work_tests = 0u, work_useful = 0u, work_kernels = 0u, work_refs = 0u, work_samples = 0u,
+uint work_tests = 0u, work_useful = 0u, work_kernels = 0u, work_refs = 0u, work_samples = 0u, work_coarse = 0u,
      work_barriers = 0u, work_fills = 0u;
 
 void packet_barrier() {
@@ -792,6 +792,7 @@ void main() {
         skip_rounds = resume_mid ? skip_rounds : 0u;
         pass_spent = spent + lane_cost;
         if (!resume_mid) work_samples += bitCount(own_live);
+        if (!resume_mid && target_level < leaf_depth) work_coarse += bitCount(own_live);
         resume_mid = false;
 
         // Field reconstruction over sub-boxes: the subgroup's whole slab when
@@ -993,6 +994,7 @@ void main() {
     work_add_subgroup(WORK_KERNEL_EVALUATIONS, work_kernels);
     work_add_subgroup(WORK_REFERENCES_READ, work_refs);
     work_add_subgroup(WORK_SAMPLES, work_samples);
+    work_add_subgroup(WORK_COARSE_SAMPLES, work_coarse);
     if (subgroupElect()) work_add(WORK_NODE_CACHE_FILLS, work_fills);
     if (mode != 0u) {
         packet_barrier();

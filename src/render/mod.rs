@@ -327,6 +327,7 @@ pub enum WorkCounter {
     ReferencesRead = 4,
     Samples = 5,
     NodeCacheFills = 6,
+    CoarseSamples = 7,
 }
 
 /// Work a cast did, counted on the GPU and summed over the frame: what a
@@ -339,8 +340,8 @@ pub struct Work {
     pub candidate_tests: u64,
     /// Those within the particle's support (a nonzero kernel weight).
     pub useful_pairs: u64,
-    /// Kernel evaluations executed (branch-free code evaluates every lane's
-    /// slices, so this can exceed the useful pairs).
+    /// Kernel evaluations executed: every lane's samples of each slice its
+    /// subgroup runs, so this can exceed the useful pairs.
     pub kernel_evaluations: u64,
     /// Workgroup barriers executed, summed over workgroups.
     pub barriers: u64,
@@ -350,6 +351,10 @@ pub struct Work {
     pub samples: u64,
     /// tc: node-cache fills.
     pub node_cache_fills: u64,
+    /// tc: samples reconstructed at a level coarser than the leaves (LOD
+    /// particles); `coarse_sample_share` is their share of `samples`.
+    #[serde(default)]
+    pub coarse_samples: u64,
 }
 
 impl Work {
@@ -366,7 +371,13 @@ impl Work {
             references_read: get(WorkCounter::ReferencesRead),
             samples: get(WorkCounter::Samples),
             node_cache_fills: get(WorkCounter::NodeCacheFills),
+            coarse_samples: get(WorkCounter::CoarseSamples),
         }
+    }
+
+    /// The share of samples reconstructed from LOD particles (None without samples).
+    pub fn coarse_sample_share(&self) -> Option<f64> {
+        (self.samples > 0).then(|| self.coarse_samples as f64 / self.samples as f64)
     }
 
     /// Candidate tests per useful pair (None without useful pairs).

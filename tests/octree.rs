@@ -141,6 +141,7 @@ fn check_against_twin(
     let lod_mass: Vec<f32> = read(ctx, &tree.lod_mass, a);
     let lod_count: Vec<f32> = read(ctx, &tree.lod_count, a);
     let lod_range: Vec<[f32; 2]> = read(ctx, &tree.lod_range, a);
+    let lod_fill: Vec<f32> = read(ctx, &tree.lod_fill, a);
     let edge = params.origin_edge[3];
     let range = ParticleSet::field_range(field);
     let scale = (range[1] - range[0])
@@ -180,6 +181,15 @@ fn check_against_twin(
         // The range of the originals' values: min and max are exact, and the
         // merged (weighted mean) value lies within it.
         assert_eq!(lod_range[r], c.value_range, "{name}: LOD {r} value range");
+        // The fill: sums of eighths, the same on both sides; a node holding a
+        // LOD particle is filled somewhere, and never more than whole.
+        assert_eq!(lod_fill[r], c.fill, "{name}: LOD {r} fill");
+        assert!(
+            (0.0..=1.0).contains(&lod_fill[r]) && (c.mass <= 0.0 || lod_fill[r] > 0.0),
+            "{name}: LOD {r} fill {} (mass {})",
+            lod_fill[r],
+            c.mass
+        );
         if c.mass > 0.0 {
             let slack = 1e-5 * scale;
             assert!(

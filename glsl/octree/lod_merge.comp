@@ -9,6 +9,10 @@
 // Shepard-normalised sample is a convex combination of the values in its
 // reach, so LOD particles move it by at most the range over the originals
 // they stand for and those in reach (the bound an error tolerance reads).
+// And its node's fill: the share of its volume in children that hold a home
+// particle, recursively (a leaf counts whole if it holds one). A node cut by
+// the free surface has a fill below 1, and its one LOD particle, which
+// spreads over the whole node, grows the silhouette there.
 // CPU twin: src/octree/cpu.rs (lod_merge).
 #include "common.glsl"
 layout(local_size_x = 64) in;
@@ -31,6 +35,7 @@ layout(std430, set = 0, binding = 12) readonly buffer Counters { uint counters[]
 // magnitude of the particles it replaces.
 layout(std430, set = 0, binding = 13) buffer LodCounts { float lod_count[]; };
 layout(std430, set = 0, binding = 14) buffer LodRanges { vec2 lod_range[]; };
+layout(std430, set = 0, binding = 15) buffer LodFills { float lod_fill[]; };
 
 layout(push_constant) uniform Push {
     uint level;
@@ -43,6 +48,7 @@ void main() {
     float w_sum = 0.0, wq_sum = 0.0, v_sum = 0.0, n_sum = 0.0;
     vec3 wp_sum = vec3(0.0);
     vec2 range = vec2(uintBitsToFloat(0x7f800000u), uintBitsToFloat(0xff800000u));   // (min, max) of the original values: +inf, -inf
+    float fill = 0.0;
     // Pass 1: weighted sums.
     for (uint c = 0u; c < 8u; ++c) {
         OctreeNode child = nodes[first_child + c];
@@ -52,15 +58,19 @@ void main() {
             w_sum += w; wp_sum += w * lod_pos_h[rc].xyz; wq_sum += w * lod_value[rc]; v_sum += lod_volume[rc]; n_sum += lod_count[rc];
             if (w > 0.0) range = vec2(min(range.x, lod_range[rc].x), max(range.y, lod_range[rc].y));
         }
+        bool home = false;
         for (uint e = child.own_start; e < child.own_start + child.own_count; ++e) {
             uint v = entry_values[e];
             if ((v & HOME_FLAG) == 0u) continue;
+            home = true;
             uint i = v & ~HOME_FLAG;
             float w = mass[i];
             w_sum += w; wp_sum += w * pos_h[i].xyz; wq_sum += w * value[i]; v_sum += volume[i]; n_sum += 1.0;
             range = vec2(min(range.x, value[i]), max(range.y, value[i]));
         }
+        fill += home ? 1.0 : (child.first_child != NONE ? lod_fill[(child.first_child - 1u) / 8u] : 0.0);
     }
+    lod_fill[r] = fill * 0.125;
     if (!(w_sum > 0.0)) {   // only spilled-over supports below: no LOD particle
         lod_pos_h[r] = vec4(0.0);
         lod_value[r] = 0.0; lod_mass[r] = 0.0; lod_volume[r] = 0.0; lod_count[r] = 0.0;

@@ -355,6 +355,9 @@ pub struct LodParticle {
     pub count: f32,
     /// (min, max) of the original values it stands for.
     pub value_range: [f32; 2],
+    /// The share of its node's volume in children holding a home particle,
+    /// recursively (a leaf holding one counts whole).
+    pub fill: f32,
 }
 
 fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
@@ -379,6 +382,7 @@ pub fn lod_merge(
         let first_child = nodes[internal_node[r] as usize].first_child as usize;
         let mut items: Vec<([f32; 4], f32, f32, f32, f32)> = Vec::new();
         let mut range = [f32::INFINITY, f32::NEG_INFINITY];
+        let mut fill = 0.0f32;
         for c in 0..8 {
             let child = nodes[first_child + c];
             if child.first_child != NONE {
@@ -391,14 +395,23 @@ pub fn lod_merge(
                     ];
                 }
             }
+            let mut home = false;
             for e in child.own_start..child.own_start + child.own_count {
                 let v = entry_values[e as usize];
                 if v & HOME_FLAG != 0 {
+                    home = true;
                     let (p, q, m, vol) = particles((v & !HOME_FLAG) as usize);
                     items.push((p, q, m, vol, 1.0));
                     range = [range[0].min(q), range[1].max(q)];
                 }
             }
+            fill += if home {
+                1.0
+            } else if child.first_child != NONE {
+                lod[(child.first_child as usize - 1) / 8].fill
+            } else {
+                0.0
+            };
         }
         let (mut w_sum, mut wq_sum, mut v_sum, mut n_sum) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
         let mut wp_sum = [0.0f32; 3];
@@ -411,6 +424,7 @@ pub fn lod_merge(
             wq_sum += w * q;
             v_sum += v;
         }
+        lod[r].fill = fill * 0.125;
         if !(w_sum > 0.0) {
             continue;
         }
@@ -433,6 +447,7 @@ pub fn lod_merge(
             volume: v_sum,
             count: n_sum,
             value_range: range,
+            fill: fill * 0.125,
         };
     }
     lod

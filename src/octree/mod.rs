@@ -209,6 +209,8 @@ pub struct Octree {
     pub lod_count: Buffer,
     /// (min, max) of the original values beneath each LOD particle.
     pub lod_range: Buffer,
+    /// The share of each internal node's volume its particles fill (cpu::LodParticle::fill).
+    pub lod_fill: Buffer,
     lod_counts: Buffer,
     pub lod_entry_keys: Buffer,
     pub lod_entry_values: Buffer,
@@ -304,6 +306,7 @@ impl Octree {
             lod_volume: b("lod volume", c.internal as u64, 4)?.with_texel_format(F32)?,
             lod_count: b("lod multiplicity", c.internal as u64, 4)?.with_texel_format(F32)?,
             lod_range: b("lod value range", c.internal as u64, 8)?,
+            lod_fill: b("lod fill", c.internal as u64, 4)?,
             lod_counts: b("lod spread counts", c.internal as u64, 4)?,
             lod_entry_keys: b("lod influence keys", c.lod_entries as u64, 4)?,
             lod_entry_values: b("lod influence values", c.lod_entries as u64, 4)?
@@ -352,6 +355,7 @@ impl Octree {
             &self.lod_volume,
             &self.lod_count,
             &self.lod_range,
+            &self.lod_fill,
             &self.lod_counts,
             &self.lod_entry_keys,
             &self.lod_entry_values,
@@ -833,6 +837,7 @@ impl OctreePipelines {
                     &tree.counters,
                     &tree.lod_count,
                     &tree.lod_range,
+                    &tree.lod_fill,
                 ],
                 push(&level),
                 &tree.args,

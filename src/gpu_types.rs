@@ -67,6 +67,10 @@ pub struct TcParams {
     pub mode: [u32; 4],
     /// x: LOD bias in levels, y: iso value, z: iso opacity (mixed), w: pixel size at unit distance.
     pub lod: [f32; 4],
+    /// x: the widest range of original values a LOD particle may stand for,
+    /// y: the least fill of its node (from the error tolerance); z: 1 where a
+    /// tolerance is set (0: the footprint rule alone); w: unused.
+    pub tolerance: [f32; 4],
 }
 
 #[repr(C)]
@@ -225,6 +229,7 @@ pub fn layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
                 ("switches", offset_of!(TcParams, switches)),
                 ("mode", offset_of!(TcParams, mode)),
                 ("lod", offset_of!(TcParams, lod)),
+                ("tolerance", offset_of!(TcParams, tolerance)),
             ],
         ),
         (

@@ -172,6 +172,13 @@ struct TcArgs {
     /// tc: levels coarser (> 0) or finer (< 0) than the slab footprint asks for.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     lod_bias: f32,
+    /// tc: the error LOD may add, as a share of the transfer function's
+    /// domain: a slab reads a level's LOD particles only where its nodes of
+    /// that level are filled to at least 1 - E and each LOD particle stands
+    /// for values within E x the domain's width; elsewhere a finer level.
+    /// 0 is exact (as --no-lod); inf (the default) is the paper's footprint rule.
+    #[arg(long, value_name = "E", default_value_t = topocast::render::tc::DEFAULT_TOLERANCE)]
+    tolerance: f32,
 }
 
 impl TcArgs {
@@ -182,6 +189,7 @@ impl TcArgs {
             slab_cache: !self.no_slab_cache,
             lod: !self.no_lod,
             lod_bias: self.lod_bias,
+            tolerance: self.tolerance,
         }
     }
 }

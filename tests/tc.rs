@@ -548,6 +548,57 @@ fn far_camera_engages_lod_at_full_size() {
     common::assert_validation_clean(&ctx);
 }
 
+/// The error tolerance (`TcSwitches::tolerance`): 0 renders the image
+/// without LOD; a small one keeps the far camera's error within 1 % of the
+/// covered pixels where the paper's footprint rule alone (infinity, the
+/// default) leaves most of them off; a loose one lets LOD engage in part,
+/// with less error than the footprint rule.
+#[test]
+fn the_error_tolerance_bounds_what_lod_costs() {
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let scene = scenes::fountain(scenes::DEFAULT_SEED);
+    let field = scene.particles.field(&scene.field).unwrap();
+    let camera = scene.camera.moved_away(4.0).unwrap();
+    let settings =
+        RenderSettings::for_particles(&scene.particles, camera, scene.transfer.clone(), 800, 600);
+    let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
+    let render = |tolerance: f32| {
+        let switches = TcSwitches {
+            tolerance,
+            ..TcSwitches::default()
+        };
+        let (image, report) = tc
+            .render(&ctx, &scene.particles, field, &settings, &switches)
+            .unwrap();
+        let error = metrics::compare(&image, &cpu).unwrap();
+        (image, error, report.work.unwrap())
+    };
+    let (exact, _) = tc
+        .render(&ctx, &scene.particles, field, &settings, &no_lod())
+        .unwrap();
+    let (zero, _, zero_work) = render(0.0);
+    assert!(zero.pixels == exact.pixels, "tolerance 0 is --no-lod");
+    assert_eq!(zero_work.coarse_samples, 0);
+    let (_, rule, rule_work) = render(f32::INFINITY);
+    let (_, tight, _) = render(0.03);
+    let (_, loose, loose_work) = render(0.5);
+    assert!(
+        rule.frac_covered_pixels_over_3pct > 0.5 && rule_work.coarse_samples > 0,
+        "the footprint rule alone: {rule:?}"
+    );
+    assert!(
+        tight.frac_covered_pixels_over_3pct <= 0.01 && tight.psnr_db >= 45.0,
+        "tolerance 0.03: {tight:?}"
+    );
+    assert!(
+        loose_work.coarse_samples > 0
+            && loose.frac_covered_pixels_over_3pct < rule.frac_covered_pixels_over_3pct,
+        "tolerance 0.5: {loose:?} ({loose_work:?}) against {rule:?}"
+    );
+    common::assert_validation_clean(&ctx);
+}
+
 /// Frames on one reused target (as simulate, view and embedding render) are
 /// each the same image: a packet resumed in a later pass must never read
 /// pixels of an earlier frame. It did without the influence cache on the

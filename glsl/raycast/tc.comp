@@ -133,6 +133,10 @@ layout(std430, set = 0, binding = 23) buffer TcPartial { uint partial[]; };
 // reference's particle is one fetch, not two in a chain through its index.
 layout(set = 0, binding = 24) uniform samplerBuffer entry_pos_h;   // xyz, h
 layout(set = 0, binding = 25) uniform samplerBuffer entry_value;   // value, volume
+// Per LOD particle: the (min, max) of the original values it stands for and
+// its node's fill (octree/lod_merge.comp), read by the error tolerance.
+layout(set = 0, binding = 26) uniform samplerBuffer lod_range;
+layout(set = 0, binding = 27) uniform samplerBuffer lod_fill;
 
 layout(push_constant) uniform Push {
     uint pass;      // 0: first pass (initialises the packet), > 0: resume
@@ -419,6 +423,57 @@ bool box_fits(out ivec3 clo, out ivec3 chi) {
     clo = node_coords(tree, box_lo, target_level);
     chi = node_coords(tree, box_hi, target_level);
     return all(lessThanEqual(chi - clo, ivec3(1)));
+}
+
+// The error tolerance (TcParams.tolerance): whether every LOD particle the
+// sub-box's corner nodes at the target level list stands for values within
+// the allowed range and comes from a node filled at least as much as allowed.
+// A Shepard-normalised sample is a convex combination of the values in its
+// reach, so the first bounds how far LOD moves a sample's value; the second
+// keeps LOD off nodes the free surface cuts, whose one particle would spread
+// over their empty part; the corner nodes themselves must be as full, or a
+// full neighbour's particle would spread over their empty part. Walks the
+// corners as gather_influence does; a box that spans more than 2 nodes per
+// axis, a corner in no node of the level, or a list longer than 64, fails.
+// `cost`: the loop iterations spent.
+bool lod_within_tolerance(TcParams cfg, inout uint cost) {
+    ivec3 clo, chi;
+    if (!box_fits(clo, chi)) return false;
+    uvec3 split = uvec3(notEqual(chi, clo));
+    uint split_bits = split.x << 2u | split.y << 1u | split.z;
+    uint todo = 0u;
+    [[unroll]] for (uint c = 0u; c < 8u; ++c) if ((c & ~split_bits) == 0u) todo |= 1u << c;
+    bool ok = true;
+    uint depth = leaf_depth;
+    uint guard = 0u;
+    do {
+        ++cost;
+        uint corner = uint(findLSB(todo));
+        todo &= todo - 1u;
+        uvec3 mc = uvec3(node_coords(tree, box_corner(corner), depth));
+        build_key_stack(mc, depth);
+        uint steps = 2u;
+        uint node = walk_key_stack(interest, mc, target_level, depth, steps);
+        cost += steps;
+        ok = ok && node != NONE;
+        OctreeNode n = octree_node(node == NONE ? 0u : node);
+        // The sampled region itself: a node of the level (not an empty cell),
+        // filled as much as allowed (a LOD particle of a full neighbour would
+        // spread over its empty part).
+        bool here = n.level == target_level && n.first_child != NONE;
+        ok = ok && here && texelFetch(lod_fill, int(here ? (n.first_child - 1u) / 8u : 0u)).x >= cfg.tolerance.y;
+        uint count = n.level == target_level ? n.lod_count : 0u;
+        ok = ok && count <= 64u;
+        count = min(count, 64u);
+        for (uint i = 0u; i < count; ++i) {
+            uint j = texelFetch(lod_entry_values, int(n.lod_start + i)).x & ~HOME_FLAG;
+            vec2 range = texelFetch(lod_range, int(j)).xy;
+            float fill = texelFetch(lod_fill, int(j)).x;
+            ok = ok && range.y - range.x <= cfg.tolerance.x && fill >= cfg.tolerance.y;
+        }
+        cost += count;
+    } while (todo != 0u && ++guard < 8u);
+    return ok;
 }
 
 // The slab's gather over one sub-box, with the influence cache (uniform
@@ -770,8 +825,6 @@ void main() {
             float footprint = max(float(SLAB_EDGE) * (float(k) + 0.5 * float(SLICES)) * step * cfg.lod.w, float(SLICES) * step);
             float want = footprint * exp2(cfg.lod.x);
             while (target_level > 0u && level_edge(tree, target_level) < want) --target_level;
-            // Reported: a coarser level is an approximation (STABILITY.md gives its error).
-            if (target_level < leaf_depth && subgroup_in_image && !resume_mid && subgroupElect()) atomicAdd(flags.lod_slabs, 1u);
         }
 
         // This invocation's samples of the slab.
@@ -792,7 +845,6 @@ void main() {
         skip_rounds = resume_mid ? skip_rounds : 0u;
         pass_spent = spent + lane_cost;
         if (!resume_mid) work_samples += bitCount(own_live);
-        if (!resume_mid && target_level < leaf_depth) work_coarse += bitCount(own_live);
         resume_mid = false;
 
         // Field reconstruction over sub-boxes: the subgroup's whole slab when
@@ -801,6 +853,15 @@ void main() {
         // a ray's does not fit. A do-while, so the common case runs one body.
         box_lo = vec3(0.0); box_hi = vec3(0.0);
         sub_box(float(k) * step, float(k + SLICES - 1u) * step, bulge, 0xFFFFFFFFu);
+        // The error tolerance: a finer level, down to the leaves, where the
+        // level's LOD particles would add more error than it allows.
+        if (LEVEL_OF_DETAIL && cfg.tolerance.z != 0.0) {
+            uint refine = 0u;
+            while (target_level < leaf_depth && !lod_within_tolerance(cfg, lane_cost) && ++refine < 32u) ++target_level;
+        }
+        // Reported: a coarser level is an approximation (STABILITY.md gives its error).
+        if (LEVEL_OF_DETAIL && target_level < leaf_depth && subgroup_in_image && !resume_mid && subgroupElect()) atomicAdd(flags.lod_slabs, 1u);
+        if (!resume_mid && target_level < leaf_depth) work_coarse += bitCount(own_live);
         ivec3 clo, chi;
         bool whole_fits = box_fits(clo, chi);
         bool per_ray = !NODE_CACHE || !whole_fits;

@@ -305,8 +305,9 @@ impl Octree {
             lod_mass: b("lod mass", c.internal as u64, 4)?,
             lod_volume: b("lod volume", c.internal as u64, 4)?.with_texel_format(F32)?,
             lod_count: b("lod multiplicity", c.internal as u64, 4)?.with_texel_format(F32)?,
-            lod_range: b("lod value range", c.internal as u64, 8)?,
-            lod_fill: b("lod fill", c.internal as u64, 4)?,
+            lod_range: b("lod value range", c.internal as u64, 8)?
+                .with_texel_format(vk::Format::R32G32_SFLOAT)?,
+            lod_fill: b("lod fill", c.internal as u64, 4)?.with_texel_format(F32)?,
             lod_counts: b("lod spread counts", c.internal as u64, 4)?,
             lod_entry_keys: b("lod influence keys", c.lod_entries as u64, 4)?,
             lod_entry_values: b("lod influence values", c.lod_entries as u64, 4)?

@@ -23,7 +23,20 @@ pub struct TcSwitches {
     pub lod: bool,
     /// Levels coarser (> 0) or finer (< 0) than the slab's footprint asks for.
     pub lod_bias: f32,
+    /// The error LOD may add, as a share of the transfer function's domain
+    /// (ARCHITECTURE.md): a slab reads a level's LOD particles only where its
+    /// corner nodes of that level exist and are filled to at least
+    /// 1 - `tolerance`, and every LOD particle they list stands for values
+    /// within `tolerance` x the domain's width and comes from a node as full;
+    /// elsewhere a finer level, down to the leaves. 0 is exact (as
+    /// `lod: false`); infinity (the default) is the paper's footprint rule alone.
+    pub tolerance: f32,
 }
+
+/// The default error tolerance of tc's LOD ([`TcSwitches::tolerance`]): the
+/// paper's rule, until the tolerance's measures let LOD engage where it pays
+/// (issue 18).
+pub const DEFAULT_TOLERANCE: f32 = f32::INFINITY;
 
 impl Default for TcSwitches {
     fn default() -> Self {
@@ -33,6 +46,7 @@ impl Default for TcSwitches {
             slab_cache: true,
             lod: true,
             lod_bias: 0.0,
+            tolerance: DEFAULT_TOLERANCE,
         }
     }
 }
@@ -76,6 +90,9 @@ impl TcSwitches {
         }
         if self.lod && self.lod_bias != 0.0 {
             s.push_str(&format!(" --lod-bias {}", self.lod_bias));
+        }
+        if self.lod && self.tolerance != DEFAULT_TOLERANCE {
+            s.push_str(&format!(" --tolerance {}", self.tolerance));
         }
         s
     }
@@ -422,6 +439,11 @@ impl TcRenderer {
         entry_copies: bool,
         frame_rays: u64,
     ) -> Result<Rc<ComputeStage>> {
+        // A tolerance of 0 allows no LOD error: the variant without LOD.
+        let switches = &TcSwitches {
+            lod: switches.lod && switches.tolerance > 0.0,
+            ..*switches
+        };
         let rays_per_lane = self.rays_per_invocation(ctx, frame_rays);
         if self.shape.edge < 4 && mode != RenderMode::Dvr {
             return Err(Error::Invalid(
@@ -500,6 +522,12 @@ impl TcRenderer {
                 settings.iso_opacity,
                 pixel as f32,
             ],
+            tolerance: {
+                let [lo, hi] = settings.transfer.domain;
+                let e = switches.tolerance.max(0.0);
+                let checked = e.is_finite() as u32 as f32;
+                [e * (hi - lo).abs(), 1.0 - e, checked, 0.0]
+            },
         }
     }
 
@@ -548,6 +576,8 @@ impl TcRenderer {
             &target.partial,
             &tree.entry_pos_h,
             &tree.entry_value,
+            &tree.lod_range,
+            &tree.lod_fill,
         ];
         if first == 0 {
             // A frame starts from a clean target: nothing of an earlier frame's

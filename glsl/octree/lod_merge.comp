@@ -9,10 +9,10 @@
 // Shepard-normalised sample is a convex combination of the values in its
 // reach, so LOD particles move it by at most the range over the originals
 // they stand for and those in reach (the bound an error tolerance reads).
-// And its node's fill: the share of its volume in children that hold a home
-// particle, recursively (a leaf counts whole if it holds one). A node cut by
-// the free surface has a fill below 1, and its one LOD particle, which
-// spreads over the whole node, grows the silhouette there.
+// And its node's fill: the share of its volume in leaves some support
+// reaches (a leaf with a nonempty influence list counts whole), recursively.
+// A node cut by the free surface has a fill below 1, and its one LOD
+// particle, which spreads over the whole node, grows the silhouette there.
 // CPU twin: src/octree/cpu.rs (lod_merge).
 #include "common.glsl"
 layout(local_size_x = 64) in;
@@ -58,17 +58,15 @@ void main() {
             w_sum += w; wp_sum += w * lod_pos_h[rc].xyz; wq_sum += w * lod_value[rc]; v_sum += lod_volume[rc]; n_sum += lod_count[rc];
             if (w > 0.0) range = vec2(min(range.x, lod_range[rc].x), max(range.y, lod_range[rc].y));
         }
-        bool home = false;
         for (uint e = child.own_start; e < child.own_start + child.own_count; ++e) {
             uint v = entry_values[e];
             if ((v & HOME_FLAG) == 0u) continue;
-            home = true;
             uint i = v & ~HOME_FLAG;
             float w = mass[i];
             w_sum += w; wp_sum += w * pos_h[i].xyz; wq_sum += w * value[i]; v_sum += volume[i]; n_sum += 1.0;
             range = vec2(min(range.x, value[i]), max(range.y, value[i]));
         }
-        fill += home ? 1.0 : (child.first_child != NONE ? lod_fill[(child.first_child - 1u) / 8u] : 0.0);
+        fill += child.first_child != NONE ? lod_fill[(child.first_child - 1u) / 8u] : (child.own_count > 0u ? 1.0 : 0.0);
     }
     lod_fill[r] = fill * 0.125;
     if (!(w_sum > 0.0)) {   // only spilled-over supports below: no LOD particle

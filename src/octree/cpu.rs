@@ -355,8 +355,8 @@ pub struct LodParticle {
     pub count: f32,
     /// (min, max) of the original values it stands for.
     pub value_range: [f32; 2],
-    /// The share of its node's volume in children holding a home particle,
-    /// recursively (a leaf holding one counts whole).
+    /// The share of its node's volume in leaves some support reaches (a leaf
+    /// with a nonempty influence list counts whole), recursively.
     pub fill: f32,
 }
 
@@ -395,20 +395,18 @@ pub fn lod_merge(
                     ];
                 }
             }
-            let mut home = false;
             for e in child.own_start..child.own_start + child.own_count {
                 let v = entry_values[e as usize];
                 if v & HOME_FLAG != 0 {
-                    home = true;
                     let (p, q, m, vol) = particles((v & !HOME_FLAG) as usize);
                     items.push((p, q, m, vol, 1.0));
                     range = [range[0].min(q), range[1].max(q)];
                 }
             }
-            fill += if home {
-                1.0
-            } else if child.first_child != NONE {
+            fill += if child.first_child != NONE {
                 lod[(child.first_child as usize - 1) / 8].fill
+            } else if child.own_count > 0 {
+                1.0
             } else {
                 0.0
             };

@@ -209,7 +209,7 @@ pub struct Octree {
     pub lod_count: Buffer,
     /// (min, max) of the original values beneath each LOD particle.
     pub lod_range: Buffer,
-    /// The share of each internal node's volume its particles fill (cpu::LodParticle::fill).
+    /// The share of each internal node's volume its supports reach (cpu::LodParticle::fill).
     pub lod_fill: Buffer,
     lod_counts: Buffer,
     pub lod_entry_keys: Buffer,

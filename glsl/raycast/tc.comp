@@ -425,6 +425,17 @@ bool box_fits(out ivec3 clo, out ivec3 chi) {
     return all(lessThanEqual(chi - clo, ivec3(1)));
 }
 
+// The box's distinct corners (bit c: corner c, see box_corner) at the level
+// of its node coordinates clo..chi: along an axis the box lies in one node or
+// two, so corners differing only along an axis of one node are the same.
+uint distinct_corners(ivec3 clo, ivec3 chi) {
+    uvec3 split = uvec3(notEqual(chi, clo));
+    uint split_bits = split.x << 2u | split.y << 1u | split.z;
+    uint corners = 0u;
+    [[unroll]] for (uint c = 0u; c < 8u; ++c) if ((c & ~split_bits) == 0u) corners |= 1u << c;
+    return corners;
+}
+
 // The error tolerance (TcParams.tolerance): whether every LOD particle the
 // sub-box's corner nodes at the target level list stands for values within
 // the allowed range and comes from a node filled at least as much as allowed.
@@ -439,10 +450,7 @@ bool box_fits(out ivec3 clo, out ivec3 chi) {
 bool lod_within_tolerance(TcParams cfg, inout uint cost) {
     ivec3 clo, chi;
     if (!box_fits(clo, chi)) return false;
-    uvec3 split = uvec3(notEqual(chi, clo));
-    uint split_bits = split.x << 2u | split.y << 1u | split.z;
-    uint todo = 0u;
-    [[unroll]] for (uint c = 0u; c < 8u; ++c) if ((c & ~split_bits) == 0u) todo |= 1u << c;
+    uint todo = distinct_corners(clo, chi);
     bool ok = true;
     uint depth = leaf_depth;
     uint guard = 0u;
@@ -486,11 +494,7 @@ bool lod_within_tolerance(TcParams cfg, inout uint cost) {
 uint gather_influence(ivec3 clo, ivec3 chi, out uint refs, inout uint cn[8]) {
     uint cost = 0u;
     refs = 0u;
-    // The distinct corners: along an axis the box lies in one node or two.
-    uvec3 split = uvec3(notEqual(chi, clo));
-    uint split_bits = split.x << 2u | split.y << 1u | split.z;
-    uint corners = 0u;
-    [[unroll]] for (uint c = 0u; c < 8u; ++c) if ((c & ~split_bits) == 0u) corners |= 1u << c;
+    uint corners = distinct_corners(clo, chi);
     uint todo = corners;
     uint chain = NONE, pending_lod = NONE;
     uint corner = 0u, corner_node = NONE, visited = 0u;

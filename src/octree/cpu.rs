@@ -422,8 +422,9 @@ pub fn lod_merge(
             wq_sum += w * q;
             v_sum += v;
         }
-        lod[r].fill = fill * 0.125;
+        let fill = fill * 0.125;
         if !(w_sum > 0.0) {
+            lod[r].fill = fill;
             continue;
         }
         let centre = wp_sum.map(|s| s / w_sum);
@@ -445,7 +446,7 @@ pub fn lod_merge(
             volume: v_sum,
             count: n_sum,
             value_range: range,
-            fill: fill * 0.125,
+            fill,
         };
     }
     lod

@@ -41,12 +41,27 @@ fn with_and_without_lod(
     set: &topocast::ParticleSet,
     field: &[f32],
     settings: &RenderSettings,
-) -> (topocast::Image, topocast::Image) {
-    let (with_lod, _) = tc
+) -> (Rendered, Rendered) {
+    let with_lod = tc
         .render(ctx, set, field, settings, &TcSwitches::default())
         .unwrap();
-    let (exact, _) = tc.render(ctx, set, field, settings, &no_lod()).unwrap();
+    let exact = tc.render(ctx, set, field, settings, &no_lod()).unwrap();
     (with_lod, exact)
+}
+
+/// An image and the report of the render that made it.
+type Rendered = (topocast::Image, topocast::render::RenderReport);
+
+/// The fountain seen from 4x its camera's distance at 800x600, where slabs
+/// outgrow the leaves, and its f64 reference image.
+fn far_fountain() -> (scenes::Scene, RenderSettings, topocast::Image) {
+    let scene = scenes::fountain(scenes::DEFAULT_SEED);
+    let camera = scene.camera.moved_away(4.0).unwrap();
+    let settings =
+        RenderSettings::for_particles(&scene.particles, camera, scene.transfer.clone(), 800, 600);
+    let field = scene.particles.field(&scene.field).unwrap();
+    let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
+    (scene, settings, cpu)
 }
 
 #[test]
@@ -131,9 +146,11 @@ fn a_slab_too_large_for_one_pass_pauses_and_stays_exact() {
     let settings = RenderSettings::for_particles(&set, camera, tf, 64, 48);
     let (cpu, _) = reference::render(&set, field, &settings).unwrap();
     // One ray per invocation (what a frame this small and a GPU cast) and,
-    // where the subgroups allow, the 4 of a large frame on lavapipe.
+    // where the subgroups allow, the count of a large frame on lavapipe (2)
+    // and a wider one (4).
     let mut counts = vec![1];
     if ctx.info().subgroup_size == 8 {
+        counts.push(tc.rays_per_invocation(&ctx, 800 * 600));
         counts.push(4);
     }
     for (rays, switches) in counts
@@ -465,7 +482,8 @@ fn lod_levels_agree_across_packets() {
         200,
         150,
     );
-    let (with_lod, exact) = with_and_without_lod(&ctx, &tc, &scene.particles, field, &settings);
+    let ((with_lod, _), (exact, _)) =
+        with_and_without_lod(&ctx, &tc, &scene.particles, field, &settings);
     assert!(
         metrics::compare(&with_lod, &exact).unwrap().max_abs > 1e-2,
         "LOD engages at this size"
@@ -511,24 +529,10 @@ fn far_camera_engages_lod_at_full_size() {
     // full-detail variant still matches the reference.
     let ctx = common::gpu();
     let tc = TcRenderer::new(&ctx).unwrap();
-    let scene = scenes::fountain(scenes::DEFAULT_SEED);
+    let (scene, settings, cpu) = far_fountain();
     let field = scene.particles.field(&scene.field).unwrap();
-    let camera = scene.camera.moved_away(4.0).unwrap();
-    let settings =
-        RenderSettings::for_particles(&scene.particles, camera, scene.transfer.clone(), 800, 600);
-    let (with_lod, lod_report) = tc
-        .render(
-            &ctx,
-            &scene.particles,
-            field,
-            &settings,
-            &TcSwitches::default(),
-        )
-        .unwrap();
-    let (exact, exact_report) = tc
-        .render(&ctx, &scene.particles, field, &settings, &no_lod())
-        .unwrap();
-    let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
+    let ((with_lod, lod_report), (exact, exact_report)) =
+        with_and_without_lod(&ctx, &tc, &scene.particles, field, &settings);
     assert!(metrics::compare(&exact, &cpu).unwrap().max_abs <= MAX_ABS);
     let lod_error = metrics::compare(&with_lod, &cpu).unwrap();
     assert!(
@@ -557,12 +561,8 @@ fn far_camera_engages_lod_at_full_size() {
 fn the_error_tolerance_bounds_what_lod_costs() {
     let ctx = common::gpu();
     let tc = TcRenderer::new(&ctx).unwrap();
-    let scene = scenes::fountain(scenes::DEFAULT_SEED);
+    let (scene, settings, cpu) = far_fountain();
     let field = scene.particles.field(&scene.field).unwrap();
-    let camera = scene.camera.moved_away(4.0).unwrap();
-    let settings =
-        RenderSettings::for_particles(&scene.particles, camera, scene.transfer.clone(), 800, 600);
-    let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
     let render = |tolerance: f32| {
         let switches = TcSwitches {
             tolerance,

@@ -177,7 +177,7 @@ struct TcArgs {
     /// that level are filled to at least 1 - E and each LOD particle stands
     /// for values within E x the domain's width; elsewhere a finer level.
     /// 0 is exact (as --no-lod); inf (the default) is the paper's footprint rule.
-    #[arg(long, value_name = "E", default_value_t = topocast::render::tc::DEFAULT_TOLERANCE)]
+    #[arg(long, value_name = "E", default_value_t = topocast::render::tc::DEFAULT_TOLERANCE, value_parser = parse_tolerance, allow_hyphen_values = true)]
     tolerance: f32,
 }
 
@@ -380,6 +380,16 @@ struct OccupancyArgs {
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
+}
+
+/// An error tolerance: a number of at least 0 (`inf` allowed).
+fn parse_tolerance(s: &str) -> std::result::Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(e) if e >= 0.0 => Ok(e),
+        _ => Err(format!(
+            "{s:?} is no tolerance: give a share of the transfer function's domain, 0 or more (0: exact, inf: the footprint rule alone)"
+        )),
+    }
 }
 
 fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {

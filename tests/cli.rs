@@ -184,6 +184,21 @@ fn input_csv_renders_and_bad_input_fails_clearly() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown scene 'nowhere'"));
+
+    // An error tolerance is a share of 0 or more: a negative one or NaN is
+    // refused before anything renders, not taken as "no LOD".
+    for bad in ["-0.1", "nan", "three"] {
+        let out = topocast()
+            .args(["render", "--scene", "dam", "--tolerance", bad])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "--tolerance {bad}: {stderr}");
+        assert!(
+            stderr.contains("is no tolerance"),
+            "--tolerance {bad}: {stderr}"
+        );
+    }
 }
 
 #[test]

@@ -29,7 +29,8 @@ pub struct TcSwitches {
     /// 1 - `tolerance`, and every LOD particle they list stands for values
     /// within `tolerance` x the domain's width and comes from a node as full;
     /// elsewhere a finer level, down to the leaves. 0 is exact (as
-    /// `lod: false`); infinity (the default) is the paper's footprint rule alone.
+    /// `lod: false`; so is a negative value or NaN); infinity (the default)
+    /// is the paper's footprint rule alone.
     pub tolerance: f32,
 }
 

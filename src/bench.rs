@@ -55,9 +55,21 @@ pub struct BenchOptions {
     /// Only these methods of Table 1's grid (labels as in the table: `basic`,
     /// `tc`, `tc --no-lod`, ...; the reference always runs); empty: all.
     pub methods: Vec<String>,
+    /// The error tolerance of every tc row of the grid (`render --tolerance`).
+    pub tolerance: f32,
+    /// The tolerances of the trade-off sweep's curve.
+    pub tolerances: Vec<f32>,
 }
 
 impl BenchOptions {
+    /// tc's switches for a row of Table 1's grid: the column's, at the run's tolerance.
+    fn grid_switches(&self, column: TcSwitches) -> TcSwitches {
+        TcSwitches {
+            tolerance: self.tolerance,
+            ..column
+        }
+    }
+
     fn runs_method(&self, label: &str) -> bool {
         self.methods.is_empty() || self.methods.iter().any(|m| m == label)
     }
@@ -86,6 +98,8 @@ impl BenchOptions {
             support_radius: None,
             field: None,
             methods: Vec::new(),
+            tolerance: crate::render::tc::DEFAULT_TOLERANCE,
+            tolerances: TOLERANCES.to_vec(),
         }
     }
 }
@@ -310,6 +324,8 @@ fn commit() -> String {
 
 const LOD_BIASES: [f32; 3] = [1.0, 2.0, 3.0];
 const STEP_FACTORS: [f32; 3] = [0.5, 2.0, 4.0];
+/// The error tolerances of the trade-off sweep's curve.
+pub const TOLERANCES: [f32; 5] = [0.005, 0.01, 0.02, 0.05, 0.2];
 pub const SCALING_PARTICLES: [usize; 5] = [10_000, 30_000, 100_000, 300_000, 1_000_000];
 pub const SCALING_SIZES: [(u32, u32); 4] = [(256, 256), (640, 480), (1280, 720), (1920, 1080)];
 pub const SLAB_EDGES: [u32; 3] = [4, 8, 16];
@@ -568,8 +584,9 @@ fn progress_steps(o: &BenchOptions) -> u64 {
     let views = (subject_specs(o).len() * o.camera_distances.len()) as u64;
     let mut n = views * (1 + 6 * frames);
     if o.tradeoff {
-        n +=
-            subject_specs(o).len() as u64 * (LOD_BIASES.len() + STEP_FACTORS.len()) as u64 * frames;
+        n += subject_specs(o).len() as u64
+            * (LOD_BIASES.len() + STEP_FACTORS.len() + o.tolerances.len()) as u64
+            * frames;
     }
     if o.scaling {
         let few = (o.runs.min(2) + 1) as u64;
@@ -652,10 +669,12 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
                 let m = bench.basic(&s, &settings, runs, &truth)?;
                 rows.push(BenchRow::new(&s.name, distance, n, m));
             }
-            for switches in TcSwitches::table1() {
-                if !options.runs_method(&switches.label()) {
+            for column in TcSwitches::table1() {
+                // (`--methods` names the columns; the tolerance is the run's.)
+                if !options.runs_method(&column.label()) {
                     continue;
                 }
+                let switches = options.grid_switches(column);
                 let m = bench.tc(
                     None, &s, &built, &target, &settings, &switches, runs, &truth,
                 )?;
@@ -664,11 +683,32 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
             if distance != options.camera_distances[0] {
                 continue;
             }
-            // The trade-off sweep, from the first camera: LOD bias, then step size.
+            // The trade-off sweep, from the first camera: the error tolerance's
+            // curve, the paper's LOD rule with a bias, then a uniform step.
             if options.tradeoff {
+                for &tolerance in &options.tolerances {
+                    let switches = TcSwitches {
+                        tolerance,
+                        ..Default::default()
+                    };
+                    let m = bench.tc(
+                        None, &s, &built, &target, &settings, &switches, runs, &truth,
+                    )?;
+                    tradeoff.push(SweepPoint {
+                        scene: s.name.clone(),
+                        series: "tolerance".into(),
+                        setting: tolerance as f64,
+                        method: m.method,
+                        cast: m.cast,
+                        total: m.total,
+                        error: m.error,
+                    });
+                }
                 for bias in LOD_BIASES {
+                    // (The footprint rule alone: tolerance infinite.)
                     let switches = TcSwitches {
                         lod_bias: bias,
+                        tolerance: f32::INFINITY,
                         ..Default::default()
                     };
                     let m = bench.tc(
@@ -687,7 +727,8 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
                 for factor in STEP_FACTORS {
                     let mut stepped = settings.clone();
                     stepped.step = settings.step * factor;
-                    let switches = TcSwitches::default();
+                    // (Every step of the coarser lattice, no LOD: a uniform step.)
+                    let switches = TcSwitches::exact();
                     let m =
                         bench.tc(None, &s, &built, &target, &stepped, &switches, runs, &truth)?;
                     tradeoff.push(SweepPoint {
@@ -1054,15 +1095,46 @@ pub fn tradeoff_points(r: &PlotInput) -> Vec<TradeoffPoint> {
     points.extend(r.tradeoff.iter().map(|p| TradeoffPoint {
         scene: p.scene.clone(),
         series: p.series.clone(),
-        label: if p.series == "step" {
-            format!("step x{}", p.setting)
-        } else {
-            format!("bias {}", p.setting)
+        label: match p.series.as_str() {
+            "step" => format!("step x{}", p.setting),
+            "tolerance" => format!("E {}", p.setting),
+            _ => format!("bias {}", p.setting),
         },
         cast_ms: p.cast.median_ms,
         rmse: p.error.rmse,
     }));
     points
+}
+
+/// Per scene of the sweep: how many of its LOD-bias and step points some
+/// tolerance point matches or beats on both median cast and RMSE, of how
+/// many, and the methods of those none does.
+pub fn tolerance_dominance(points: &[SweepPoint]) -> Vec<(String, usize, usize, Vec<String>)> {
+    let mut scenes: Vec<&str> = points.iter().map(|p| p.scene.as_str()).collect();
+    scenes.dedup();
+    scenes
+        .into_iter()
+        .map(|scene| {
+            let mine = || points.iter().filter(move |p| p.scene == scene);
+            let curve: Vec<&SweepPoint> = mine().filter(|p| p.series == "tolerance").collect();
+            let others: Vec<&SweepPoint> = mine().filter(|p| p.series != "tolerance").collect();
+            let misses: Vec<String> = others
+                .iter()
+                .filter(|o| {
+                    !curve.iter().any(|c| {
+                        c.cast.median_ms <= o.cast.median_ms && c.error.rmse <= o.error.rmse
+                    })
+                })
+                .map(|o| o.method.clone())
+                .collect();
+            (
+                scene.to_string(),
+                others.len() - misses.len(),
+                others.len(),
+                misses,
+            )
+        })
+        .collect()
 }
 
 fn short_label(method: &str) -> String {
@@ -1274,7 +1346,8 @@ pub fn table_markdown(r: &BenchResults) -> String {
     }
 
     if !r.tradeoff.is_empty() {
-        s.push_str("\n### LOD bias and step sweep (tc, first camera; error against the reference at the default step)\n\n");
+        s.push_str("\n### Tolerance, LOD bias and step sweep (tc, first camera; error against the reference at the default step)\n\n");
+        s.push_str("The tolerance rows are tc at `--tolerance E`; the LOD-bias rows the footprint rule alone (`--tolerance inf`) with `--lod-bias`; the step rows exact tc (`--tolerance 0`) at a uniform step.\n\n");
         s.push_str("| scene | setting | cast ms (min-max) | RMSE | max abs | PSNR dB | px > 3 % | covered px > 3 % |\n");
         s.push_str("|---|---|---|---|---|---|---|---|\n");
         for p in &r.tradeoff {
@@ -1286,6 +1359,17 @@ pub fn table_markdown(r: &BenchResults) -> String {
                 p.cast.min_ms,
                 p.cast.max_ms,
                 error_cells(&p.error)
+            ));
+        }
+        s.push('\n');
+        for (scene, beaten, total, misses) in tolerance_dominance(&r.tradeoff) {
+            s.push_str(&format!(
+                "- {scene}: some tolerance is at least as fast (median cast) and as accurate (RMSE) as {beaten} of the {total} LOD-bias and step points{}\n",
+                if misses.is_empty() {
+                    String::new()
+                } else {
+                    format!("; not: {}", misses.join(", "))
+                }
             ));
         }
     }

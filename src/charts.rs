@@ -243,6 +243,13 @@ pub fn speed_vs_accuracy(path: &Path, title: &str, points: &[TradeoffPoint]) -> 
                 if pts.is_empty() {
                     continue;
                 }
+                // The tolerance sweep is a curve: its points in the sweep's order.
+                if *s == "tolerance" {
+                    let line: Vec<(f64, f64)> = pts.iter().map(|p| (p.rmse, p.cast_ms)).collect();
+                    chart
+                        .draw_series(LineSeries::new(line, colour.stroke_width(2)))
+                        .map_err(chart_error)?;
+                }
                 chart
                     .draw_series(pts.iter().map(|p| {
                         EmptyElement::at((p.rmse, p.cast_ms))

@@ -51,6 +51,7 @@ pub struct Flags {
     pub walk_exceeded: u32,
     pub slab_loop_exceeded: u32,
     pub lod_slabs: u32,
+    pub spaced_slabs: u32,
     /// Work counters (low words), indexed by [`crate::render::WorkCounter`].
     pub work_lo: [u32; 8],
     /// Their high words.
@@ -218,6 +219,7 @@ pub fn layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
                 ("walk_exceeded", offset_of!(Flags, walk_exceeded)),
                 ("slab_loop_exceeded", offset_of!(Flags, slab_loop_exceeded)),
                 ("lod_slabs", offset_of!(Flags, lod_slabs)),
+                ("spaced_slabs", offset_of!(Flags, spaced_slabs)),
                 ("work_lo", offset_of!(Flags, work_lo)),
                 ("work_hi", offset_of!(Flags, work_hi)),
             ],

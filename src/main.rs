@@ -152,6 +152,9 @@ struct StabilityArgs {
     /// Only these regimes (names as in the table; default: all).
     #[arg(long, value_delimiter = ',')]
     regimes: Vec<String>,
+    /// The error tolerance of tc's cells (as render's --tolerance).
+    #[arg(long, value_name = "E", default_value_t = topocast::render::tc::DEFAULT_TOLERANCE, value_parser = parse_tolerance, allow_hyphen_values = true)]
+    tolerance: f32,
 }
 
 /// The switches of `--method tc`, one per mechanism (Table 1's columns).
@@ -172,11 +175,13 @@ struct TcArgs {
     /// tc: levels coarser (> 0) or finer (< 0) than the slab footprint asks for.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     lod_bias: f32,
-    /// tc: the error LOD may add, as a share of the transfer function's
-    /// domain: a slab reads a level's LOD particles only where its nodes of
-    /// that level are filled to at least 1 - E and each LOD particle stands
-    /// for values within E x the domain's width; elsewhere a finer level.
-    /// 0 is exact (as --no-lod); inf (the default) is the paper's footprint rule.
+    /// tc: the error LOD and adaptive sample spacing may add to a pixel's
+    /// colour and opacity (0-1). A slab samples every 2nd step where the
+    /// change of the ray's samples predicts an error within what is left of
+    /// E, and reads a level's LOD particles only where its nodes are filled
+    /// to at least 1 - E and each stands for values within E x the transfer
+    /// function's domain. 0 is exact (as --no-lod); inf is the paper's
+    /// footprint rule alone, every step sampled.
     #[arg(long, value_name = "E", default_value_t = topocast::render::tc::DEFAULT_TOLERANCE, value_parser = parse_tolerance, allow_hyphen_values = true)]
     tolerance: f32,
 }
@@ -282,6 +287,12 @@ struct BenchArgs {
     /// labels them (basic, tc, "tc --no-lod", ...); the reference always runs.
     #[arg(long, value_delimiter = ',')]
     methods: Vec<String>,
+    /// The error tolerance of tc's rows (as render's --tolerance).
+    #[arg(long, value_name = "E", default_value_t = topocast::render::tc::DEFAULT_TOLERANCE, value_parser = parse_tolerance, allow_hyphen_values = true)]
+    tolerance: f32,
+    /// Error tolerances of the trade-off sweep's curve.
+    #[arg(long, value_name = "E,...", value_delimiter = ',', value_parser = parse_tolerance, default_values_t = topocast::bench::TOLERANCES)]
+    tolerances: Vec<f32>,
     /// Particle counts of the scaling runs (random sets at --scaling-size).
     #[arg(long, value_delimiter = ',', default_values_t = topocast::bench::SCALING_PARTICLES)]
     scaling_particles: Vec<usize>,
@@ -361,6 +372,9 @@ struct ViewArgs {
     /// Save the last presented frame (read back from the window's swapchain image) as PNG.
     #[arg(long)]
     screenshot: Option<PathBuf>,
+    /// tc: the error tolerance (as render's --tolerance).
+    #[arg(long, value_name = "E", default_value_t = topocast::render::tc::DEFAULT_TOLERANCE, value_parser = parse_tolerance, allow_hyphen_values = true)]
+    tolerance: f32,
 }
 
 #[derive(Args)]
@@ -1018,6 +1032,8 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
         support_radius: args.support_radius,
         field: args.field,
         methods: args.methods,
+        tolerance: args.tolerance,
+        tolerances: args.tolerances,
     };
     let results = topocast::bench::run(&ctx, &options)?;
     print!("{}", topocast::bench::table_markdown(&results));
@@ -1156,6 +1172,7 @@ fn cmd_view(args: ViewArgs) -> Result<()> {
         play: args.play,
         frames: args.frames,
         screenshot: args.screenshot.clone(),
+        tolerance: args.tolerance,
     })
 }
 
@@ -1225,11 +1242,12 @@ fn cmd_occupancy(args: OccupancyArgs) -> Result<()> {
 fn cmd_stability(args: StabilityArgs) -> Result<()> {
     let ctx = Context::new()?;
     std::fs::create_dir_all(&args.out_dir).map_err(|e| Error::io(&args.out_dir, e))?;
-    let report = topocast::stability::run_only(
+    let report = topocast::stability::run_at(
         &ctx,
         args.scale,
         args.runs.max(1),
         &args.regimes,
+        args.tolerance,
         |regime, cell| {
             eprintln!(
                 "{regime}: {}: {}{}",

@@ -67,6 +67,11 @@ pub enum VariantKind {
 
 /// Every method: reference, basic, tc, and tc with each mechanism off.
 pub fn variants() -> Vec<Variant> {
+    variants_at(crate::render::tc::DEFAULT_TOLERANCE)
+}
+
+/// [`variants`], tc's at error tolerance `tolerance`.
+pub fn variants_at(tolerance: f32) -> Vec<Variant> {
     let mut out = vec![
         Variant {
             label: "reference".into(),
@@ -78,6 +83,7 @@ pub fn variants() -> Vec<Variant> {
         },
     ];
     for s in TcSwitches::table1() {
+        let s = TcSwitches { tolerance, ..s };
         out.push(Variant {
             label: s.label(),
             kind: VariantKind::Tc(s),
@@ -801,6 +807,25 @@ pub fn run_only(
     scale: Scale,
     runs: usize,
     only: &[String],
+    progress: impl FnMut(&str, &Cell),
+) -> Result<Report> {
+    run_at(
+        ctx,
+        scale,
+        runs,
+        only,
+        crate::render::tc::DEFAULT_TOLERANCE,
+        progress,
+    )
+}
+
+/// As [`run_only`], tc at error tolerance `tolerance`.
+pub fn run_at(
+    ctx: &Context,
+    scale: Scale,
+    runs: usize,
+    only: &[String],
+    tolerance: f32,
     mut progress: impl FnMut(&str, &Cell),
 ) -> Result<Report> {
     let basic = BasicRenderer::new(ctx)?;
@@ -823,7 +848,7 @@ pub fn run_only(
         let values = regime.set.field(&regime.field).unwrap_or(&[]);
         let (truth, _) = reference::render(&regime.set, values, &regime.settings)?;
         let mut cells = Vec::new();
-        for variant in variants() {
+        for variant in variants_at(tolerance) {
             // The reference is timed once; the largest set gets one timed run
             // after its warm-up (each of its renders takes seconds on lavapipe).
             let runs = if matches!(variant.kind, VariantKind::Reference) {

@@ -53,6 +53,8 @@ pub struct ViewOptions {
     pub frames: Option<u32>,
     /// Save the last presented frame (read back from the swapchain image) here.
     pub screenshot: Option<PathBuf>,
+    /// tc's error tolerance ([`TcSwitches::tolerance`]).
+    pub tolerance: f32,
 }
 
 /// Rows of the readout strip above the image (two lines of text).
@@ -123,6 +125,7 @@ struct State {
     timer: GpuTimer,
     settings: RenderSettings,
     method: Method,
+    tolerance: f32,
     preset: usize,
     playing: bool,
     step_once: bool,
@@ -571,6 +574,7 @@ impl State {
             tree,
             settings,
             method: options.method,
+            tolerance: options.tolerance,
             preset,
             playing: options.play,
             step_once: false,
@@ -662,7 +666,10 @@ impl State {
         timer.mark(cmd, "simulate");
         let target = &self.targets[ti].1;
         let particles = self.source.particles();
-        let switches = TcSwitches::default();
+        let switches = TcSwitches {
+            tolerance: self.tolerance,
+            ..TcSwitches::default()
+        };
         if self.method == Method::Basic {
             // One submission per frame, with as many passes as tc's (a frame
             // that needs more shows what they reached).

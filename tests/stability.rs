@@ -74,10 +74,13 @@ fn every_method_in_every_regime_holds_its_bound_or_says_why() {
         "{:?}",
         dense.fallbacks
     );
-    // LOD from afar is an approximation, and says so.
+    // From afar tc approximates (coarser spacing, or LOD where the
+    // tolerance allows it), and says so.
     let far = report.cell("camera-far", "tc").unwrap();
     assert!(
-        far.fallbacks.iter().any(|f| f.contains("LOD")),
+        far.fallbacks
+            .iter()
+            .any(|f| f.contains("LOD") || f.contains("steps apart")),
         "{:?}",
         far.fallbacks
     );

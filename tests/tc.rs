@@ -411,7 +411,11 @@ fn lod_is_skipped_only_where_it_cannot_engage() {
     )
     .unwrap();
     let leaf = built.stats.root_edge / (1u32 << built.stats.depth) as f32;
-    let lod = TcSwitches::default();
+    // (The footprint rule alone: a finite tolerance also spaces samples.)
+    let lod = TcSwitches {
+        tolerance: f32::INFINITY,
+        ..TcSwitches::default()
+    };
     let small = RenderSettings::for_particles(
         &scene.particles,
         scene.camera,
@@ -596,6 +600,63 @@ fn the_error_tolerance_bounds_what_lod_costs() {
             && loose.frac_covered_pixels_over_3pct < rule.frac_covered_pixels_over_3pct,
         "tolerance 0.5: {loose:?} ({loose_work:?}) against {rule:?}"
     );
+    common::assert_validation_clean(&ctx);
+}
+
+/// Adaptive sample spacing under the default tolerance: at the fountain's
+/// own camera (where LOD cannot engage) part of every ray is sampled 2 steps
+/// apart, the report says so, and the image stays within the bound
+/// (at most 1 % of covered pixels off by more than 3 %, PSNR 45 dB); a
+/// tighter tolerance spaces fewer samples, and 0 samples every step.
+#[test]
+fn adaptive_spacing_stays_within_its_tolerance() {
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let scene = scenes::fountain(scenes::DEFAULT_SEED);
+    let field = scene.particles.field(&scene.field).unwrap();
+    let settings = RenderSettings::for_particles(
+        &scene.particles,
+        scene.camera,
+        scene.transfer.clone(),
+        200,
+        150,
+    );
+    let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
+    let render = |tolerance: f32| {
+        let switches = TcSwitches {
+            tolerance,
+            ..TcSwitches::default()
+        };
+        tc.render(&ctx, &scene.particles, field, &settings, &switches)
+            .unwrap()
+    };
+    let (default, report) = render(topocast::render::tc::DEFAULT_TOLERANCE);
+    let error = metrics::compare(&default, &cpu).unwrap();
+    let share = report.work.unwrap().coarse_sample_share().unwrap();
+    assert!(
+        error.frac_covered_pixels_over_3pct <= 0.01 && error.psnr_db >= 45.0,
+        "default tolerance: {error:?}"
+    );
+    assert!(share > 0.05, "coarse share {share}");
+    assert!(
+        report.fallbacks.iter().any(|f| f.contains("2 steps apart")),
+        "{:?}",
+        report.fallbacks
+    );
+    let (_, tight) = render(0.001);
+    let tight_share = tight.work.unwrap().coarse_sample_share().unwrap();
+    assert!(tight_share < share, "{tight_share} against {share}");
+    let (zero, zero_report) = render(0.0);
+    let (exact, _) = tc
+        .render(&ctx, &scene.particles, field, &settings, &no_lod())
+        .unwrap();
+    assert!(
+        zero.pixels == exact.pixels,
+        "tolerance 0 samples every step"
+    );
+    assert_eq!(zero_report.work.unwrap().coarse_samples, 0);
+    let exact_error = metrics::compare(&zero, &cpu).unwrap();
+    assert!(exact_error.max_abs <= MAX_ABS, "{exact_error:?}");
     common::assert_validation_clean(&ctx);
 }
 

@@ -76,6 +76,8 @@ layout(constant_id = 12) const bool ENTRY_COPIES = true;
 // serve as many rays on a narrow SIMD as on a GPU's warp; an invocation's
 // rays share each particle it takes (one read, one t_p and b^2 per ray).
 layout(constant_id = 13) const uint RAYS_PER_LANE = 1u;
+// Adaptive sample spacing: the widest spacing a slab may take, in steps.
+const uint MAX_SPACING = 2u;
 // A 1-D workgroup of SLAB_EDGE^2 / RAYS_PER_LANE invocations, each subgroup a
 // compact block of the packet's rays (main): lavapipe numbers subgroups
 // reliably only in 1-D workgroups.
@@ -698,6 +700,12 @@ void main() {
     bool in_image[RAYS_PER_LANE], writes[RAYS_PER_LANE], hits[RAYS_PER_LANE], done[RAYS_PER_LANE];
     int k0[RAYS_PER_LANE], k1[RAYS_PER_LANE];
     vec4 acc[RAYS_PER_LANE];
+    // Adaptive spacing: the error spent so far (kept as a half float, so a
+    // ray resumed by a later pass decides as one that was not), and this
+    // slab's sum of the changes between its samples' contributions.
+    float err_spent[RAYS_PER_LANE];
+    float slab_change[RAYS_PER_LANE];
+    bool inside[RAYS_PER_LANE];
     float prev_value[RAYS_PER_LANE];
     bool prev_covered[RAYS_PER_LANE];
     uvec4 state0 = uvec4(0u, NONE, 1u, 0u);   // ray 0's saved state: the subgroup's (uniform) part
@@ -730,7 +738,13 @@ void main() {
         // crossing and the gradient along the ray), kept between passes.
         prev_value[r] = uintBitsToFloat(state.w);
         prev_covered[r] = (state.z & 2u) != 0u;
+        // Adaptive spacing (DVR): the error this ray's coarse slabs spent, kept between passes.
+        err_spent[r] = mode == 0u ? unpackHalf2x16(state.z >> 16u).x : 0.0;
     }
+    // The current slab's sample spacing in steps (1, 2 or 4), kept between passes.
+    uint next_spacing = mode == 0u ? 1u << ((state0.z >> 3u) & 3u) : 1u;
+    // (A slab of one slice sees no change to estimate from: every step.)
+    bool adaptive = mode == 0u && cfg.tolerance.w > 0.0 && SLICES > 1u;
     interest = state0.y;
     // DVR keeps its slot in TcPartial where iso and mixed keep the previous sample.
     my_slot = (mode == 0u && pc.pass > 0u) ? state0.w - 1u : NONE;
@@ -833,15 +847,17 @@ void main() {
 
         // This invocation's samples of the slab.
         uint own_live = 0u;
-        [[unroll]] for (uint s = 0u; s < SLICES; ++s) ts[s] = float(k + s) * step;
-        slice_step = step;
+        // Its samples lie `gap` steps apart (1 but where adaptive spacing took more).
+        uint gap = next_spacing;
+        [[unroll]] for (uint s = 0u; s < SLICES; ++s) ts[s] = float(k + gap * s) * step;
+        slice_step = float(gap) * step;
         [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
             [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
                 uint i = r * SLICES + s;
                 // (A slab paused in the previous pass goes on from its partial sums.)
                 acc_num[i] = resume_mid ? acc_num[i] : 0.0;
                 acc_den[i] = resume_mid ? acc_den[i] : 0.0;
-                bool live = (mode == 0u ? !done[r] : hits[r]) && int(k + s) >= k0[r] && int(k + s) <= k1[r];
+                bool live = (mode == 0u ? !done[r] : hits[r]) && int(k + gap * s) >= k0[r] && int(k + gap * s) <= k1[r];
                 if (live) own_live |= 1u << i;
             }
         }
@@ -856,7 +872,7 @@ void main() {
         // ray's, and each sample's alone without the slab cache or where even
         // a ray's does not fit. A do-while, so the common case runs one body.
         box_lo = vec3(0.0); box_hi = vec3(0.0);
-        sub_box(float(k) * step, float(k + SLICES - 1u) * step, bulge, 0xFFFFFFFFu);
+        sub_box(float(k) * step, float(k + gap * (SLICES - 1u)) * step, bulge, 0xFFFFFFFFu);
         // The error tolerance: a finer level, down to the leaves, where the
         // level's LOD particles would add more error than it allows.
         if (LEVEL_OF_DETAIL && cfg.tolerance.z != 0.0) {
@@ -865,7 +881,8 @@ void main() {
         }
         // Reported: a coarser level is an approximation (STABILITY.md gives its error).
         if (LEVEL_OF_DETAIL && target_level < leaf_depth && subgroup_in_image && !resume_mid && subgroupElect()) atomicAdd(flags.lod_slabs, 1u);
-        if (!resume_mid && target_level < leaf_depth) work_coarse += bitCount(own_live);
+        if (gap > 1u && subgroup_in_image && subgroupElect()) atomicAdd(flags.spaced_slabs, 1u);
+        if (!resume_mid && (target_level < leaf_depth || gap > 1u)) work_coarse += bitCount(own_live);
         ivec3 clo, chi;
         bool whole_fits = box_fits(clo, chi);
         bool per_ray = !NODE_CACHE || !whole_fits;
@@ -876,8 +893,8 @@ void main() {
         do {
             uint sub_ray = per_ray ? sub / slices_n : 0xFFFFFFFFu;
             uint sub_slice = per_sample ? sub % slices_n : 0xFFFFFFFFu;
-            float t_a = float(k + (per_sample ? sub_slice : 0u)) * step;
-            float t_b = per_sample ? t_a : float(k + SLICES - 1u) * step;
+            float t_a = float(k + gap * (per_sample ? sub_slice : 0u)) * step;
+            float t_b = per_sample ? t_a : float(k + gap * (SLICES - 1u)) * step;
             sub_box(t_a, t_b, bulge, sub_ray);
             ivec3 blo, bhi;
             bool fits = box_fits(blo, bhi);
@@ -887,7 +904,7 @@ void main() {
             uint piece = 0u;
             do {
                 if (pieces > 1u) {
-                    float t = float(k + piece) * step;
+                    float t = float(k + gap * piece) * step;
                     sub_box(t, t, bulge, sub_ray);
                     fits = box_fits(blo, bhi);
                 }
@@ -920,10 +937,17 @@ void main() {
 
         // Compositing, front to back, slice by slice, each ray of this invocation.
         [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
+            slab_change[r] = 0.0;
+            vec4 last_q = vec4(0.0);
+            bool first = true;
+            // Inside the fluid: this slab gave the ray samples, all covered.
+            inside[r] = ((own_live >> (r * SLICES)) & ((1u << SLICES) - 1u)) != 0u;
             [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
                 uint i = r * SLICES + s;
                 if ((own_live & (1u << i)) == 0u || (mode == 0u && done[r])) continue;
-                int ks = int(k + s);
+                int ks = int(k + gap * s);
+                vec4 before = acc[r];
+                inside[r] = inside[r] && den[i] > 0.0;
                 float dsum = den[i];
                 bool covered = dsum > 0.0;
                 float v = covered ? (interpolant == 1u ? num[i] : num[i] / dsum) : 0.0;
@@ -945,7 +969,13 @@ void main() {
                     prev_value[r] = v;
                     prev_covered[r] = covered;
                 }
-                if (covered && mode != 1u && !done[r]) composite(p, v, dsum, acc[r]);
+                if (covered && mode != 1u && !done[r]) composite_spaced(p, v, dsum, float(gap), acc[r]);
+                // The sample's contribution per step, and how much it changed.
+                vec4 q = (acc[r] - before) / float(gap);
+                vec4 dq = first ? vec4(0.0) : abs(q - last_q);
+                slab_change[r] += max(max(dq.r, dq.g), max(dq.b, dq.a));
+                last_q = q;
+                first = false;
                 if (acc[r].a >= p.tf_domain.z && writes[r]) done[r] = true;
                 if (ks >= k1[r]) done[r] = true;
             }
@@ -955,7 +985,31 @@ void main() {
         // ray may skip to where it leaves the node holding its last sample
         // (the corner node its cell names); a ray that has not entered yet, to
         // its entry. The subgroup (DVR) or the packet takes the smallest.
-        uint next = k + SLICES;
+        // Adaptive sample spacing (DVR), under the error tolerance: a slab at m
+        // steps sums each sample for m steps where the lattice sums m, so over
+        // a coarse sample it errs by about (m - 1) / 2 times the change of the
+        // contribution per step between samples m apart. The changes between
+        // this slab's samples (slab_change, SLICES / (SLICES - 1) of it
+        // for the slab's SLICES samples) estimate the change per step, so what the next slab would
+        // err at n steps apart (n (n - 1) / 2 x the change per step); a ray spends the estimated error of every
+        // coarse slab from its budget (tolerance.w), and the subgroup takes the
+        // widest spacing every ray's budget allows.
+        if (adaptive) {
+            bool fits2 = true, fits4 = true;
+            [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
+                float change = float(SLICES) / float(SLICES - 1u) * slab_change[r];
+                float per_step = change / float(gap);
+                err_spent[r] = unpackHalf2x16(packHalf2x16(vec2(min(err_spent[r] + 0.5 * float(gap - 1u) * change, 60000.0), 0.0))).x;
+                // (Only inside: a ray about to enter the fluid has seen no
+                // change yet, and would step over its surface.)
+                bool counts = writes[r] && !done[r];
+                bool may = inside[r] && err_spent[r] + per_step <= cfg.tolerance.w;
+                fits2 = fits2 && (!counts || may);
+                fits4 = fits4 && (!counts || (may && err_spent[r] + 6.0 * per_step <= cfg.tolerance.w));
+            }
+            next_spacing = subgroupAll(fits4) ? MAX_SPACING : subgroupAll(fits2) ? min(2u, MAX_SPACING) : 1u;
+        }
+        uint next = k + gap * SLICES;
         // (Every list the slab read was empty: its own, LOD and ancestors' lists.)
         bool empty_slab = INFLUENCE_CACHE && !per_ray && !per_sample && refs_total == 0u;
         uint limit = 0xFFFFFFFFu;
@@ -965,12 +1019,12 @@ void main() {
                 uint limit_r = 0xFFFFFFFFu;
                 if (live_r != 0u) {
                     uint s_last = uint(findMSB(live_r));
-                    vec3 x = ray_origin + (float(k + s_last) * step) * ray_dirs[r];
+                    vec3 x = ray_origin + (float(k + gap * s_last) * step) * ray_dirs[r];
                     uvec3 side = uvec3(notEqual(node_coords(tree, x, target_level), clo));
                     uint c = side.x << 2u | side.y << 1u | side.z;
                     uint node = c == 0u ? cn[0] : c == 1u ? cn[1] : c == 2u ? cn[2] : c == 3u ? cn[3]
                               : c == 4u ? cn[4] : c == 5u ? cn[5] : c == 6u ? cn[6] : cn[7];
-                    limit_r = k + SLICES;
+                    limit_r = k + gap * SLICES;
                     if (node != NONE) {
                         OctreeNode n = octree_node(node);
                         float e = level_edge(tree, n.level);
@@ -978,7 +1032,7 @@ void main() {
                         float te, tx;
                         if (ray_box(ray_origin, ray_dirs[r], nlo, nlo + e, te, tx)) limit_r = uint(max(floor(tx / step), 0.0));
                     }
-                } else if (!done[r] && k0[r] >= int(k + SLICES)) {
+                } else if (!done[r] && k0[r] >= int(k + gap * SLICES)) {
                     limit_r = uint(k0[r]);
                 }
                 limit = min(limit, limit_r);
@@ -987,7 +1041,7 @@ void main() {
         limit = subgroupMin(limit);
         if (mode == 0u) {
             if (empty_slab && limit != 0xFFFFFFFFu) next = max(next, limit);
-            if (next > k + SLICES) { [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) prev_covered[r] = false; }
+            if (next > k + gap * SLICES) { [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) prev_covered[r] = false; }
             k = next;
             spent += lane_cost;   // every loop of the slab is uniform over the subgroup
             if (lane_cost > 60000u && subgroupElect()) atomicAdd(flags.slab_loop_exceeded, 1u);
@@ -1007,7 +1061,7 @@ void main() {
             uint packet_cost = exchange[ahead * X_WORDS + X_COST];
             if (m != 0xFFFFFFFFu && m != 0u) next = max(next, m);
             // (The samples skipped lie in empty nodes.)
-            if (next > k + SLICES) { [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) prev_covered[r] = false; }
+            if (next > k + gap * SLICES) { [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) prev_covered[r] = false; }
             k = next;
             spent += packet_cost;
             if (packet_cost > 60000u && lid == 0u) atomicAdd(flags.slab_loop_exceeded, 1u);
@@ -1040,7 +1094,9 @@ void main() {
     if (loop_limiter_fired(min(pc.budget, 2u) + 1u) && subgroupElect()) atomicAdd(flags.slab_loop_exceeded, 1u);
     [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
         if (writes[r]) image[pixel[r].y * p.image.x + pixel[r].x] = acc[r];
-        tc_rays[packet * RAYS + ray[r]] = uvec4(k, interest, (finished ? 0u : 1u) | (prev_covered[r] ? 2u : 0u) | (mid_paused ? 4u : 0u),
+        uint kept = (finished ? 0u : 1u) | (prev_covered[r] ? 2u : 0u) | (mid_paused ? 4u : 0u)
+                  | uint(findLSB(next_spacing)) << 3u | packHalf2x16(vec2(min(err_spent[r], 60000.0), 0.0)) << 16u;
+        tc_rays[packet * RAYS + ray[r]] = uvec4(k, interest, kept,
                                                 mode == 0u ? my_slot + 1u : floatBitsToUint(prev_value[r]));
     }
     // An unfinished packet goes on the next pass's list once. DVR's subgroups

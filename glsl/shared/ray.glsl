@@ -38,7 +38,17 @@ float edge_fade(RenderParams p, float weight_sum) {
     return p.tf_domain.w > 0.0 ? smoothstep(0.0, 1.0, weight_sum / p.tf_domain.w) : 1.0;
 }
 
-// Front-to-back "over": colour is premultiplied, alpha corrected for the step.
+// Front-to-back "over": colour is premultiplied, alpha corrected for the
+// step; `spacing`: the sample stands for that many steps (tc's adaptive
+// sample spacing).
+void composite_spaced(RenderParams p, float value, float weight_sum, float spacing, inout vec4 acc) {
+    vec4 c = transfer_lookup(p, value);
+    float alpha = (1.0 - pow(1.0 - c.a, p.forward.w * spacing)) * edge_fade(p, weight_sum);
+    float w = (1.0 - acc.a) * alpha;
+    acc.rgb += w * c.rgb;
+    acc.a += w;
+}
+
 void composite(RenderParams p, float value, float weight_sum, inout vec4 acc) {
     vec4 c = transfer_lookup(p, value);
     float alpha = (1.0 - pow(1.0 - c.a, p.forward.w)) * edge_fade(p, weight_sum);

@@ -37,6 +37,7 @@ struct Flags {
     uint walk_exceeded;        // tree walks that hit their step bound (restarted from the root)
     uint slab_loop_exceeded;   // rays or slabs whose loops ran past what lavapipe allows one dispatch (65535)
     uint lod_slabs;            // tc: slabs rendered from LOD particles (a coarser level than the leaves)
+    uint spaced_slabs;         // tc: slabs sampled more than one step apart (adaptive spacing)
     // Work done, summed over the frame as 64-bit counts (low and high words;
     // indices WORK_* in shared/work.glsl): what a lavapipe run says of a GPU.
     uint work_lo[8];

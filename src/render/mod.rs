@@ -501,6 +501,12 @@ pub fn flag_fallbacks(flags: &crate::gpu_types::Flags, settings: &RenderSettings
             flags.lod_slabs
         ));
     }
+    if flags.spaced_slabs > 0 {
+        out.push(format!(
+            "{} slabs sampled 2 steps apart (adaptive spacing, within --tolerance: an approximation; --tolerance 0 or --no-lod is exact)",
+            flags.spaced_slabs
+        ));
+    }
     if flags.slab_loop_exceeded > 0 {
         out.push(format!(
             "{} rays or slabs needed more loop iterations than one dispatch allows (lavapipe cuts every loop after 65535); their pixels may be wrong",

@@ -37,7 +37,7 @@ pub struct TcSwitches {
 /// The default error tolerance of tc's LOD ([`TcSwitches::tolerance`]): the
 /// paper's rule, until the tolerance's measures let LOD engage where it pays
 /// (issue 18).
-pub const DEFAULT_TOLERANCE: f32 = f32::INFINITY;
+pub const DEFAULT_TOLERANCE: f32 = 0.02;
 
 impl Default for TcSwitches {
     fn default() -> Self {
@@ -53,6 +53,15 @@ impl Default for TcSwitches {
 }
 
 impl TcSwitches {
+    /// Every mechanism on, no approximation: no LOD, every step sampled
+    /// (`--tolerance 0`). The image matches the reference to f32 rounding.
+    pub fn exact() -> Self {
+        TcSwitches {
+            tolerance: 0.0,
+            ..TcSwitches::default()
+        }
+    }
+
     /// Table 1's columns: tc, then each mechanism removed on its own
     /// (node cache, influence cache, slab cache, LOD).
     pub fn table1() -> [TcSwitches; 5] {
@@ -527,7 +536,15 @@ impl TcRenderer {
                 let [lo, hi] = settings.transfer.domain;
                 let e = switches.tolerance.max(0.0);
                 let checked = e.is_finite() as u32 as f32;
-                [e * (hi - lo).abs(), 1.0 - e, checked, 0.0]
+                // (w: the error budget of adaptive spacing, a share of full
+                // colour and opacity; 0, every step sampled, where LOD is off
+                // or the tolerance infinite: the paper's rule alone.)
+                let budget = if switches.lod && e.is_finite() {
+                    e
+                } else {
+                    0.0
+                };
+                [e * (hi - lo).abs(), 1.0 - e, checked, budget]
             },
         }
     }

@@ -660,6 +660,85 @@ fn adaptive_spacing_stays_within_its_tolerance() {
     common::assert_validation_clean(&ctx);
 }
 
+/// Pass 0 launches only the packets whose rays may meet the particles: the
+/// GPU's rectangle is its CPU twin's, shrinks as the camera backs away, is
+/// every packet with the eye inside the box, and drops no covered pixel (the
+/// exact variant still matches the reference from 16x the distance).
+#[test]
+fn pass_zero_runs_only_the_packets_that_see_the_particles() {
+    use topocast::render::tc::{packet_rect, TcTarget, PACKET_RECT_ENTRY};
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let scene = scenes::fountain(scenes::DEFAULT_SEED);
+    let field = scene.particles.field(&scene.field).unwrap();
+    let built = topocast::octree::build_for(
+        &ctx,
+        &tc.octree,
+        &scene.particles,
+        field,
+        topocast::octree::DEFAULT_MAX_DEPTH,
+    )
+    .unwrap();
+    let bounds: topocast::gpu_types::Bounds = ctx.read_pod(&built.tree.bounds, 1).unwrap()[0];
+    let (lo, hi) = (
+        [bounds.lo[0], bounds.lo[1], bounds.lo[2]],
+        [bounds.hi[0], bounds.hi[1], bounds.hi[2]],
+    );
+    let (w, h) = (200, 150);
+    let target = TcTarget::new(&ctx, w, h, tc.shape.edge, RenderMode::Dvr).unwrap();
+    let mut timer = topocast::gpu::GpuTimer::new(&ctx, 8).unwrap();
+    let mut counts = Vec::new();
+    // The eye inside the particles' box: every packet.
+    let inside = topocast::Camera {
+        position: std::array::from_fn(|a| (lo[a] + 0.25 * (hi[a] - lo[a])) as f64),
+        ..scene.camera
+    };
+    for (distance, camera) in [1.0, 4.0, 16.0]
+        .into_iter()
+        .map(|d| (d, scene.camera.moved_away(d).unwrap()))
+        .chain(std::iter::once((0.0, inside)))
+    {
+        let settings =
+            RenderSettings::for_particles(&scene.particles, camera, scene.transfer.clone(), w, h);
+        let image = cast_image(
+            &ctx,
+            &tc,
+            &built,
+            &target,
+            &settings,
+            &no_lod(),
+            true,
+            &mut timer,
+        );
+        let entries: Vec<[u32; 4]> = ctx
+            .read_pod(&target.unfinished, PACKET_RECT_ENTRY as usize + 1)
+            .unwrap();
+        let gpu = entries[PACKET_RECT_ENTRY as usize];
+        let cpu = packet_rect(lo, hi, &settings, target.packets, target.stride).unwrap();
+        assert_eq!(
+            [gpu[3] & 0xFFFF, gpu[3] >> 16, gpu[0], gpu[1]],
+            [cpu[0], cpu[1], cpu[2], cpu[3]],
+            "distance {distance}: GPU {gpu:?}, CPU twin {cpu:?}"
+        );
+        if distance == 0.0 {
+            assert_eq!([cpu[2], cpu[3]], target.packets, "eye inside: every packet");
+        } else {
+            counts.push(cpu[2] * cpu[3]);
+        }
+        if distance == 16.0 {
+            let (truth, _) = reference::render(&scene.particles, field, &settings).unwrap();
+            let error = metrics::compare(&image, &truth).unwrap();
+            assert!(error.max_abs <= MAX_ABS, "16x: {error:?}");
+            assert!(error.covered_pixels > 0);
+        }
+    }
+    assert!(
+        counts[0] > counts[1] && counts[1] > counts[2] && counts[2] >= 1,
+        "{counts:?}"
+    );
+    common::assert_validation_clean(&ctx);
+}
+
 /// Frames on one reused target (as simulate, view and embedding render) are
 /// each the same image: a packet resumed in a later pass must never read
 /// pixels of an earlier frame. It did without the influence cache on the

@@ -682,7 +682,10 @@ void main() {
     // Pass 0 runs every packet (a 2-D grid of workgroups); pass p > 0 the
     // packets that pass p - 1 left unfinished, one workgroup each.
     uint packet_count = pc.packets_x * ((p.image.y + stride - 1u) / stride);
-    uint packet = pc.pass == 0u ? gl_WorkGroupID.y * pc.packets_x + gl_WorkGroupID.x
+    // (Pass 0 runs the rectangle of packets raycast/tc_packets.comp chose,
+    // from the corner its entry, the last of `unfinished`, names.)
+    uint rect = pc.pass == 0u ? unfinished[uint(unfinished.length()) - 1u].w : 0u;
+    uint packet = pc.pass == 0u ? (gl_WorkGroupID.y + (rect >> 16u)) * pc.packets_x + gl_WorkGroupID.x + (rect & 0xFFFFu)
                                 : active_packets[((pc.pass - 1u) & 1u) * packet_count + gl_WorkGroupID.x];
     uvec2 packet_xy = uvec2(packet % pc.packets_x, packet / pc.packets_x);
     leaf_depth = tree.depth.x;
@@ -745,6 +748,13 @@ void main() {
     uint next_spacing = mode == 0u ? 1u << ((state0.z >> 3u) & 3u) : 1u;
     // (A slab of one slice sees no change to estimate from: every step.)
     bool adaptive = mode == 0u && cfg.tolerance.w > 0.0 && SLICES > 1u;
+    // A subgroup none of whose rays meets the particles' bounds has nothing to
+    // do in DVR (which never waits for another subgroup): the frame's start
+    // cleared its pixels and left its rays' state finished. Far cameras leave
+    // most packets so.
+    bool any_hit = false;
+    [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) any_hit = any_hit || hits[r];
+    if (mode == 0u && pc.pass == 0u && !subgroupAny(any_hit)) return;
     interest = state0.y;
     // DVR keeps its slot in TcPartial where iso and mixed keep the previous sample.
     my_slot = (mode == 0u && pc.pass > 0u) ? state0.w - 1u : NONE;

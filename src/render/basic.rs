@@ -226,7 +226,7 @@ impl BasicRenderer {
             &target.unfinished,
             first,
             count,
-            [target.tiles[0], target.tiles[1], 1],
+            super::FirstPass::Groups([target.tiles[0], target.tiles[1], 1]),
             |pass| vec![particles.count, pass, PASS_BUDGET, target.tiles[0]],
         );
     }

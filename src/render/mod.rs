@@ -402,6 +402,15 @@ pub const MAX_PASSES: u32 = 4096;
 /// dispatches what the pass before left (indirect), so finished work costs
 /// nothing. `push(pass)` gives each pass's push constants.
 #[allow(clippy::too_many_arguments)]
+/// How a resumable cast's pass 0 is dispatched.
+pub(crate) enum FirstPass {
+    /// These workgroups.
+    Groups([u32; 3]),
+    /// The `VkDispatchIndirectCommand` at this byte offset of `unfinished`.
+    Indirect(u64),
+}
+
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn record_resumable_passes(
     ctx: &crate::gpu::Context,
     cmd: ash::vk::CommandBuffer,
@@ -410,7 +419,7 @@ pub(crate) fn record_resumable_passes(
     unfinished: &crate::gpu::Buffer,
     first: u32,
     count: u32,
-    first_groups: [u32; 3],
+    first_pass: FirstPass,
     push: impl Fn(u32) -> Vec<u32>,
 ) {
     let reset: Vec<[u32; 4]> = (0..count).map(|_| [0, 1, 1, 0]).collect();
@@ -427,7 +436,12 @@ pub(crate) fn record_resumable_passes(
         let constants = push(pass);
         let bytes: &[u8] = bytemuck::cast_slice(&constants);
         if pass == 0 {
-            stage.dispatch(cmd, buffers, bytes, first_groups);
+            match first_pass {
+                FirstPass::Groups(groups) => stage.dispatch(cmd, buffers, bytes, groups),
+                FirstPass::Indirect(offset) => {
+                    stage.dispatch_indirect(cmd, buffers, bytes, unfinished, offset)
+                }
+            }
         } else {
             stage.dispatch_indirect(cmd, buffers, bytes, unfinished, (pass as u64 - 1) * 16);
         }

@@ -133,9 +133,13 @@ pub struct TcRenderer {
     /// Rays each invocation carries; `None`: [`rays_per_invocation`] picks
     /// them from the device's subgroup size (see [`TcRenderer::set_rays_per_invocation`]).
     rays_per_lane: Option<u32>,
+    /// raycast/tc_packets: pass 0's rectangle of packets.
+    packets: ComputeStage,
 }
 
 pub use super::{MAX_PASSES, PASS_BUDGET};
+/// The entry of [`TcTarget::unfinished`] that holds pass 0's dispatch (its last).
+pub const PACKET_RECT_ENTRY: u32 = MAX_PASSES;
 /// Passes recorded per submission.
 pub const PASSES_PER_SUBMIT: u32 = 16;
 
@@ -148,6 +152,9 @@ pub struct TcTarget {
     pub rays: Buffer,
     /// Per pass p: `VkDispatchIndirectCommand` (x = packets still unfinished
     /// after pass p, 1, 1) and a pad word; pass p + 1 dispatches that many.
+    /// Then, at [`PACKET_RECT_ENTRY`], pass 0's: the rectangle of packets
+    /// whose rays may meet the particles ([`packet_rect`]) and in its fourth
+    /// word its first packet (x | y << 16).
     pub unfinished: Buffer,
     /// Two lists of unfinished packets (pass p writes list p % 2, pass p + 1
     /// reads it), then per packet the last pass + 1 that listed it (DVR lists
@@ -220,6 +227,59 @@ fn rays_per_invocation_fits(shape: SlabShape, subgroup_size: u32, r: u32) -> boo
         && r * shape.slices <= 32
 }
 
+/// CPU twin of raycast/tc_packets.comp: the packets pass 0 runs, as
+/// (first x, first y, count x, count y), for the particles' box `lo..hi`
+/// (`Bounds`), on a target of `packets` packets `stride` pixels apart. All
+/// of them where the box does not lie wholly in front of the eye.
+pub fn packet_rect(
+    lo: [f32; 3],
+    hi: [f32; 3],
+    settings: &RenderSettings,
+    packets: [u32; 2],
+    stride: u32,
+) -> Result<[u32; 4]> {
+    let basis = settings.camera.basis()?;
+    let all = [0, 0, packets[0], packets[1]];
+    let (w, h) = (settings.width as f64, settings.height as f64);
+    let tan = basis.tan_half_fov;
+    let aspect = w / h;
+    let (mut p_lo, mut p_hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for c in 0..8 {
+        let x = glam::DVec3::new(
+            if c & 1 != 0 { hi[0] } else { lo[0] } as f64,
+            if c & 2 != 0 { hi[1] } else { lo[1] } as f64,
+            if c & 4 != 0 { hi[2] } else { lo[2] } as f64,
+        );
+        let d = x - basis.eye;
+        let z = d.dot(basis.forward);
+        if z <= 1e-6 * d.length() {
+            return Ok(all);
+        }
+        let px = [
+            (d.dot(basis.right) / z / (tan * aspect) + 1.0) * 0.5 * w - 0.5,
+            (1.0 - d.dot(basis.up) / z / tan) * 0.5 * h - 0.5,
+        ];
+        for a in 0..2 {
+            p_lo[a] = p_lo[a].min(px[a]);
+            p_hi[a] = p_hi[a].max(px[a]);
+        }
+    }
+    if p_hi[0] < -2.0 || p_hi[1] < -2.0 || p_lo[0] > w + 1.0 || p_lo[1] > h + 1.0 {
+        return Ok([0, 0, 0, 0]);
+    }
+    let size = [w, h];
+    let mut out = [0u32; 4];
+    for a in 0..2 {
+        let p0 = (p_lo[a].floor() - 1.0).clamp(0.0, size[a] - 1.0) as u32;
+        let p1 = (p_hi[a].ceil() + 1.0).clamp(0.0, size[a] - 1.0) as u32;
+        let k0 = p0 / stride;
+        let k1 = (p1 / stride).min(packets[a] - 1);
+        out[a] = k0;
+        out[2 + a] = k1 - k0 + 1;
+    }
+    Ok(out)
+}
+
 pub fn packet_stride(edge: u32, mode: RenderMode) -> u32 {
     if mode == RenderMode::Dvr {
         edge
@@ -243,8 +303,10 @@ impl TcTarget {
             frame: FrameTarget::new(ctx, width, height)?,
             params: ctx.storage_buffer("tc params", std::mem::size_of::<TcParams>() as u64)?,
             rays: ctx.storage_buffer("tc ray state", rays * 16)?,
-            unfinished: ctx
-                .storage_buffer("tc unfinished packets per pass", MAX_PASSES as u64 * 16)?,
+            unfinished: ctx.storage_buffer(
+                "tc unfinished packets per pass",
+                (PACKET_RECT_ENTRY as u64 + 1) * 16,
+            )?,
             active: ctx.storage_buffer(
                 "tc unfinished packet lists",
                 3 * packets[0] as u64 * packets[1] as u64 * 4,
@@ -401,6 +463,7 @@ impl TcRenderer {
             variants: RefCell::new(Vec::new()),
             shape,
             rays_per_lane: None,
+            packets: ComputeStage::new(ctx, "raycast/tc_packets", &[])?,
         })
     }
 
@@ -604,6 +667,20 @@ impl TcRenderer {
             ctx.cmd_fill(cmd, &target.partial, 0);
             ctx.cmd_fill(cmd, &target.active, 0);
             ctx.cmd_fill(cmd, &target.frame.image, 0);
+            // Pass 0 runs only the packets whose rays may meet the particles.
+            let push = [
+                PACKET_RECT_ENTRY,
+                target.packets[0],
+                target.packets[1],
+                target.stride,
+            ];
+            self.packets.dispatch(
+                cmd,
+                &[&f.params, &tree.bounds, &target.unfinished],
+                bytemuck::cast_slice(&push),
+                [1, 1, 1],
+            );
+            ctx.compute_barrier(cmd);
         }
         super::record_resumable_passes(
             ctx,
@@ -613,7 +690,7 @@ impl TcRenderer {
             &target.unfinished,
             first,
             count,
-            [target.packets[0], target.packets[1], 1],
+            super::FirstPass::Indirect(PACKET_RECT_ENTRY as u64 * 16),
             |pass| vec![pass, PASS_BUDGET, target.packets[0]],
         );
     }

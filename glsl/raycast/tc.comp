@@ -708,7 +708,7 @@ void main() {
     // slab's sum of the changes between its samples' contributions.
     float err_spent[RAYS_PER_LANE];
     float slab_change[RAYS_PER_LANE];
-    bool inside[RAYS_PER_LANE];
+    bool inside[RAYS_PER_LANE], was_inside[RAYS_PER_LANE];
     float prev_value[RAYS_PER_LANE];
     bool prev_covered[RAYS_PER_LANE];
     uvec4 state0 = uvec4(0u, NONE, 1u, 0u);   // ray 0's saved state: the subgroup's (uniform) part
@@ -741,13 +741,17 @@ void main() {
         // crossing and the gradient along the ray), kept between passes.
         prev_value[r] = uintBitsToFloat(state.w);
         prev_covered[r] = (state.z & 2u) != 0u;
+        inside[r] = (state.z & 32u) != 0u;   // the last slab's (adaptive spacing)
         // Adaptive spacing (DVR): the error this ray's coarse slabs spent, kept between passes.
         err_spent[r] = mode == 0u ? unpackHalf2x16(state.z >> 16u).x : 0.0;
     }
     // The current slab's sample spacing in steps (1, 2 or 4), kept between passes.
     uint next_spacing = mode == 0u ? 1u << ((state0.z >> 3u) & 3u) : 1u;
-    // (A slab of one slice sees no change to estimate from: every step.)
-    bool adaptive = mode == 0u && cfg.tolerance.w > 0.0 && SLICES > 1u;
+    // (A slab of one slice sees no change to estimate from: every step. SPH's
+    // interpolant, without normalisation, ramps over a whole support at a
+    // free surface, and the estimate left 3.5 % of free-surface-sph's
+    // covered pixels off by more than 3 % (STABILITY.md): every step there.)
+    bool adaptive = mode == 0u && cfg.tolerance.w > 0.0 && SLICES > 1u && INTERPOLANT == 0u;
     // A subgroup none of whose rays meets the particles' bounds has nothing to
     // do in DVR (which never waits for another subgroup): the frame's start
     // cleared its pixels and left its rays' state finished. Far cameras leave
@@ -951,6 +955,7 @@ void main() {
             vec4 last_q = vec4(0.0);
             bool first = true;
             // Inside the fluid: this slab gave the ray samples, all covered.
+            was_inside[r] = inside[r];
             inside[r] = ((own_live >> (r * SLICES)) & ((1u << SLICES) - 1u)) != 0u;
             [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
                 uint i = r * SLICES + s;
@@ -1010,10 +1015,13 @@ void main() {
                 float change = float(SLICES) / float(SLICES - 1u) * slab_change[r];
                 float per_step = change / float(gap);
                 err_spent[r] = unpackHalf2x16(packHalf2x16(vec2(min(err_spent[r] + 0.5 * float(gap - 1u) * change, 60000.0), 0.0))).x;
-                // (Only inside: a ray about to enter the fluid has seen no
-                // change yet, and would step over its surface.)
+                // (Only inside, in this slab and the one before: a ray about
+                // to enter the fluid has seen no change yet, and would step
+                // over its surface; one just in has seen only the surface's
+                // start, which an interpolant without normalisation, SPH's,
+                // ramps over a whole support.)
                 bool counts = writes[r] && !done[r];
-                bool may = inside[r] && err_spent[r] + per_step <= cfg.tolerance.w;
+                bool may = inside[r] && was_inside[r] && err_spent[r] + per_step <= cfg.tolerance.w;
                 fits2 = fits2 && (!counts || may);
                 fits4 = fits4 && (!counts || (may && err_spent[r] + 6.0 * per_step <= cfg.tolerance.w));
             }
@@ -1105,7 +1113,7 @@ void main() {
     [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
         if (writes[r]) image[pixel[r].y * p.image.x + pixel[r].x] = acc[r];
         uint kept = (finished ? 0u : 1u) | (prev_covered[r] ? 2u : 0u) | (mid_paused ? 4u : 0u)
-                  | uint(findLSB(next_spacing)) << 3u | packHalf2x16(vec2(min(err_spent[r], 60000.0), 0.0)) << 16u;
+                  | uint(findLSB(next_spacing)) << 3u | (inside[r] ? 32u : 0u) | packHalf2x16(vec2(min(err_spent[r], 60000.0), 0.0)) << 16u;
         tc_rays[packet * RAYS + ray[r]] = uvec4(k, interest, kept,
                                                 mode == 0u ? my_slot + 1u : floatBitsToUint(prev_value[r]));
     }

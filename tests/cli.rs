@@ -558,7 +558,16 @@ fn bench_writes_results_table_and_both_charts() {
     // Exact methods agree with the reference; the sweep and scaling points carry errors too.
     let tc = rows.iter().find(|x| x["method"] == "tc --no-lod").unwrap();
     assert!(tc["error"]["max_abs"].as_f64().unwrap() <= 2.0 / 255.0);
-    assert_eq!(r["tradeoff"].as_array().unwrap().len(), 6);
+    // The tolerance curve, the LOD biases and the steps.
+    let tradeoff = r["tradeoff"].as_array().unwrap();
+    assert_eq!(tradeoff.len(), topocast::bench::TOLERANCES.len() + 6);
+    assert_eq!(
+        tradeoff
+            .iter()
+            .filter(|p| p["series"] == "tolerance")
+            .count(),
+        topocast::bench::TOLERANCES.len()
+    );
     assert_eq!(r["scaling"].as_array().unwrap().len(), 8);
     assert!(r["scaling"]
         .as_array()

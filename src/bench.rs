@@ -686,56 +686,58 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
             // The trade-off sweep, from the first camera: the error tolerance's
             // curve, the paper's LOD rule with a bias, then a uniform step.
             if options.tradeoff {
-                for &tolerance in &options.tolerances {
-                    let switches = TcSwitches {
-                        tolerance,
-                        ..Default::default()
-                    };
-                    let m = bench.tc(
-                        None, &s, &built, &target, &settings, &switches, runs, &truth,
-                    )?;
-                    tradeoff.push(SweepPoint {
-                        scene: s.name.clone(),
-                        series: "tolerance".into(),
-                        setting: tolerance as f64,
-                        method: m.method,
-                        cast: m.cast,
-                        total: m.total,
-                        error: m.error,
-                    });
-                }
-                for bias in LOD_BIASES {
+                let swept = [
+                    options
+                        .tolerances
+                        .iter()
+                        .map(|&tolerance| {
+                            let switches = TcSwitches {
+                                tolerance,
+                                ..Default::default()
+                            };
+                            ("tolerance", tolerance, switches, settings.step)
+                        })
+                        .collect::<Vec<_>>(),
                     // (The footprint rule alone: tolerance infinite.)
-                    let switches = TcSwitches {
-                        lod_bias: bias,
-                        tolerance: f32::INFINITY,
-                        ..Default::default()
-                    };
+                    LOD_BIASES
+                        .iter()
+                        .map(|&bias| {
+                            let switches = TcSwitches {
+                                lod_bias: bias,
+                                tolerance: f32::INFINITY,
+                                ..Default::default()
+                            };
+                            ("LOD bias", bias, switches, settings.step)
+                        })
+                        .collect(),
+                    // (Every step of the coarser lattice, no LOD: a uniform step.)
+                    STEP_FACTORS
+                        .iter()
+                        .map(|&f| ("step", f, TcSwitches::exact(), settings.step * f))
+                        .collect(),
+                ];
+                for (series, setting, switches, step) in swept.into_iter().flatten() {
+                    let mut swept_settings = settings.clone();
+                    swept_settings.step = step;
                     let m = bench.tc(
-                        None, &s, &built, &target, &settings, &switches, runs, &truth,
+                        None,
+                        &s,
+                        &built,
+                        &target,
+                        &swept_settings,
+                        &switches,
+                        runs,
+                        &truth,
                     )?;
                     tradeoff.push(SweepPoint {
                         scene: s.name.clone(),
-                        series: "LOD bias".into(),
-                        setting: bias as f64,
-                        method: m.method,
-                        cast: m.cast,
-                        total: m.total,
-                        error: m.error,
-                    });
-                }
-                for factor in STEP_FACTORS {
-                    let mut stepped = settings.clone();
-                    stepped.step = settings.step * factor;
-                    // (Every step of the coarser lattice, no LOD: a uniform step.)
-                    let switches = TcSwitches::exact();
-                    let m =
-                        bench.tc(None, &s, &built, &target, &stepped, &switches, runs, &truth)?;
-                    tradeoff.push(SweepPoint {
-                        scene: s.name.clone(),
-                        series: "step".into(),
-                        setting: factor as f64,
-                        method: format!("tc, step x{factor}"),
+                        series: series.into(),
+                        setting: setting as f64,
+                        method: if series == "step" {
+                            format!("tc, step x{setting}")
+                        } else {
+                            m.method
+                        },
                         cast: m.cast,
                         total: m.total,
                         error: m.error,

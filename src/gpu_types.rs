@@ -70,7 +70,8 @@ pub struct TcParams {
     pub lod: [f32; 4],
     /// x: the widest range of original values a LOD particle may stand for,
     /// y: the least fill of its node (from the error tolerance); z: 1 where a
-    /// tolerance is set (0: the footprint rule alone); w: unused.
+    /// tolerance is set (0: the footprint rule alone); w: the error budget of
+    /// adaptive spacing per ray (0: every step sampled).
     pub tolerance: [f32; 4],
 }
 

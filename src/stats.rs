@@ -40,7 +40,7 @@ pub struct RenderStats {
     /// The GPU cast's work counters (tc and basic), summed over the frame.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub work: Option<crate::render::Work>,
-    /// tc: the share of samples reconstructed from LOD particles
+    /// tc: the share of samples taken at a coarser level or spacing
     /// (`work.coarse_samples / work.samples`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub coarse_sample_share: Option<f64>,

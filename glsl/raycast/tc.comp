@@ -76,8 +76,6 @@ layout(constant_id = 12) const bool ENTRY_COPIES = true;
 // serve as many rays on a narrow SIMD as on a GPU's warp; an invocation's
 // rays share each particle it takes (one read, one t_p and b^2 per ray).
 layout(constant_id = 13) const uint RAYS_PER_LANE = 1u;
-// Adaptive sample spacing: the widest spacing a slab may take, in steps.
-const uint MAX_SPACING = 2u;
 // A 1-D workgroup of SLAB_EDGE^2 / RAYS_PER_LANE invocations, each subgroup a
 // compact block of the packet's rays (main): lavapipe numbers subgroups
 // reliably only in 1-D workgroups.
@@ -682,7 +680,7 @@ void main() {
     // Pass 0 runs every packet (a 2-D grid of workgroups); pass p > 0 the
     // packets that pass p - 1 left unfinished, one workgroup each.
     uint packet_count = pc.packets_x * ((p.image.y + stride - 1u) / stride);
-    // (Pass 0 runs the rectangle of packets raycast/tc_packets.comp chose,
+    // (Pass 0 runs the rectangle of packets raycast/packet_rect.comp chose,
     // from the corner its entry, the last of `unfinished`, names.)
     uint rect = pc.pass == 0u ? unfinished[uint(unfinished.length()) - 1u].w : 0u;
     uint packet = pc.pass == 0u ? (gl_WorkGroupID.y + (rect >> 16u)) * pc.packets_x + gl_WorkGroupID.x + (rect & 0xFFFFu)
@@ -745,7 +743,7 @@ void main() {
         // Adaptive spacing (DVR): the error this ray's coarse slabs spent, kept between passes.
         err_spent[r] = mode == 0u ? unpackHalf2x16(state.z >> 16u).x : 0.0;
     }
-    // The current slab's sample spacing in steps (1, 2 or 4), kept between passes.
+    // The current slab's sample spacing in steps (1 or 2), kept between passes.
     uint next_spacing = mode == 0u ? 1u << ((state0.z >> 3u) & 3u) : 1u;
     // (A slab of one slice sees no change to estimate from: every step. SPH's
     // interpolant, without normalisation, ramps over a whole support at a
@@ -996,21 +994,17 @@ void main() {
             }
         }
 
-        // Empty-space skipping: where every node the slab read is empty, each
-        // ray may skip to where it leaves the node holding its last sample
-        // (the corner node its cell names); a ray that has not entered yet, to
-        // its entry. The subgroup (DVR) or the packet takes the smallest.
-        // Adaptive sample spacing (DVR), under the error tolerance: a slab at m
-        // steps sums each sample for m steps where the lattice sums m, so over
-        // a coarse sample it errs by about (m - 1) / 2 times the change of the
-        // contribution per step between samples m apart. The changes between
-        // this slab's samples (slab_change, SLICES / (SLICES - 1) of it
-        // for the slab's SLICES samples) estimate the change per step, so what the next slab would
-        // err at n steps apart (n (n - 1) / 2 x the change per step); a ray spends the estimated error of every
-        // coarse slab from its budget (tolerance.w), and the subgroup takes the
-        // widest spacing every ray's budget allows.
+        // Adaptive sample spacing (DVR), under the error tolerance: a slab
+        // 2 steps apart sums each sample for 2 steps where the lattice sums
+        // 2, so over a sample it errs by about half the change of the
+        // contribution per step between samples 2 apart. The changes between
+        // this slab's samples (slab_change, SLICES / (SLICES - 1) of it for
+        // the slab's SLICES intervals) estimate the change per step, so what
+        // the next slab would err 2 steps apart; a ray spends the estimated
+        // error of every spaced slab from its budget (tolerance.w), and the
+        // next slab is spaced where every ray's budget allows it.
         if (adaptive) {
-            bool fits2 = true, fits4 = true;
+            bool fits = true;
             [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
                 float change = float(SLICES) / float(SLICES - 1u) * slab_change[r];
                 float per_step = change / float(gap);
@@ -1021,12 +1015,15 @@ void main() {
                 // start, which an interpolant without normalisation, SPH's,
                 // ramps over a whole support.)
                 bool counts = writes[r] && !done[r];
-                bool may = inside[r] && was_inside[r] && err_spent[r] + per_step <= cfg.tolerance.w;
-                fits2 = fits2 && (!counts || may);
-                fits4 = fits4 && (!counts || (may && err_spent[r] + 6.0 * per_step <= cfg.tolerance.w));
+                fits = fits && (!counts || (inside[r] && was_inside[r] && err_spent[r] + per_step <= cfg.tolerance.w));
             }
-            next_spacing = subgroupAll(fits4) ? MAX_SPACING : subgroupAll(fits2) ? min(2u, MAX_SPACING) : 1u;
+            next_spacing = subgroupAll(fits) ? 2u : 1u;
         }
+
+        // Empty-space skipping: where every node the slab read is empty, each
+        // ray may skip to where it leaves the node holding its last sample
+        // (the corner node its cell names); a ray that has not entered yet, to
+        // its entry. The subgroup (DVR) or the packet takes the smallest.
         uint next = k + gap * SLICES;
         // (Every list the slab read was empty: its own, LOD and ancestors' lists.)
         bool empty_slab = INFLUENCE_CACHE && !per_ray && !per_sample && refs_total == 0u;

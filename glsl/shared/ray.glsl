@@ -50,11 +50,7 @@ void composite_spaced(RenderParams p, float value, float weight_sum, float spaci
 }
 
 void composite(RenderParams p, float value, float weight_sum, inout vec4 acc) {
-    vec4 c = transfer_lookup(p, value);
-    float alpha = (1.0 - pow(1.0 - c.a, p.forward.w)) * edge_fade(p, weight_sum);
-    float w = (1.0 - acc.a) * alpha;
-    acc.rgb += w * c.rgb;
-    acc.a += w;
+    composite_spaced(p, value, weight_sum, 1.0, acc);
 }
 
 // Isosurface shading with a headlight (CPU twin: src/render/model.rs): only

@@ -351,8 +351,9 @@ pub struct Work {
     pub samples: u64,
     /// tc: node-cache fills.
     pub node_cache_fills: u64,
-    /// tc: samples reconstructed at a level coarser than the leaves (LOD
-    /// particles); `coarse_sample_share` is their share of `samples`.
+    /// tc: samples at a level coarser than the leaves (LOD particles) or in
+    /// a slab 2 steps apart (adaptive spacing); `coarse_sample_share` is
+    /// their share of `samples`.
     #[serde(default)]
     pub coarse_samples: u64,
 }
@@ -375,7 +376,7 @@ impl Work {
         }
     }
 
-    /// The share of samples reconstructed from LOD particles (None without samples).
+    /// The share of samples taken at a coarser level or spacing (None without samples).
     pub fn coarse_sample_share(&self) -> Option<f64> {
         (self.samples > 0).then(|| self.coarse_samples as f64 / self.samples as f64)
     }
@@ -395,13 +396,6 @@ pub const PASS_BUDGET: u32 = 16_000;
 /// running forever.
 pub const MAX_PASSES: u32 = 4096;
 
-/// Records passes `first..first + count` of a resumable cast into `cmd`.
-/// `unfinished` holds per pass a `VkDispatchIndirectCommand` (and a pad
-/// word) that the pass's shader counts its unfinished work groups into; they
-/// are reset here. Pass 0 dispatches `first_groups`; each later pass
-/// dispatches what the pass before left (indirect), so finished work costs
-/// nothing. `push(pass)` gives each pass's push constants.
-#[allow(clippy::too_many_arguments)]
 /// How a resumable cast's pass 0 is dispatched.
 pub(crate) enum FirstPass {
     /// These workgroups.
@@ -410,6 +404,12 @@ pub(crate) enum FirstPass {
     Indirect(u64),
 }
 
+/// Records passes `first..first + count` of a resumable cast into `cmd`.
+/// `unfinished` holds per pass a `VkDispatchIndirectCommand` (and a pad
+/// word) that the pass's shader counts its unfinished work groups into; they
+/// are reset here. Pass 0 dispatches as `first_pass` says; each later pass
+/// dispatches what the pass before left (indirect), so finished work costs
+/// nothing. `push(pass)` gives each pass's push constants.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn record_resumable_passes(
     ctx: &crate::gpu::Context,

@@ -23,20 +23,23 @@ pub struct TcSwitches {
     pub lod: bool,
     /// Levels coarser (> 0) or finer (< 0) than the slab's footprint asks for.
     pub lod_bias: f32,
-    /// The error LOD may add, as a share of the transfer function's domain
-    /// (ARCHITECTURE.md): a slab reads a level's LOD particles only where its
-    /// corner nodes of that level exist and are filled to at least
-    /// 1 - `tolerance`, and every LOD particle they list stands for values
-    /// within `tolerance` x the domain's width and comes from a node as full;
-    /// elsewhere a finer level, down to the leaves. 0 is exact (as
-    /// `lod: false`; so is a negative value or NaN); infinity (the default)
-    /// is the paper's footprint rule alone.
+    /// The error tc's approximations may add to a pixel's colour and opacity
+    /// (0-1; ARCHITECTURE.md). Adaptive spacing (DVR): a slab samples every
+    /// second step where the change of each ray's samples predicts an error
+    /// within what is left of this budget. LOD: a slab reads a level's LOD
+    /// particles only where its corner nodes of that level exist and are
+    /// filled to at least 1 - `tolerance`, and every LOD particle they list
+    /// stands for values within `tolerance` x the domain's width and comes
+    /// from a node as full; elsewhere a finer level, down to the leaves. 0 is
+    /// exact (as `lod: false`; so is a negative value or NaN); infinity is
+    /// the paper's footprint rule alone, every step sampled.
     pub tolerance: f32,
 }
 
-/// The default error tolerance of tc's LOD ([`TcSwitches::tolerance`]): the
-/// paper's rule, until the tolerance's measures let LOD engage where it pays
-/// (issue 18).
+/// The default error tolerance of tc ([`TcSwitches::tolerance`]): at it, at
+/// most 1 % of the covered pixels of the built-in scenes (1x to 16x their
+/// camera distance) and of STABILITY.md's regimes are off by more than 3 %
+/// (BENCHMARKS.md, STABILITY.md).
 pub const DEFAULT_TOLERANCE: f32 = 0.02;
 
 impl Default for TcSwitches {
@@ -133,8 +136,8 @@ pub struct TcRenderer {
     /// Rays each invocation carries; `None`: [`rays_per_invocation`] picks
     /// them from the device's subgroup size (see [`TcRenderer::set_rays_per_invocation`]).
     rays_per_lane: Option<u32>,
-    /// raycast/tc_packets: pass 0's rectangle of packets.
-    packets: ComputeStage,
+    /// raycast/packet_rect: pass 0's rectangle of packets.
+    packet_rect: ComputeStage,
 }
 
 pub use super::{MAX_PASSES, PASS_BUDGET};
@@ -227,7 +230,7 @@ fn rays_per_invocation_fits(shape: SlabShape, subgroup_size: u32, r: u32) -> boo
         && r * shape.slices <= 32
 }
 
-/// CPU twin of raycast/tc_packets.comp: the packets pass 0 runs, as
+/// CPU twin of raycast/packet_rect.comp: the packets pass 0 runs, as
 /// (first x, first y, count x, count y), for the particles' box `lo..hi`
 /// (`Bounds`), on a target of `packets` packets `stride` pixels apart. All
 /// of them where the box does not lie wholly in front of the eye.
@@ -463,7 +466,7 @@ impl TcRenderer {
             variants: RefCell::new(Vec::new()),
             shape,
             rays_per_lane: None,
-            packets: ComputeStage::new(ctx, "raycast/tc_packets", &[])?,
+            packet_rect: ComputeStage::new(ctx, "raycast/packet_rect", &[])?,
         })
     }
 
@@ -674,7 +677,7 @@ impl TcRenderer {
                 target.packets[1],
                 target.stride,
             ];
-            self.packets.dispatch(
+            self.packet_rect.dispatch(
                 cmd,
                 &[&f.params, &tree.bounds, &target.unfinished],
                 bytemuck::cast_slice(&push),

@@ -1,10 +1,10 @@
 //! Compiles every `glsl/**/*.comp` to SPIR-V with shaderc (glslang) and writes
-//! `OUT_DIR/shader_manifest.rs` (included by `src/shaders.rs`) and a JSON twin,
+//! `OUT_DIR/shader_manifest.rs` (included by `src/gpu/shaders.rs`) and a JSON twin,
 //! `OUT_DIR/shader_manifest.json`: for each shader its name, workgroup size,
 //! descriptor bindings, push-constant bytes and shared-memory bytes, reflected
 //! from the SPIR-V itself. No SPIR-V is kept in the source tree.
 
-#[path = "src/reflect.rs"]
+#[path = "src/gpu/reflect.rs"]
 #[allow(dead_code)]
 mod reflect;
 
@@ -66,7 +66,7 @@ fn main() {
     let glsl = root.join("glsl");
     let out_dir = PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
     println!("cargo:rerun-if-changed=glsl");
-    println!("cargo:rerun-if-changed=src/reflect.rs");
+    println!("cargo:rerun-if-changed=src/gpu/reflect.rs");
     embed_commit(&root);
 
     let mut shaders = Vec::new();
@@ -74,21 +74,6 @@ fn main() {
     compile_all(&glsl, &out_dir, &shaders);
 }
 
-/// Without the `shaders` feature (the fuzz targets, which only need the file
-/// loaders) nothing is compiled and the manifest is empty: building glslang
-/// takes 12 minutes, and every GPU stage then fails with "no shader named ..."
-#[cfg(not(feature = "shaders"))]
-fn compile_all(_glsl: &Path, out_dir: &Path, _shaders: &[PathBuf]) {
-    println!("cargo:warning=topocast built without the `shaders` feature: no GPU stage will run");
-    std::fs::write(
-        out_dir.join("shader_manifest.rs"),
-        "pub static SHADERS: &[ShaderInfo] = &[];\n\n/// Which glslang compiled these shaders.\npub static GLSLANG: &str = \"none (built without the `shaders` feature)\";\n",
-    )
-    .expect("write shader manifest");
-    std::fs::write(out_dir.join("shader_manifest.json"), "[]\n").expect("write shader manifest");
-}
-
-#[cfg(feature = "shaders")]
 fn compile_all(glsl: &Path, out_dir: &Path, shaders: &[PathBuf]) {
     let glsl = glsl.to_path_buf();
     let compiler = shaderc::Compiler::new().expect("shaderc compiler could not be created");

@@ -9,8 +9,8 @@ and phantom (fuzz/fuzz_targets/). Every file is a few hundred bytes to about
 as the fuzz targets try). Standard library only.
 
 --check re-reads every file it wrote with a Python transcription of the Rust
-readers (src/particles.rs: from_csv, parse_points, from_binary, validate;
-src/formats.rs: detect, read_vtk, read_bgeo, read_phantom, Points::add,
+readers (src/data/particles.rs: from_csv, parse_points, from_binary, validate;
+src/data/formats.rs: detect, read_vtk, read_bgeo, read_phantom, Points::add,
 Points::into_set), step by step, and fails loudly if one is refused or reads
 back other values than were written. See fuzz/SEEDS.md for what each seed is.
 """
@@ -56,7 +56,7 @@ def f32(v):
 
 
 # ---------------------------------------------------------------------------
-# csv: ParticleSet::from_csv (src/particles.rs). Header row with x,y,z,h in any
+# csv: ParticleSet::from_csv (src/data/particles.rs). Header row with x,y,z,h in any
 # order; every other column is a named field (mass, density recognised); '#'
 # at the start of a line makes a comment (also before the header); fields are
 # trimmed; blank lines are skipped; \n or \r\n.
@@ -95,7 +95,7 @@ def csv_seeds():
 
 
 # ---------------------------------------------------------------------------
-# points: parse_points (src/particles.rs). Header with x,y,z (any order, other
+# points: parse_points (src/data/particles.rs). Header with x,y,z (any order, other
 # columns allowed and ignored); every record as many columns as the header;
 # finite numbers.
 
@@ -114,7 +114,7 @@ def points_seeds():
 
 
 # ---------------------------------------------------------------------------
-# binary: ParticleSet::to_binary / from_binary (src/particles.rs), little-endian:
+# binary: ParticleSet::to_binary / from_binary (src/data/particles.rs), little-endian:
 # b"TPCS", u32 version 1, u64 N, u32 F, F x (u16 length, UTF-8 name), then f32
 # columns x[N], y[N], z[N], h[N], field[N]... and nothing after.
 
@@ -150,7 +150,7 @@ def binary_seeds():
 
 
 # ---------------------------------------------------------------------------
-# vtk: read_vtk (src/formats.rs). Version line, title line, ASCII|BINARY,
+# vtk: read_vtk (src/data/formats.rs). Version line, title line, ASCII|BINARY,
 # DATASET POLYDATA|UNSTRUCTURED_GRID, then keyword sections. BINARY data is
 # big-endian and each block is followed by one '\n' (skipped when present).
 
@@ -206,7 +206,7 @@ def vtk_seeds():
 
 
 # ---------------------------------------------------------------------------
-# bgeo: read_bgeo (src/formats.rs), partio's Houdini geometry version 5,
+# bgeo: read_bgeo (src/data/formats.rs), partio's Houdini geometry version 5,
 # big-endian: b"BgeoV", u32 5, u32 points, prims, point groups, prim groups,
 # point attributes, vertex attributes, prim attributes, detail attributes;
 # per point attribute (u16 name length, name, u16 size, u32 type 0 float |
@@ -245,7 +245,7 @@ def bgeo_seeds():
 
 
 # ---------------------------------------------------------------------------
-# phantom: read_phantom (src/formats.rs). Fortran unformatted sequential
+# phantom: read_phantom (src/data/formats.rs). Fortran unformatted sequential
 # records, each u32 length + body + u32 length (little-endian). Record 1:
 # i1 = 60769, r1 (real*8 here, so 24 bytes), i2, iversion, i3; record 2: the
 # 100-character file identifier, 'F' for a full dump; then for each of the 8

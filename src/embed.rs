@@ -1,13 +1,13 @@
 //! Embedding the tc raycaster in a host's Vulkan engine: the host owns the
 //! instance, device, queue, its particle buffers and its storage image;
 //! topocast records the octree build and the cast into the host's command
-//! buffer and writes the host's image. README "Embedding" lists what the host
+//! buffer and writes the host's image. docs/embedding.md lists what the host
 //! enables, the barriers it places, the state topocast overwrites and who
 //! frees what; `examples/embed.rs` is a whole host.
 
+use crate::data::particles::GpuParticles;
 use crate::error::{Error, Result};
 use crate::gpu::{ComputeStage, Context, GpuTimer};
-use crate::grid::GpuParticles;
 use crate::octree::{self, Octree};
 use crate::render::tc::{SlabShape, TcRenderer, TcSwitches, TcTarget};
 use crate::render::RenderSettings;

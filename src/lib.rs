@@ -1,40 +1,28 @@
 //! topocast: volume raycasting of dynamic SPH particle sets on the GPU through
 //! raw Vulkan, after Orthmann, Keller and Kolb, *Topology-Caching for Dynamic
 //! Particle Volume Raycasting*. See ARCHITECTURE.md for the pipeline.
+//!
+//! The modules are layers, each importing only the ones above it in this
+//! list: [`error`], [`gpu`], [`data`], [`octree`], [`render`], [`embed`],
+//! then `sim` (feature `sim`) and `app` (feature `cli`, the commands).
 
-pub mod bench;
-pub mod bounds;
-pub mod camera;
-pub mod charts;
+pub mod data;
 pub mod embed;
 pub mod error;
-pub mod field;
-pub mod formats;
 pub mod gpu;
-pub mod gpu_types;
-pub mod grid;
-pub mod metrics;
-pub mod npy;
-pub mod occupancy;
 pub mod octree;
-pub mod particles;
-pub mod reflect;
 pub mod render;
-pub mod scan;
-pub mod scenes;
-pub mod shaders;
-pub mod simulate;
-pub mod sort;
-pub mod sph;
-pub mod stability;
-pub mod stats;
-pub mod transfer;
-pub mod view;
 
-pub use camera::Camera;
+#[cfg(feature = "sim")]
+pub mod sim;
+
+#[cfg(feature = "cli")]
+pub mod app;
+
+pub use data::camera::Camera;
+pub use data::field::{Interpolant, Kernel};
+pub use data::particles::ParticleSet;
+pub use data::transfer::TransferFunction;
 pub use error::{Error, Result};
-pub use field::{Interpolant, Kernel};
 pub use gpu::Context;
-pub use particles::ParticleSet;
 pub use render::{Image, Method, RenderSettings};
-pub use transfer::TransferFunction;

@@ -3,12 +3,12 @@
 use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use topocast::render::stats::{RenderStats, Timings};
 use topocast::render::{
     basic::BasicRenderer, reference, Edge, Image, Method, RenderMode, RenderReport, RenderSettings,
 };
-use topocast::stats::{RenderStats, Timings};
 use topocast::{
-    metrics, scenes, Camera, Context, Error, Interpolant, Kernel, ParticleSet, Result,
+    render::metrics, sim::scenes, Camera, Context, Error, Interpolant, Kernel, ParticleSet, Result,
     TransferFunction,
 };
 
@@ -109,7 +109,7 @@ struct RenderArgs {
     /// Sample spacing along the ray (default: a quarter of the mean support radius).
     #[arg(long)]
     step: Option<f32>,
-    /// Transfer function: a preset name or a file (see README).
+    /// Transfer function: a preset name or a file (see docs/model.md).
     #[arg(long)]
     tf: Option<String>,
     /// Write the reference image of --compare-to here too.
@@ -141,8 +141,8 @@ struct RenderArgs {
 #[derive(Args)]
 struct StabilityArgs {
     /// Set sizes: ci (the test command's) or full (STABILITY.md's: 10^5 in one leaf, 10^7 particles).
-    #[arg(long, value_enum, default_value_t = topocast::stability::Scale::Full)]
-    scale: topocast::stability::Scale,
+    #[arg(long, value_enum, default_value_t = topocast::app::stability::Scale::Full)]
+    scale: topocast::app::stability::Scale,
     /// Renders per cell: one warm-up, then the median of the rest is timed.
     #[arg(long, default_value_t = 3)]
     runs: usize,
@@ -214,7 +214,8 @@ struct SampleArgs {
 }
 
 /// How `sample` evaluates eq. (1).
-#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 enum SampleMethod {
     /// CPU, f64, exact.
     Reference,
@@ -291,10 +292,10 @@ struct BenchArgs {
     #[arg(long, value_name = "E", default_value_t = topocast::render::tc::DEFAULT_TOLERANCE, value_parser = parse_tolerance, allow_hyphen_values = true)]
     tolerance: f32,
     /// Error tolerances of the trade-off sweep's curve.
-    #[arg(long, value_name = "E,...", value_delimiter = ',', value_parser = parse_tolerance, default_values_t = topocast::bench::TOLERANCES)]
+    #[arg(long, value_name = "E,...", value_delimiter = ',', value_parser = parse_tolerance, default_values_t = topocast::app::bench::TOLERANCES)]
     tolerances: Vec<f32>,
     /// Particle counts of the scaling runs (random sets at --scaling-size).
-    #[arg(long, value_delimiter = ',', default_values_t = topocast::bench::SCALING_PARTICLES)]
+    #[arg(long, value_delimiter = ',', default_values_t = topocast::app::bench::SCALING_PARTICLES)]
     scaling_particles: Vec<usize>,
     /// Image size of the particle-count scaling runs.
     #[arg(long, default_value = "320x240", value_parser = parse_size)]
@@ -303,7 +304,7 @@ struct BenchArgs {
     #[arg(long, value_delimiter = ',', value_parser = parse_size, default_value = "256x256,640x480,1280x720,1920x1080")]
     scaling_sizes: Vec<(u32, u32)>,
     /// Slab edges (rays per packet side) of the slab sweep.
-    #[arg(long, value_delimiter = ',', default_values_t = topocast::bench::SLAB_EDGES)]
+    #[arg(long, value_delimiter = ',', default_values_t = topocast::app::bench::SLAB_EDGES)]
     slab_edges: Vec<u32>,
     /// Slices per slab of the slab sweep.
     #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5,6,7,8")]
@@ -454,7 +455,7 @@ fn load_particles(src: &SourceArgs) -> Result<Loaded> {
         // Support radius for about 30 neighbours at this density.
         let h = 2.0 * (1.0 / n as f32).cbrt();
         let particles = scenes::random_set(n, h, h, src.seed);
-        let camera = Camera::three_quarter_view(&particles);
+        let camera = particles.three_quarter_view();
         let domain = ParticleSet::field_range(particles.field("value").unwrap_or(&[]));
         return Ok(Loaded {
             label: format!("random-{n}"),
@@ -468,7 +469,7 @@ fn load_particles(src: &SourceArgs) -> Result<Loaded> {
         let mut scene = scenes::by_name(name, src.seed)?;
         if src.time != 0.0 {
             let ctx = Context::new()?;
-            scene = topocast::simulate::advance(&ctx, scene, src.time)?;
+            scene = topocast::app::simulate::advance(&ctx, scene, src.time)?;
         }
         let field = src.field.clone().unwrap_or(scene.field.clone());
         scene.particles.select_field(Some(&field))?;
@@ -486,14 +487,14 @@ fn load_particles(src: &SourceArgs) -> Result<Loaded> {
         .ok_or_else(|| Error::Invalid("give --scene NAME or --input FILE".into()))?;
     let particles = ParticleSet::load_with(
         path,
-        &topocast::formats::LoadOptions {
+        &topocast::data::formats::LoadOptions {
             support_radius: src.support_radius,
         },
     )?;
     let (field, values) = particles.select_field(src.field.as_deref())?;
     let field = field.to_string();
     let domain = ParticleSet::field_range(values);
-    let camera = Camera::three_quarter_view(&particles);
+    let camera = particles.three_quarter_view();
     Ok(Loaded {
         label: path
             .file_stem()
@@ -675,9 +676,11 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
     let mut settings =
         RenderSettings::for_particles(&loaded.particles, loaded.camera, transfer, width, height);
     if args.min_support_pixels != 0.0 {
-        loaded.particles = loaded
-            .particles
-            .with_min_support_pixels(&settings, args.min_support_pixels)?;
+        loaded.particles = loaded.particles.with_min_support_pixels(
+            &settings.camera,
+            settings.height,
+            args.min_support_pixels,
+        )?;
     }
     settings.kernel = args.source.kernel;
     settings.interpolant = args.source.interpolant;
@@ -808,7 +811,7 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
 
 fn cmd_sample(args: SampleArgs) -> Result<()> {
     let loaded = load_source(&args.source)?;
-    let points = topocast::particles::load_points(&args.points)?;
+    let points = topocast::data::particles::load_points(&args.points)?;
     let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
     let (kernel, interpolant) = (args.source.kernel, args.source.interpolant);
     if interpolant == Interpolant::Sph && loaded.particles.volumes().is_none() {
@@ -819,7 +822,7 @@ fn cmd_sample(args: SampleArgs) -> Result<()> {
     // A GPU method's (numerator, denominator) pairs as field values.
     let values_of = |sums: &[[f32; 2]]| -> Vec<Option<f64>> {
         sums.iter()
-            .map(|s| topocast::field::FieldSum::from_gpu(*s).value(interpolant))
+            .map(|s| topocast::data::field::FieldSum::from_gpu(*s).value(interpolant))
             .collect()
     };
     let results: Vec<Option<f64>> = match args.method {
@@ -947,7 +950,7 @@ fn cmd_tree(args: TreeArgs) -> Result<()> {
         let samples: Vec<f64> = runs.iter().map(|r| r[k].1).collect();
         timings.insert(
             name.clone(),
-            serde_json::json!(topocast::bench::Spread::of(&samples).median_ms),
+            serde_json::json!(topocast::app::bench::Spread::of(&samples).median_ms),
         );
     }
     for r in &runs {
@@ -955,7 +958,7 @@ fn cmd_tree(args: TreeArgs) -> Result<()> {
     }
     timings.insert(
         "total".into(),
-        serde_json::json!(topocast::bench::Spread::of(&total).median_ms),
+        serde_json::json!(topocast::app::bench::Spread::of(&total).median_ms),
     );
     let s = &built.stats;
     // The "sort" stage sorts the influence references by node key.
@@ -980,7 +983,7 @@ fn cmd_tree(args: TreeArgs) -> Result<()> {
         "particle_bytes": built.particles.bytes(),
         "runs": runs.len(),
         "sort_keys": sort_keys,
-        "sort_keys_per_s": topocast::bench::keys_per_s(sort_keys, sort_ms),
+        "sort_keys_per_s": topocast::app::bench::keys_per_s(sort_keys, sort_ms),
         "sort_digit_bits": pipelines.sort_shape().digit_bits,
         "timings_ms": timings,
     });
@@ -996,7 +999,7 @@ fn cmd_tree(args: TreeArgs) -> Result<()> {
 
 fn cmd_bench(args: BenchArgs) -> Result<()> {
     if let Some(dir) = &args.replot {
-        topocast::bench::replot(dir)?;
+        topocast::app::bench::replot(dir)?;
         println!(
             "redrew {0}/speed-vs-accuracy.png, {0}/scaling.png and {0}/slab-sweep.png",
             dir.display()
@@ -1011,7 +1014,7 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
             Vec::new()
         }
     });
-    let options = topocast::bench::BenchOptions {
+    let options = topocast::app::bench::BenchOptions {
         scenes,
         width: args.size.0,
         height: args.size.1,
@@ -1035,8 +1038,8 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
         tolerance: args.tolerance,
         tolerances: args.tolerances,
     };
-    let results = topocast::bench::run(&ctx, &options)?;
-    print!("{}", topocast::bench::table_markdown(&results));
+    let results = topocast::app::bench::run(&ctx, &options)?;
+    print!("{}", topocast::app::bench::table_markdown(&results));
     let dir = args.out_dir.display();
     println!(
         "\nwrote {dir}/results.json, {dir}/table.md, {dir}/speed-vs-accuracy.png, {dir}/scaling.png and (with the slab sweep) {dir}/slab-sweep.png"
@@ -1046,7 +1049,7 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
 
 fn cmd_simulate(args: SimulateArgs) -> Result<()> {
     let ctx = Context::new()?;
-    let options = topocast::simulate::SimulateOptions {
+    let options = topocast::app::simulate::SimulateOptions {
         scene: args.scene.clone(),
         seed: args.seed,
         coarsen: args.coarsen,
@@ -1073,7 +1076,7 @@ fn cmd_simulate(args: SimulateArgs) -> Result<()> {
         )
         .map_err(|e| Error::Invalid(e.to_string()))?,
     );
-    let result = topocast::simulate::run(&ctx, &options, |f| {
+    let result = topocast::app::simulate::run(&ctx, &options, |f| {
         progress.set_message(format!(
             "step {} ({:.3} s): simulate {:.0} ms, tree {:.0} ms, cast {:.0} ms",
             f.step, f.time, f.simulate, f.tree, f.cast
@@ -1158,7 +1161,7 @@ fn cmd_view(args: ViewArgs) -> Result<()> {
             )
         }
     };
-    topocast::view::run(topocast::view::ViewOptions {
+    topocast::app::view::run(topocast::app::view::ViewOptions {
         scene,
         particles,
         sequence,
@@ -1177,7 +1180,7 @@ fn cmd_view(args: ViewArgs) -> Result<()> {
 }
 
 fn cmd_occupancy(args: OccupancyArgs) -> Result<()> {
-    use topocast::occupancy::{DeviceModel, KernelUse};
+    use topocast::render::occupancy::{DeviceModel, KernelUse};
     if let Some(model) = &args.model {
         let threads = args
             .threads
@@ -1227,7 +1230,7 @@ fn cmd_occupancy(args: OccupancyArgs) -> Result<()> {
         return Ok(());
     }
     let ctx = Context::new()?;
-    let report = topocast::occupancy::pipeline_report(&ctx, args.registers)?;
+    let report = topocast::render::occupancy::pipeline_report(&ctx, args.registers)?;
     if args.json {
         println!(
             "{}",
@@ -1242,7 +1245,7 @@ fn cmd_occupancy(args: OccupancyArgs) -> Result<()> {
 fn cmd_stability(args: StabilityArgs) -> Result<()> {
     let ctx = Context::new()?;
     std::fs::create_dir_all(&args.out_dir).map_err(|e| Error::io(&args.out_dir, e))?;
-    let report = topocast::stability::run_at(
+    let report = topocast::app::stability::run_at(
         &ctx,
         args.scale,
         args.runs.max(1),

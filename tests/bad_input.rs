@@ -6,8 +6,8 @@
 mod common;
 
 use std::path::Path;
-use topocast::formats::{Format, LoadOptions};
-use topocast::particles::ParticleSet;
+use topocast::data::formats::{Format, LoadOptions};
+use topocast::data::particles::ParticleSet;
 use topocast::Error;
 
 fn load_as(format: Format, bytes: &[u8]) -> Result<ParticleSet, Error> {
@@ -127,12 +127,12 @@ fn truncated_files_of_every_format_name_the_offset() {
 #[test]
 fn gpu_out_of_memory_is_an_error_and_the_context_stays_usable() {
     let ctx = common::gpu();
-    let set = topocast::scenes::random_set(100_000, 0.02, 0.02, 5);
+    let set = topocast::sim::scenes::random_set(100_000, 0.02, 0.02, 5);
     let values = set.field("value").unwrap().to_vec();
     let settings = topocast::render::RenderSettings::for_particles(
         &set,
-        topocast::Camera::three_quarter_view(&set),
-        topocast::transfer::TransferFunction::preset("coolwarm", [0.0, 1.0]).unwrap(),
+        set.three_quarter_view(),
+        topocast::data::transfer::TransferFunction::preset("coolwarm", [0.0, 1.0]).unwrap(),
         32,
         24,
     );
@@ -200,13 +200,13 @@ fn a_failed_render_writes_nothing() {
 #[test]
 fn sums_that_would_overflow_f32_are_refused_naming_the_particle() {
     let ctx = common::gpu();
-    let mut set = topocast::scenes::random_set(200, 0.1, 0.1, 6);
+    let mut set = topocast::sim::scenes::random_set(200, 0.1, 0.1, 6);
     set.fields[0].1[7] = 1e36;
     let values = set.field("value").unwrap().to_vec();
     let settings = topocast::render::RenderSettings::for_particles(
         &set,
-        topocast::Camera::three_quarter_view(&set),
-        topocast::transfer::TransferFunction::preset("coolwarm", [0.0, 1.0]).unwrap(),
+        set.three_quarter_view(),
+        topocast::data::transfer::TransferFunction::preset("coolwarm", [0.0, 1.0]).unwrap(),
         32,
         24,
     );

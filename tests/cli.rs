@@ -90,7 +90,7 @@ fn render_writes_png_and_stats_with_error() {
     assert_eq!(json["method"], "basic");
     assert_eq!(
         json["particles"].as_u64().unwrap() as usize,
-        topocast::scenes::tsensor(topocast::scenes::DEFAULT_SEED)
+        topocast::sim::scenes::tsensor(topocast::sim::scenes::DEFAULT_SEED)
             .particles
             .len()
     );
@@ -420,7 +420,7 @@ fn tc_occupancy_with_the_papers_registers_matches_section_7_3() {
 fn occupancy_reports_every_pipeline_with_its_declared_shared_memory() {
     let report = run_json(&["occupancy", "--json"]);
     let pipelines = report["pipelines"].as_array().unwrap();
-    for shader in topocast::shaders::SHADERS {
+    for shader in topocast::gpu::shaders::SHADERS {
         let p = pipelines
             .iter()
             .find(|p| p["name"] == shader.name)
@@ -560,13 +560,13 @@ fn bench_writes_results_table_and_both_charts() {
     assert!(tc["error"]["max_abs"].as_f64().unwrap() <= 2.0 / 255.0);
     // The tolerance curve, the LOD biases and the steps.
     let tradeoff = r["tradeoff"].as_array().unwrap();
-    assert_eq!(tradeoff.len(), topocast::bench::TOLERANCES.len() + 6);
+    assert_eq!(tradeoff.len(), topocast::app::bench::TOLERANCES.len() + 6);
     assert_eq!(
         tradeoff
             .iter()
             .filter(|p| p["series"] == "tolerance")
             .count(),
-        topocast::bench::TOLERANCES.len()
+        topocast::app::bench::TOLERANCES.len()
     );
     assert_eq!(r["scaling"].as_array().unwrap().len(), 8);
     assert!(r["scaling"]
@@ -577,7 +577,7 @@ fn bench_writes_results_table_and_both_charts() {
     // Slab sweep: shared bytes as reflected for each shape; 16x16 packets do not fit lavapipe's 32 KiB.
     let sweep = r["slab_sweep"].as_array().unwrap();
     assert_eq!(sweep.len(), 4);
-    let tc_shader = topocast::shaders::find("raycast/tc").unwrap();
+    let tc_shader = topocast::gpu::shaders::find("raycast/tc").unwrap();
     for p in sweep {
         let shape = topocast::render::tc::SlabShape {
             edge: p["edge"].as_u64().unwrap() as u32,

@@ -1,7 +1,7 @@
 //! The field model on the CPU: kernels, interpolants, lattice reproduction.
 
 use glam::DVec3;
-use topocast::field::{Interpolant, Kernel};
+use topocast::data::field::{Interpolant, Kernel};
 use topocast::render::reference::ReferenceField;
 use topocast::ParticleSet;
 

@@ -12,7 +12,7 @@ fn write(name: &str, bytes: &[u8]) -> std::path::PathBuf {
 }
 
 fn sample_set() -> ParticleSet {
-    topocast::scenes::random_set(50, 0.01, 0.2, 7)
+    topocast::sim::scenes::random_set(50, 0.01, 0.2, 7)
 }
 
 #[test]
@@ -137,17 +137,17 @@ fn binary_errors_name_the_byte_offset() {
 fn points_file_needs_xyz_header_and_finite_numbers() {
     let ok = write("points.csv", b"x,y,z\n0.5,0.5,0.5\n1,2,3\n");
     assert_eq!(
-        topocast::particles::load_points(&ok).unwrap(),
+        topocast::data::particles::load_points(&ok).unwrap(),
         vec![[0.5, 0.5, 0.5], [1.0, 2.0, 3.0]]
     );
     let bad = write("points-bad.csv", b"x,y,z\n0.5,0.5\n");
     assert!(matches!(
-        topocast::particles::load_points(&bad),
+        topocast::data::particles::load_points(&bad),
         Err(Error::Parse { line: 2, .. })
     ));
     let nan = write("points-nan.csv", b"x,y,z\n0.5,nan,0.5\n");
     assert!(matches!(
-        topocast::particles::load_points(&nan),
+        topocast::data::particles::load_points(&nan),
         Err(Error::Parse {
             line: 2,
             column: 2,
@@ -178,7 +178,7 @@ fn shared_data(rel: &str) -> Option<std::path::PathBuf> {
 
 #[test]
 fn splishsplash_vtk_and_bgeo_twins_load_the_same_particles() {
-    use topocast::formats::LoadOptions;
+    use topocast::data::formats::LoadOptions;
     let (Some(vtk), Some(bgeo)) = (
         shared_data("splishsplash-dam/ParticleData_Fluid_5.vtk"),
         shared_data("splishsplash-dam/ParticleData_Fluid_5.bgeo"),
@@ -240,8 +240,8 @@ fn splishsplash_vtk_and_bgeo_twins_load_the_same_particles() {
 
 #[test]
 fn vtk_ascii_polydata_matches_the_csv_route() {
-    use topocast::formats::LoadOptions;
-    let set = topocast::scenes::random_set(40, 0.1, 0.3, 9);
+    use topocast::data::formats::LoadOptions;
+    let set = topocast::sim::scenes::random_set(40, 0.1, 0.3, 9);
     let mut vtk =
         String::from("# vtk DataFile Version 3.0\nwritten by a test\nASCII\nDATASET POLYDATA\n");
     vtk += &format!("POINTS {} float\n", set.len());
@@ -321,7 +321,7 @@ fn vtk_ascii_polydata_matches_the_csv_route() {
 
 #[test]
 fn malformed_and_truncated_vtk_name_the_line_or_byte() {
-    use topocast::formats::LoadOptions;
+    use topocast::data::formats::LoadOptions;
     let opts = LoadOptions {
         support_radius: Some(0.1),
     };
@@ -406,7 +406,7 @@ fn phantom_dump_gives_support_2h_mass_and_density() {
 /// `sample` through each loader agrees with the CSV route of the same particles.
 #[test]
 fn every_loader_agrees_with_its_csv_route() {
-    use topocast::formats::LoadOptions;
+    use topocast::data::formats::LoadOptions;
     let files = [
         (
             "splishsplash-dam/ParticleData_Fluid_5.vtk",
@@ -458,7 +458,7 @@ fn every_loader_agrees_with_its_csv_route() {
 
 #[test]
 fn a_fresh_splishsplash_twin_loads_identically() {
-    use topocast::formats::LoadOptions;
+    use topocast::data::formats::LoadOptions;
     let dir =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/splishsplash-dam-fresh");
     let options = LoadOptions {

@@ -4,13 +4,14 @@
 mod common;
 
 use rand::{Rng, SeedableRng};
-use topocast::bounds::{bounds_reduce, BoundsReduce};
-use topocast::gpu_types::{Bounds, GridParams};
-use topocast::grid::{
-    grid_cell_keys, grid_cell_ranges, grid_setup, GpuParticles, GridPipelines, UniformGrid,
+use topocast::data::particles::GpuParticles;
+use topocast::gpu::bounds::{bounds_reduce, BoundsReduce};
+use topocast::gpu::scan::{exclusive_scan_cpu, CountSource, Scan, ScanScratch};
+use topocast::gpu::sort::{radix_sort_cpu, RadixSort, SortScratch, SortShape};
+use topocast::gpu::types::{Bounds, GridParams};
+use topocast::render::grid::{
+    grid_cell_keys, grid_cell_ranges, grid_setup, GridPipelines, UniformGrid,
 };
-use topocast::scan::{exclusive_scan_cpu, CountSource, Scan, ScanScratch};
-use topocast::sort::{radix_sort_cpu, RadixSort, SortScratch, SortShape};
 
 fn read_u32(ctx: &topocast::Context, b: &topocast::gpu::Buffer, n: usize) -> Vec<u32> {
     ctx.read_pod::<u32>(b, n).unwrap()
@@ -143,7 +144,7 @@ fn grid_build_matches_its_cpu_twin_stage_by_stage() {
         (40_000, 0.002, 0.02, 5),
         (3000, 1e-4, 0.5, 6),
     ] {
-        let set = topocast::scenes::random_set(n, h_min, h_max, seed);
+        let set = topocast::sim::scenes::random_set(n, h_min, h_max, seed);
         let field = set.field("value").unwrap().to_vec();
         let gpu = GpuParticles::upload(&ctx, &set, &field).unwrap();
         let grid = UniformGrid::new(&ctx, n as u32).unwrap();

@@ -2,9 +2,9 @@
 
 mod common;
 
-use topocast::field::FieldSum;
+use topocast::data::field::FieldSum;
 use topocast::render::{basic::BasicRenderer, reference, RenderSettings};
-use topocast::{metrics, scenes, Interpolant, Kernel};
+use topocast::{render::metrics, sim::scenes, Interpolant, Kernel};
 
 const MAX_ABS: f64 = 2.0 / 255.0;
 

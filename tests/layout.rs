@@ -3,9 +3,9 @@
 
 #[test]
 fn rust_and_glsl_struct_layouts_agree() {
-    let probe = topocast::shaders::find("probe/layout").expect("probe shader in the manifest");
+    let probe = topocast::gpu::shaders::find("probe/layout").expect("probe shader in the manifest");
     let reflected = probe.reflect_with(&[]).expect("reflect probe");
-    for (name, size, members) in topocast::gpu_types::layouts() {
+    for (name, size, members) in topocast::gpu::types::layouts() {
         let glsl = reflected
             .structs
             .iter()
@@ -22,7 +22,7 @@ fn rust_and_glsl_struct_layouts_agree() {
 
 #[test]
 fn manifest_reflects_workgroups_bindings_and_shared_memory() {
-    let scan = topocast::shaders::find("scan/scan_blocks").unwrap();
+    let scan = topocast::gpu::shaders::find("scan/scan_blocks").unwrap();
     assert_eq!(scan.workgroup_size, [256, 1, 1]);
     assert_eq!(scan.bindings.len(), 3);
     assert_eq!(scan.push_constant_bytes, 4);
@@ -30,12 +30,12 @@ fn manifest_reflects_workgroups_bindings_and_shared_memory() {
     // glsl/shared/subgroup_scan.glsl.
     assert_eq!(scan.shared_bytes, 129 * 16);
     // The sort's default specialization: 8-bit digits, 8 subgroups.
-    let hist = topocast::shaders::find("sort/histogram").unwrap();
+    let hist = topocast::gpu::shaders::find("sort/histogram").unwrap();
     assert_eq!(hist.shared_bytes, 256 * 4);
-    let scatter = topocast::shaders::find("sort/scatter").unwrap();
+    let scatter = topocast::gpu::shaders::find("sort/scatter").unwrap();
     assert_eq!(scatter.shared_bytes, 8 * 256 * 4);
-    let raycast = topocast::shaders::find("raycast/basic").unwrap();
+    let raycast = topocast::gpu::shaders::find("raycast/basic").unwrap();
     assert_eq!(raycast.workgroup_size, [8, 8, 1]);
     assert_eq!(raycast.bindings.len(), 14);
-    assert!(topocast::shaders::MANIFEST_JSON.contains("\"raycast/basic\""));
+    assert!(topocast::gpu::shaders::MANIFEST_JSON.contains("\"raycast/basic\""));
 }

@@ -4,10 +4,10 @@
 mod common;
 
 use std::collections::BTreeSet;
-use topocast::gpu_types::{Bounds, OctreeNode, OctreeParams};
+use topocast::gpu::types::{Bounds, OctreeNode, OctreeParams};
 use topocast::octree::{self, counter, cpu, Capacities, Octree, OctreePipelines, NONE};
 use topocast::render::reference::ReferenceField;
-use topocast::{scenes, Context, Interpolant, Kernel, ParticleSet};
+use topocast::{sim::scenes, Context, Interpolant, Kernel, ParticleSet};
 
 fn read<T: bytemuck::Pod>(ctx: &Context, b: &topocast::gpu::Buffer, n: usize) -> Vec<T> {
     ctx.read_pod::<T>(b, n).unwrap()
@@ -40,7 +40,7 @@ fn check_against_twin(
     let bounds: Bounds = read(ctx, &tree.bounds, 1)[0];
     assert_eq!(
         bounds,
-        topocast::bounds::bounds_reduce(&ph),
+        topocast::gpu::bounds::bounds_reduce(&ph),
         "{name}: bounds"
     );
     assert_eq!(
@@ -371,7 +371,8 @@ fn buffers_grow_when_a_build_overflows() {
     let pipelines = OctreePipelines::new(&ctx).unwrap();
     let scene = scenes::tsensor(2);
     let field = scene.particles.field("concentration").unwrap().to_vec();
-    let particles = topocast::grid::GpuParticles::upload(&ctx, &scene.particles, &field).unwrap();
+    let particles =
+        topocast::data::particles::GpuParticles::upload(&ctx, &scene.particles, &field).unwrap();
     let mut caps = Capacities::initial(particles.count, 8);
     caps.entries = 100;
     caps.occupied = 10;
@@ -443,7 +444,7 @@ fn neighbour_links_point_at_the_adjacent_node_of_the_same_level() {
     let set = scenes::random_set(3000, 0.01, 0.03, 17);
     let ph = pos_h(&set);
     let field = set.field("value").unwrap().to_vec();
-    let b = topocast::bounds::bounds_reduce(&ph);
+    let b = topocast::gpu::bounds::bounds_reduce(&ph);
     let params = cpu::octree_setup(&b, 8, set.len() as u32);
     let ones = vec![1.0; set.len()];
     let tree = cpu::build(params, &ph, &field, &ones, &ones);

@@ -3,11 +3,11 @@
 
 mod common;
 
+use topocast::app::simulate::{self, SimulateOptions};
 use topocast::render::tc::{TcRenderer, TcSwitches};
 use topocast::render::{Edge, Method, RenderSettings};
-use topocast::scenes;
-use topocast::simulate::{self, SimulateOptions};
-use topocast::sph::{CpuSim, Simulation, SphPipelines};
+use topocast::sim::scenes;
+use topocast::sim::sph::{CpuSim, Simulation, SphPipelines};
 use topocast::ParticleSet;
 
 /// Largest |a - b| over positions of live particles (both sets in slot order).

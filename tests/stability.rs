@@ -1,14 +1,14 @@
-//! The stability suite at CI scale (src/stability.rs): every method in every
+//! The stability suite at CI scale (src/app/stability.rs): every method in every
 //! regime where an assumption breaks, judged against the f64 reference. A
 //! cell that is wrong without saying so, a non-finite pixel, or a validation
 //! message (core and synchronization) fails the test.
 
 mod common;
 
+use topocast::app::stability::{self, Outcome, Scale, EXACT_RMSE_BOUND};
 use topocast::render::basic::BasicRenderer;
 use topocast::render::reference;
 use topocast::render::tc::{TcRenderer, TcSwitches};
-use topocast::stability::{self, Outcome, Scale, EXACT_RMSE_BOUND};
 use topocast::{Interpolant, Kernel};
 
 #[test]
@@ -100,7 +100,7 @@ fn every_method_in_every_regime_holds_its_bound_or_says_why() {
 fn free_surface_shows_the_shepard_artefact_and_the_sph_alternative() {
     let spacing = 0.1f32;
     let h = 2.2 * spacing;
-    let mut set = topocast::particles::ParticleSet::default();
+    let mut set = topocast::data::particles::ParticleSet::default();
     for k in 0..11 {
         for j in 0..11 {
             for i in 0..11 {
@@ -137,7 +137,7 @@ fn free_surface_shows_the_shepard_artefact_and_the_sph_alternative() {
 #[test]
 fn repeated_renders_are_bit_identical() {
     let ctx = common::gpu();
-    let scene = topocast::scenes::dam_at(topocast::scenes::DEFAULT_SEED, 3.0);
+    let scene = topocast::sim::scenes::dam_at(topocast::sim::scenes::DEFAULT_SEED, 3.0);
     let values = scene.particles.field(&scene.field).unwrap().to_vec();
     let settings = topocast::render::RenderSettings::for_particles(
         &scene.particles,
@@ -180,23 +180,27 @@ fn repeated_renders_are_bit_identical() {
 /// every ray; grown to a pixel footprint, none is.
 #[test]
 fn the_sub_pixel_rule_leaves_no_particle_between_rays() {
-    let set = topocast::scenes::random_set(2000, 0.004, 0.004, 86);
+    let set = topocast::sim::scenes::random_set(2000, 0.004, 0.004, 86);
     let mut settings = topocast::render::RenderSettings::for_particles(
         &set,
-        topocast::Camera::three_quarter_view(&set),
-        topocast::transfer::TransferFunction::preset("coolwarm", [0.0, 1.0]).unwrap(),
+        set.three_quarter_view(),
+        topocast::data::transfer::TransferFunction::preset("coolwarm", [0.0, 1.0]).unwrap(),
         64,
         48,
     );
     settings.camera = settings.camera.moved_away(4.0).unwrap();
     let before = stability::missed_by_every_ray(&set, &settings).unwrap();
     assert!(before > set.len() / 2, "{before} missed");
-    let grown = set.with_min_support_pixels(&settings, 1.0).unwrap();
+    let grown = set
+        .with_min_support_pixels(&settings.camera, settings.height, 1.0)
+        .unwrap();
     assert_eq!(
         stability::missed_by_every_ray(&grown, &settings).unwrap(),
         0
     );
     // Near particles keep their support.
-    let near = set.with_min_support_pixels(&settings, 0.0).unwrap();
+    let near = set
+        .with_min_support_pixels(&settings.camera, settings.height, 0.0)
+        .unwrap();
     assert_eq!(near.support, set.support);
 }

@@ -4,7 +4,7 @@ mod common;
 
 use topocast::render::tc::{packet_stride, TcRenderer, TcSwitches};
 use topocast::render::{reference, RenderMode, RenderSettings};
-use topocast::{metrics, scenes};
+use topocast::{render::metrics, sim::scenes};
 
 const MAX_ABS: f64 = 2.0 / 255.0;
 
@@ -140,7 +140,7 @@ fn a_slab_too_large_for_one_pass_pauses_and_stays_exact() {
     let mut tc = TcRenderer::new(&ctx).unwrap();
     let set = scenes::random_set(20_000, 0.5, 0.5, 81);
     let field = set.field("value").unwrap();
-    let camera = topocast::Camera::three_quarter_view(&set);
+    let camera = set.three_quarter_view();
     let domain = topocast::ParticleSet::field_range(field);
     let tf = topocast::TransferFunction::preset("coolwarm", domain).unwrap();
     let settings = RenderSettings::for_particles(&set, camera, tf, 64, 48);
@@ -679,7 +679,7 @@ fn pass_zero_runs_only_the_packets_that_see_the_particles() {
         topocast::octree::DEFAULT_MAX_DEPTH,
     )
     .unwrap();
-    let bounds: topocast::gpu_types::Bounds = ctx.read_pod(&built.tree.bounds, 1).unwrap()[0];
+    let bounds: topocast::gpu::types::Bounds = ctx.read_pod(&built.tree.bounds, 1).unwrap()[0];
     let (lo, hi) = (
         [bounds.lo[0], bounds.lo[1], bounds.lo[2]],
         [bounds.hi[0], bounds.hi[1], bounds.hi[2]],
@@ -928,7 +928,7 @@ fn random_frame(
     use topocast::render::tc::{SlabShape, TcTarget};
     let set = scenes::random_set(6000, h_min, h_max, seed);
     let field = set.field("value").unwrap().to_vec();
-    let camera = topocast::Camera::three_quarter_view(&set);
+    let camera = set.three_quarter_view();
     let transfer =
         topocast::TransferFunction::preset("coolwarm", topocast::ParticleSet::field_range(&field))
             .unwrap();

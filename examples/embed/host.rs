@@ -450,7 +450,7 @@ pub fn run(
     use topocast::embed::{EmbeddedTc, HostParticles};
     use topocast::render::tc::{TcRenderer, TcSwitches};
     use topocast::render::{Edge, RenderSettings};
-    use topocast::{Camera, ParticleSet, TransferFunction};
+    use topocast::{ParticleSet, TransferFunction};
 
     let host = Host::new()?;
     let (pos_h, value) = host_particles(particles);
@@ -492,14 +492,9 @@ pub fn run(
         };
         let transfer = TransferFunction::preset("coolwarm", ParticleSet::field_range(&value))
             .map_err(|e| e.to_string())?;
-        let settings = RenderSettings::for_particles(
-            &set,
-            Camera::three_quarter_view(&set),
-            transfer,
-            width,
-            height,
-        )
-        .with_edge(Edge::Soft, &set);
+        let settings =
+            RenderSettings::for_particles(&set, set.three_quarter_view(), transfer, width, height)
+                .with_edge(Edge::Soft, &set);
         let mut renderer = EmbeddedTc::new(
             &ctx,
             &HostParticles {

@@ -2,8 +2,8 @@
 //! or allocate without bound.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
-use topocast::formats::{Format, LoadOptions};
-use topocast::particles::ParticleSet;
+use topocast::data::formats::{Format, LoadOptions};
+use topocast::data::particles::ParticleSet;
 
 fuzz_target!(|data: &[u8]| {
     let path = std::path::Path::new("fuzz-input");

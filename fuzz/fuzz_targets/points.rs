@@ -4,5 +4,5 @@
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    let _ = topocast::particles::parse_points(data, std::path::Path::new("fuzz-input"));
+    let _ = topocast::data::particles::parse_points(data, std::path::Path::new("fuzz-input"));
 });

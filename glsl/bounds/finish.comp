@@ -1,6 +1,6 @@
 #version 460
 // Pass 2 of the bounding-box reduction: one workgroup folds the partials.
-// CPU twin: src/bounds.rs (bounds_reduce).
+// CPU twin: src/gpu/bounds.rs (bounds_reduce).
 #include "combine.glsl"
 
 layout(local_size_x = 256) in;

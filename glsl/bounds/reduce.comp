@@ -1,7 +1,7 @@
 #version 460
 // Step 1 of the octree construction and of the basic grid: bounding box of the
 // particles' supports, a parallel reduction. Pass 1 of 2: one partial per
-// workgroup. Slots with h <= 0 are empty and skipped. CPU twin: src/bounds.rs (bounds_reduce).
+// workgroup. Slots with h <= 0 are empty and skipped. CPU twin: src/gpu/bounds.rs (bounds_reduce).
 #include "combine.glsl"
 
 layout(local_size_x = 256) in;

@@ -2,7 +2,7 @@
 // Embedding: the per-particle columns a host does not supply, as
 // GpuParticles::upload fills them for a set without mass and density:
 // volume 1 (plain Shepard weights) and LOD weight h^3 (a volume).
-// CPU twin: src/grid.rs (GpuParticles::upload).
+// CPU twin: src/render/grid.rs (GpuParticles::upload).
 layout(local_size_x = 256) in;
 
 layout(std430, set = 0, binding = 0) readonly buffer Particles { vec4 pos_h[]; };

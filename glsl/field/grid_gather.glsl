@@ -1,6 +1,6 @@
 // Eq. (1) at one point, gathering neighbours through the basic uniform grid.
 // The including shader declares the buffers named below.
-// CPU twin: src/field.rs (the same sums in f64) and src/grid.rs.
+// CPU twin: src/data/field.rs (the same sums in f64) and src/render/grid.rs.
 //
 // Resumable: lavapipe ends a shader's loops once their iterations together
 // reach 65535 per SIMD batch, and one point in a dense cell can need more.

@@ -1,6 +1,6 @@
 // Cell and hash-slot of a position in the basic raycaster's uniform grid.
 // Shared by grid/cell_keys.comp (build) and field/grid_gather.glsl (gather) so
-// that both compute the same cell. CPU twin: src/grid.rs (grid_cell, grid_slot).
+// that both compute the same cell. CPU twin: src/render/grid.rs (grid_cell, grid_slot).
 #include "shared/types.glsl"
 
 ivec3 grid_cell_unclamped(vec3 p, GridParams g) {

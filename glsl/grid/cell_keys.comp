@@ -1,6 +1,6 @@
 #version 460
 // Sort keys of the basic grid: each particle's cell slot, with its index as value.
-// CPU twin: src/grid.rs (grid_cell_keys).
+// CPU twin: src/render/grid.rs (grid_cell_keys).
 #include "cell.glsl"
 
 layout(local_size_x = 256) in;

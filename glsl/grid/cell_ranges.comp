@@ -1,7 +1,7 @@
 #version 460
 // After the sort: where each slot's run of particles starts and ends, and the
 // particles themselves gathered in sorted order for coherent reads.
-// CPU twin: src/grid.rs (grid_cell_ranges).
+// CPU twin: src/render/grid.rs (grid_cell_ranges).
 layout(local_size_x = 256) in;
 
 layout(std430, set = 0, binding = 0) readonly buffer Keys { uint keys[]; };

@@ -2,7 +2,7 @@
 // Sizes the basic raycaster's uniform grid from the reduced bounds: cell edge at
 // least the largest support radius (so a sample's neighbours lie in its 27
 // cells) and at least 1/1024 of the extent; dense addressing when the cells fit
-// the table, hashed otherwise. CPU twin: src/grid.rs (grid_setup).
+// the table, hashed otherwise. CPU twin: src/render/grid.rs (grid_setup).
 #include "shared/types.glsl"
 
 layout(local_size_x = 1) in;

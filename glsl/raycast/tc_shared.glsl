@@ -1,7 +1,7 @@
 // All of tc's shared memory, in one place, sized from the slab shape
 // (SLAB_EDGE, SLICES): the budget of the paper's section 7.3. `topocast
 // occupancy` itemises it by reflecting these declarations from the SPIR-V
-// (src/occupancy.rs: tc_shared_items), so this file is the one source of the
+// (src/render/occupancy.rs: tc_shared_items), so this file is the one source of the
 // budget for GLSL and Rust alike. Nothing here grows with the subgroup size:
 // each subgroup keeps its node cache, its key stack and its particles in
 // registers, and subgroups combine through a few shared atomics.

@@ -1,6 +1,6 @@
 #version 460
 // Exclusive prefix sum, pass 1 (reduce-then-scan): each workgroup scans a block
-// of 1024 uints in place and writes the block's total. src/scan.rs scans the
+// of 1024 uints in place and writes the block's total. src/gpu/scan.rs scans the
 // totals the same way one level up and adds them back with
 // scan/add_block_offsets.comp. No workgroup waits on another.
 #include "shared/subgroup_scan.glsl"

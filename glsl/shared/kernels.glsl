@@ -1,5 +1,5 @@
 // The SPH kernels of eq. (1), with compact support h (zero for r >= h).
-// CPU twin: src/field.rs (Kernel::weight). Constants as in guides/facts.md.
+// CPU twin: src/data/field.rs (Kernel::weight). Constants as in guides/facts.md.
 #ifndef TOPOCAST_KERNELS_GLSL
 #define TOPOCAST_KERNELS_GLSL
 

@@ -1,5 +1,5 @@
 // Structs shared between GLSL and Rust. Each one has a #[repr(C)] twin in
-// src/gpu_types.rs; tests/layout.rs checks that sizes and offsets agree with
+// src/gpu/types.rs; tests/layout.rs checks that sizes and offsets agree with
 // what glslang laid out (reflected from glsl/probe/layout.comp).
 #ifndef TOPOCAST_TYPES_GLSL
 #define TOPOCAST_TYPES_GLSL
@@ -97,7 +97,7 @@ struct TcParams {
     vec4 tolerance;     // x: widest value range a LOD particle may stand for, y: least fill of its node (the error tolerance); z: 1 where a tolerance is set (0: the footprint rule alone); w: the error budget of adaptive spacing per ray (0: every step sampled)
 };
 
-// The SPH solver (src/sph.rs, glsl/sph/*.comp): constants of one run.
+// The SPH solver (src/sim/sph.rs, glsl/sph/*.comp): constants of one run.
 struct SphParams {
     vec4 gravity_dt;    // xyz: gravity (m/s^2), w: time step (s)
     vec4 fluid;         // x: rest density, y: constraint relaxation (added to the gradients' squared sum), z: XSPH viscosity, w: diffusion coefficient of the concentration (m^2/s)

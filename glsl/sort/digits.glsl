@@ -1,13 +1,13 @@
 // Shared by the radix sort's passes: the digit size, the tile each workgroup
 // owns, and the O(1) ranking of a key among the equal digits of its subgroup.
-// CPU twin: src/sort.rs (radix_sort_cpu).
+// CPU twin: src/gpu/sort.rs (radix_sort_cpu).
 #ifndef TOPOCAST_SORT_DIGITS_GLSL
 #define TOPOCAST_SORT_DIGITS_GLSL
 
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_ballot : require
 
-// The host sizes these (src/sort.rs: SortShape): the workgroup is eight
+// The host sizes these (src/gpu/sort.rs: SortShape): the workgroup is eight
 // subgroups of the device's smallest size, so the per-subgroup digit counts
 // of the scatter fit in a few KiB at any subgroup size.
 layout(local_size_x = 256, local_size_x_id = 0) in;

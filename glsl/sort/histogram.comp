@@ -4,7 +4,7 @@
 // that one exclusive scan of the whole array gives every (digit, tile) its
 // stable output offset. Within a subgroup, equal digits are counted once
 // (ballots), so a key costs one shared atomic at most.
-// CPU twin: src/sort.rs (radix_sort_cpu).
+// CPU twin: src/gpu/sort.rs (radix_sort_cpu).
 #include "shared/types.glsl"
 #include "sort/digits.glsl"
 

@@ -6,7 +6,7 @@
 // walks its run again, each key placed at its digit's offset plus its rank
 // among the equal digits before it in the subgroup (ballots: O(1) per key, no
 // workgroup scan).
-// CPU twin: src/sort.rs (radix_sort_cpu).
+// CPU twin: src/gpu/sort.rs (radix_sort_cpu).
 #extension GL_KHR_shader_subgroup_shuffle : require
 #include "shared/types.glsl"
 #include "sort/digits.glsl"

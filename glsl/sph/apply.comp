@@ -1,6 +1,6 @@
 #version 460
 // PBF step 3c: apply the iteration's corrections (Jacobi), staying out of solids.
-// CPU twin: src/sph.rs (apply).
+// CPU twin: src/sim/sph.rs (apply).
 #include "common.glsl"
 layout(local_size_x = 256) in;
 

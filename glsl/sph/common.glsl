@@ -1,7 +1,7 @@
 // Position-based fluids (Macklin and Mueller 2013) with a carried
 // concentration: what every pass of the solver shares. Every pass binds the
 // same table (a pass that does not read a buffer has it removed by the
-// compiler). CPU twin: src/sph.rs (the functions named as each pass).
+// compiler). CPU twin: src/sim/sph.rs (the functions named as each pass).
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #include "shared/types.glsl"

@@ -3,7 +3,7 @@
 // neighbours' multipliers, with the tensile correction s_corr = -k (W / W(0.2 h))^4
 // (k in lambda's units) that keeps free surfaces from clumping; a wall
 // pushes by the particle's own multiplier. Kinematic (inflow) particles take
-// none. CPU twin: src/sph.rs (delta).
+// none. CPU twin: src/sim/sph.rs (delta).
 #include "common.glsl"
 layout(local_size_x = 256) in;
 

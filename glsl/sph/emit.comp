@@ -1,6 +1,6 @@
 #version 460
 // Emitters: one layer of new particles (the scene's spawn pattern) into the
-// slots from `slots` on. CPU twin: src/sph.rs (emit).
+// slots from `slots` on. CPU twin: src/sim/sph.rs (emit).
 #include "common.glsl"
 layout(local_size_x = 64) in;
 

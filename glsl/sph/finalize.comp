@@ -4,7 +4,7 @@
 // neighbour cells); such a particle is removed so that the frame's tree and
 // cast never read it. Sinks remove particles, so does leaving the domain
 // (counted: no particle should). Inflow zones impose their concentration.
-// CPU twin: src/sph.rs (finalize).
+// CPU twin: src/sim/sph.rs (finalize).
 #include "common.glsl"
 layout(local_size_x = 256) in;
 

@@ -3,7 +3,7 @@
 // positions (walls add the share of the kernel they cover, at rest density)
 // and the constraint's Lagrange multiplier lambda = -C / (sum |grad C|^2 + eps),
 // C = max(rho / rho0 - 1, 0) (unilateral: a free surface may expand).
-// CPU twin: src/sph.rs (lambda).
+// CPU twin: src/sim/sph.rs (lambda).
 #include "common.glsl"
 layout(local_size_x = 256) in;
 

@@ -2,7 +2,7 @@
 // PBF step 2b: each particle's neighbour list for the step, from the grid
 // built over the predicted positions: every other particle within
 // NEIGHBOUR_MARGIN x h_ij, at most counts.w (a longer list is cut and counted).
-// CPU twin: src/sph.rs (neighbours).
+// CPU twin: src/sim/sph.rs (neighbours).
 #include "common.glsl"
 layout(local_size_x = 256) in;
 

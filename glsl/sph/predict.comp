@@ -2,7 +2,7 @@
 // PBF step 1: external forces and the predicted position. Particles in an
 // inflow zone move at the zone's velocity (they are kinematic: they push the
 // fluid and take no correction). A non-finite prediction removes the particle
-// and flags the step. CPU twin: src/sph.rs (predict).
+// and flags the step. CPU twin: src/sim/sph.rs (predict).
 #include "common.glsl"
 layout(local_size_x = 256) in;
 

@@ -1,6 +1,6 @@
 #version 460
 // PBF step 4: velocity from the corrected move (kinematic particles keep theirs).
-// CPU twin: src/sph.rs (velocity).
+// CPU twin: src/sim/sph.rs (velocity).
 #include "common.glsl"
 layout(local_size_x = 256) in;
 

@@ -2,7 +2,7 @@
 // PBF step 5: XSPH viscosity (v_i += c sum V_j (v_j - v_i) W) and the
 // concentration's diffusion rate (Cleary and Monaghan:
 // dC_i/dt = sum V_j 2 D (C_i - C_j) r dW/dr / (r^2 + 0.01 (h/2)^2)), V_j = m_j / rho_j.
-// CPU twin: src/sph.rs (viscosity).
+// CPU twin: src/sim/sph.rs (viscosity).
 #include "common.glsl"
 layout(local_size_x = 256) in;
 

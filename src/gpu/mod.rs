@@ -7,10 +7,16 @@
 //! (object names, validation messages), subgroup size control (full
 //! subgroups are then requested for every pipeline).
 
+pub mod bounds;
 pub mod buffer;
 pub mod pipeline;
 mod pipeline_cache;
+pub mod reflect;
+pub mod scan;
+pub mod shaders;
+pub mod sort;
 pub mod timer;
+pub mod types;
 
 pub use buffer::{Buffer, MemoryLocation};
 pub use pipeline::ComputeStage;

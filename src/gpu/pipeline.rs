@@ -4,7 +4,7 @@
 
 use super::{Buffer, Context, Shared};
 use crate::error::{Error, Result, VkResultExt};
-use crate::shaders::{self, BindingKind, ShaderInfo};
+use crate::gpu::shaders::{self, BindingKind, ShaderInfo};
 use ash::vk;
 use std::sync::Arc;
 

@@ -30,7 +30,7 @@ fn fnv1a(bytes: impl IntoIterator<Item = u8>) -> u64 {
 /// Hash of every shader the build compiled.
 fn shaders_hash() -> u64 {
     fnv1a(
-        crate::shaders::SHADERS
+        crate::gpu::shaders::SHADERS
             .iter()
             .flat_map(|s| s.name.bytes().chain(s.spirv.iter().copied())),
     )

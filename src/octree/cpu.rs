@@ -4,7 +4,7 @@
 //! test can also feed it the GPU's.
 
 use super::{HOME_FLAG, NONE};
-use crate::gpu_types::{Bounds, OctreeNode, OctreeParams};
+use crate::gpu::types::{Bounds, OctreeNode, OctreeParams};
 
 pub const INVALID_KEY: u32 = u32::MAX;
 

@@ -25,13 +25,13 @@
 
 pub mod cpu;
 
-use crate::bounds::BoundsReduce;
+use crate::data::particles::GpuParticles;
 use crate::error::{Error, Result};
+use crate::gpu::bounds::BoundsReduce;
+use crate::gpu::scan::{CountSource, Scan, ScanScratch};
+use crate::gpu::sort::{RadixSort, SortScratch};
+use crate::gpu::types::{Bounds, OctreeNode, OctreeParams};
 use crate::gpu::{Buffer, ComputeStage, Context, GpuTimer};
-use crate::gpu_types::{Bounds, OctreeNode, OctreeParams};
-use crate::grid::GpuParticles;
-use crate::scan::{CountSource, Scan, ScanScratch};
-use crate::sort::{RadixSort, SortScratch};
 use ash::vk;
 
 pub const DEFAULT_MAX_DEPTH: u32 = 8;
@@ -999,7 +999,7 @@ fn stats_from(
 
 impl OctreePipelines {
     /// The radix sort's digit size and workgroup on this device.
-    pub fn sort_shape(&self) -> crate::sort::SortShape {
+    pub fn sort_shape(&self) -> crate::gpu::sort::SortShape {
         self.sort.shape()
     }
 

@@ -3,12 +3,13 @@
 //! `grid.rs` rebuilds on the GPU every frame. No octree and no caches.
 
 use super::{Image, RenderReport, RenderSettings};
+use crate::data::particles::GpuParticles;
+use crate::data::particles::ParticleSet;
+use crate::data::transfer::TABLE_SIZE;
 use crate::error::{Error, Result};
+use crate::gpu::types::{BasicRay, Flags, RenderParams};
 use crate::gpu::{Buffer, ComputeStage, Context, GpuTimer};
-use crate::gpu_types::{BasicRay, Flags, RenderParams};
-use crate::grid::{GpuParticles, GridPipelines, UniformGrid};
-use crate::particles::ParticleSet;
-use crate::transfer::TABLE_SIZE;
+use crate::render::grid::{GridPipelines, UniformGrid};
 use ash::vk;
 
 /// Fills the GPU's [`RenderParams`] from the settings.

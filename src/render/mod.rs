@@ -3,15 +3,19 @@
 //! invocation per ray through a uniform grid).
 
 pub mod basic;
+pub mod grid;
+pub mod metrics;
 pub mod model;
+pub mod occupancy;
 pub mod reference;
+pub mod stats;
 pub mod tc;
 
-use crate::camera::Camera;
+use crate::data::camera::Camera;
+use crate::data::field::{Interpolant, Kernel};
+use crate::data::particles::ParticleSet;
+use crate::data::transfer::TransferFunction;
 use crate::error::{Error, Result};
-use crate::field::{Interpolant, Kernel};
-use crate::particles::ParticleSet;
-use crate::transfer::TransferFunction;
 use std::path::Path;
 
 /// Largest number of samples one ray may take; a ray that needs more is cut
@@ -21,7 +25,8 @@ pub const DEFAULT_ERT_ALPHA: f32 = 0.99;
 /// Default step along the ray, as a fraction of the mean support radius.
 pub const DEFAULT_STEP_FRACTION: f64 = 0.25;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
     /// CPU, float64, exact eq. (1) at every sample: the ground truth.
@@ -70,7 +75,8 @@ pub struct RenderSettings {
 }
 
 /// What a ray shows (section 6): the volume, an isosurface, or both.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum RenderMode {
     /// Direct volume rendering of eq. (1) through the transfer function.
@@ -101,7 +107,8 @@ pub const DEFAULT_ISO_OPACITY: f32 = 0.7;
 pub const DEFAULT_EDGE_FRACTION: f64 = 0.5;
 
 /// Which surface model to use at the fluid's edge.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Edge {
     /// Opacity fades with the weight sum near the free surface (continuous).
@@ -252,6 +259,7 @@ pub struct Image {
 /// Background the PNG output composites over (linear RGB).
 pub const BACKGROUND: [f32; 3] = [0.02, 0.02, 0.03];
 
+#[cfg(feature = "png")]
 fn linear_to_srgb(c: f32) -> f32 {
     let c = c.clamp(0.0, 1.0);
     if c <= 0.0031308 {
@@ -267,6 +275,7 @@ impl Image {
     }
 
     /// 8-bit sRGB, composited over [`BACKGROUND`].
+    #[cfg(feature = "png")]
     pub fn to_rgba8(&self) -> image::RgbaImage {
         let mut out = image::RgbaImage::new(self.width, self.height);
         for (i, px) in out.pixels_mut().enumerate() {
@@ -286,13 +295,15 @@ impl Image {
     /// (height, width, 4).
     pub fn save_npy(&self, path: &Path) -> Result<()> {
         let values: Vec<f32> = self.pixels.iter().flatten().copied().collect();
-        crate::npy::write_f32(
+        crate::data::npy::write_f32(
             path,
             &[self.height as usize, self.width as usize, 4],
             &values,
         )
     }
 
+    /// Writes [`Image::to_rgba8`] as a PNG.
+    #[cfg(feature = "png")]
     pub fn save_png(&self, path: &Path) -> Result<()> {
         self.to_rgba8()
             .save(path)
@@ -359,7 +370,7 @@ pub struct Work {
 }
 
 impl Work {
-    pub fn from_flags(flags: &crate::gpu_types::Flags) -> Self {
+    pub fn from_flags(flags: &crate::gpu::types::Flags) -> Self {
         let get = |c: WorkCounter| {
             let i = c as usize;
             (flags.work_hi[i] as u64) << 32 | flags.work_lo[i] as u64
@@ -489,7 +500,7 @@ pub(crate) fn add_stage_times(stages: &mut [(String, f64)], more: Vec<(String, f
 }
 
 /// What the loop-bound flags say, in words.
-pub fn flag_fallbacks(flags: &crate::gpu_types::Flags, settings: &RenderSettings) -> Vec<String> {
+pub fn flag_fallbacks(flags: &crate::gpu::types::Flags, settings: &RenderSettings) -> Vec<String> {
     let mut out = Vec::new();
     if flags.ray_steps_exceeded > 0 {
         out.push(format!(

@@ -6,9 +6,9 @@
 use super::model::{crosses, ray_box, sample_range, view_alignment, Shading};
 use super::RenderMode;
 use super::{Image, RenderReport, RenderSettings};
+use crate::data::field::{FieldSum, Interpolant, Kernel};
+use crate::data::particles::ParticleSet;
 use crate::error::Result;
-use crate::field::{FieldSum, Interpolant, Kernel};
-use crate::particles::ParticleSet;
 use glam::DVec3;
 use rayon::prelude::*;
 
@@ -167,7 +167,7 @@ impl ReferenceField {
 #[allow(clippy::too_many_arguments)]
 pub fn gradient(
     f: &ReferenceField,
-    basis: &crate::camera::CameraBasis,
+    basis: &crate::data::camera::CameraBasis,
     settings: &RenderSettings,
     x: u32,
     y: u32,

@@ -4,12 +4,12 @@
 
 use super::basic::FrameTarget;
 use super::{Image, RenderMode, RenderReport, RenderSettings};
+use crate::data::particles::GpuParticles;
+use crate::data::particles::ParticleSet;
 use crate::error::{Error, Result};
+use crate::gpu::types::TcParams;
 use crate::gpu::{Buffer, ComputeStage, Context, GpuTimer};
-use crate::gpu_types::TcParams;
-use crate::grid::GpuParticles;
 use crate::octree::{self, Octree, OctreePipelines};
-use crate::particles::ParticleSet;
 use ash::vk;
 use std::cell::RefCell;
 use std::rc::Rc;

@@ -104,7 +104,7 @@ pub fn worst_sample_error(
         let expected = f
             .value(glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
             .expect("a covered point");
-        let got = topocast::field::FieldSum::from_gpu(*s)
+        let got = topocast::data::field::FieldSum::from_gpu(*s)
             .value(topocast::Interpolant::Shepard)
             .expect("covered on the GPU too");
         worst = worst.max((got - expected).abs() / expected.abs().max(scale));

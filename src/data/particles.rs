@@ -161,17 +161,30 @@ impl ParticleSet {
         }
     }
 
+    /// The default camera of files and random sets: a three-quarter view of
+    /// the particles' bounds, supports included (of -1..1 when empty).
+    pub fn three_quarter_view(&self) -> crate::data::camera::Camera {
+        let (lo, hi) = if self.is_empty() {
+            ([-1.0; 3], [1.0; 3])
+        } else {
+            let (lo, hi) = self.support_bounds();
+            (lo.map(f64::from), hi.map(f64::from))
+        };
+        crate::data::camera::Camera::three_quarter_view_of(lo, hi)
+    }
+
     /// The sub-pixel rule (`--min-support-pixels P`): a copy whose every
     /// support radius is at least `pixels` times the pixel footprint (the
     /// distance between neighbouring rays) at the particle's depth in the
-    /// view of `settings`, so that no particle falls between the rays of a far
+    /// view of `camera` on an image `image_height` pixels high, so that no particle falls between the rays of a far
     /// camera. P = 1 is SPLASH's rule (its smoothing length, half our
     /// support, at least half a pixel). Particles behind the eye are kept as
     /// they are. The field changes where a support grows: it is the view's
     /// field, and every method (the reference too) renders the same copy.
     pub fn with_min_support_pixels(
         &self,
-        settings: &crate::render::RenderSettings,
+        camera: &crate::data::camera::Camera,
+        image_height: u32,
         pixels: f64,
     ) -> Result<ParticleSet> {
         if !(pixels.is_finite() && pixels >= 0.0) {
@@ -179,8 +192,9 @@ impl ParticleSet {
                 "--min-support-pixels {pixels}: give 0 (off) or a positive number of pixels"
             )));
         }
-        let b = settings.camera.basis()?;
-        let per_depth = settings.pixel_angle() * pixels;
+        let b = camera.basis()?;
+        let pixel_angle = 2.0 * (camera.fov_y_deg.to_radians() * 0.5).tan() / image_height as f64;
+        let per_depth = pixel_angle * pixels;
         let mut out = self.clone();
         for (p, h) in out.positions.iter().zip(out.support.iter_mut()) {
             let d = glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) - b.eye;
@@ -190,52 +204,6 @@ impl ParticleSet {
             }
         }
         Ok(out)
-    }
-
-    /// Loads CSV (`.csv`) or binary (anything else whose first bytes are
-    /// `TPCS`). The set is validated; on any error nothing is returned.
-    pub fn load(path: &Path) -> Result<Self> {
-        Self::load_with(path, &crate::formats::LoadOptions::default())
-    }
-
-    /// Loads any format topocast reads (recognised from the first bytes):
-    /// its binary, legacy VTK, partio bgeo, else CSV. `options.support_radius`
-    /// gives every particle that radius (files without one need it).
-    pub fn load_with(path: &Path, options: &crate::formats::LoadOptions) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        Self::from_bytes_as(crate::formats::detect(&bytes), &bytes, path, options)
-    }
-
-    /// Reads `bytes` as `format` (what `load_with` does after reading the
-    /// file and `formats::detect`; the fuzz targets call it with one format
-    /// each). `path` only names the input in errors. Validated as `load_with`.
-    pub fn from_bytes_as(
-        format: crate::formats::Format,
-        bytes: &[u8],
-        path: &Path,
-        options: &crate::formats::LoadOptions,
-    ) -> Result<Self> {
-        use crate::formats::Format;
-        let mut set = match format {
-            Format::TopocastBinary => Self::from_binary(bytes, path)?,
-            Format::Vtk | Format::Bgeo | Format::Phantom => {
-                crate::formats::load_as(format, bytes, path, options)?
-            }
-            Format::Csv => Self::from_csv(bytes, path)?,
-        };
-        if let Some(r) = options.support_radius {
-            if !(r.is_finite() && r > 0.0) {
-                return Err(Error::Invalid(format!(
-                    "--support-radius {r}: give a positive radius"
-                )));
-            }
-            set.support = vec![r; set.len()];
-        }
-        set.validate().map_err(|e| match e {
-            Error::Invalid(m) => Error::Invalid(format!("{}: {m}", path.display())),
-            other => other,
-        })?;
-        Ok(set)
     }
 
     pub fn from_csv(bytes: &[u8], path: &Path) -> Result<Self> {
@@ -580,4 +548,62 @@ pub fn parse_points(bytes: &[u8], path: &Path) -> Result<Vec<[f32; 3]>> {
         points.push(p);
     }
     Ok(points)
+}
+
+/// Particles as the GPU stages read them.
+pub struct GpuParticles {
+    pub count: u32,
+    /// xyz position, w support radius h.
+    pub pos_h: crate::gpu::Buffer,
+    /// The rendered scalar field.
+    pub value: crate::gpu::Buffer,
+    /// m / rho per particle (ones when the set has no mass and density).
+    pub volume: crate::gpu::Buffer,
+    /// The weight of the LOD merge: mass, or h^3 (a volume) without mass.
+    pub mass: crate::gpu::Buffer,
+}
+
+impl GpuParticles {
+    /// The particle buffers, with the texel formats the casts read them in
+    /// (pos_h as RGBA32F texels, value and volume as R32F).
+    pub fn new(
+        count: u32,
+        pos_h: crate::gpu::Buffer,
+        value: crate::gpu::Buffer,
+        volume: crate::gpu::Buffer,
+        mass: crate::gpu::Buffer,
+    ) -> Result<Self> {
+        Ok(GpuParticles {
+            count,
+            pos_h: pos_h.with_texel_format(ash::vk::Format::R32G32B32A32_SFLOAT)?,
+            value: value.with_texel_format(ash::vk::Format::R32_SFLOAT)?,
+            volume: volume.with_texel_format(ash::vk::Format::R32_SFLOAT)?,
+            mass,
+        })
+    }
+
+    pub fn upload(ctx: &crate::gpu::Context, set: &ParticleSet, field: &[f32]) -> Result<Self> {
+        let pos_h: Vec<[f32; 4]> = set
+            .positions
+            .iter()
+            .zip(&set.support)
+            .map(|(p, h)| [p[0], p[1], p[2], *h])
+            .collect();
+        let volume = set.volumes().unwrap_or_else(|| vec![1.0; set.len()]);
+        let mass = set
+            .mass()
+            .map(|m| m.to_vec())
+            .unwrap_or_else(|| set.support.iter().map(|h| h * h * h).collect());
+        GpuParticles::new(
+            set.len() as u32,
+            ctx.upload_buffer("particles pos_h", bytemuck::cast_slice(&pos_h))?,
+            ctx.upload_buffer("particles value", bytemuck::cast_slice(field))?,
+            ctx.upload_buffer("particles volume", bytemuck::cast_slice(&volume))?,
+            ctx.upload_buffer("particles mass", bytemuck::cast_slice(&mass))?,
+        )
+    }
+
+    pub fn bytes(&self) -> u64 {
+        self.pos_h.size() + self.value.size() + self.volume.size() + self.mass.size()
+    }
 }

@@ -1,5 +1,5 @@
 //! `topocast simulate`: a built-in scene run by the GPU solver, rendered every
-//! K steps. A frame is one submission: the K steps (`crate::sph`), the octree
+//! K steps. A frame is one submission: the K steps (`crate::sim::sph`), the octree
 //! build (tc) or the grid build (basic) over the buffers the solver wrote, and
 //! the cast, timed by GPU timestamps. Only the image (and, when asked, the
 //! particles) come back to the host. `advance` runs a scene to a time for the
@@ -7,13 +7,13 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{Context, GpuTimer};
-use crate::grid::UniformGrid;
 use crate::octree::{self, Octree};
 use crate::render::basic::{BasicRenderer, BasicTarget};
+use crate::render::grid::UniformGrid;
 use crate::render::tc::{lod_cannot_engage, SlabShape, TcRenderer, TcSwitches, TcTarget};
 use crate::render::{Edge, Image, Method, RenderSettings};
-use crate::scenes::{self, Scene};
-use crate::sph::{Simulation, SphPipelines, StepReport};
+use crate::sim::scenes::{self, Scene};
+use crate::sim::sph::{Simulation, SphPipelines, StepReport};
 use crate::ParticleSet;
 use std::path::{Path, PathBuf};
 
@@ -156,7 +156,7 @@ pub fn measure_neighbour_search(
         }
     }
     let value = |s: &[f32; 2]| {
-        crate::field::FieldSum::from_gpu(*s)
+        crate::data::field::FieldSum::from_gpu(*s)
             .value(interpolant)
             .unwrap_or(0.0)
     };
@@ -165,7 +165,7 @@ pub fn measure_neighbour_search(
         .zip(&tree_sums)
         .map(|(a, b)| (value(a) - value(b)).abs())
         .fold(0.0, f64::max);
-    let median = |v: &[f64]| crate::bench::Spread::of(v).median_ms;
+    let median = |v: &[f64]| crate::app::spread::Spread::of(v).median_ms;
     Ok(NeighbourSearch {
         particles: set.len(),
         runs,
@@ -351,7 +351,7 @@ pub fn run(
         },
         solver: format!(
             "position-based fluids, {} constraint iterations per step",
-            crate::sph::ITERATIONS
+            crate::sim::sph::ITERATIONS
         ),
         device: info.name.clone(),
         driver: info.driver_info.clone(),

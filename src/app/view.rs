@@ -10,16 +10,17 @@
 //! play/pause, Right or `.` one step, M method (tc/basic), F field (files),
 //! R render mode (dvr/iso/mixed, tc), T transfer-function preset, Escape or Q quits.
 
+use crate::data::particles::GpuParticles;
 use crate::error::{Error, Result};
 use crate::gpu::{
     Buffer, ComputeStage, Context, ContextOptions, GpuTimer, MemoryLocation, Validation,
 };
-use crate::grid::{GpuParticles, UniformGrid};
 use crate::octree::{self, Octree};
 use crate::render::basic::{BasicRenderer, BasicTarget};
+use crate::render::grid::UniformGrid;
 use crate::render::tc::{SlabShape, TcRenderer, TcSwitches, TcTarget};
 use crate::render::{Edge, Method, RenderMode, RenderSettings};
-use crate::sph::{Simulation, SphPipelines};
+use crate::sim::sph::{Simulation, SphPipelines};
 use crate::{Camera, ParticleSet, TransferFunction};
 use ash::vk;
 use std::path::PathBuf;
@@ -35,7 +36,7 @@ use winit::window::{Window, WindowId};
 /// What `view` shows.
 pub struct ViewOptions {
     /// A built-in scene (simulated) or particles loaded from a file.
-    pub scene: Option<crate::scenes::Scene>,
+    pub scene: Option<crate::sim::scenes::Scene>,
     pub particles: Option<(String, ParticleSet, String)>,
     /// A numbered sequence to play (its first frame is `particles`), with the
     /// support radius to load each with.
@@ -557,7 +558,7 @@ impl State {
             options.height,
         )
         .with_edge(Edge::Soft, &initial);
-        let preset = crate::transfer::PRESETS
+        let preset = crate::data::transfer::PRESETS
             .iter()
             .position(|p| *p == "coolwarm")
             .unwrap_or(0);
@@ -628,7 +629,7 @@ impl State {
             _ => None,
         };
         // The readout strip (last frame's times), in the window's byte order (grey text: any order).
-        let strip = crate::charts::text_strip(self.gpu.extent.width, STRIP, &self.readout)?;
+        let strip = crate::app::charts::text_strip(self.gpu.extent.width, STRIP, &self.readout)?;
         if let Some(m) = self.gpu.strip.mapped_mut() {
             let n = strip.len().min(m.len());
             m[..n].copy_from_slice(&strip[..n]);
@@ -938,7 +939,7 @@ impl State {
             ms("cast"),
             self.method.name(),
             format!("{:?}", self.settings.mode).to_lowercase(),
-            crate::transfer::PRESETS[self.preset],
+            crate::data::transfer::PRESETS[self.preset],
             sim_text,
             if self.playing { "playing" } else { "paused" }
         );
@@ -971,7 +972,7 @@ impl State {
         *index = (*index + 1) % files.len();
         let next = ParticleSet::load_with(
             &files[*index],
-            &crate::formats::LoadOptions {
+            &crate::data::formats::LoadOptions {
                 support_radius: *support_radius,
             },
         )?;
@@ -1098,10 +1099,12 @@ impl State {
                         .with_mode(next, Some(0.5 * (domain[0] + domain[1])));
                 }
                 "t" => {
-                    self.preset = (self.preset + 1) % crate::transfer::PRESETS.len();
+                    self.preset = (self.preset + 1) % crate::data::transfer::PRESETS.len();
                     let domain = self.settings.transfer.domain;
-                    self.settings.transfer =
-                        TransferFunction::preset(crate::transfer::PRESETS[self.preset], domain)?;
+                    self.settings.transfer = TransferFunction::preset(
+                        crate::data::transfer::PRESETS[self.preset],
+                        domain,
+                    )?;
                 }
                 "f" => {
                     if let Source::Static {
@@ -1119,7 +1122,7 @@ impl State {
                         )?;
                         let domain = ParticleSet::field_range(values);
                         self.settings.transfer = TransferFunction::preset(
-                            crate::transfer::PRESETS[self.preset],
+                            crate::data::transfer::PRESETS[self.preset],
                             domain,
                         )?;
                     }

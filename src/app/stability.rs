@@ -13,16 +13,16 @@
 //! an inexact image without such a report, fails. An error is a result too,
 //! when it says what to do.
 
-use crate::camera::Camera;
+use crate::data::camera::Camera;
+use crate::data::field::Interpolant;
+use crate::data::particles::ParticleSet;
+use crate::data::transfer::TransferFunction;
 use crate::error::{Error, Result};
-use crate::field::Interpolant;
 use crate::gpu::Context;
-use crate::metrics::{self, ImageError};
-use crate::particles::ParticleSet;
 use crate::render::basic::BasicRenderer;
+use crate::render::metrics::{self, ImageError};
 use crate::render::tc::{TcRenderer, TcSwitches};
 use crate::render::{reference, Edge, Image, RenderReport, RenderSettings};
-use crate::transfer::TransferFunction;
 use rand::{Rng, SeedableRng};
 
 /// RMSE (linear premultiplied RGBA, 0..1) within which a GPU image counts as
@@ -32,7 +32,8 @@ pub const EXACT_RMSE_BOUND: f64 = 1e-4;
 /// How large the suite's sets are: `Ci` keeps the test command quick on
 /// lavapipe, `Full` is what STABILITY.md reports (10^5 in one leaf, 10^7
 /// particles).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Scale {
     Ci,
@@ -270,7 +271,7 @@ pub fn judge(image: &Image, truth: &Image, fallbacks: &[String]) -> Result<(Outc
 fn default_view(set: &ParticleSet, field: &str, width: u32, height: u32) -> Result<RenderSettings> {
     let values = set.field(field).unwrap_or(&[]);
     let domain = ParticleSet::field_range(values);
-    let camera = Camera::three_quarter_view(set);
+    let camera = set.three_quarter_view();
     Ok(RenderSettings::for_particles(
         set,
         camera,
@@ -366,7 +367,7 @@ pub fn regimes(scale: Scale) -> Result<Vec<Regime>> {
     // Supports much larger than the leaf edge: every particle overlaps many nodes.
     {
         let n = if full { 20_000 } else { 3_000 };
-        let set = crate::scenes::random_set(n, 0.5, 0.5, 81);
+        let set = crate::sim::scenes::random_set(n, 0.5, 0.5, 81);
         let settings = default_view(&set, "value", w, h)?;
         out.push(Regime {
             name: "large-supports",
@@ -380,7 +381,7 @@ pub fn regimes(scale: Scale) -> Result<Vec<Regime>> {
     // Support radii from 1e-6 to 1 of the extent in one set.
     {
         let n = if full { 20_000 } else { 3_000 };
-        let set = crate::scenes::random_set(n, 1e-6, 1.0, 82);
+        let set = crate::sim::scenes::random_set(n, 1e-6, 1.0, 82);
         let settings = default_view(&set, "value", w, h)?;
         let tiny = set.support.iter().filter(|h| **h < settings.step).count();
         out.push(Regime {
@@ -423,7 +424,7 @@ pub fn regimes(scale: Scale) -> Result<Vec<Regime>> {
     {
         let n = if full { 20_000 } else { 4_000 };
         let hh = 2.0 * (1.0 / n as f32).cbrt();
-        let set = crate::scenes::random_set(n, hh, hh, 84);
+        let set = crate::sim::scenes::random_set(n, hh, hh, 84);
         let mut settings = default_view(&set, "value", w, h)?;
         settings.camera = Camera {
             position: [0.5, 0.45, 0.4],
@@ -443,7 +444,7 @@ pub fn regimes(scale: Scale) -> Result<Vec<Regime>> {
     }
     // Camera far away: LOD at its coarsest, supports below a pixel.
     {
-        let scene = crate::scenes::dam_at(20110601, if full { 1.0 } else { 2.5 });
+        let scene = crate::sim::scenes::dam_at(20110601, if full { 1.0 } else { 2.5 });
         let set = scene.particles;
         let mut settings =
             RenderSettings::for_particles(&set, scene.camera, scene.transfer.clone(), w, h)
@@ -467,11 +468,11 @@ pub fn regimes(scale: Scale) -> Result<Vec<Regime>> {
     // sub-pixel rule.
     {
         let n = if full { 20_000 } else { 3_000 };
-        let set = crate::scenes::random_set(n, 0.004, 0.004, 86);
+        let set = crate::sim::scenes::random_set(n, 0.004, 0.004, 86);
         let mut settings = default_view(&set, "value", w, h)?;
         settings.camera = settings.camera.moved_away(4.0)?;
         let missed = missed_by_every_ray(&set, &settings)?;
-        let clamped = set.with_min_support_pixels(&settings, 1.0)?;
+        let clamped = set.with_min_support_pixels(&settings.camera, settings.height, 1.0)?;
         let missed_after = missed_by_every_ray(&clamped, &settings)?;
         out.push(Regime {
             name: "sub-pixel-sparse",
@@ -713,7 +714,7 @@ pub fn regimes(scale: Scale) -> Result<Vec<Regime>> {
     };
     for (n, name) in sizes {
         let hh = 2.0 * (1.0 / *n as f32).cbrt();
-        let set = crate::scenes::random_set(*n, hh, hh, 87);
+        let set = crate::sim::scenes::random_set(*n, hh, hh, 87);
         let settings = default_view(&set, "value", w, h)?;
         out.push(Regime {
             name,

@@ -5,71 +5,14 @@
 //! sorted order (`cell_ranges.comp`). Cells are at least as large as the
 //! largest support, so a sample's neighbours lie in its 27 cells.
 
-use crate::bounds::BoundsReduce;
+use crate::data::particles::GpuParticles;
 use crate::error::Result;
+use crate::gpu::bounds::BoundsReduce;
+use crate::gpu::scan::CountSource;
+use crate::gpu::sort::{RadixSort, SortScratch};
+use crate::gpu::types::{Bounds, GridParams};
 use crate::gpu::{Buffer, ComputeStage, Context};
-use crate::gpu_types::{Bounds, GridParams};
-use crate::scan::CountSource;
-use crate::sort::{RadixSort, SortScratch};
 use ash::vk;
-
-/// Particles as the GPU stages read them.
-pub struct GpuParticles {
-    pub count: u32,
-    /// xyz position, w support radius h.
-    pub pos_h: Buffer,
-    /// The rendered scalar field.
-    pub value: Buffer,
-    /// m / rho per particle (ones when the set has no mass and density).
-    pub volume: Buffer,
-    /// The weight of the LOD merge: mass, or h^3 (a volume) without mass.
-    pub mass: Buffer,
-}
-
-impl GpuParticles {
-    /// The particle buffers, with the texel formats the casts read them in
-    /// (pos_h as RGBA32F texels, value and volume as R32F).
-    pub fn new(
-        count: u32,
-        pos_h: Buffer,
-        value: Buffer,
-        volume: Buffer,
-        mass: Buffer,
-    ) -> Result<Self> {
-        Ok(GpuParticles {
-            count,
-            pos_h: pos_h.with_texel_format(vk::Format::R32G32B32A32_SFLOAT)?,
-            value: value.with_texel_format(vk::Format::R32_SFLOAT)?,
-            volume: volume.with_texel_format(vk::Format::R32_SFLOAT)?,
-            mass,
-        })
-    }
-
-    pub fn upload(ctx: &Context, set: &crate::ParticleSet, field: &[f32]) -> Result<Self> {
-        let pos_h: Vec<[f32; 4]> = set
-            .positions
-            .iter()
-            .zip(&set.support)
-            .map(|(p, h)| [p[0], p[1], p[2], *h])
-            .collect();
-        let volume = set.volumes().unwrap_or_else(|| vec![1.0; set.len()]);
-        let mass = set
-            .mass()
-            .map(|m| m.to_vec())
-            .unwrap_or_else(|| set.support.iter().map(|h| h * h * h).collect());
-        GpuParticles::new(
-            set.len() as u32,
-            ctx.upload_buffer("particles pos_h", bytemuck::cast_slice(&pos_h))?,
-            ctx.upload_buffer("particles value", bytemuck::cast_slice(field))?,
-            ctx.upload_buffer("particles volume", bytemuck::cast_slice(&volume))?,
-            ctx.upload_buffer("particles mass", bytemuck::cast_slice(&mass))?,
-        )
-    }
-
-    pub fn bytes(&self) -> u64 {
-        self.pos_h.size() + self.value.size() + self.volume.size() + self.mass.size()
-    }
-}
 
 pub struct GridPipelines {
     bounds: BoundsReduce,

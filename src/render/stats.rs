@@ -1,6 +1,6 @@
 //! The stats JSON every method writes (`--stats FILE.json`).
 
-use crate::metrics::ImageError;
+use crate::render::metrics::ImageError;
 use serde::Serialize;
 use std::collections::BTreeMap;
 

@@ -4,7 +4,8 @@
 
 use std::f64::consts::PI;
 
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Kernel {
     /// Wendland C2 (3D): 21 / (2 pi h^3) (1 - q)^4 (1 + 4 q).
@@ -47,7 +48,8 @@ impl Kernel {
     }
 }
 
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Interpolant {
     /// Eq. (1): sum q_i W / sum W. Empty where sum W = 0.

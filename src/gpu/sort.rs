@@ -8,8 +8,8 @@
 //! identically.
 
 use crate::error::Result;
+use crate::gpu::scan::{CountSource, Scan, ScanScratch};
 use crate::gpu::{Buffer, ComputeStage, Context, DeviceInfo};
-use crate::scan::{CountSource, Scan, ScanScratch};
 use ash::vk;
 
 /// Keys per workgroup (`TILE` of glsl/sort/digits.glsl).

@@ -22,16 +22,10 @@ pub struct CameraBasis {
 }
 
 impl Camera {
-    /// A three-quarter view of the particles' bounds (supports included), the
-    /// default camera for files and random sets.
-    pub fn three_quarter_view(p: &crate::ParticleSet) -> Camera {
-        let (lo, hi) = p.support_bounds();
-        let mut lo = lo.map(f64::from);
-        let mut hi = hi.map(f64::from);
-        if p.is_empty() {
-            lo = [-1.0; 3];
-            hi = [1.0; 3];
-        }
+    /// A three-quarter view of the box `lo`..`hi`, the default camera for
+    /// files and random sets (`ParticleSet::three_quarter_view` frames a set's
+    /// supports).
+    pub fn three_quarter_view_of(lo: [f64; 3], hi: [f64; 3]) -> Camera {
         let c = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
         let r = (0..3)
             .map(|a| (hi[a] - lo[a]).powi(2))

@@ -6,18 +6,20 @@
 //! speed-versus-accuracy chart, scaling with particle count and image size,
 //! and the slab-size sweep of section 7.3 with modelled occupancy.
 
-use crate::charts::{self, ScalingSeries, TradeoffPoint};
+use crate::app::charts::{self, ScalingSeries, TradeoffPoint};
+pub use crate::app::spread::Spread;
+use crate::data::particles::GpuParticles;
 use crate::error::{Error, Result};
 use crate::gpu::{Context, GpuTimer};
-use crate::grid::{GpuParticles, UniformGrid};
-use crate::metrics::{self, ImageError};
-use crate::occupancy::{DeviceModel, KernelUse, ModelResult};
 use crate::octree::{BuiltOctree, OctreeStats, DEFAULT_MAX_DEPTH};
 use crate::render::basic::{BasicRenderer, BasicTarget};
+use crate::render::grid::UniformGrid;
+use crate::render::metrics::{self, ImageError};
+use crate::render::occupancy::{DeviceModel, KernelUse, ModelResult};
+use crate::render::stats::stage_ms;
 use crate::render::tc::{lod_cannot_engage, SlabShape, TcRenderer, TcSwitches, TcTarget};
 use crate::render::{reference, Image, RenderMode, RenderSettings};
-use crate::stats::stage_ms;
-use crate::{scenes, Camera, ParticleSet, TransferFunction};
+use crate::{sim::scenes, Camera, ParticleSet, TransferFunction};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
@@ -100,33 +102,6 @@ impl BenchOptions {
             methods: Vec::new(),
             tolerance: crate::render::tc::DEFAULT_TOLERANCE,
             tolerances: TOLERANCES.to_vec(),
-        }
-    }
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Spread {
-    pub median_ms: f64,
-    pub min_ms: f64,
-    pub max_ms: f64,
-}
-
-impl Spread {
-    pub fn of(samples: &[f64]) -> Self {
-        let mut s = samples.to_vec();
-        s.sort_by(|a, b| a.total_cmp(b));
-        let n = s.len();
-        let median = if n == 0 {
-            f64::NAN
-        } else if n % 2 == 1 {
-            s[n / 2]
-        } else {
-            0.5 * (s[n / 2 - 1] + s[n / 2])
-        };
-        Spread {
-            median_ms: median,
-            min_ms: s.first().copied().unwrap_or(f64::NAN),
-            max_ms: s.last().copied().unwrap_or(f64::NAN),
         }
     }
 }
@@ -367,7 +342,7 @@ fn subject_specs(o: &BenchOptions) -> Vec<SubjectSpec> {
 impl Subject {
     fn scene(ctx: &Context, name: &str, time: f64) -> Result<Self> {
         let scene =
-            crate::simulate::advance(ctx, scenes::by_name(name, scenes::DEFAULT_SEED)?, time)?;
+            crate::app::simulate::advance(ctx, scenes::by_name(name, scenes::DEFAULT_SEED)?, time)?;
         let field = scene.particles.select_field(Some(&scene.field))?.1.to_vec();
         Ok(Subject {
             name: scene.name,
@@ -382,7 +357,7 @@ impl Subject {
     fn file(path: &Path, o: &BenchOptions) -> Result<Self> {
         let particles = ParticleSet::load_with(
             path,
-            &crate::formats::LoadOptions {
+            &crate::data::formats::LoadOptions {
                 support_radius: o.support_radius,
             },
         )?;
@@ -395,7 +370,7 @@ impl Subject {
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
                 .unwrap_or_else(|| "input".into()),
-            camera: Camera::three_quarter_view(&particles),
+            camera: particles.three_quarter_view(),
             particles,
             field,
             transfer: TransferFunction::preset("coolwarm", domain)?,
@@ -418,7 +393,7 @@ impl Subject {
         let domain = ParticleSet::field_range(&field);
         Ok(Subject {
             name: format!("random-{n}"),
-            camera: Camera::three_quarter_view(&particles),
+            camera: particles.three_quarter_view(),
             particles,
             field,
             transfer: TransferFunction::preset("coolwarm", domain)?,
@@ -802,7 +777,7 @@ fn run_slab_sweep(
             let slab_cache_bytes = 2 * 4 * threads * slices;
             let spec =
                 crate::render::tc::specialization(shape, &TcSwitches::default(), RenderMode::Dvr);
-            let shared_bytes = crate::shaders::find("raycast/tc")
+            let shared_bytes = crate::gpu::shaders::find("raycast/tc")
                 .ok_or_else(|| Error::Unsupported("raycast/tc is not in the manifest".into()))?
                 .reflect_with(&spec)
                 .map_err(Error::Unsupported)?

@@ -29,11 +29,12 @@
 //! small gap after every move. The CPU twin (`CpuSim`) runs the same passes
 //! with an all-pairs neighbour search; `tests/sph.rs` compares them.
 
+use crate::data::particles::GpuParticles;
 use crate::error::{Error, Result};
+use crate::gpu::scan::{CountSource, Scan, ScanScratch};
+use crate::gpu::types::{SphParams, SphSolid, SphStatus, SphZone};
 use crate::gpu::{Buffer, ComputeStage, Context};
-use crate::gpu_types::{SphParams, SphSolid, SphStatus, SphZone};
-use crate::grid::{GpuParticles, GridPipelines, UniformGrid};
-use crate::scan::{CountSource, Scan, ScanScratch};
+use crate::render::grid::{GridPipelines, UniformGrid};
 use crate::ParticleSet;
 use ash::vk;
 

@@ -2,8 +2,8 @@
 //! two-pass parallel reduction (`glsl/bounds/reduce.comp`, `finish.comp`).
 
 use crate::error::Result;
+use crate::gpu::types::Bounds;
 use crate::gpu::{Buffer, ComputeStage, Context};
-use crate::gpu_types::Bounds;
 use ash::vk;
 
 /// Particles each workgroup of the first pass reduces.

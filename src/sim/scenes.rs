@@ -1,13 +1,13 @@
 //! Built-in scenes, deterministic from a seed, after the paper's three
 //! simulations (section 7.1): jittered lattices of fluid carrying a
 //! concentration field, each with the container, inflows, sinks and emitters
-//! the GPU solver (`crate::sph`) runs it in. `--time T` simulates a scene to
+//! the GPU solver (`crate::sim::sph`) runs it in. `--time T` simulates a scene to
 //! time T before it is rendered; time 0 is the state built here.
 
-use crate::camera::Camera;
-use crate::particles::ParticleSet;
-use crate::sph::{self, SimSetup, Spawn, FAR};
-use crate::transfer::TransferFunction;
+use crate::data::camera::Camera;
+use crate::data::particles::ParticleSet;
+use crate::data::transfer::TransferFunction;
+use crate::sim::sph::{self, SimSetup, Spawn, FAR};
 use crate::Result;
 use rand::{Rng, SeedableRng};
 

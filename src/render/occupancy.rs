@@ -429,21 +429,25 @@ pub fn pipeline_report(
         "not reported by this driver (no VK_KHR_pipeline_executable_properties)".to_string()
     };
     // (name, shader, specialization) of each pipeline to report.
-    type Entry = (String, &'static crate::shaders::ShaderInfo, Vec<(u32, u32)>);
+    type Entry = (
+        String,
+        &'static crate::gpu::shaders::ShaderInfo,
+        Vec<(u32, u32)>,
+    );
     // tc's workgroup size is a specialization constant: report it as tc builds it.
     let tc_default = specialization(
         SlabShape::default(),
         &TcSwitches::default(),
         crate::render::RenderMode::Dvr,
     );
-    let mut entries: Vec<Entry> = crate::shaders::SHADERS
+    let mut entries: Vec<Entry> = crate::gpu::shaders::SHADERS
         .iter()
         .map(|s| {
             let spec = if s.name == "raycast/tc" {
                 tc_default.to_vec()
             } else if s.name == "sort/histogram" || s.name == "sort/scatter" {
                 // As the sort builds them on this device.
-                crate::sort::SortShape::for_device(info)
+                crate::gpu::sort::SortShape::for_device(info)
                     .specialization()
                     .to_vec()
             } else {
@@ -452,7 +456,7 @@ pub fn pipeline_report(
             (s.name.to_string(), s, spec)
         })
         .collect();
-    if let Some(tc) = crate::shaders::find("raycast/tc") {
+    if let Some(tc) = crate::gpu::shaders::find("raycast/tc") {
         for v in &TcSwitches::table1()[1..] {
             let spec = specialization(SlabShape::default(), v, crate::render::RenderMode::Dvr);
             entries.push((format!("raycast/{}", v.label()), tc, spec.to_vec()));

@@ -932,3 +932,49 @@ fn read_phantom(bytes: &[u8], path: &Path) -> Result<Points> {
     }
     Ok(points)
 }
+
+/// Loading lives with the formats, so that the particle set knows none of them.
+impl ParticleSet {
+    /// Loads CSV (`.csv`) or binary (anything else whose first bytes are
+    /// `TPCS`). The set is validated; on any error nothing is returned.
+    pub fn load(path: &Path) -> Result<Self> {
+        Self::load_with(path, &LoadOptions::default())
+    }
+
+    /// Loads any format topocast reads (recognised from the first bytes):
+    /// its binary, legacy VTK, partio bgeo, else CSV. `options.support_radius`
+    /// gives every particle that radius (files without one need it).
+    pub fn load_with(path: &Path, options: &LoadOptions) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        Self::from_bytes_as(detect(&bytes), &bytes, path, options)
+    }
+
+    /// Reads `bytes` as `format` (what `load_with` does after reading the
+    /// file and `formats::detect`; the fuzz targets call it with one format
+    /// each). `path` only names the input in errors. Validated as `load_with`.
+    pub fn from_bytes_as(
+        format: Format,
+        bytes: &[u8],
+        path: &Path,
+        options: &LoadOptions,
+    ) -> Result<Self> {
+        let mut set = match format {
+            Format::TopocastBinary => Self::from_binary(bytes, path)?,
+            Format::Vtk | Format::Bgeo | Format::Phantom => load_as(format, bytes, path, options)?,
+            Format::Csv => Self::from_csv(bytes, path)?,
+        };
+        if let Some(r) = options.support_radius {
+            if !(r.is_finite() && r > 0.0) {
+                return Err(Error::Invalid(format!(
+                    "--support-radius {r}: give a positive radius"
+                )));
+            }
+            set.support = vec![r; set.len()];
+        }
+        set.validate().map_err(|e| match e {
+            Error::Invalid(m) => Error::Invalid(format!("{}: {m}", path.display())),
+            other => other,
+        })?;
+        Ok(set)
+    }
+}

@@ -48,8 +48,11 @@ impl ShaderInfo {
 
     /// Re-reflects the SPIR-V under other specialization constants (the
     /// shared-memory bytes of a variant, for example).
-    pub fn reflect_with(&self, spec: &[(u32, u32)]) -> Result<crate::reflect::Reflection, String> {
-        crate::reflect::reflect(&self.words(), spec)
+    pub fn reflect_with(
+        &self,
+        spec: &[(u32, u32)],
+    ) -> Result<crate::gpu::reflect::Reflection, String> {
+        crate::gpu::reflect::reflect(&self.words(), spec)
     }
 }
 

@@ -9,7 +9,7 @@ use crate::data::particles::GpuParticles;
 use crate::error::{Error, Result};
 use crate::gpu::{ComputeStage, Context, GpuTimer};
 use crate::octree::{self, Octree};
-use crate::render::tc::{SlabShape, TcRenderer, TcSwitches, TcTarget};
+use crate::render::tc::{SlabShape, TcRenderer, TcSwitches, TcTarget, NO_RAY_LIMIT};
 use crate::render::RenderSettings;
 use ash::vk;
 
@@ -22,7 +22,96 @@ pub struct HostParticles {
     pub pos_h: vk::Buffer,
     /// `count` x f32: the field to render.
     pub value: vk::Buffer,
+    /// Particles in both buffers (at least one).
     pub count: u32,
+}
+
+/// The format of the host's output image, chosen per recording.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum OutputFormat {
+    /// `R8G8B8A8_UNORM`: composited over topocast's background and encoded
+    /// as sRGB, alpha 1 (what `topocast render` writes to PNG).
+    #[default]
+    Srgb8,
+    /// `R16G16B16A16_SFLOAT`: linear colour premultiplied by opacity, no
+    /// background, for the host to blend over its scene
+    /// (`ONE, ONE_MINUS_SRC_ALPHA`).
+    LinearF16,
+}
+
+impl OutputFormat {
+    /// The Vulkan format of the storage image the host passes.
+    pub fn vk_format(self) -> vk::Format {
+        match self {
+            OutputFormat::Srgb8 => vk::Format::R8G8B8A8_UNORM,
+            OutputFormat::LinearF16 => vk::Format::R16G16B16A16_SFLOAT,
+        }
+    }
+}
+
+/// The host's opaque depth: rays end where its geometry is.
+#[derive(Clone, Copy, Debug)]
+pub struct HostDepth {
+    /// A view of the depth aspect of a single-sampled depth image of the
+    /// renderer's size, any depth format the device samples (usage
+    /// `SAMPLED`), in `layout` when the recorded commands run.
+    pub view: vk::ImageView,
+    /// Its layout: `DEPTH_STENCIL_READ_ONLY_OPTIMAL`,
+    /// `DEPTH_READ_ONLY_OPTIMAL`, `SHADER_READ_ONLY_OPTIMAL` or `GENERAL`.
+    pub layout: vk::ImageLayout,
+    /// The host's projection x view for the renderer's camera, to Vulkan
+    /// clip space (y down, depth 0..1 or reversed).
+    pub view_projection: glam::Mat4,
+    /// The depth where nothing opaque was drawn (the clear value: 1, or 0
+    /// with reversed depth): those pixels do not limit their rays.
+    pub far_depth: f32,
+}
+
+/// Where [`EmbeddedTc::record_to`] writes: the host's image, its format and,
+/// optionally, the depth that ends the rays.
+#[derive(Clone, Copy, Debug)]
+pub struct HostTarget<'a> {
+    /// A `width x height` storage image view of `format`, in `GENERAL` layout.
+    pub image: vk::ImageView,
+    /// What is written into `image`.
+    pub format: OutputFormat,
+    /// The host's opaque depth, or `None` for rays through the whole volume.
+    pub depth: Option<&'a HostDepth>,
+}
+
+/// CPU twin of `glsl/embed/depth_limit.comp`: per pixel (row by row), the
+/// distance from `eye` to the point the host's depth puts behind the
+/// pixel's centre, [`NO_RAY_LIMIT`] where the depth is `far_depth`.
+pub fn depth_limit(
+    depth: &[f32],
+    width: u32,
+    height: u32,
+    view_projection: glam::Mat4,
+    eye: [f64; 3],
+    far_depth: f32,
+) -> Vec<f32> {
+    let inverse = glam::DMat4::from(view_projection.as_dmat4()).inverse();
+    let eye = glam::DVec3::from(eye);
+    (0..height)
+        .flat_map(|y| (0..width).map(move |x| (x, y)))
+        .map(|(x, y)| {
+            let d = depth[(y * width + x) as usize];
+            if d == far_depth {
+                return NO_RAY_LIMIT;
+            }
+            let ndc = glam::DVec4::new(
+                2.0 * (x as f64 + 0.5) / width as f64 - 1.0,
+                2.0 * (y as f64 + 0.5) / height as f64 - 1.0,
+                d as f64,
+                1.0,
+            );
+            let world = inverse * ndc;
+            if world.w == 0.0 {
+                return NO_RAY_LIMIT;
+            }
+            (world.truncate() / world.w).distance(eye) as f32
+        })
+        .collect()
 }
 
 /// tc over a host's particles into a host's image, recorded into the host's
@@ -34,6 +123,8 @@ pub struct EmbeddedTc {
     target: TcTarget,
     defaults: ComputeStage,
     present: ComputeStage,
+    present_linear: ComputeStage,
+    depth_limit: ComputeStage,
     width: u32,
     height: u32,
     passes: u32,
@@ -47,6 +138,7 @@ pub(crate) fn record_present(
     frame: &crate::render::basic::FrameTarget,
     image: vk::ImageView,
 ) {
+    // (embed/present_linear.comp has the same interface, for rgba16f.)
     let (w, h) = (frame.width, frame.height);
     present.dispatch_with_image(
         cmd,
@@ -81,6 +173,8 @@ impl EmbeddedTc {
         let tc = TcRenderer::new(ctx)?;
         let defaults = ComputeStage::new(ctx, "embed/defaults", &[])?;
         let present = ComputeStage::new(ctx, "embed/present", &[])?;
+        let present_linear = ComputeStage::new(ctx, "embed/present_linear", &[])?;
+        let depth_limit = ComputeStage::new(ctx, "embed/depth_limit", &[])?;
         let mut tree = Octree::new(
             ctx,
             octree::Capacities::initial(host.count, octree::DEFAULT_MAX_DEPTH),
@@ -103,13 +197,14 @@ impl EmbeddedTc {
             tree = Octree::new(ctx, fitted)?;
             tc.octree.build(ctx, &particles, &mut tree, &mut timer)?;
         }
-        let target = TcTarget::new(
+        let mut target = TcTarget::new(
             ctx,
             width,
             height,
             SlabShape::default().edge,
             crate::render::RenderMode::Dvr,
         )?;
+        target.limit_rays_per_pixel(ctx)?;
         Ok(EmbeddedTc {
             tc,
             particles,
@@ -117,6 +212,8 @@ impl EmbeddedTc {
             target,
             defaults,
             present,
+            present_linear,
+            depth_limit,
             width,
             height,
             passes: EMBED_PASSES,
@@ -138,6 +235,28 @@ impl EmbeddedTc {
         switches: &TcSwitches,
         image: vk::ImageView,
     ) -> Result<()> {
+        let target = HostTarget {
+            image,
+            format: OutputFormat::Srgb8,
+            depth: None,
+        };
+        self.record_to(ctx, cmd, settings, switches, &target)
+    }
+
+    /// As [`EmbeddedTc::record`], into `target`: its image in its format
+    /// and, with `target.depth`, every ray ended at the host's opaque depth
+    /// (no sample at or beyond it). The host's depth writes must be visible
+    /// to compute shader reads before (a barrier, and the depth image in
+    /// `depth.layout`); `depth.view_projection` must be the host's camera
+    /// for `settings.camera`.
+    pub fn record_to(
+        &self,
+        ctx: &Context,
+        cmd: vk::CommandBuffer,
+        settings: &RenderSettings,
+        switches: &TcSwitches,
+        target: &HostTarget,
+    ) -> Result<()> {
         if settings.width != self.width || settings.height != self.height {
             return Err(Error::Invalid(format!(
                 "settings for {}x{}, the renderer was made for {}x{}",
@@ -155,6 +274,25 @@ impl EmbeddedTc {
         )?;
         self.tc
             .record_frame_setup(ctx, cmd, &self.target, settings, switches)?;
+        match target.depth {
+            Some(depth) => {
+                let inverse = depth.view_projection.as_dmat4().inverse().as_mat4();
+                let eye = settings.camera.position;
+                let mut push: Vec<f32> = inverse.to_cols_array().to_vec();
+                push.extend([eye[0] as f32, eye[1] as f32, eye[2] as f32, depth.far_depth]);
+                let mut bytes = bytemuck::cast_slice::<f32, u8>(&push).to_vec();
+                bytes.extend(bytemuck::bytes_of(&[self.width, self.height]));
+                self.depth_limit.dispatch_with_sampled_image(
+                    cmd,
+                    &[&self.target.ray_limit, &self.target.ray_limit],
+                    depth.view,
+                    depth.layout,
+                    &bytes,
+                    [self.width.div_ceil(8), self.height.div_ceil(8), 1],
+                );
+            }
+            None => ctx.cmd_fill(cmd, &self.target.ray_limit, NO_RAY_LIMIT.to_bits()),
+        }
         self.defaults.dispatch(
             cmd,
             &[
@@ -179,8 +317,24 @@ impl EmbeddedTc {
             0,
             self.passes,
         );
-        record_present(&self.present, cmd, &self.target.frame, image);
+        let present = match target.format {
+            OutputFormat::Srgb8 => &self.present,
+            OutputFormat::LinearF16 => &self.present_linear,
+        };
+        record_present(present, cmd, &self.target.frame, target.image);
         Ok(())
+    }
+
+    /// The ray limits of the last recorded frame, row by row (what
+    /// `embed/depth_limit.comp` wrote; [`depth_limit`] is its twin). Reads
+    /// back through the context's queue, after the host's submission completed.
+    pub fn ray_limits(&self, ctx: &Context) -> Result<Vec<f32>> {
+        let bytes = ctx.read_buffer(
+            &self.target.ray_limit,
+            0,
+            self.width as u64 * self.height as u64 * 4,
+        )?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes))
     }
 
     /// After the host's submission has completed: whether the frame is whole

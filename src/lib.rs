@@ -6,6 +6,8 @@
 //! list: [`error`], [`gpu`], [`data`], [`octree`], [`render`], [`embed`],
 //! then `sim` (feature `sim`) and `app` (feature `cli`, the commands).
 
+#![deny(missing_docs)]
+
 pub mod data;
 pub mod embed;
 pub mod error;
@@ -14,9 +16,11 @@ pub mod octree;
 pub mod render;
 
 #[cfg(feature = "sim")]
+#[allow(missing_docs)]
 pub mod sim;
 
 #[cfg(feature = "cli")]
+#[allow(missing_docs)]
 pub mod app;
 
 pub use data::camera::Camera;

@@ -137,11 +137,17 @@ layout(set = 0, binding = 25) uniform samplerBuffer entry_value;   // value, vol
 // its node's fill (octree/lod_merge.comp), read by the error tolerance.
 layout(set = 0, binding = 26) uniform samplerBuffer lod_range;
 layout(set = 0, binding = 27) uniform samplerBuffer lod_fill;
+// Per pixel, the distance along its ray to the host's opaque surface
+// (embed/depth_limit.comp), 3e38 where none; with Push.limit_per_pixel 0,
+// value 0 for every pixel (no depth given). A ray takes no sample at or
+// beyond it. (No infinity: drivers may compile floats as finite.)
+layout(std430, set = 0, binding = 28) readonly buffer RayLimit { float ray_limit[]; };
 
 layout(push_constant) uniform Push {
     uint pass;      // 0: first pass (initialises the packet), > 0: resume
     uint budget;    // loop iterations a pass may spend (below lavapipe's 65535)
     uint packets_x; // packets per image row
+    uint limit_per_pixel;   // 1: RayLimit holds one value per pixel, 0: one for all
 } pc;
 
 // The octree's frame, read once into a private copy at the start of main (a
@@ -727,6 +733,8 @@ void main() {
         hits[r] = in_image[r] && b.count.x > 0u && ray_box(ray_origin, ray_dirs[r], b.lo.xyz, b.hi.xyz, t_enter, t_exit);
         k0[r] = hits[r] ? int(ceil(t_enter / step)) : 0x7fffffff;
         k1[r] = hits[r] ? int(floor(t_exit / step)) : -1;
+        float limit = ray_limit[pc.limit_per_pixel != 0u ? pixel[r].y * p.image.x + pixel[r].x : 0u];
+        if (hits[r] && limit <= t_exit) k1[r] = min(k1[r], int(ceil(limit / step)) - 1);
         if (hits[r] && k1[r] - k0[r] + 1 > int(p.limits.x)) {
             if (pc.pass == 0u) atomicAdd(flags.ray_steps_exceeded, 1u);
             k1[r] = k0[r] + int(p.limits.x) - 1;

@@ -2,10 +2,15 @@
 
 use glam::DVec3;
 
+/// A pinhole perspective camera in world units, as the settings and scene files give it.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Camera {
+    /// Eye position in world space.
     pub position: [f64; 3],
+    /// The point the camera looks at; must differ from `position`.
     pub target: [f64; 3],
+    /// Approximate up vector; re-orthogonalised by [`Camera::basis`], must not be
+    /// parallel to the view direction.
     pub up: [f64; 3],
     /// Vertical field of view in degrees.
     pub fov_y_deg: f64,
@@ -14,10 +19,15 @@ pub struct Camera {
 /// Orthonormal view basis derived from a [`Camera`].
 #[derive(Clone, Copy, Debug)]
 pub struct CameraBasis {
+    /// Eye position in world space: the origin of every ray.
     pub eye: DVec3,
+    /// Unit view direction, from the eye towards the target.
     pub forward: DVec3,
+    /// Unit screen-right vector: `forward` crossed with the camera's `up`.
     pub right: DVec3,
+    /// Unit screen-up vector, orthogonal to `forward` and `right`.
     pub up: DVec3,
+    /// `tan(fov_y / 2)`: the half height of the image plane at unit distance.
     pub tan_half_fov: f64,
 }
 
@@ -58,6 +68,8 @@ impl Camera {
         })
     }
 
+    /// The orthonormal view basis; an error if position equals target, up is parallel
+    /// to the view direction, or the fov is outside (0, 180) degrees.
     pub fn basis(&self) -> crate::Result<CameraBasis> {
         let eye = DVec3::from(self.position);
         let forward = (DVec3::from(self.target) - eye).normalize_or_zero();

@@ -4,6 +4,7 @@
 
 use std::f64::consts::PI;
 
+/// The SPH smoothing kernel W(r, h), normalised in 3D with compact support h.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
@@ -16,6 +17,8 @@ pub enum Kernel {
 }
 
 impl Kernel {
+    /// The kernel code the shaders read (`image.z` in `glsl/shared/types.glsl`):
+    /// 0 Wendland C2, 1 cubic spline.
     pub fn gpu_id(self) -> u32 {
         match self {
             Kernel::WendlandC2 => 0,
@@ -48,6 +51,7 @@ impl Kernel {
     }
 }
 
+/// How the kernel-weighted particle values are combined into the field.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
@@ -61,6 +65,8 @@ pub enum Interpolant {
 }
 
 impl Interpolant {
+    /// The interpolant code the shaders read (`image.w` in `glsl/shared/types.glsl`):
+    /// 0 Shepard, 1 SPH.
     pub fn gpu_id(self) -> u32 {
         match self {
             Interpolant::Shepard => 0,

@@ -29,10 +29,15 @@ pub struct LoadOptions {
 /// What the first bytes say a file is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
+    /// topocast's own binary `.tpc` (magic `TPCS`), see `crate::data::particles`.
     TopocastBinary,
+    /// Legacy VTK, ASCII or BINARY (header `# vtk DataFile`).
     Vtk,
+    /// partio's `.bgeo`, gzip-compressed (gzip magic) or plain (magic `Bgeo`).
     Bgeo,
+    /// A Phantom full dump: a first Fortran record of 20 or 24 bytes tagged 60769.
     Phantom,
+    /// Anything else: read as topocast's CSV.
     Csv,
 }
 
@@ -41,6 +46,7 @@ const PHANTOM_TAG: i32 = 60769;
 
 const GZIP: [u8; 2] = [0x1f, 0x8b];
 
+/// The format `bytes` hold, from their first bytes only; CSV when nothing else matches.
 pub fn detect(bytes: &[u8]) -> Format {
     if bytes.starts_with(b"TPCS") {
         Format::TopocastBinary

@@ -8,13 +8,15 @@
 //!
 //! Binary (`.tpc`), little-endian: `b"TPCS"`, `u32` version (1), `u64` count N,
 //! `u32` field count F, then F times (`u16` name length, UTF-8 name), then the
-//! columns as `f32`: x[N], y[N], z[N], h[N], then each field[N] in order.
+//! columns as `f32`: `x[N]`, `y[N]`, `z[N]`, `h[N]`, then each `field[N]` in order.
 
 use crate::error::{Error, Result};
 use std::path::{Path, PathBuf};
 
+/// A set of SPH particles as columns: one entry per particle in every column.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ParticleSet {
+    /// World-space position x, y, z of each particle.
     pub positions: Vec<[f32; 3]>,
     /// Support radius h of each particle: its kernel is zero beyond h.
     pub support: Vec<f32>,
@@ -27,14 +29,17 @@ const MAGIC: &[u8; 4] = b"TPCS";
 const VERSION: u32 = 1;
 
 impl ParticleSet {
+    /// Number of particles.
     pub fn len(&self) -> usize {
         self.positions.len()
     }
 
+    /// Whether the set holds no particles.
     pub fn is_empty(&self) -> bool {
         self.positions.is_empty()
     }
 
+    /// The values of the scalar field called `name`, if the set has one.
     pub fn field(&self, name: &str) -> Option<&[f32]> {
         self.fields
             .iter()
@@ -42,14 +47,17 @@ impl ParticleSet {
             .map(|(_, v)| v.as_slice())
     }
 
+    /// The names of the scalar fields, in column order.
     pub fn field_names(&self) -> Vec<&str> {
         self.fields.iter().map(|(n, _)| n.as_str()).collect()
     }
 
+    /// The `mass` field, if present (needed with density for the SPH interpolant).
     pub fn mass(&self) -> Option<&[f32]> {
         self.field("mass")
     }
 
+    /// The `density` field, if present (needed with mass for the SPH interpolant).
     pub fn density(&self) -> Option<&[f32]> {
         self.field("density")
     }
@@ -206,6 +214,8 @@ impl ParticleSet {
         Ok(out)
     }
 
+    /// Parses the CSV format of the module docs; `path` names the file in errors,
+    /// which give line and column. Values are not checked: call `validate` after.
     pub fn from_csv(bytes: &[u8], path: &Path) -> Result<Self> {
         let mut reader = csv::ReaderBuilder::new()
             .has_headers(true)
@@ -300,6 +310,8 @@ impl ParticleSet {
         Ok(set)
     }
 
+    /// Writes the CSV format: header `x,y,z,h` then the fields in order, one row per
+    /// particle (the inverse of `from_csv`).
     pub fn to_csv(&self) -> String {
         let mut out = String::from("x,y,z,h");
         for (n, _) in &self.fields {
@@ -318,6 +330,7 @@ impl ParticleSet {
         out
     }
 
+    /// Encodes the binary `.tpc` format (version 1) of the module docs.
     pub fn to_binary(&self) -> Vec<u8> {
         let n = self.len();
         let mut out = Vec::with_capacity(24 + n * 4 * (4 + self.fields.len()));
@@ -345,6 +358,8 @@ impl ParticleSet {
         out
     }
 
+    /// Decodes the binary `.tpc` format; errors give the byte offset of a bad magic,
+    /// version, field name or a length mismatch. Values are not checked: call `validate`.
     pub fn from_binary(bytes: &[u8], path: &Path) -> Result<Self> {
         let mut r = ByteReader {
             bytes,
@@ -552,6 +567,7 @@ pub fn parse_points(bytes: &[u8], path: &Path) -> Result<Vec<[f32; 3]>> {
 
 /// Particles as the GPU stages read them.
 pub struct GpuParticles {
+    /// Number of particles: the length of every buffer in elements.
     pub count: u32,
     /// xyz position, w support radius h.
     pub pos_h: crate::gpu::Buffer,
@@ -582,6 +598,8 @@ impl GpuParticles {
         })
     }
 
+    /// Uploads `set` with `field` as the rendered value; volume is ones without
+    /// mass and density, and mass is h^3 without mass.
     pub fn upload(ctx: &crate::gpu::Context, set: &ParticleSet, field: &[f32]) -> Result<Self> {
         let pos_h: Vec<[f32; 4]> = set
             .positions
@@ -603,6 +621,7 @@ impl GpuParticles {
         )
     }
 
+    /// GPU memory the four buffers take, in bytes.
     pub fn bytes(&self) -> u64 {
         self.pos_h.size() + self.value.size() + self.volume.size() + self.mass.size()
     }

@@ -7,8 +7,10 @@ use std::path::Path;
 /// Entries of the sampled table (GPU and CPU interpolate between them).
 pub const TABLE_SIZE: usize = 256;
 
+/// A piecewise-linear transfer function: control points over a field-value domain.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct TransferFunction {
+    /// The preset name, or the file stem for one loaded from a file.
     pub name: String,
     /// Field values mapped to the first and last table entry.
     pub domain: [f32; 2],
@@ -20,6 +22,7 @@ pub struct TransferFunction {
 pub const PRESETS: &[&str] = &["coolwarm", "viridis", "fire", "ocean", "grey"];
 
 impl TransferFunction {
+    /// One of the built-in [`PRESETS`] over `domain`; an error for an unknown name.
     pub fn preset(name: &str, domain: [f32; 2]) -> Result<Self> {
         let points: Vec<[f32; 5]> = match name {
             "coolwarm" => vec![

@@ -9,12 +9,15 @@ use ash::vk;
 /// Particles each workgroup of the first pass reduces.
 const PER_WORKGROUP: u32 = 256 * 16;
 
+/// The two bounds pipelines (`bounds/reduce`, `bounds/finish`), created once and
+/// recorded per build.
 pub struct BoundsReduce {
     reduce: ComputeStage,
     finish: ComputeStage,
 }
 
 impl BoundsReduce {
+    /// Creates both pipelines on `ctx`.
     pub fn new(ctx: &Context) -> Result<Self> {
         Ok(BoundsReduce {
             reduce: ComputeStage::new(ctx, "bounds/reduce", &[])?,
@@ -22,6 +25,8 @@ impl BoundsReduce {
         })
     }
 
+    /// Workgroups of the first pass for `count` particles (at least 1): how many
+    /// [`Bounds`] the `partials` buffer of [`BoundsReduce::record`] must hold.
     pub fn partial_count(count: u32) -> u32 {
         count.div_ceil(PER_WORKGROUP).max(1)
     }

@@ -62,6 +62,7 @@ impl Buffer {
         Ok(this)
     }
 
+    /// The texel format set by [`Buffer::with_texel_format`]; `None` until then.
     pub fn texel_format(&self) -> Option<vk::Format> {
         self.texel.map(|(f, _)| f)
     }
@@ -70,14 +71,18 @@ impl Buffer {
         self.texel.map(|(_, v)| v)
     }
 
+    /// The Vulkan handle, for recording commands on it.
     pub fn raw(&self) -> vk::Buffer {
         self.raw
     }
 
+    /// Size in bytes: the request rounded up to a multiple of 16 (at least 16), or
+    /// the size a wrapped host buffer was given.
     pub fn size(&self) -> u64 {
         self.size
     }
 
+    /// The debug name it was created with (also its Vulkan object name).
     pub fn name(&self) -> &str {
         &self.name
     }
@@ -90,6 +95,8 @@ impl Buffer {
             .map(|s| &s[..self.size as usize])
     }
 
+    /// The host-visible bytes of a `CpuToGpu` or `GpuToCpu` buffer, writable;
+    /// `None` for device-only and wrapped buffers.
     pub fn mapped_mut(&mut self) -> Option<&mut [u8]> {
         let size = self.size as usize;
         self.allocation

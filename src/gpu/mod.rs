@@ -44,6 +44,7 @@ pub enum Validation {
     /// As `TOPOCAST_VALIDATION` says (off when unset).
     #[default]
     FromEnvironment,
+    /// No validation layer, whatever the environment says.
     Off,
     /// Core validation if the layer is installed, silently off otherwise.
     IfAvailable,
@@ -51,8 +52,10 @@ pub enum Validation {
     SyncIfAvailable,
 }
 
+/// How [`Context::with_options`] creates topocast's own instance and device.
 #[derive(Clone, Debug, Default)]
 pub struct ContextOptions {
+    /// Whether to load `VK_LAYER_KHRONOS_validation`.
     pub validation: Validation,
     /// Substring of the adapter name to pick; `None` reads `TOPOCAST_ADAPTER`.
     pub adapter: Option<String>,
@@ -65,24 +68,45 @@ pub struct ContextOptions {
 /// What the device is and what limits the kernels must respect.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct DeviceInfo {
+    /// Adapter name as the driver reports it (what `TOPOCAST_ADAPTER` matches).
     pub name: String,
+    /// Driver name from `VkPhysicalDeviceDriverProperties`, e.g. `llvmpipe`.
     pub driver_name: String,
+    /// Driver version details from `VkPhysicalDeviceDriverProperties`.
     pub driver_info: String,
+    /// `discrete GPU`, `integrated GPU`, `virtual GPU`, `CPU` or `other`.
     pub device_type: String,
+    /// Vulkan version the device supports, as `major.minor.patch`.
     pub api_version: String,
+    /// PCI vendor ID (0x10de NVIDIA, 0x1002 AMD, 0x8086 Intel, 0x10005 Mesa).
     pub vendor_id: u32,
+    /// Default subgroup size in invocations (`VkPhysicalDeviceSubgroupProperties`).
     pub subgroup_size: u32,
+    /// Smallest subgroup size with subgroup size control; `subgroup_size` without.
     pub min_subgroup_size: u32,
+    /// Largest subgroup size with subgroup size control; `subgroup_size` without.
     pub max_subgroup_size: u32,
+    /// Subgroup size control and `computeFullSubgroups` are supported, so pipelines
+    /// request full subgroups.
     pub full_subgroups: bool,
+    /// `maxComputeSharedMemorySize`: shared (workgroup) memory per workgroup, bytes.
     pub max_shared_memory_bytes: u32,
+    /// `maxComputeWorkGroupInvocations`: invocations per workgroup.
     pub max_workgroup_invocations: u32,
+    /// `maxComputeWorkGroupCount`: workgroups per dispatch along x, y and z.
     pub max_workgroup_count: [u32; 3],
+    /// `maxStorageBufferRange`: largest storage buffer binding, bytes.
     pub max_storage_buffer_range: u32,
+    /// `maxTexelBufferElements`: largest texel buffer, elements.
     pub max_texel_buffer_elements: u32,
+    /// `maxPushConstantsSize`: push constant space, bytes.
     pub max_push_constant_bytes: u32,
+    /// Nanoseconds per timestamp tick (`timestampPeriod`).
     pub timestamp_period_ns: f32,
+    /// The compute queue family writes timestamps (valid bits and
+    /// `timestampComputeAndGraphics`), so [`GpuTimer`] can measure.
     pub timestamps: bool,
+    /// The device offers `VK_KHR_pipeline_executable_properties` (enabled or not).
     pub pipeline_executable_properties: bool,
     /// VK_KHR_pipeline_executable_properties is enabled on this device (only
     /// on devices topocast creates itself), so pipelines can report registers.
@@ -136,10 +160,15 @@ pub struct Context {
 /// Handles of a host engine's Vulkan objects that topocast borrows: it never
 /// destroys them. The host must keep them alive longer than the [`Context`].
 pub struct RawHandles {
+    /// The host's instance, which created `physical_device`.
     pub instance: ash::Instance,
+    /// The adapter `device` was created on.
     pub physical_device: vk::PhysicalDevice,
+    /// The host's logical device; it must meet this module's requirements.
     pub device: ash::Device,
+    /// A queue with compute support that topocast submits its work to.
     pub queue: vk::Queue,
+    /// Family index of `queue`.
     pub queue_family: u32,
     /// Set when the host enabled `VK_EXT_debug_utils`; topocast then names its objects.
     pub debug_utils: bool,
@@ -360,6 +389,9 @@ impl Context {
         Self::with_options(ContextOptions::default())
     }
 
+    /// Creates topocast's own instance and device as `options` say: validation, the
+    /// adapter (ranked discrete, integrated, virtual, other, CPU among those that
+    /// qualify) and presentation support.
     pub fn with_options(options: ContextOptions) -> Result<Self> {
         let entry =
             unsafe { ash::Entry::load() }.map_err(|e| Error::LoaderMissing(e.to_string()))?;
@@ -767,6 +799,7 @@ impl Context {
         Ok(ctx)
     }
 
+    /// What the device is and its limits, queried once at creation.
     pub fn info(&self) -> &DeviceInfo {
         &self.shared.info
     }
@@ -792,22 +825,27 @@ impl Context {
         self.shared._entry.as_ref()
     }
 
+    /// The Vulkan instance (topocast's own or the host's).
     pub fn instance(&self) -> &ash::Instance {
         &self.shared.instance
     }
 
+    /// The adapter the device runs on.
     pub fn physical_device(&self) -> vk::PhysicalDevice {
         self.shared.physical_device
     }
 
+    /// The compute queue topocast submits to.
     pub fn queue(&self) -> vk::Queue {
         self.shared.queue
     }
 
+    /// Family index of [`Context::queue`].
     pub fn queue_family(&self) -> u32 {
         self.shared.queue_family
     }
 
+    /// The logical device, for recording commands and creating objects.
     pub fn device(&self) -> &ash::Device {
         &self.shared.device
     }
@@ -824,6 +862,7 @@ impl Context {
         }
     }
 
+    /// Whether this context receives validation messages (a messenger is installed).
     pub fn validation_enabled(&self) -> bool {
         self.shared.messenger.is_some()
     }
@@ -932,6 +971,7 @@ impl Context {
         };
     }
 
+    /// Waits until the device has finished all submitted work (`vkDeviceWaitIdle`).
     pub fn wait_idle(&self) -> Result<()> {
         unsafe { self.shared.device.device_wait_idle() }.vk("vkDeviceWaitIdle")
     }

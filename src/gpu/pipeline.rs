@@ -8,11 +8,16 @@ use crate::gpu::shaders::{self, BindingKind, ShaderInfo};
 use ash::vk;
 use std::sync::Arc;
 
+/// A compute pipeline for one manifest shader, with its push-descriptor set layout
+/// and pipeline layout; destroyed on drop.
 pub struct ComputeStage {
+    /// The manifest entry the pipeline was built from (bindings, push-constant bytes).
     pub info: &'static ShaderInfo,
     /// Workgroup size and shared-memory bytes under this stage's specialization
     /// constants (reflected from the SPIR-V; the manifest holds the defaults).
     pub workgroup_size: [u32; 3],
+    /// Bytes of `shared` memory a workgroup uses under this specialization (checked
+    /// against the device's limit at creation).
     pub shared_bytes: u32,
     pipeline: vk::Pipeline,
     layout: vk::PipelineLayout,
@@ -74,6 +79,7 @@ impl ComputeStage {
                     .descriptor_type(match b.kind {
                         BindingKind::UniformBuffer => vk::DescriptorType::UNIFORM_BUFFER,
                         BindingKind::StorageImage => vk::DescriptorType::STORAGE_IMAGE,
+                        BindingKind::SampledImage => vk::DescriptorType::SAMPLED_IMAGE,
                         BindingKind::UniformTexelBuffer => vk::DescriptorType::UNIFORM_TEXEL_BUFFER,
                         _ => vk::DescriptorType::STORAGE_BUFFER,
                     })
@@ -274,7 +280,29 @@ impl ComputeStage {
         push: &[u8],
         groups: [u32; 3],
     ) {
-        self.bind_with(cmd, buffers, Some(image), push);
+        self.bind_with(cmd, buffers, Some(image), None, push);
+        if groups.iter().all(|g| *g > 0) {
+            unsafe {
+                self.shared
+                    .device
+                    .cmd_dispatch(cmd, groups[0], groups[1], groups[2])
+            };
+        }
+    }
+
+    /// As [`dispatch`](Self::dispatch) for a shader with one sampled image
+    /// (`texture2D`, read with `texelFetch`): `image` is bound at the shader's
+    /// sampled-image binding in `layout`, `buffers[i]` at every other binding i.
+    pub fn dispatch_with_sampled_image(
+        &self,
+        cmd: vk::CommandBuffer,
+        buffers: &[&Buffer],
+        image: vk::ImageView,
+        layout: vk::ImageLayout,
+        push: &[u8],
+        groups: [u32; 3],
+    ) {
+        self.bind_with(cmd, buffers, None, Some((image, layout)), push);
         if groups.iter().all(|g| *g > 0) {
             unsafe {
                 self.shared
@@ -285,7 +313,7 @@ impl ComputeStage {
     }
 
     fn bind(&self, cmd: vk::CommandBuffer, buffers: &[&Buffer], push: &[u8]) {
-        self.bind_with(cmd, buffers, None, push)
+        self.bind_with(cmd, buffers, None, None, push)
     }
 
     fn bind_with(
@@ -293,9 +321,15 @@ impl ComputeStage {
         cmd: vk::CommandBuffer,
         buffers: &[&Buffer],
         image: Option<vk::ImageView>,
+        sampled: Option<(vk::ImageView, vk::ImageLayout)>,
         push: &[u8],
     ) {
-        let is_image = |b: &&shaders::BindingInfo| matches!(b.kind, BindingKind::StorageImage);
+        let is_image = |b: &&shaders::BindingInfo| {
+            matches!(
+                b.kind,
+                BindingKind::StorageImage | BindingKind::SampledImage
+            )
+        };
         let is_texel =
             |b: &&shaders::BindingInfo| matches!(b.kind, BindingKind::UniformTexelBuffer);
         let image_info = [vk::DescriptorImageInfo::default()
@@ -366,18 +400,32 @@ impl ComputeStage {
                     .texel_buffer_view(view),
             );
         }
+        let sampled_info = [vk::DescriptorImageInfo::default()
+            .image_view(sampled.map(|s| s.0).unwrap_or_default())
+            .image_layout(sampled.map(|s| s.1).unwrap_or(vk::ImageLayout::GENERAL))];
         for binding in self.info.bindings.iter().filter(|b| is_image(b)) {
+            let storage = matches!(binding.kind, BindingKind::StorageImage);
             assert!(
-                image.is_some(),
-                "{}: binding {} is a storage image; use dispatch_with_image",
+                if storage {
+                    image.is_some()
+                } else {
+                    sampled.is_some()
+                },
+                "{}: binding {} is a {} image; use dispatch_with_{}image",
                 self.info.name,
-                binding.binding
+                binding.binding,
+                if storage { "storage" } else { "sampled" },
+                if storage { "" } else { "sampled_" }
             );
             writes.push(
                 vk::WriteDescriptorSet::default()
                     .dst_binding(binding.binding)
-                    .descriptor_type(vk::DescriptorType::STORAGE_IMAGE)
-                    .image_info(&image_info),
+                    .descriptor_type(if storage {
+                        vk::DescriptorType::STORAGE_IMAGE
+                    } else {
+                        vk::DescriptorType::SAMPLED_IMAGE
+                    })
+                    .image_info(if storage { &image_info } else { &sampled_info }),
             );
         }
         let device = &self.shared.device;

@@ -13,20 +13,31 @@ use std::collections::HashMap;
 /// What a descriptor binding holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ReflectedBindingKind {
+    /// A storage buffer (`buffer` block, or a `BufferBlock` uniform in old SPIR-V).
     StorageBuffer,
+    /// A uniform buffer (`uniform` block).
     UniformBuffer,
+    /// A storage image (`image2D` and the like: an image that is not sampled).
     StorageImage,
+    /// A sampled image or combined image sampler that is not a texel buffer.
     SampledImage,
     /// `samplerBuffer` / `textureBuffer`: a uniform texel buffer.
     UniformTexelBuffer,
+    /// Anything else (samplers, acceleration structures, ...).
     Other,
 }
 
+/// One descriptor binding a shader declares.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct ReflectedBinding {
+    /// Descriptor set index (`layout(set = ...)`).
     pub set: u32,
+    /// Binding number within the set (`layout(binding = ...)`).
     pub binding: u32,
+    /// What kind of descriptor the binding takes.
     pub kind: ReflectedBindingKind,
+    /// Variable name, or the block type's name for a block without an instance name;
+    /// empty when the SPIR-V carries no names.
     pub name: String,
 }
 
@@ -34,24 +45,33 @@ pub struct ReflectedBinding {
 /// struct used inside one), as GLSL laid it out.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct ReflectedStruct {
+    /// The struct's GLSL type name.
     pub name: String,
     /// Bytes one element takes in an array (the array stride) or, if it is never
     /// an array element, the end of its last member.
     pub size: u32,
+    /// Each member's name and byte offset, sorted by offset.
     pub members: Vec<(String, u32)>,
 }
 
+/// Everything topocast reads from one compute shader module.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Reflection {
+    /// Name of the module's first entry point (`main` when unnamed).
     pub entry_point: String,
+    /// `local_size_x/y/z`, with spec-constant sizes (`local_size_x_id`) evaluated.
     pub workgroup_size: [u32; 3],
+    /// Descriptor bindings, sorted by set then binding.
     pub bindings: Vec<ReflectedBinding>,
+    /// Size of the push-constant block in bytes (0 when there is none).
     pub push_constant_bytes: u32,
+    /// Total bytes of `shared` (Workgroup storage class) variables per workgroup.
     pub shared_bytes: u32,
     /// Each `shared` variable's name and bytes, in declaration order (they sum to `shared_bytes`).
     pub shared_variables: Vec<(String, u32)>,
     /// (SpecId, default value as the raw 32-bit word).
     pub spec_constants: Vec<(u32, u32)>,
+    /// Named structs with explicit member offsets, sorted and deduplicated by name.
     pub structs: Vec<ReflectedStruct>,
 }
 

@@ -10,6 +10,7 @@ use crate::error::Result;
 use crate::gpu::{Buffer, ComputeStage, Context};
 use ash::vk;
 
+/// Elements one workgroup scans (`BLOCK` of glsl/scan/scan_blocks.comp).
 pub const BLOCK: u32 = 1024;
 /// Levels of the scan's hierarchy (1024^4 elements).
 pub const MAX_LEVELS: usize = 4;
@@ -21,10 +22,14 @@ const ADD_GROUPS_OFFSET: u64 = 16 + 32;
 /// Where a GPU stage finds a count: `buffer` as u32 array, element `index`.
 #[derive(Clone, Copy)]
 pub struct CountSource<'a> {
+    /// The buffer holding the count.
     pub buffer: &'a Buffer,
+    /// Index of the count in `buffer`, in u32 elements (not bytes).
     pub index: u32,
 }
 
+/// The scan's three pipelines (`scan/setup`, `scan/scan_blocks`,
+/// `scan/add_block_offsets`), created once and recorded with any [`ScanScratch`].
 pub struct Scan {
     setup: ComputeStage,
     blocks: ComputeStage,
@@ -35,11 +40,15 @@ pub struct Scan {
 /// the control block (its first u32 is the grand total after the scan).
 pub struct ScanScratch {
     levels: Vec<Buffer>,
+    /// `ScanControl` of glsl/shared/types.glsl: the grand total, then per level the
+    /// count and the indirect dispatch arguments.
     pub control: Buffer,
     capacity: u32,
 }
 
 impl ScanScratch {
+    /// Allocates scratch for scans of up to `capacity` elements, buffers named after
+    /// `name`; at most [`MAX_LEVELS`] levels.
     pub fn new(ctx: &Context, name: &str, capacity: u32) -> Result<Self> {
         let mut levels = Vec::new();
         let mut n = capacity.max(1);
@@ -65,16 +74,19 @@ impl ScanScratch {
         })
     }
 
+    /// The element count given at creation; longer scans are clamped to it.
     pub fn capacity(&self) -> u32 {
         self.capacity
     }
 
+    /// Device memory the scratch buffers take, in bytes.
     pub fn bytes(&self) -> u64 {
         self.levels.iter().map(|b| b.size()).sum::<u64>() + self.control.size()
     }
 }
 
 impl Scan {
+    /// Creates the three pipelines on `ctx`.
     pub fn new(ctx: &Context) -> Result<Self> {
         Ok(Scan {
             setup: ComputeStage::new(ctx, "scan/setup", &[])?,

@@ -25,12 +25,18 @@ const SUBGROUPS_PER_WORKGROUP: u32 = 8;
 /// memory.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SortShape {
+    /// Invocations per workgroup (spec constant 0): eight subgroups of the smallest
+    /// size, at least one of the largest, within the device limit.
     pub workgroup_size: u32,
+    /// Subgroups a workgroup holds at the smallest subgroup size (spec constant 1);
+    /// the scatter's shared counts are sized for it.
     pub max_subgroups: u32,
+    /// Key bits sorted per pass, 8 or 4 (spec constant 2).
     pub digit_bits: u32,
 }
 
 impl SortShape {
+    /// The shape for a device: 8-bit digits where shared memory allows, 4 otherwise.
     pub fn for_device(info: &DeviceInfo) -> Self {
         Self::with_digit_bits(info, MAX_DIGIT_BITS)
     }
@@ -66,6 +72,7 @@ impl SortShape {
         ]
     }
 
+    /// Digit values per pass, `1 << digit_bits` (histogram bins per tile).
     pub fn radix(&self) -> u32 {
         1 << self.digit_bits
     }
@@ -76,6 +83,8 @@ impl SortShape {
     }
 }
 
+/// The sort's pipelines (`sort/setup`, `sort/histogram`, `sort/scatter` and a
+/// [`Scan`]) for one [`SortShape`]; record it with any [`SortScratch`].
 pub struct RadixSort {
     shape: SortShape,
     setup: ComputeStage,
@@ -96,6 +105,8 @@ pub struct SortScratch {
 }
 
 impl SortScratch {
+    /// Allocates scratch for sorts of up to `capacity` pairs (at least 1), buffers
+    /// named after `name`. Sized for 8-bit digits, so it serves either shape.
     pub fn new(ctx: &Context, name: &str, capacity: u32) -> Result<Self> {
         let capacity = capacity.max(1);
         let entries = capacity.div_ceil(TILE) * MAX_RADIX;
@@ -115,6 +126,7 @@ impl SortScratch {
         })
     }
 
+    /// The most pairs a sort with this scratch handles; longer counts are clamped.
     pub fn capacity(&self) -> u32 {
         self.capacity
     }
@@ -126,6 +138,7 @@ impl SortScratch {
         &self.keys_alt
     }
 
+    /// Device memory the scratch buffers take, in bytes.
     pub fn bytes(&self) -> u64 {
         self.keys_alt.size()
             + self.values_alt.size()
@@ -136,6 +149,7 @@ impl SortScratch {
 }
 
 impl RadixSort {
+    /// Creates the sort with the shape [`SortShape::for_device`] picks for `ctx`.
     pub fn new(ctx: &Context) -> Result<Self> {
         Self::with_shape(ctx, SortShape::for_device(ctx.info()))
     }
@@ -153,6 +167,7 @@ impl RadixSort {
         })
     }
 
+    /// The shape the pipelines were specialized for.
     pub fn shape(&self) -> SortShape {
         self.shape
     }

@@ -16,6 +16,8 @@ pub struct GpuTimer {
 }
 
 impl GpuTimer {
+    /// A timer with room for `capacity` marks; it records nothing (and [`GpuTimer::read`]
+    /// is empty) when the device's compute queue has no timestamps.
     pub fn new(ctx: &Context, capacity: u32) -> Result<Self> {
         let enabled = ctx.info().timestamps;
         let pool = unsafe {

@@ -3,6 +3,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
+/// Bounds of the particles' supports, written by `bounds/finish.comp`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct Bounds {
@@ -10,27 +11,42 @@ pub struct Bounds {
     pub lo: [f32; 4],
     /// xyz: max of p + h; w: smallest h.
     pub hi: [f32; 4],
-    /// x: particles reduced.
+    /// x: particles that entered the reduction; yzw: unused.
     pub count: [u32; 4],
 }
 
+/// The uniform grid of the basic raycaster, written by `grid/setup.comp`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct GridParams {
+    /// xyz: grid origin (= [`Bounds::lo`]), w: cell edge (at least the largest h).
     pub origin_cell: [f32; 4],
+    /// xyz: cells per axis, w: hash table size - 1 (a power of two minus one).
     pub dims_mask: [u32; 4],
+    /// x: 1 if the grid is dense (cell index == slot), 0 if hashed.
     pub flags: [u32; 4],
 }
 
+/// Camera, transfer-function domain and sampling of one raycast (every GPU
+/// method reads it).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct RenderParams {
+    /// xyz: camera position, w: tan(vertical fov / 2).
     pub eye: [f32; 4],
+    /// xyz: unit right vector, w: aspect (width / height).
     pub right: [f32; 4],
+    /// xyz: unit up vector, w: step along the ray.
     pub up: [f32; 4],
+    /// xyz: unit view direction, w: opacity exponent (step / reference step).
     pub forward: [f32; 4],
+    /// x: value at the first table entry, y: 1 / (last - first), z: early-termination
+    /// alpha, w: weight sum where the edge fade ends (0: hard edge).
     pub tf_domain: [f32; 4],
+    /// x: width, y: height (pixels), z: kernel (0 Wendland C2, 1 cubic spline),
+    /// w: interpolant (0 Shepard, 1 SPH).
     pub image: [u32; 4],
+    /// x: max samples per ray, y: transfer-function entries; zw: unused.
     pub limits: [u32; 4],
 }
 
@@ -39,34 +55,49 @@ pub struct RenderParams {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct BasicRay {
+    /// x: next sample k, y: next of its 27 cells, z: next particle in that cell
+    /// (`NONE`: from the start), w: 1 while unfinished.
     pub at: [u32; 4],
+    /// xy: the paused sample's numerator and denominator of eq. (1).
     pub sums: [f32; 4],
 }
 
+/// Counters a kernel raises when a bounded loop hit its bound or a fallback
+/// path was taken; the host reports them under `fallbacks`
+/// ([`crate::render::flag_fallbacks`]).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
 pub struct Flags {
+    /// Rays cut at the sample bound (x of [`RenderParams::limits`]).
     pub ray_steps_exceeded: u32,
+    /// Slabs whose nodes did not fit the node cache (gathered per sample instead).
     pub gather_exceeded: u32,
+    /// Tree walks that hit their step bound (restarted from the root).
     pub walk_exceeded: u32,
+    /// Rays or slabs whose loops ran past what lavapipe allows one dispatch (65535).
     pub slab_loop_exceeded: u32,
+    /// tc: slabs rendered from LOD particles (a coarser level than the leaves).
     pub lod_slabs: u32,
+    /// tc: slabs sampled more than one step apart (adaptive spacing).
     pub spaced_slabs: u32,
     /// Work counters (low words), indexed by [`crate::render::WorkCounter`].
     pub work_lo: [u32; 8],
-    /// Their high words.
+    /// Their high words: each counter is `work_hi << 32 | work_lo`, summed over the frame.
     pub work_hi: [u32; 8],
 }
 
+/// Switches and settings of the topology-cached raycaster (`raycast/tc.comp`).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct TcParams {
     /// x: node cache, y: influence cache, z: slab cache, w: LOD (1 on, 0 off); a
     /// record only: the raycast takes the switches as specialization constants.
     pub switches: [u32; 4],
-    /// x: 0 dvr, 1 iso, 2 mixed; y: packet stride in pixels.
+    /// x: 0 dvr, 1 iso, 2 mixed; y: packet stride in pixels; z: leaf depth override
+    /// (unused); w: unused.
     pub mode: [u32; 4],
-    /// x: LOD bias in levels, y: iso value, z: iso opacity (mixed), w: pixel size at unit distance.
+    /// x: LOD bias in levels (> 0 coarser), y: iso value, z: iso opacity (mixed),
+    /// w: pixel size at unit distance.
     pub lod: [f32; 4],
     /// x: the widest range of original values a LOD particle may stand for,
     /// y: the least fill of its node (from the error tolerance); z: 1 where a
@@ -75,27 +106,38 @@ pub struct TcParams {
     pub tolerance: [f32; 4],
 }
 
+/// The octree's frame, written by `octree/setup.comp`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct OctreeParams {
-    /// xyz: root cube origin, w: root edge L (a power of two).
+    /// xyz: root cube origin (the supports' min corner), w: root edge L (a power of two).
     pub origin_edge: [f32; 4],
-    /// x: 1 / L.
+    /// x: 1 / L; yzw: unused.
     pub inv_edge: [f32; 4],
-    /// x: leaf depth D, y: maximum depth, z: particle count.
+    /// x: leaf depth D, y: maximum depth, z: particle count; w: unused.
     pub depth: [u32; 4],
 }
 
+/// One node of Zhou's node array; the children of a node are 8 consecutive nodes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq, Hash)]
 pub struct OctreeNode {
+    /// Level-prefixed shuffled xyz key: `(1 << 3 level) | x1y1z1 ... xlylzl`.
     pub key: u32,
+    /// Node index of the parent; [`crate::octree::NONE`] for the root.
     pub parent: u32,
+    /// Node index of child 0 (the 8 children are consecutive); `NONE` for a leaf.
     pub first_child: u32,
+    /// The node's level (depth below the root, which is level 0).
     pub level: u32,
+    /// Influence cache: first entry of the original particles whose home level
+    /// is this node's level.
     pub own_start: u32,
+    /// Influence cache: number of those entries.
     pub own_count: u32,
+    /// Influence cache: first entry of the level-of-detail particles of this level.
     pub lod_start: u32,
+    /// Influence cache: number of those LOD entries.
     pub lod_count: u32,
 }
 
@@ -103,15 +145,22 @@ pub struct OctreeNode {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct SphParams {
-    /// xyz: gravity, w: time step.
+    /// xyz: gravity (m/s^2), w: time step (s).
     pub gravity_dt: [f32; 4],
-    /// x: rest density, y: constraint relaxation, z: XSPH viscosity, w: diffusion coefficient.
+    /// x: rest density, y: constraint relaxation (added to the gradients' squared
+    /// sum), z: XSPH viscosity, w: diffusion coefficient of the concentration (m^2/s).
     pub fluid: [f32; 4],
-    /// x: farthest move per step, y: gap kept from solids, z: tensile correction strength, w: constraint iterations.
+    /// x: farthest a particle may move in one step (the velocity check), y: gap kept
+    /// from every solid, z: tensile correction strength (in lambda's units),
+    /// w: constraint iterations per step.
     pub limits: [f32; 4],
-    /// x: solids, y: zones, z: neighbour candidates per particle.
+    /// x: solids, y: zones, z: neighbour candidates one particle may visit,
+    /// w: neighbour-list entries per particle.
     pub counts: [u32; 4],
+    /// xyz: the domain's min corner; a particle outside the domain is lost
+    /// (removed and counted in [`SphStatus::removed`]).
     pub domain_lo: [f32; 4],
+    /// xyz: the domain's max corner.
     pub domain_hi: [f32; 4],
 }
 
@@ -119,7 +168,10 @@ pub struct SphParams {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct SphSolid {
+    /// Box: xyz min corner; ring: x, z the axis's position, y the bottom height.
+    /// w: 0 box, 1 ring.
     pub lo: [f32; 4],
+    /// Box: xyz max corner; ring: x inner radius, y top height, z outer radius.
     pub hi: [f32; 4],
 }
 
@@ -127,9 +179,11 @@ pub struct SphSolid {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct SphZone {
+    /// xyz: the box's min corner, w: 0 inflow, 1 sink.
     pub lo: [f32; 4],
+    /// xyz: the box's max corner.
     pub hi: [f32; 4],
-    /// xyz: imposed velocity, w: imposed concentration (< 0: none).
+    /// Inflow: xyz the imposed velocity, w the imposed concentration (< 0: none).
     pub velocity: [f32; 4],
 }
 
@@ -137,11 +191,15 @@ pub struct SphZone {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq, Eq)]
 pub struct SphStatus {
-    /// x: first bad step (u32::MAX: none), y: reasons (1 non-finite, 2 too fast).
+    /// x: first step with a non-finite value or a too-fast particle (`u32::MAX`: none),
+    /// y: reasons seen (1 non-finite, 2 too fast); zw: unused.
     pub bad: [u32; 4],
-    /// x: lost through the domain's bounds, y: taken by sinks, z: neighbour loops cut.
+    /// x: lost through the domain's bounds, y: taken by sinks, z: neighbour searches
+    /// cut (candidates over budget or a full list), w: sum over particles of
+    /// round(1e5 x compression) after the last iteration of the latest step.
     pub removed: [u32; 4],
-    /// f32 bits: x: largest speed, y: largest compression.
+    /// f32 bits since the last reset: x: largest speed, y: largest compression
+    /// (rho / rho0 - 1 after the last iteration); zw: unused.
     pub maxima: [u32; 4],
 }
 

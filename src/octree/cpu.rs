@@ -6,6 +6,7 @@
 use super::{HOME_FLAG, NONE};
 use crate::gpu::types::{Bounds, OctreeNode, OctreeParams};
 
+/// Key of an unused ancestor slot: it sorts last and [`unique`] skips it.
 pub const INVALID_KEY: u32 = u32::MAX;
 
 /// 2^e as an exact f32 (GLSL `ldexp(1.0, e)`), for |e| < 127.
@@ -44,6 +45,7 @@ pub fn octree_setup(b: &Bounds, max_depth: u32, particles: u32) -> OctreeParams 
     }
 }
 
+/// Node edge at `level`, L 2^-level, exact (`level_edge` of glsl/octree/common.glsl).
 pub fn level_edge(t: &OctreeParams, level: u32) -> f32 {
     t.origin_edge[3] * exp2i(-(level as i32))
 }
@@ -79,10 +81,14 @@ pub fn shuffled_key(c: [i32; 3], level: u32) -> u32 {
     key
 }
 
+/// A shuffled key with a 1 bit set above its `3 * level` bits, so that keys of all
+/// levels are distinct (the root's is 1); `prefixed_key` of glsl/octree/common.glsl.
 pub fn prefixed_key(key: u32, level: u32) -> u32 {
     (1 << (3 * level)) | key
 }
 
+/// The level of a prefixed key, from its highest set bit (`key_level` of
+/// glsl/octree/common.glsl).
 pub fn key_level(prefixed: u32) -> u32 {
     (31 - prefixed.leading_zeros()) / 3
 }
@@ -232,11 +238,14 @@ pub fn lut_parent(c: u32, j: u32) -> u32 {
     ((p[0] + 1) * 9 + (p[1] + 1) * 3 + (p[2] + 1)) as u32
 }
 
+/// Zhou's second table: which child (0..8) of the parent's neighbour
+/// [`lut_parent`] the neighbour of child `c` in direction `j` is.
 pub fn lut_child(c: u32, j: u32) -> u32 {
     let u = child_bits(c).map2(neighbour_direction(j), |a, b| (a + b).rem_euclid(2));
     (u[0] * 4 + u[1] * 2 + u[2]) as u32
 }
 
+/// Direction `j` in 0..27 as (dx, dy, dz) in -1..=1 each; 13 is (0, 0, 0).
 pub fn neighbour_direction(j: u32) -> [i32; 3] {
     [
         (j / 9) as i32 - 1,
@@ -347,9 +356,14 @@ pub fn nodes(
 /// One level-of-detail particle.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LodParticle {
+    /// Mass-weighted centre and the reach of its particles' supports from it,
+    /// at most its node's edge.
     pub pos_h: [f32; 4],
+    /// Mass-weighted mean of the values it stands for.
     pub value: f32,
+    /// Total mass it stands for.
     pub mass: f32,
+    /// Total volume it stands for.
     pub volume: f32,
     /// Original particles it stands for.
     pub count: f32,
@@ -454,16 +468,25 @@ pub fn lod_merge(
 
 /// The whole CPU build.
 pub struct CpuOctree {
+    /// The octree frame the build used.
     pub params: OctreeParams,
     /// Sorted influence cache of the original particles: (node key, particle | home flag).
     pub entries: Vec<(u32, u32)>,
+    /// Distinct keys of `entries`: the occupied nodes, sorted.
     pub occupied: Vec<u32>,
+    /// Per occupied node, the index of its first entry.
     pub occupied_start: Vec<u32>,
+    /// The internal nodes A: every ancestor of an occupied node, sorted keys.
     pub internal: Vec<u32>,
+    /// Per internal node (rank in A), its index in `nodes`.
     pub internal_node: Vec<u32>,
+    /// The node array, 1 + 8 |A| nodes, root first, siblings contiguous.
     pub nodes: Vec<OctreeNode>,
+    /// 27 neighbour links per node (`super::NONE` where absent).
     pub neighbours: Vec<u32>,
+    /// One LOD particle per internal node, by rank in A.
     pub lod: Vec<LodParticle>,
+    /// Sorted influence cache of the LOD particles: (node key, LOD rank | home flag).
     pub lod_entries: Vec<(u32, u32)>,
 }
 

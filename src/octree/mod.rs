@@ -34,10 +34,14 @@ use crate::gpu::types::{Bounds, OctreeNode, OctreeParams};
 use crate::gpu::{Buffer, ComputeStage, Context, GpuTimer};
 use ash::vk;
 
+/// Default cap on the leaf depth D (`--max-depth`, the embedding API); the paper used 8.
 pub const DEFAULT_MAX_DEPTH: u32 = 8;
 /// Keys carry 3 bits per level plus a level prefix in 32 bits.
 pub const MAX_SUPPORTED_DEPTH: u32 = 9;
+/// No node: a missing parent, child or neighbour link (glsl/octree/common.glsl).
 pub const NONE: u32 = u32::MAX;
+/// Set in an influence entry's value when the node is the particle's home node
+/// (the one holding its centre); the low bits are the particle index.
 pub const HOME_FLAG: u32 = 0x8000_0000;
 /// Influence entries per chunk of `chunk_bounds` (glsl/octree/common.glsl: CHUNK).
 pub const CHUNK: u32 = 8;
@@ -46,27 +50,50 @@ pub const ORDER_LEVEL: u32 = 10;
 
 /// Indices into the counters buffer (glsl/octree/common.glsl).
 pub mod counter {
+    /// Particles of the build (setup writes it).
     pub const PARTICLES: usize = 0;
+    /// Influence entries (node, particle) the spread wrote, clamped to capacity.
     pub const ENTRIES: usize = 1;
+    /// Occupied nodes: distinct keys among the influence entries.
     pub const OCCUPIED: usize = 2;
+    /// Ancestor slots, occupied nodes times `max_depth`.
     pub const ANCESTOR_SLOTS: usize = 3;
+    /// Internal nodes |A|: the distinct ancestors of the occupied nodes.
     pub const INTERNAL: usize = 4;
+    /// Nodes of the node array, 1 + 8 |A|.
     pub const NODES: usize = 5;
+    /// Influence entries of the LOD particles.
     pub const LOD_ENTRIES: usize = 6;
+    /// Nodes with LOD influence entries.
     pub const LOD_OCCUPIED: usize = 7;
+    /// The [`overflow`](super::overflow) bits of the capacities this build exceeded
+    /// (0: all fit).
     pub const OVERFLOW: usize = 8;
+    /// `LEVEL_BEGIN + l`: rank in A of the first internal node of level l (l < 16).
     pub const LEVEL_BEGIN: usize = 16;
+    /// `RAW + c`: the unclamped value of counter c, so the host can grow to fit.
     pub const RAW: usize = 32;
+    /// u32 words in the counters buffer.
     pub const COUNT: usize = 64;
 }
 
 /// Overflow bits (glsl/octree/common.glsl).
 pub mod overflow {
+    /// Influence entries exceeded [`Capacities::entries`](super::Capacities::entries).
     pub const ENTRIES: u32 = 1;
+    /// Occupied nodes exceeded [`Capacities::occupied`](super::Capacities::occupied).
     pub const OCCUPIED: u32 = 2;
+    /// Ancestor slots (occupied nodes times `max_depth`) exceeded their buffer.
     pub const ANCESTORS: u32 = 4;
+    /// Internal nodes exceeded [`Capacities::internal`](super::Capacities::internal),
+    /// or nodes 1 + 8 times that.
     pub const NODES: u32 = 8;
+    /// LOD influence entries or LOD occupied nodes exceeded
+    /// [`Capacities::lod_entries`](super::Capacities::lod_entries).
     pub const LOD_ENTRIES: u32 = 16;
+    /// The tree is deeper than
+    /// [`Capacities::expected_depth`](super::Capacities::expected_depth), so the
+    /// sorts' key bits were too few.
     pub const DEPTH: u32 = 32;
 }
 
@@ -103,11 +130,17 @@ pub struct OctreePipelines {
 /// rebuilds), never sized for the worst case up front.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct Capacities {
+    /// Particles a build may be given.
     pub particles: u32,
+    /// Influence entries (node, particle) of the original particles.
     pub entries: u32,
+    /// Occupied nodes (nodes with influence entries); also sets the ancestor slots.
     pub occupied: u32,
+    /// Internal nodes |A|, hence LOD particles; the node array holds 1 + 8 times it.
     pub internal: u32,
+    /// Influence entries of the LOD particles (and LOD occupied nodes).
     pub lod_entries: u32,
+    /// Deepest leaf level D the setup may choose, at most [`MAX_SUPPORTED_DEPTH`].
     pub max_depth: u32,
     /// Depth the sort passes are sized for (raised if the GPU finds a deeper tree).
     pub expected_depth: u32,
@@ -168,18 +201,26 @@ impl Capacities {
 
 /// The octree's buffers.
 pub struct Octree {
+    /// What the buffers below were sized for.
     pub capacities: Capacities,
+    /// One [`OctreeParams`]: root cube origin and edge L, 1 / L, depth D.
     pub params: Buffer,
+    /// [`counter::COUNT`] u32: the build's counts and overflow bits ([`counter`]).
     pub counters: Buffer,
     args: Buffer,
     bounds_partials: Buffer,
+    /// One [`Bounds`]: the box of the particles' supports and the range of h.
     pub bounds: Buffer,
     spread_counts: Buffer,
     /// The particles' Morton keys and, once sorted, their order: spreading
     /// in that order makes every node's list spatially coherent.
     particle_keys: Buffer,
+    /// Particle indices sorted by their Morton keys at [`ORDER_LEVEL`].
     pub particle_order: Buffer,
+    /// Influence cache keys: level-prefixed node keys, sorted.
     pub entry_keys: Buffer,
+    /// Influence cache values, with `entry_keys`: particle index, [`HOME_FLAG`] at
+    /// its home node (R32UI texels).
     pub entry_values: Buffer,
     /// Per chunk of CHUNK entries, the box of its particles' supports (2 RGBA32F texels).
     pub chunk_bounds: Buffer,
@@ -192,18 +233,31 @@ pub struct Octree {
     /// would pass the device's largest storage buffer they are left out, and
     /// the cast reads a particle through its index (one fetch more).
     pub entry_copies: bool,
+    /// Distinct keys of `entry_keys`: the occupied nodes, sorted.
     pub occupied_keys: Buffer,
+    /// Per occupied node, the index of its first influence entry.
     pub occupied_start: Buffer,
     ancestor_keys: Buffer,
     ancestor_values: Buffer,
+    /// The internal nodes A: every ancestor of an occupied node, prefixed keys sorted
+    /// (so by level, then Morton order).
     pub internal_keys: Buffer,
     internal_start: Buffer,
+    /// Per internal node (rank in A), its index in the node array.
     pub internal_node: Buffer,
+    /// The node array: 1 + 8 |A| [`OctreeNode`], root first, siblings contiguous
+    /// (two RGBA32UI texels each).
     pub nodes: Buffer,
+    /// 27 node indices per node (Zhou's neighbour links, direction 13 itself), NONE
+    /// where there is no node of that level.
     pub neighbours: Buffer,
+    /// Per internal node, its LOD particle's mass-weighted centre and reach (RGBA32F).
     pub lod_pos_h: Buffer,
+    /// Per LOD particle, the mass-weighted mean of the values beneath it (R32F).
     pub lod_value: Buffer,
+    /// Per LOD particle, the total mass beneath it.
     pub lod_mass: Buffer,
+    /// Per LOD particle, the total volume beneath it (R32F).
     pub lod_volume: Buffer,
     /// Originals each LOD particle stands for (its kernel weight's multiplicity).
     pub lod_count: Buffer,
@@ -212,7 +266,10 @@ pub struct Octree {
     /// The share of each internal node's volume its supports reach (cpu::LodParticle::fill).
     pub lod_fill: Buffer,
     lod_counts: Buffer,
+    /// LOD influence cache keys: each LOD particle spread at its node's level, sorted.
     pub lod_entry_keys: Buffer,
+    /// LOD influence cache values: LOD particle index (rank in A), [`HOME_FLAG`] at
+    /// its home node (R32UI texels).
     pub lod_entry_values: Buffer,
     lod_occupied_keys: Buffer,
     lod_occupied_start: Buffer,
@@ -223,21 +280,33 @@ pub struct Octree {
 /// What a build produced, read back from the counters (a few hundred bytes).
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct OctreeStats {
+    /// Leaf depth D the setup chose.
     pub depth: u32,
+    /// Nodes of each level 0..=D (the root level holds 1).
     pub nodes_per_level: Vec<u32>,
+    /// Nodes in the node array, 1 + 8 |A|.
     pub nodes: u32,
+    /// Nodes without children: all nodes but the internal ones.
     pub leaf_nodes: u32,
+    /// Nodes referenced by at least one influence entry.
     pub occupied_nodes: u32,
+    /// Influence entries (node, particle) of the original particles.
     pub influence_entries: u32,
+    /// LOD particles, one per internal node.
     pub lod_particles: u32,
+    /// Influence entries of the LOD particles.
     pub lod_entries: u32,
+    /// Device memory the tree's buffers take ([`Octree::bytes`]).
     pub memory_bytes: u64,
     /// Builds it took (more than one when a buffer had to grow).
     pub attempts: u32,
+    /// Edge L of the root cube in the particles' units, a power of two.
     pub root_edge: f32,
 }
 
 impl Octree {
+    /// Allocates every buffer at `capacities`; the texel-read ones get their formats.
+    /// Entry copies are left out where they would pass `maxStorageBufferRange`.
     pub fn new(ctx: &Context, capacities: Capacities) -> Result<Self> {
         // The buffers the cast reads as uniform texel buffers get their formats.
         const U32: vk::Format = vk::Format::R32_UINT;
@@ -326,6 +395,7 @@ impl Octree {
         })
     }
 
+    /// Device memory all of the tree's buffers and scratch take, in bytes.
     pub fn bytes(&self) -> u64 {
         [
             &self.params,
@@ -370,10 +440,12 @@ impl Octree {
             + self.sort_scratch.bytes()
     }
 
+    /// Reads the [`counter::COUNT`] counters of the last build back to the host.
     pub fn read_counters(&self, ctx: &Context) -> Result<Vec<u32>> {
         ctx.read_pod::<u32>(&self.counters, counter::COUNT)
     }
 
+    /// Reads the last build's [`OctreeParams`] back to the host.
     pub fn read_params(&self, ctx: &Context) -> Result<OctreeParams> {
         Ok(ctx.read_pod::<OctreeParams>(&self.params, 1)?[0])
     }
@@ -432,6 +504,7 @@ fn push<T: bytemuck::Pod>(v: &T) -> &[u8] {
 }
 
 impl OctreePipelines {
+    /// Creates every build pipeline on `ctx` (the sample pipeline waits for its first use).
     pub fn new(ctx: &Context) -> Result<Self> {
         let s = |name: &str| ComputeStage::new(ctx, name, &[]);
         Ok(OctreePipelines {
@@ -1130,9 +1203,13 @@ pub fn key_walk(
 
 /// Uploads, builds and keeps everything a tree query needs.
 pub struct BuiltOctree {
+    /// The uploaded particles the tree was built from.
     pub particles: GpuParticles,
+    /// The built tree, on right-sized buffers.
     pub tree: Octree,
+    /// What the (last) build produced.
     pub stats: OctreeStats,
+    /// (stage, milliseconds) of the last build, as [`GpuTimer::read`] gives them.
     pub timings_ms: Vec<(String, f64)>,
 }
 

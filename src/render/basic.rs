@@ -52,6 +52,7 @@ pub fn basic_fallbacks(flags: &Flags, settings: &RenderSettings, passes: u32) ->
 
 /// The basic raycaster's pipelines.
 pub struct BasicRenderer {
+    /// The uniform-grid build that every frame runs before its cast.
     pub grid: GridPipelines,
     raycast: ComputeStage,
     sample: ComputeStage,
@@ -59,15 +60,22 @@ pub struct BasicRenderer {
 
 /// Per-frame buffers of one image size.
 pub struct FrameTarget {
+    /// Image width in pixels.
     pub width: u32,
+    /// Image height in pixels.
     pub height: u32,
+    /// The frame's [`RenderParams`] (camera, step, transfer domain, limits).
     pub params: Buffer,
+    /// The transfer table: `TABLE_SIZE` linear RGBA entries (RGBA32F texels).
     pub transfer: Buffer,
+    /// The output: one linear premultiplied RGBA `[f32; 4]` per pixel, row by row.
     pub image: Buffer,
+    /// The loop-bound [`Flags`] and work counters the cast raises.
     pub flags: Buffer,
 }
 
 impl FrameTarget {
+    /// Allocates the buffers for a `width` x `height` image.
     pub fn new(ctx: &Context, width: u32, height: u32) -> Result<Self> {
         Ok(FrameTarget {
             width,
@@ -112,10 +120,12 @@ impl FrameTarget {
         Ok(())
     }
 
+    /// Bytes of GPU memory the frame's buffers hold.
     pub fn bytes(&self) -> u64 {
         self.params.size() + self.transfer.size() + self.image.size() + self.flags.size()
     }
 
+    /// Reads the output image back to the host.
     pub fn read_image(&self, ctx: &Context) -> Result<Image> {
         let bytes = ctx.read_buffer(&self.image, 0, self.width as u64 * self.height as u64 * 16)?;
         Ok(Image {
@@ -125,6 +135,7 @@ impl FrameTarget {
         })
     }
 
+    /// Reads the loop-bound flags and work counters back to the host.
     pub fn read_flags(&self, ctx: &Context) -> Result<Flags> {
         Ok(ctx.read_pod::<Flags>(&self.flags, 1)?[0])
     }
@@ -137,6 +148,7 @@ pub const PASSES_PER_SUBMIT: u32 = 8;
 /// The basic raycaster's per-frame buffers: the image and, for its resumable
 /// passes, where each ray stopped and which 8x8 tiles are unfinished.
 pub struct BasicTarget {
+    /// The image, params, transfer table and flags of the frame.
     pub frame: FrameTarget,
     /// Per ray: [`BasicRay`] (next sample, cell, particle; partial sums).
     pub ray_state: Buffer,
@@ -144,10 +156,12 @@ pub struct BasicTarget {
     pub unfinished: Buffer,
     /// Two lists of unfinished tiles (pass p writes list p % 2).
     pub active_tiles: Buffer,
+    /// Number of 8x8 tiles across and down the image (rounded up).
     pub tiles: [u32; 2],
 }
 
 impl BasicTarget {
+    /// Allocates the frame and the resumable passes' state for a `width` x `height` image.
     pub fn new(ctx: &Context, width: u32, height: u32) -> Result<Self> {
         let tiles = [width.div_ceil(8), height.div_ceil(8)];
         let tile_count = tiles[0] as u64 * tiles[1] as u64;
@@ -164,6 +178,7 @@ impl BasicTarget {
         })
     }
 
+    /// Bytes of GPU memory the target holds, frame included.
     pub fn bytes(&self) -> u64 {
         self.frame.bytes()
             + self.ray_state.size()
@@ -179,6 +194,7 @@ impl BasicTarget {
 }
 
 impl BasicRenderer {
+    /// Creates the grid, `raycast/basic` and `field/sample_basic` pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
         Ok(BasicRenderer {
             grid: GridPipelines::new(ctx)?,

@@ -14,6 +14,8 @@ use crate::gpu::types::{Bounds, GridParams};
 use crate::gpu::{Buffer, ComputeStage, Context};
 use ash::vk;
 
+/// The compute pipelines of the grid build: bounds reduction, `grid/setup`,
+/// `grid/cell_keys`, the radix sort and `grid/cell_ranges`.
 pub struct GridPipelines {
     bounds: BoundsReduce,
     setup: ComputeStage,
@@ -25,18 +27,29 @@ pub struct GridPipelines {
 /// The grid's buffers, sized for a particle count (the table is the next
 /// power of two at or above it: one slot per particle on average).
 pub struct UniformGrid {
+    /// Most particles the buffers hold (at least 1).
     pub capacity: u32,
+    /// Slots of the cell table, a power of two >= 2; cells hash into slots when
+    /// the domain has more cells than slots.
     pub table_size: u32,
+    /// Per-workgroup partial `Bounds` of the reduction.
     pub partials: Buffer,
+    /// The reduced `Bounds` of the supports (lo, hi, largest and smallest h, count).
     pub bounds: Buffer,
+    /// The `GridParams` that `grid/setup.comp` derives from the bounds.
     pub params: Buffer,
     keys: Buffer,
     /// Particle index of each sorted position (cell order).
     pub order: Buffer,
+    /// Per table slot: first sorted index of its run of particles (`u32`).
     pub cell_start: Buffer,
+    /// Per table slot: one past its last sorted index (`u32`); equal to start when empty.
     pub cell_end: Buffer,
+    /// The particles' xyz position and support h in sorted order (RGBA32F texels).
     pub sorted_pos_h: Buffer,
+    /// The rendered value in sorted order (R32F texels).
     pub sorted_value: Buffer,
+    /// The volume m / rho in sorted order (R32F texels).
     pub sorted_volume: Buffer,
     sort_scratch: SortScratch,
     /// The particle count, for the count-driven sort.
@@ -44,6 +57,7 @@ pub struct UniformGrid {
 }
 
 impl GridPipelines {
+    /// Creates the grid build's pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
         Ok(GridPipelines {
             bounds: BoundsReduce::new(ctx)?,
@@ -144,6 +158,8 @@ impl GridPipelines {
 }
 
 impl UniformGrid {
+    /// A grid for up to `capacity` particles; its table is the next power of two
+    /// at or above `capacity` (at least 2).
     pub fn new(ctx: &Context, capacity: u32) -> Result<Self> {
         Self::with_table(ctx, capacity, 0)
     }

@@ -3,9 +3,12 @@
 use crate::render::Image;
 use crate::{Error, Result};
 
+/// Error of an image against a reference, over all four channels of every pixel.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ImageError {
+    /// Root mean square of the channel differences (RGBA in 0..1; infinite if any is NaN).
     pub rmse: f64,
+    /// Largest absolute channel difference over all pixels.
     pub max_abs: f64,
     /// 20 log10(1 / rmse); capped at 200 dB for identical images.
     pub psnr_db: f64,
@@ -19,6 +22,7 @@ pub struct ImageError {
     pub frac_covered_pixels_over_3pct: f64,
 }
 
+/// The [`ImageError`] of `image` against `reference`; an error if their sizes differ.
 pub fn compare(image: &Image, reference: &Image) -> Result<ImageError> {
     if image.width != reference.width || image.height != reference.height {
         return Err(Error::Invalid(format!(

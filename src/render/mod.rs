@@ -1,6 +1,7 @@
 //! Rendering: one model (`model.rs`, twin of `glsl/shared/ray.glsl`) shared by
-//! every method; `reference` (CPU, f64, ground truth) and `basic` (GPU, one
-//! invocation per ray through a uniform grid).
+//! every method; `reference` (CPU, f64, ground truth), `basic` (GPU, one
+//! invocation per ray through a uniform grid) and `tc` (GPU, the
+//! topology-cached raycaster on an octree).
 
 pub mod basic;
 pub mod grid;
@@ -21,10 +22,13 @@ use std::path::Path;
 /// Largest number of samples one ray may take; a ray that needs more is cut
 /// there and the cut is reported (`fallbacks` in the stats).
 pub const DEFAULT_MAX_STEPS: u32 = 1 << 16;
+/// Default early-termination alpha: a ray stops once its accumulated opacity
+/// reaches it.
 pub const DEFAULT_ERT_ALPHA: f32 = 0.99;
 /// Default step along the ray, as a fraction of the mean support radius.
 pub const DEFAULT_STEP_FRACTION: f64 = 0.25;
 
+/// A rendering method (`--method`): the ground truth or one of the GPU raycasters.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
@@ -38,6 +42,7 @@ pub enum Method {
 }
 
 impl Method {
+    /// The method's name as the command line and the reports spell it.
     pub fn name(self) -> &'static str {
         match self {
             Method::Reference => "reference",
@@ -50,17 +55,27 @@ impl Method {
 /// Everything that defines an image, identical for every method.
 #[derive(Clone, Debug)]
 pub struct RenderSettings {
+    /// Image width in pixels (1..=16384).
     pub width: u32,
+    /// Image height in pixels (1..=16384).
     pub height: u32,
+    /// The pinhole camera the rays start from.
     pub camera: Camera,
+    /// Maps the field's value at a sample to colour and opacity.
     pub transfer: TransferFunction,
+    /// The smoothing kernel W of eq. (1).
     pub kernel: Kernel,
+    /// How the weighted particle values combine (Shepard's eq. (1) or SPH).
     pub interpolant: Interpolant,
     /// Distance between samples along a ray; samples lie at t = k * step.
     pub step: f32,
     /// Step at which the transfer function's opacities hold as given.
     pub reference_step: f32,
+    /// Early ray termination: a ray stops once its accumulated opacity reaches
+    /// this (default [`DEFAULT_ERT_ALPHA`]).
     pub ert_alpha: f32,
+    /// The most samples one ray may take (default [`DEFAULT_MAX_STEPS`]); a
+    /// longer ray is cut there and the cut reported.
     pub max_steps: u32,
     /// Kernel-weight sum at which a sample reaches full opacity; below it the
     /// opacity fades smoothly to zero (the free surface). 0 gives the hard
@@ -178,6 +193,9 @@ impl RenderSettings {
         self
     }
 
+    /// Refuses settings no method can render: an image side outside 1..=16384,
+    /// a non-positive step, the SPH interpolant without volumes, a non-finite
+    /// iso value or an iso opacity outside 0..=1, or a degenerate camera.
     pub fn validate(&self, particles: &ParticleSet) -> Result<()> {
         if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
             return Err(Error::Invalid(format!(
@@ -248,11 +266,14 @@ impl RenderSettings {
     }
 }
 
-/// Linear, premultiplied RGBA in [0, 1], row-major from the top-left.
+/// Linear, premultiplied RGBA in `[0, 1]`, row-major from the top-left.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Image {
+    /// Width in pixels.
     pub width: u32,
+    /// Height in pixels.
     pub height: u32,
+    /// `width * height` RGBA pixels, row by row from the top.
     pub pixels: Vec<[f32; 4]>,
 }
 
@@ -270,6 +291,7 @@ fn linear_to_srgb(c: f32) -> f32 {
 }
 
 impl Image {
+    /// Whether any pixel's channel is NaN or infinite (a broken render).
     pub fn has_non_finite(&self) -> bool {
         self.pixels.iter().any(|p| p.iter().any(|c| !c.is_finite()))
     }
@@ -319,6 +341,8 @@ pub struct RenderReport {
     pub timings_ms: Vec<(String, f64)>,
     /// Paths taken because an assumption failed (a ray cut at the step bound, ...).
     pub fallbacks: Vec<String>,
+    /// Bytes of GPU memory the render's buffers held (particles, tree or grid,
+    /// target); 0 for the CPU reference.
     pub memory_bytes: u64,
     /// The cast's work counters, summed over the frame (GPU methods).
     pub work: Option<Work>,
@@ -331,13 +355,24 @@ pub struct RenderReport {
 /// (`glsl/shared/work.glsl`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum WorkCounter {
+    /// `WORK_CANDIDATE_TESTS`: (sample, particle) distance tests.
     CandidateTests = 0,
+    /// `WORK_USEFUL_PAIRS`: tests inside the particle's support.
     UsefulPairs = 1,
+    /// `WORK_KERNEL_EVALUATIONS`: kernel evaluations executed (every lane's
+    /// samples of each slice its subgroup runs).
     KernelEvaluations = 2,
+    /// `WORK_BARRIERS`: workgroup barriers executed, per workgroup.
     Barriers = 3,
+    /// `WORK_REFERENCES_READ`: list entries read (influence references, grid
+    /// cells' particles).
     ReferencesRead = 4,
+    /// `WORK_SAMPLES`: ray samples evaluated.
     Samples = 5,
+    /// `WORK_NODE_CACHE_FILLS`: tc's node-cache fills (walks, corners, ancestors).
     NodeCacheFills = 6,
+    /// `WORK_COARSE_SAMPLES`: tc's samples at a level coarser than the leaves
+    /// (LOD) or in a slab 2 steps apart.
     CoarseSamples = 7,
 }
 
@@ -370,6 +405,7 @@ pub struct Work {
 }
 
 impl Work {
+    /// Joins the counters' low and high words in `flags` into 64-bit counts.
     pub fn from_flags(flags: &crate::gpu::types::Flags) -> Self {
         let get = |c: WorkCounter| {
             let i = c as usize;

@@ -31,9 +31,13 @@ pub fn sample_range(enter: f64, exit: f64, step: f64, max_steps: u32) -> (i64, i
 
 /// The transfer-function table, the domain mapping and the step correction.
 pub struct Shading<'a> {
+    /// The sampled transfer function: linear RGBA entries, opacity per reference step.
     pub table: &'a [[f32; 4]],
+    /// Field value mapped to the first table entry (the domain's low end).
     pub domain_lo: f64,
+    /// 1 / (domain high - domain low): maps a value to 0..1 across the table.
     pub inv_range: f64,
+    /// Step correction `step / reference_step`: alpha = 1 - (1 - a)^exponent.
     pub opacity_exponent: f64,
     /// Weight sum at which the edge fade reaches full opacity (0: hard edge).
     pub edge_weight: f64,
@@ -46,6 +50,8 @@ fn smoothstep01(x: f64) -> f64 {
 }
 
 impl Shading<'_> {
+    /// Linear RGBA of the table at `value`, interpolated between entries and
+    /// clamped to the domain (opacity still per reference step).
     pub fn lookup(&self, value: f64) -> [f64; 4] {
         let n = self.table.len();
         let u = ((value - self.domain_lo) * self.inv_range).clamp(0.0, 1.0) * (n - 1) as f64;
@@ -79,7 +85,9 @@ impl Shading<'_> {
 /// Isosurface shading (CPU twin of `composite_surface` in `glsl/shared/ray.glsl`):
 /// a headlight, so only the share of the gradient along the view matters.
 pub const ISO_AMBIENT: f64 = 0.3;
+/// Isosurface specular weight, added to every colour channel at full view alignment.
 pub const ISO_SPECULAR: f64 = 0.25;
+/// Phong exponent of the isosurface highlight, applied to the view alignment.
 pub const ISO_SHININESS: i32 = 32;
 
 /// |g_view| / |g| of an eye-space gradient (1 where the gradient vanishes).

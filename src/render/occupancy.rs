@@ -16,25 +16,41 @@ use serde::Serialize;
 #[derive(Clone, Copy, Debug, Serialize)]
 pub enum RegisterAllocation {
     /// Compute capability 1.x: per block, rounded up to `unit` registers.
-    PerBlock { unit: u32 },
+    PerBlock {
+        /// Allocation unit: a block's registers (threads x registers) round up to it.
+        unit: u32,
+    },
     /// 2.0 and later: per warp, rounded up to `unit` registers.
-    PerWarp { unit: u32 },
+    PerWarp {
+        /// Allocation unit: a warp's registers (warp size x registers) round up to it.
+        unit: u32,
+    },
 }
 
 /// One multiprocessor's limits.
 #[derive(Clone, Debug, Serialize)]
 pub struct DeviceModel {
+    /// Short name the CLI and reports use: `gtx280`, `gtx480`, `h100` or `device`.
     pub name: &'static str,
+    /// The GPU and its compute capability, in words.
     pub description: String,
+    /// Threads per warp (the subgroup size for the Vulkan device).
     pub warp_size: u32,
+    /// Most threads resident on one multiprocessor at once.
     pub max_threads: u32,
+    /// Most blocks (workgroups) resident on one multiprocessor at once.
     pub max_blocks: u32,
+    /// Most threads one block may have.
     pub max_threads_per_block: u32,
     /// None where the device does not say (the current Vulkan device).
     pub registers: Option<u32>,
+    /// How registers are handed out and rounded.
     pub register_allocation: RegisterAllocation,
+    /// Shared memory of one multiprocessor, in bytes.
     pub shared_bytes: u32,
+    /// Most shared memory one block may use, in bytes.
     pub max_shared_bytes_per_block: u32,
+    /// A block's shared memory (plus the reserve) rounds up to this many bytes.
     pub shared_granularity: u32,
     /// Shared memory the driver keeps per block (1 KiB from compute capability 8.0 on).
     pub shared_reserved_per_block: u32,
@@ -43,24 +59,32 @@ pub struct DeviceModel {
 /// What a kernel asks of a multiprocessor.
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct KernelUse {
+    /// Threads (invocations) per block (workgroup).
     pub threads: u32,
     /// None where the driver does not report them: the model then leaves
     /// registers out (an upper bound on occupancy).
     pub registers: Option<u32>,
+    /// Shared memory per block, in bytes.
     pub shared_bytes: u32,
 }
 
+/// The resource that caps the blocks per multiprocessor (ties go to the first listed).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Limiter {
+    /// The most blocks a multiprocessor holds.
     Blocks,
+    /// The most threads (warps) a multiprocessor holds.
     Threads,
+    /// The multiprocessor's shared memory.
     #[serde(rename = "shared memory")]
     SharedMemory,
+    /// The multiprocessor's register file.
     Registers,
 }
 
 impl Limiter {
+    /// The limiter in words, as the JSON spells it.
     pub fn name(self) -> &'static str {
         match self {
             Limiter::Blocks => "blocks",
@@ -74,20 +98,30 @@ impl Limiter {
 /// Blocks per multiprocessor each resource allows (None: not a limit, or unknown).
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct BlockLimits {
+    /// The model's most blocks per multiprocessor.
     pub blocks: u32,
+    /// Blocks whose warps fit the multiprocessor's most threads.
     pub threads: u32,
+    /// Blocks whose shared memory fits; `None` for a kernel without shared memory.
     pub shared_memory: Option<u32>,
+    /// Blocks whose registers fit; `None` where registers are unknown.
     pub registers: Option<u32>,
 }
 
+/// A kernel's modelled occupancy on one multiprocessor model.
 #[derive(Clone, Debug, Serialize)]
 pub struct Occupancy {
+    /// The model's name (`DeviceModel::name`).
     pub model: &'static str,
     /// Active warps over the most warps a multiprocessor holds.
     pub occupancy: f64,
+    /// Blocks resident at once: the smallest of `limits`.
     pub blocks_per_multiprocessor: u32,
+    /// Threads resident at once: blocks x threads per block.
     pub active_threads: u32,
+    /// The resource that sets `blocks_per_multiprocessor`.
     pub limited_by: Limiter,
+    /// Blocks each resource alone would allow.
     pub limits: BlockLimits,
     /// False where registers were unknown and left out (occupancy is then an upper bound).
     pub registers_counted: bool,
@@ -102,6 +136,7 @@ fn round_up(x: u64, unit: u64) -> u64 {
 }
 
 impl DeviceModel {
+    /// NVIDIA GTX 280 (compute capability 1.3), the paper's GPU.
     pub fn gtx280() -> Self {
         DeviceModel {
             name: "gtx280",
@@ -119,6 +154,7 @@ impl DeviceModel {
         }
     }
 
+    /// NVIDIA GTX 480 (compute capability 2.0, Fermi).
     pub fn gtx480() -> Self {
         DeviceModel {
             name: "gtx480",
@@ -136,6 +172,7 @@ impl DeviceModel {
         }
     }
 
+    /// NVIDIA H100 (compute capability 9.0, Hopper).
     pub fn h100() -> Self {
         DeviceModel {
             name: "h100",
@@ -280,19 +317,24 @@ pub struct PipelineUse {
     pub name: String,
     /// (SpecId, value) the pipeline is built with.
     pub specialization: Vec<(u32, u32)>,
+    /// Local workgroup size x, y, z, reflected under `specialization`.
     pub workgroup_size: [u32; 3],
+    /// Invocations per workgroup: the product of `workgroup_size`.
     pub threads: u32,
     /// Reflected from the SPIR-V under `specialization`.
     pub shared_bytes: u32,
+    /// Each shared variable of the shader: (name, bytes).
     pub shared_variables: Vec<(String, u32)>,
     /// tc only: its shared memory by the items of the paper's section 7.3
     /// (empty for other pipelines).
     pub shared_items: Vec<SharedItem>,
+    /// The device's subgroup size.
     pub subgroup_size: u32,
     /// Registers per invocation, where the driver reports them.
     pub registers: Option<u32>,
     /// Every statistic the driver reported for the pipeline (name, value).
     pub statistics: Vec<(String, f64)>,
+    /// Where the modelled registers come from: the driver, `--registers`, or left out.
     pub registers_note: String,
     /// Per model: the occupancy, or why the pipeline does not fit it.
     pub models: Vec<ModelResult>,
@@ -301,7 +343,9 @@ pub struct PipelineUse {
 /// One item of tc's shared-memory budget (glsl/raycast/tc_shared.glsl).
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct SharedItem {
+    /// The item in words (`other` for variables no item claims).
     pub item: &'static str,
+    /// Shared memory of its variables, in bytes (0 for items kept in registers).
     pub bytes: u32,
     /// The shared variables it is made of.
     pub variables: Vec<String>,
@@ -369,10 +413,14 @@ pub fn tc_shared_items(variables: &[(String, u32)]) -> Vec<SharedItem> {
     items
 }
 
+/// A kernel's result on one model: its occupancy, or why it does not fit.
 #[derive(Clone, Debug, Serialize)]
 pub struct ModelResult {
+    /// The model's name (`DeviceModel::name`).
     pub model: &'static str,
+    /// The occupancy; `None` where the kernel does not fit the model.
     pub occupancy: Option<Occupancy>,
+    /// Why the kernel does not fit (empty when it does).
     pub note: String,
 }
 
@@ -394,16 +442,26 @@ impl ModelResult {
     }
 }
 
+/// The `topocast occupancy` report: the device, the models, every pipeline's use.
 #[derive(Clone, Debug, Serialize)]
 pub struct PipelineReport {
+    /// The Vulkan device's name.
     pub device: String,
+    /// The driver's name and info string.
     pub driver: String,
+    /// The device's default subgroup size.
     pub subgroup_size: u32,
+    /// Smallest subgroup size the device supports.
     pub min_subgroup_size: u32,
+    /// Largest subgroup size the device supports.
     pub max_subgroup_size: u32,
+    /// Most shared memory one workgroup may use, in bytes.
     pub max_shared_memory_bytes: u32,
+    /// Where per-pipeline register counts come from, or why there are none.
     pub registers_source: String,
+    /// The multiprocessor models every pipeline is modelled on.
     pub models: Vec<DeviceModel>,
+    /// Each reported pipeline with its resources and occupancies.
     pub pipelines: Vec<PipelineUse>,
 }
 
@@ -530,6 +588,8 @@ pub fn pipeline_report(
 }
 
 impl PipelineReport {
+    /// The report as a text table: a row per pipeline, a column per model, then
+    /// tc's shared memory by item.
     pub fn text(&self) -> String {
         let mut s = format!(
             "{} ({}): subgroup size {} ({}..{}), {} bytes of shared memory per workgroup\nregisters: {}\n\n",

@@ -23,12 +23,17 @@ pub struct ReferenceField {
     dims: [i64; 3],
     /// cell_start[c]..cell_start[c + 1] indexes `pos` (particles sorted by cell).
     cell_start: Vec<u32>,
+    /// The box of all supports (each position +- h); `None` for no particles.
     pub bounds: Option<(DVec3, DVec3)>,
+    /// The kernel W every sum uses.
     pub kernel: Kernel,
+    /// How `value` turns the sums into the field.
     pub interpolant: Interpolant,
 }
 
 impl ReferenceField {
+    /// Bins `particles` (with `field` as the rendered value, volumes m / rho or ones)
+    /// into cells no smaller than the largest support, at most about 8 per particle.
     pub fn new(
         particles: &ParticleSet,
         field: &[f32],
@@ -154,6 +159,7 @@ impl ReferenceField {
         s
     }
 
+    /// The field of eq. (1) at `x`, or `None` where no support covers it.
     pub fn value(&self, x: DVec3) -> Option<f64> {
         self.sum(x).value(self.interpolant)
     }

@@ -17,9 +17,17 @@ use std::rc::Rc;
 /// Which of the paper's mechanisms are on.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct TcSwitches {
+    /// Node cache (section 4): a subgroup walks to its slab's corner nodes once
+    /// and keeps them in registers; off: every ray walks the tree on its own.
     pub node_cache: bool,
+    /// Influence cache: each node lists the particles of its level whose supports
+    /// overlap it; off: a sample reads the home lists of every node within reach.
     pub influence_cache: bool,
+    /// Slab cache (section 6): the subgroup reads each cached list once for the
+    /// whole slab; off: each sample reads its particles on its own.
     pub slab_cache: bool,
+    /// Level of detail (section 4.3): a slab whose footprint outgrows the leaves
+    /// reads a coarser level's LOD particles; off: always the leaf level.
     pub lod: bool,
     /// Levels coarser (> 0) or finer (< 0) than the slab's footprint asks for.
     pub lod_bias: f32,
@@ -114,7 +122,10 @@ impl TcSwitches {
 /// Slab shape: rays per packet edge and slices per slab (specialization constants).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct SlabShape {
+    /// Rays per packet edge: a slab is `edge` x `edge` rays (2..=16;
+    /// specialization constant 0).
     pub edge: u32,
+    /// Samples per ray in one slab (1..=[`MAX_SLICES`]; specialization constant 1).
     pub slices: u32,
 }
 
@@ -124,6 +135,8 @@ impl Default for SlabShape {
     }
 }
 
+/// The `tc` raycaster of one slab shape: the octree build's pipelines and one
+/// raycast variant per set of switches.
 pub struct TcRenderer {
     /// Shared between renderers of different slab shapes (the slab sweep).
     pub octree: Rc<OctreePipelines>,
@@ -132,6 +145,7 @@ pub struct TcRenderer {
     /// code of its own mechanisms (on a CPU driver a branch not taken still
     /// costs its instructions).
     variants: RefCell<Vec<(u32, Rc<ComputeStage>)>>,
+    /// The slab shape every variant is compiled for.
     pub shape: SlabShape,
     /// Rays each invocation carries; `None`: [`rays_per_invocation`] picks
     /// them from the device's subgroup size (see [`TcRenderer::set_rays_per_invocation`]).
@@ -148,7 +162,9 @@ pub const PASSES_PER_SUBMIT: u32 = 16;
 
 /// The per-frame buffers of `tc` besides the octree.
 pub struct TcTarget {
+    /// The image, params, transfer table and flags of the frame.
     pub frame: FrameTarget,
+    /// The frame's [`TcParams`] (switches, mode, LOD and tolerance).
     pub params: Buffer,
     /// Per ray (16 bytes): where its subgroup's traversal resumes, and in iso
     /// and mixed modes its previous sample (glsl/raycast/tc.comp, `TcRays`).
@@ -168,13 +184,24 @@ pub struct TcTarget {
     /// sums (`TcPartial`). Sized for `PAUSE_SLOTS` subgroups at any slab depth;
     /// a slab that finds no slot left runs whole and is reported if cut.
     pub partial: Buffer,
+    /// Per pixel, the distance along its ray where the host's opaque surface
+    /// ends it (`embed/depth_limit.comp`); one [`NO_RAY_LIMIT`] unless
+    /// [`TcTarget::limit_rays_per_pixel`] made it one per pixel.
+    pub ray_limit: Buffer,
+    /// Whether [`TcTarget::ray_limit`] holds one value per pixel.
+    pub ray_limit_per_pixel: bool,
+    /// Packets across and down the image (rounded up), [`TcTarget::stride`]
+    /// pixels apart.
     pub packets: [u32; 2],
     /// Pixels between packets: the slab edge, or 2 fewer in iso and mixed
     /// modes, whose border rays overlap the neighbouring packets for gradients.
     pub stride: u32,
 }
 
-/// Packet stride of a render mode: iso and mixed packets overlap by one ray on each side.
+/// The ray limit of a pixel with no opaque surface behind it (finite: drivers
+/// may compile a shader's floats as finite).
+pub const NO_RAY_LIMIT: f32 = 3.0e38;
+
 /// Subgroups of a frame that may pause inside a slab (`TcTarget::partial`).
 pub const PAUSE_SLOTS: u32 = 128;
 /// The deepest slab a [`SlabShape`] may have (slices per slab).
@@ -283,6 +310,7 @@ pub fn packet_rect(
     Ok(out)
 }
 
+/// Packet stride of a render mode: iso and mixed packets overlap by one ray on each side.
 pub fn packet_stride(edge: u32, mode: RenderMode) -> u32 {
     if mode == RenderMode::Dvr {
         edge
@@ -292,6 +320,8 @@ pub fn packet_stride(edge: u32, mode: RenderMode) -> u32 {
 }
 
 impl TcTarget {
+    /// Allocates the buffers of a `width` x `height` frame in `mode`, for slabs
+    /// `edge` rays wide.
     pub fn new(
         ctx: &Context,
         width: u32,
@@ -320,9 +350,22 @@ impl TcTarget {
                     * ctx.info().max_subgroup_size.max(1) as u64
                     * (1 + 2 * MAX_SLICES as u64 * MAX_RAYS_PER_INVOCATION as u64)),
             )?,
+            ray_limit: ctx
+                .upload_buffer("tc ray limit (none)", bytemuck::bytes_of(&NO_RAY_LIMIT))?,
+            ray_limit_per_pixel: false,
             packets,
             stride,
         })
+    }
+
+    /// Gives every pixel its own ray limit (a buffer of `width * height`
+    /// floats, written by the embedding's depth pass), for a host that ends
+    /// the volume at its opaque geometry.
+    pub fn limit_rays_per_pixel(&mut self, ctx: &Context) -> Result<()> {
+        let pixels = self.frame.width as u64 * self.frame.height as u64;
+        self.ray_limit = ctx.storage_buffer("tc ray limit per pixel", pixels * 4)?;
+        self.ray_limit_per_pixel = true;
+        Ok(())
     }
 
     /// Subgroups of the last frame that paused inside a slab (each once, however often).
@@ -331,6 +374,7 @@ impl TcTarget {
         Ok(bytemuck::pod_read_unaligned(&word))
     }
 
+    /// Bytes of GPU memory the target holds, frame included.
     pub fn bytes(&self) -> u64 {
         self.frame.bytes()
             + self.params.size()
@@ -338,6 +382,7 @@ impl TcTarget {
             + self.unfinished.size()
             + self.active.size()
             + self.partial.size()
+            + self.ray_limit.size()
     }
 }
 
@@ -384,7 +429,8 @@ pub fn specialization_with_kernel(
 
 /// Whether LOD provably cannot engage for these particles and this camera:
 /// no slab's footprint (SLAB_EDGE rays wide at the farthest corner of the
-/// particles' box, or SLICES samples deep) is larger than a leaf, so every slab's LOD level is the leaf level.
+/// particles' box, or SLICES samples deep) is larger than a leaf, so every
+/// slab's LOD level is the leaf level.
 /// The LOD variant would then render exactly what the variant without LOD
 /// renders, only paying for its LOD code (which a CPU driver runs masked).
 pub fn lod_cannot_engage(
@@ -429,10 +475,12 @@ pub fn lod_cannot_engage(
 }
 
 impl TcRenderer {
+    /// A renderer of the default slab shape (8x8x3) with its own octree pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
         Self::with_shape(ctx, SlabShape::default())
     }
 
+    /// A renderer of slab shape `shape` with its own octree pipelines.
     pub fn with_shape(ctx: &Context, shape: SlabShape) -> Result<Self> {
         Self::with_shape_and_octree(ctx, shape, Rc::new(OctreePipelines::new(ctx)?))
     }
@@ -662,6 +710,7 @@ impl TcRenderer {
             &tree.entry_value,
             &tree.lod_range,
             &tree.lod_fill,
+            &target.ray_limit,
         ];
         if first == 0 {
             // A frame starts from a clean target: nothing of an earlier frame's
@@ -694,7 +743,14 @@ impl TcRenderer {
             first,
             count,
             super::FirstPass::Indirect(PACKET_RECT_ENTRY as u64 * 16),
-            |pass| vec![pass, PASS_BUDGET, target.packets[0]],
+            |pass| {
+                vec![
+                    pass,
+                    PASS_BUDGET,
+                    target.packets[0],
+                    target.ray_limit_per_pixel as u32,
+                ]
+            },
         );
     }
 

@@ -72,6 +72,49 @@ fn main() {
     let mut shaders = Vec::new();
     collect_shaders(&glsl, &mut shaders);
     compile_all(&glsl, &out_dir, &shaders);
+    compile_graphics(&glsl.join("examples"), &out_dir);
+}
+
+/// The embedding example's host draws an opaque mesh with its own graphics
+/// pipeline: `glsl/examples/*.vert|*.frag` become `OUT_DIR/<file>.spv`
+/// (not part of the library's manifest: topocast itself is compute only).
+fn compile_graphics(dir: &Path, out_dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let compiler = shaderc::Compiler::new().expect("shaderc compiler could not be created");
+    let mut paths: Vec<PathBuf> = entries.filter_map(|e| e.ok()).map(|e| e.path()).collect();
+    paths.sort();
+    for path in paths {
+        let kind = match path.extension().and_then(|e| e.to_str()) {
+            Some("vert") => shaderc::ShaderKind::Vertex,
+            Some("frag") => shaderc::ShaderKind::Fragment,
+            _ => continue,
+        };
+        let source = std::fs::read_to_string(&path)
+            .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+        let mut options = shaderc::CompileOptions::new().expect("shaderc options");
+        options.set_target_env(
+            shaderc::TargetEnv::Vulkan,
+            shaderc::EnvVersion::Vulkan1_2 as u32,
+        );
+        let artifact = compiler
+            .compile_into_spirv(
+                &source,
+                kind,
+                &path.to_string_lossy(),
+                "main",
+                Some(&options),
+            )
+            .unwrap_or_else(|e| panic!("{e}"));
+        let file = path
+            .file_name()
+            .expect("a shader file")
+            .to_string_lossy()
+            .into_owned();
+        std::fs::write(out_dir.join(format!("{file}.spv")), artifact.as_binary_u8())
+            .expect("write graphics shader");
+    }
 }
 
 fn compile_all(glsl: &Path, out_dir: &Path, shaders: &[PathBuf]) {

@@ -1007,7 +1007,10 @@ fn two_runs_of_the_same_render_are_byte_identical() {
 #[test]
 fn docs_cli_md_is_the_help_of_every_command() {
     let help = |args: &[&str]| {
-        let out = Command::new(env!("CARGO_BIN_EXE_topocast")).args(args).output().unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_topocast"))
+            .args(args)
+            .output()
+            .unwrap();
         assert!(out.status.success(), "topocast {args:?}");
         String::from_utf8(out.stdout).unwrap()
     };
@@ -1020,7 +1023,10 @@ fn docs_cli_md_is_the_help_of_every_command() {
         .filter_map(|l| l.split_whitespace().next().map(str::to_string))
         .filter(|c| c != "help")
         .collect();
-    assert!(commands.len() >= 9 && commands.iter().any(|c| c == "render"), "{commands:?}");
+    assert!(
+        commands.len() >= 9 && commands.iter().any(|c| c == "render"),
+        "{commands:?}"
+    );
     let mut md = String::from(
         "# The topocast command line\n\n\
          The help of `topocast` and of each command, as `--help` prints it.\n\
@@ -1029,7 +1035,10 @@ fn docs_cli_md_is_the_help_of_every_command() {
     );
     md += &format!("## topocast\n\n```text\n{}```\n", top);
     for c in &commands {
-        md += &format!("\n## topocast {c}\n\n```text\n{}```\n", help(&[c, "--help"]));
+        md += &format!(
+            "\n## topocast {c}\n\n```text\n{}```\n",
+            help(&[c, "--help"])
+        );
     }
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/cli.md");
     if std::env::var_os("TOPOCAST_BLESS_CLI_DOCS").is_some() {

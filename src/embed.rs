@@ -82,6 +82,14 @@ pub struct HostTarget<'a> {
 /// CPU twin of `glsl/embed/depth_limit.comp`: per pixel (row by row), the
 /// distance from `eye` to the point the host's depth puts behind the
 /// pixel's centre, [`NO_RAY_LIMIT`] where the depth is `far_depth`.
+///
+/// ```
+/// let vp = glam::Mat4::perspective_rh(0.7, 1.0, 0.1, 10.0)
+///     * glam::Mat4::look_at_rh(glam::Vec3::Z * 4.0, glam::Vec3::ZERO, glam::Vec3::Y);
+/// let limits = topocast::embed::depth_limit(&[1.0, 0.5], 2, 1, vp, [0.0, 0.0, 4.0], 1.0);
+/// assert_eq!(limits[0], topocast::render::tc::NO_RAY_LIMIT); // nothing drawn there
+/// assert!(limits[1] > 0.1 && limits[1] < 10.0);
+/// ```
 pub fn depth_limit(
     depth: &[f32],
     width: u32,
@@ -158,6 +166,15 @@ impl EmbeddedTc {
     /// particles' volume and LOD weight) and sizes the octree with one build,
     /// submitted once to the context's queue (the only submission topocast
     /// makes; `record` never submits).
+    ///
+    /// ```no_run
+    /// use topocast::embed::{EmbeddedTc, HostParticles};
+    /// # fn engine() -> (topocast::Context, ash::vk::Buffer, ash::vk::Buffer, u32) { unimplemented!() }
+    /// // The host's context (Context::from_raw) and its two particle buffers.
+    /// let (ctx, pos_h, value, count) = engine();
+    /// let renderer = EmbeddedTc::new(&ctx, &HostParticles { pos_h, value, count }, 1280, 720)?;
+    /// # Ok::<(), topocast::Error>(())
+    /// ```
     pub fn new(ctx: &Context, host: &HostParticles, width: u32, height: u32) -> Result<Self> {
         if host.count == 0 {
             return Err(Error::Invalid("the host gave no particles".into()));
@@ -249,6 +266,24 @@ impl EmbeddedTc {
     /// to compute shader reads before (a barrier, and the depth image in
     /// `depth.layout`); `depth.view_projection` must be the host's camera
     /// for `settings.camera`.
+    ///
+    /// ```no_run
+    /// use topocast::embed::{EmbeddedTc, HostDepth, HostTarget, OutputFormat};
+    /// use topocast::render::tc::TcSwitches;
+    /// # fn engine() -> (topocast::Context, EmbeddedTc, topocast::RenderSettings, ash::vk::CommandBuffer,
+    /// #     ash::vk::ImageView, ash::vk::ImageView, glam::Mat4) { unimplemented!() }
+    /// let (ctx, renderer, settings, cmd, volume_view, depth_view, view_projection) = engine();
+    /// let depth = HostDepth {
+    ///     view: depth_view,
+    ///     layout: ash::vk::ImageLayout::DEPTH_STENCIL_READ_ONLY_OPTIMAL,
+    ///     view_projection, // the engine's projection * view for settings.camera
+    ///     far_depth: 1.0,
+    /// };
+    /// let target = HostTarget { image: volume_view, format: OutputFormat::LinearF16, depth: Some(&depth) };
+    /// renderer.record_to(&ctx, cmd, &settings, &TcSwitches::default(), &target)?;
+    /// // ... submit cmd, then blend the rgba16f image with ONE, ONE_MINUS_SRC_ALPHA.
+    /// # Ok::<(), topocast::Error>(())
+    /// ```
     pub fn record_to(
         &self,
         ctx: &Context,

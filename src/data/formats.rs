@@ -950,6 +950,14 @@ impl ParticleSet {
     /// Loads any format topocast reads (recognised from the first bytes):
     /// its binary, legacy VTK, partio bgeo, else CSV. `options.support_radius`
     /// gives every particle that radius (files without one need it).
+    ///
+    /// ```no_run
+    /// use topocast::data::formats::LoadOptions;
+    /// let options = LoadOptions { support_radius: Some(0.02), ..Default::default() };
+    /// let set = topocast::ParticleSet::load_with(std::path::Path::new("frame.vtk"), &options)?;
+    /// println!("{} particles, fields {:?}", set.len(), set.field_names());
+    /// # Ok::<(), topocast::Error>(())
+    /// ```
     pub fn load_with(path: &Path, options: &LoadOptions) -> Result<Self> {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
         Self::from_bytes_as(detect(&bytes), &bytes, path, options)

@@ -23,6 +23,12 @@ pub const PRESETS: &[&str] = &["coolwarm", "viridis", "fire", "ocean", "grey"];
 
 impl TransferFunction {
     /// One of the built-in [`PRESETS`] over `domain`; an error for an unknown name.
+    ///
+    /// ```
+    /// let tf = topocast::TransferFunction::preset("viridis", [0.0, 1000.0])?;
+    /// assert!(topocast::TransferFunction::preset("no such preset", [0.0, 1.0]).is_err());
+    /// # Ok::<(), topocast::Error>(())
+    /// ```
     pub fn preset(name: &str, domain: [f32; 2]) -> Result<Self> {
         let points: Vec<[f32; 5]> = match name {
             "coolwarm" => vec![

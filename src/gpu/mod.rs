@@ -385,6 +385,12 @@ fn check_requirements(
 impl Context {
     /// Creates topocast's own instance and device, with validation as
     /// `TOPOCAST_VALIDATION` says and the adapter `TOPOCAST_ADAPTER` names.
+    ///
+    /// ```no_run
+    /// let ctx = topocast::Context::new()?;
+    /// println!("{}", ctx.info().name);
+    /// # Ok::<(), topocast::Error>(())
+    /// ```
     pub fn new() -> Result<Self> {
         Self::with_options(ContextOptions::default())
     }
@@ -653,6 +659,20 @@ impl Context {
     /// ownership: dropping the `Context` destroys only what topocast created
     /// (its allocator's memory, command pool, pipelines, buffers). The device
     /// must meet the requirements listed in this module's documentation.
+    ///
+    /// ```no_run
+    /// # fn engine() -> (ash::Instance, ash::vk::PhysicalDevice, ash::Device, ash::vk::Queue, u32) { unimplemented!() }
+    /// let (instance, physical_device, device, queue, queue_family) = engine();
+    /// let ctx = topocast::Context::from_raw(topocast::gpu::RawHandles {
+    ///     instance,
+    ///     physical_device,
+    ///     device,
+    ///     queue,
+    ///     queue_family,
+    ///     debug_utils: false,
+    /// })?;
+    /// # Ok::<(), topocast::Error>(())
+    /// ```
     pub fn from_raw(handles: RawHandles) -> Result<Self> {
         check_requirements(&handles.instance, handles.physical_device)
             .map_err(Error::MissingFeature)?;

@@ -1214,6 +1214,16 @@ pub struct BuiltOctree {
 }
 
 /// Uploads `set` (rendering `field`) and builds its octree once.
+///
+/// ```no_run
+/// use topocast::octree::{build_for, OctreePipelines, DEFAULT_MAX_DEPTH};
+/// # fn particles() -> (topocast::ParticleSet, Vec<f32>) { unimplemented!() }
+/// let (set, field) = particles();
+/// let ctx = topocast::Context::new()?;
+/// let built = build_for(&ctx, &OctreePipelines::new(&ctx)?, &set, &field, DEFAULT_MAX_DEPTH)?;
+/// println!("depth {}, stages {:?}", built.stats.depth, built.timings_ms);
+/// # Ok::<(), topocast::Error>(())
+/// ```
 pub fn build_for(
     ctx: &Context,
     pipelines: &OctreePipelines,

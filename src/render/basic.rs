@@ -249,6 +249,15 @@ impl BasicRenderer {
     }
 
     /// Renders `particles` once: upload, grid build, cast, readback.
+    ///
+    /// ```no_run
+    /// # fn view() -> (topocast::ParticleSet, Vec<f32>, topocast::RenderSettings) { unimplemented!() }
+    /// let (set, field, settings) = view();
+    /// let ctx = topocast::Context::new()?;
+    /// let basic = topocast::render::basic::BasicRenderer::new(&ctx)?;
+    /// let (image, _report) = basic.render(&ctx, &set, &field, &settings)?;
+    /// # Ok::<(), topocast::Error>(())
+    /// ```
     pub fn render(
         &self,
         ctx: &Context,

@@ -135,6 +135,19 @@ pub enum Edge {
 
 impl RenderSettings {
     /// Defaults for a particle set: step a quarter of the mean support radius.
+    ///
+    /// ```
+    /// use topocast::{ParticleSet, RenderSettings, TransferFunction};
+    /// let set = ParticleSet {
+    ///     positions: vec![[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]],
+    ///     support: vec![0.2, 0.2],
+    ///     fields: vec![("rho".into(), vec![1000.0, 1010.0])],
+    /// };
+    /// let tf = TransferFunction::preset("coolwarm", [1000.0, 1010.0])?;
+    /// let settings = RenderSettings::for_particles(&set, set.three_quarter_view(), tf, 320, 240);
+    /// settings.validate(&set)?;
+    /// # Ok::<(), topocast::Error>(())
+    /// ```
     pub fn for_particles(
         particles: &ParticleSet,
         camera: Camera,

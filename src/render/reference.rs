@@ -201,6 +201,20 @@ pub fn gradient(
 }
 
 /// Renders with the reference method.
+///
+/// ```
+/// use topocast::{ParticleSet, RenderSettings, TransferFunction};
+/// let set = ParticleSet {
+///     positions: vec![[0.0, 0.0, 0.0]],
+///     support: vec![0.5],
+///     fields: vec![("value".into(), vec![1.0])],
+/// };
+/// let tf = TransferFunction::preset("grey", [0.0, 1.0])?;
+/// let settings = RenderSettings::for_particles(&set, set.three_quarter_view(), tf, 16, 12);
+/// let (image, _) = topocast::render::reference::render(&set, &[1.0], &settings)?;
+/// assert!(image.pixels.iter().any(|p| p[3] > 0.0), "the particle covers some pixels");
+/// # Ok::<(), topocast::Error>(())
+/// ```
 pub fn render(
     particles: &ParticleSet,
     field: &[f32],

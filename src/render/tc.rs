@@ -893,6 +893,18 @@ impl TcRenderer {
     }
 
     /// Renders once: upload, octree build (sizing its buffers), cast, readback.
+    ///
+    /// ```no_run
+    /// use topocast::render::tc::{TcRenderer, TcSwitches};
+    /// # fn view() -> (topocast::ParticleSet, Vec<f32>, topocast::RenderSettings) { unimplemented!() }
+    /// let (set, field, settings) = view();
+    /// let ctx = topocast::Context::new()?;
+    /// let tc = TcRenderer::new(&ctx)?;
+    /// // The default tolerance (0.02) lets tc space samples; exact() is eq. (1) on the full lattice.
+    /// let (image, report) = tc.render(&ctx, &set, &field, &settings, &TcSwitches::exact())?;
+    /// println!("{:?}, approximations: {:?}", report.timings_ms, report.fallbacks);
+    /// # Ok::<(), topocast::Error>(())
+    /// ```
     pub fn render(
         &self,
         ctx: &Context,

@@ -3,7 +3,7 @@
 //! topocast records the octree build and the cast into the host's command
 //! buffer and writes the host's image. docs/embedding.md lists what the host
 //! enables, the barriers it places, the state topocast overwrites and who
-//! frees what; `examples/embed.rs` is a whole host.
+//! frees what; `examples/embed/` is a whole host.
 
 use crate::data::particles::GpuParticles;
 use crate::error::{Error, Result};
@@ -244,6 +244,21 @@ impl EmbeddedTc {
     /// compute shader reads before (a barrier); topocast's image writes are
     /// made visible by the host's barrier after. `settings` must be for this
     /// size, in dvr mode.
+    ///
+    /// ```no_run
+    /// use topocast::render::tc::TcSwitches;
+    /// # fn engine() -> (topocast::Context, topocast::embed::EmbeddedTc, topocast::RenderSettings,
+    /// #     ash::vk::CommandBuffer, ash::vk::ImageView) { unimplemented!() }
+    /// let (ctx, mut renderer, settings, cmd, image_view) = engine();
+    /// loop {
+    ///     renderer.record(&ctx, cmd, &settings, &TcSwitches::default(), image_view)?;
+    ///     // ... the host submits cmd and waits for it ...
+    ///     if renderer.frame_complete(&ctx)? {
+    ///         break; // the image is whole; else record the frame again
+    ///     }
+    /// }
+    /// # Ok::<(), topocast::Error>(())
+    /// ```
     pub fn record(
         &self,
         ctx: &Context,
@@ -292,6 +307,12 @@ impl EmbeddedTc {
         switches: &TcSwitches,
         target: &HostTarget,
     ) -> Result<()> {
+        if settings.mode != crate::render::RenderMode::Dvr {
+            return Err(Error::Unsupported(format!(
+                "the embedding renders dvr, not {:?}",
+                settings.mode
+            )));
+        }
         if settings.width != self.width || settings.height != self.height {
             return Err(Error::Invalid(format!(
                 "settings for {}x{}, the renderer was made for {}x{}",
@@ -317,6 +338,8 @@ impl EmbeddedTc {
                 push.extend([eye[0] as f32, eye[1] as f32, eye[2] as f32, depth.far_depth]);
                 let mut bytes = bytemuck::cast_slice::<f32, u8>(&push).to_vec();
                 bytes.extend(bytemuck::bytes_of(&[self.width, self.height]));
+                // buffers[i] is binding i: binding 0 is the depth image, so
+                // the first entry is a placeholder that is never bound.
                 self.depth_limit.dispatch_with_sampled_image(
                     cmd,
                     &[&self.target.ray_limit, &self.target.ray_limit],

@@ -186,6 +186,13 @@ fn the_composited_example_runs_clean_and_its_mesh_hides_volume() {
         "{} pixels hidden",
         report.pixels_hidden_by_mesh
     );
+    // The mesh stands below the ball's centre: the hidden pixels lie in the
+    // lower half (a depth read upside down would hide the upper half).
+    assert!(
+        report.hidden_mean_row > 0.5 * 72.0,
+        "hidden pixels' mean row {} of 72",
+        report.hidden_mean_row
+    );
     let messages = host::MESSAGES.lock().unwrap().clone();
     assert!(
         messages.is_empty(),

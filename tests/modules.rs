@@ -106,6 +106,23 @@ fn imports(text: &str, root: &str) -> BTreeSet<String> {
                 continue;
             }
             let after = &head[first.len()..];
+            if let Some(group) = after.strip_prefix("::{") {
+                // `crate::render::{tc::X, basic}`: each item's head is a child.
+                let inner = &group[..group.find('}').unwrap_or(group.len())];
+                let children: Vec<&str> = inner
+                    .split(',')
+                    .map(|item| ident_at(item.trim_start()))
+                    .filter(|c| c.chars().next().is_some_and(|c| c.is_ascii_lowercase()))
+                    .filter(|c| *c != "self")
+                    .collect();
+                if children.is_empty() {
+                    out.insert(first.to_string());
+                }
+                for child in children {
+                    out.insert(format!("{first}::{child}"));
+                }
+                continue;
+            }
             let second = after.strip_prefix("::").map(ident_at).unwrap_or("");
             if !second.is_empty()
                 && second
@@ -120,6 +137,108 @@ fn imports(text: &str, root: &str) -> BTreeSet<String> {
         }
     }
     out
+}
+
+/// `super::` and `self::` paths written as `crate::` paths. In
+/// `render/tc.rs` (module `render::tc`) `super::basic` is
+/// `crate::render::basic`; in `render/mod.rs` (module `render`)
+/// `super::error` is `crate::error`.
+fn absolute_paths(text: &str, module: &str) -> String {
+    let parts: Vec<&str> = module.split("::").collect();
+    let parent = parts[..parts.len() - 1].join("::");
+    let prefix = |m: &str| {
+        if m.is_empty() {
+            "crate::".to_string()
+        } else {
+            format!("crate::{m}::")
+        }
+    };
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    while let Some(at) = rest.find('s') {
+        let (before, from) = rest.split_at(at);
+        out.push_str(before);
+        let boundary = out
+            .chars()
+            .last()
+            .is_none_or(|c| !(c.is_ascii_alphanumeric() || c == '_' || c == ':'));
+        if boundary && from.starts_with("super::") {
+            out.push_str(&prefix(&parent));
+            rest = &from["super::".len()..];
+        } else if boundary && from.starts_with("self::") {
+            out.push_str(&prefix(module));
+            rest = &from["self::".len()..];
+        } else {
+            out.push('s');
+            rest = &from[1..];
+        }
+    }
+    out.push_str(rest);
+    out
+}
+
+type Graph = BTreeMap<String, BTreeSet<String>>;
+
+/// Every import of a module from a higher layer.
+fn violations(graph: &Graph) -> Vec<String> {
+    let mut wrong = Vec::new();
+    for (module, deps) in graph {
+        for dep in deps {
+            if layer_rank(dep) > layer_rank(module) {
+                wrong.push(format!("{module} uses {dep}"));
+            }
+        }
+    }
+    wrong
+}
+
+/// A cycle of imports, if any (edges between a module and its own
+/// descendants left out: a parent re-exports and dispatches to its children).
+fn find_cycle(graph: &Graph) -> Option<Vec<String>> {
+    fn related(a: &str, b: &str) -> bool {
+        a.starts_with(&format!("{b}::")) || b.starts_with(&format!("{a}::"))
+    }
+    fn visit<'a>(
+        node: &'a str,
+        graph: &'a Graph,
+        state: &mut BTreeMap<&'a str, u8>,
+        path: &mut Vec<&'a str>,
+    ) -> Option<Vec<String>> {
+        state.insert(node, 1);
+        path.push(node);
+        for dep in graph.get(node).into_iter().flatten() {
+            if dep == node || related(node, dep) || !graph.contains_key(dep) {
+                continue;
+            }
+            match state.get(dep.as_str()) {
+                Some(1) => {
+                    let from = path.iter().position(|n| n == dep).unwrap();
+                    let mut cycle: Vec<String> =
+                        path[from..].iter().map(|s| s.to_string()).collect();
+                    cycle.push(dep.clone());
+                    return Some(cycle);
+                }
+                Some(_) => {}
+                None => {
+                    if let Some(c) = visit(dep, graph, state, path) {
+                        return Some(c);
+                    }
+                }
+            }
+        }
+        path.pop();
+        state.insert(node, 2);
+        None
+    }
+    let mut state = BTreeMap::new();
+    for node in graph.keys() {
+        if !state.contains_key(node.as_str()) {
+            if let Some(c) = visit(node, graph, &mut state, &mut Vec::new()) {
+                return Some(c);
+            }
+        }
+    }
+    None
 }
 
 fn layer_rank(module: &str) -> usize {
@@ -146,6 +265,11 @@ fn module_graph() -> BTreeMap<String, BTreeSet<String>> {
         } else {
             "crate"
         };
+        let text = if module == "main" {
+            text
+        } else {
+            absolute_paths(&text, &module)
+        };
         graph.insert(module, imports(&text, root));
     }
     // A path may name an item of a module rather than a child module
@@ -170,14 +294,7 @@ fn module_graph() -> BTreeMap<String, BTreeSet<String>> {
 fn every_module_imports_only_its_layer_or_lower_ones() {
     let graph = module_graph();
     assert!(graph.contains_key("render::tc") && graph.contains_key("data::particles"));
-    let mut wrong = Vec::new();
-    for (module, deps) in &graph {
-        for dep in deps {
-            if layer_rank(dep) > layer_rank(module) {
-                wrong.push(format!("{module} uses {dep}"));
-            }
-        }
-    }
+    let wrong = violations(&graph);
     assert!(
         wrong.is_empty(),
         "imports against the layers {LAYERS:?}: {wrong:#?}"
@@ -186,52 +303,55 @@ fn every_module_imports_only_its_layer_or_lower_ones() {
 
 #[test]
 fn modules_import_each_other_without_a_cycle() {
-    let graph = module_graph();
-    let related =
-        |a: &str, b: &str| a.starts_with(&format!("{b}::")) || b.starts_with(&format!("{a}::"));
-    // Depth-first search for a back edge, parent-child edges left out.
-    fn visit<'a>(
-        node: &'a str,
-        graph: &'a BTreeMap<String, BTreeSet<String>>,
-        related: &dyn Fn(&str, &str) -> bool,
-        state: &mut BTreeMap<&'a str, u8>,
-        path: &mut Vec<&'a str>,
-    ) -> Option<Vec<String>> {
-        state.insert(node, 1);
-        path.push(node);
-        for dep in graph.get(node).into_iter().flatten() {
-            if dep == node || related(node, dep) || !graph.contains_key(dep) {
-                continue;
-            }
-            match state.get(dep.as_str()) {
-                Some(1) => {
-                    let from = path.iter().position(|n| n == dep).unwrap();
-                    let mut cycle: Vec<String> =
-                        path[from..].iter().map(|s| s.to_string()).collect();
-                    cycle.push(dep.clone());
-                    return Some(cycle);
-                }
-                Some(_) => {}
-                None => {
-                    if let Some(c) = visit(dep, graph, related, state, path) {
-                        return Some(c);
-                    }
-                }
-            }
-        }
-        path.pop();
-        state.insert(node, 2);
-        None
+    if let Some(cycle) = find_cycle(&module_graph()) {
+        panic!("import cycle: {}", cycle.join(" -> "));
     }
-    let mut state = BTreeMap::new();
-    for node in graph.keys() {
-        if !state.contains_key(node.as_str()) {
-            let mut path = Vec::new();
-            if let Some(cycle) = visit(node, &graph, &related, &mut state, &mut path) {
-                panic!("import cycle: {}", cycle.join(" -> "));
-            }
+}
+
+#[test]
+fn the_checks_report_an_upward_import_and_a_cycle() {
+    let graph = |edges: &[(&str, &str)]| {
+        let mut g = Graph::new();
+        for (a, b) in edges {
+            g.entry(a.to_string()).or_default().insert(b.to_string());
+            g.entry(b.to_string()).or_default();
         }
-    }
+        g
+    };
+    let set = |names: &[&str]| {
+        names
+            .iter()
+            .map(|s| s.to_string())
+            .collect::<BTreeSet<String>>()
+    };
+    assert_eq!(
+        violations(&graph(&[("data::particles", "app::bench")])).len(),
+        1
+    );
+    assert!(violations(&graph(&[("app::bench", "data::particles")])).is_empty());
+    let cycle = find_cycle(&graph(&[
+        ("render::tc", "render::grid"),
+        ("render::grid", "render::tc"),
+    ]));
+    assert!(cycle.is_some_and(|c| c.len() == 3), "a two-module cycle");
+    assert!(find_cycle(&graph(&[
+        ("render", "render::tc"),
+        ("render::tc", "render")
+    ]))
+    .is_none());
+    let text = "use super::basic::FrameTarget;\nuse self::model::Ray;\nlet s = assume::x;";
+    let found = imports(&absolute_paths(text, "render::tc"), "crate");
+    assert_eq!(
+        found,
+        set(&["render::basic", "render::tc"]),
+        "super:: and self:: resolved"
+    );
+    let nested = imports("use crate::render::{tc::TcTarget, basic};", "crate");
+    assert_eq!(
+        nested,
+        set(&["render::tc", "render::basic"]),
+        "nested groups name each child"
+    );
 }
 
 #[test]

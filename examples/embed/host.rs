@@ -1,4 +1,4 @@
-//! A minimal host Vulkan "engine" for `examples/embed.rs` (and
+//! A minimal host Vulkan "engine" for `examples/embed/` (and
 //! `tests/embed.rs`): it creates its own instance, device and queue with what
 //! topocast needs, its own particle buffers (host-visible memory it
 //! allocates and maps itself) and its own storage image, records topocast into
@@ -80,6 +80,16 @@ impl Host {
                     .map(|n| n == validation_name)
                     .unwrap_or(false)
             });
+        // A host that checks topocast's barriers must not pass silently
+        // without the layer (as the test suite, tests/common).
+        if want_validation
+            && !validation
+            && std::env::var_os("TOPOCAST_ALLOW_NO_VALIDATION").is_none()
+        {
+            return Err("the validation layer (vulkan-validationlayers) is not installed; \
+                        set TOPOCAST_VALIDATION=off or TOPOCAST_ALLOW_NO_VALIDATION=1 to run without it"
+                .into());
+        }
         let app = vk::ApplicationInfo::default()
             .application_name(c"topocast embed example")
             .api_version(vk::API_VERSION_1_3);
@@ -135,7 +145,11 @@ impl Host {
             let families = unsafe { instance.get_physical_device_queue_family_properties(pd) };
             let Some(family) = families
                 .iter()
-                .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
+                // Graphics too: the host draws its mesh on the same queue.
+                .position(|f| {
+                    f.queue_flags
+                        .contains(vk::QueueFlags::COMPUTE | vk::QueueFlags::GRAPHICS)
+                })
             else {
                 continue;
             };
@@ -149,7 +163,8 @@ impl Host {
                 best = Some((rank, pd, family as u32));
             }
         }
-        let (_, physical_device, queue_family) = best.ok_or("no adapter with a compute queue")?;
+        let (_, physical_device, queue_family) =
+            best.ok_or("no adapter with a graphics and compute queue")?;
         let props = unsafe { instance.get_physical_device_properties(physical_device) };
         // Subgroup size control (core in 1.3): topocast asks for full subgroups where offered.
         let mut v13 = vk::PhysicalDeviceVulkan13Features::default();
@@ -163,7 +178,10 @@ impl Host {
         let mut enable13 = vk::PhysicalDeviceVulkan13Features::default()
             .subgroup_size_control(size_control)
             .compute_full_subgroups(full)
-            .dynamic_rendering(v13.dynamic_rendering == vk::TRUE);
+            .dynamic_rendering(true);
+        if v13.dynamic_rendering != vk::TRUE {
+            return Err("the host's mesh pass needs dynamic rendering (Vulkan 1.3)".into());
+        }
         let priorities = [1.0f32];
         let queues = [vk::DeviceQueueCreateInfo::default()
             .queue_family_index(queue_family)
@@ -1110,7 +1128,8 @@ pub fn cast_over(
                     ];
                     d.cmd_pipeline_barrier(
                         cmd,
-                        vk::PipelineStageFlags::LATE_FRAGMENT_TESTS
+                        vk::PipelineStageFlags::EARLY_FRAGMENT_TESTS
+                            | vk::PipelineStageFlags::LATE_FRAGMENT_TESTS
                             | vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT,
                         vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
                         vk::DependencyFlags::empty(),
@@ -1256,6 +1275,9 @@ pub struct CompositeReport {
     pub particles: usize,
     /// Pixels where the mesh hides volume that the same cast without depth shows.
     pub pixels_hidden_by_mesh: usize,
+    /// Their mean row, 0 at the top (the floor and box stand below the ball's
+    /// centre, so a depth read upside down would hide pixels above it).
+    pub hidden_mean_row: f64,
     pub attempts: u32,
 }
 
@@ -1382,11 +1404,15 @@ pub fn run_composited(
         let (through, _) = cast_over(&host, &ctx, &mut renderer, &settings, &volume, &depth, None)?;
         let mesh: Vec<[f32; 4]> =
             bytemuck::cast_slice::<u8, [f32; 4]>(&host.read(&color_readback)?).to_vec();
-        let pixels_hidden_by_mesh = over
+        let hidden: Vec<usize> = over
             .iter()
             .zip(&through)
-            .filter(|(o, t)| t[3] - o[3] > 0.05)
-            .count();
+            .enumerate()
+            .filter(|(_, (o, t))| t[3] - o[3] > 0.05)
+            .map(|(i, _)| i / width as usize)
+            .collect();
+        let pixels_hidden_by_mesh = hidden.len();
+        let hidden_mean_row = hidden.iter().sum::<usize>() as f64 / hidden.len().max(1) as f64;
         if let Some(path) = out {
             // The host's blend, premultiplied: volume + (1 - alpha) * mesh, then sRGB.
             let srgb = |c: f32| {
@@ -1414,6 +1440,7 @@ pub fn run_composited(
             device: host.device_name(),
             particles: n,
             pixels_hidden_by_mesh,
+            hidden_mean_row,
             attempts,
         })
     })();

@@ -5,7 +5,7 @@
 // (raycast/tc.comp, RayLimit) and takes no sample at or beyond it, so the
 // volume ends at the host's geometry. The host's camera must be the
 // renderer's (the same eye, view and field of view). CPU twin:
-// src/embed.rs (ray_limits_cpu).
+// src/embed.rs (embed::depth_limit).
 #extension GL_EXT_samplerless_texture_functions : require
 layout(local_size_x = 8, local_size_y = 8) in;
 

@@ -139,7 +139,7 @@ layout(set = 0, binding = 26) uniform samplerBuffer lod_range;
 layout(set = 0, binding = 27) uniform samplerBuffer lod_fill;
 // Per pixel, the distance along its ray to the host's opaque surface
 // (embed/depth_limit.comp), 3e38 where none; with Push.limit_per_pixel 0,
-// value 0 for every pixel (no depth given). A ray takes no sample at or
+// element 0 (NO_RAY_LIMIT) for every pixel (no depth given). A ray takes no sample at or
 // beyond it. (No infinity: drivers may compile floats as finite.)
 layout(std430, set = 0, binding = 28) readonly buffer RayLimit { float ray_limit[]; };
 

@@ -943,6 +943,12 @@ fn read_phantom(bytes: &[u8], path: &Path) -> Result<Points> {
 impl ParticleSet {
     /// Loads CSV (`.csv`) or binary (anything else whose first bytes are
     /// `TPCS`). The set is validated; on any error nothing is returned.
+    ///
+    /// ```no_run
+    /// let set = topocast::ParticleSet::load(std::path::Path::new("particles.csv"))?;
+    /// println!("{} particles", set.len());
+    /// # Ok::<(), topocast::Error>(())
+    /// ```
     pub fn load(path: &Path) -> Result<Self> {
         Self::load_with(path, &LoadOptions::default())
     }

@@ -23,6 +23,15 @@ pub struct ImageError {
 }
 
 /// The [`ImageError`] of `image` against `reference`; an error if their sizes differ.
+///
+/// ```
+/// use topocast::render::{metrics::compare, Image};
+/// let a = Image { width: 2, height: 1, pixels: vec![[0.5; 4], [0.0; 4]] };
+/// let b = Image { width: 2, height: 1, pixels: vec![[0.5; 4], [0.1, 0.0, 0.0, 0.1]] };
+/// let e = compare(&a, &b)?;
+/// assert!(e.max_abs > 0.09 && e.rmse > 0.0);
+/// # Ok::<(), topocast::Error>(())
+/// ```
 pub fn compare(image: &Image, reference: &Image) -> Result<ImageError> {
     if image.width != reference.width || image.height != reference.height {
         return Err(Error::Invalid(format!(

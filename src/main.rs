@@ -79,9 +79,24 @@ struct SourceArgs {
     /// Support radius h of every particle (files that carry none, as SPlisHSPlasH's VTK and bgeo, need it).
     #[arg(long)]
     support_radius: Option<f32>,
+    /// What the particles' h is: the support radius (topocast's meaning), or the smoothing length of the code that wrote them, multiplied by the kernel's support factor (M4 cubic 2, M5 quartic 2.5, M6 quintic 3, Wendland C2/C4/C6 2, as Phantom and SPLASH).
+    #[arg(long, value_enum, default_value_t = HMeans::Support)]
+    h_means: HMeans,
+    /// Support radius over smoothing length for codes whose convention differs from the kernel's default (SWIFT, SPlisHSPlasH); implies --h-means smoothing-length.
+    #[arg(long)]
+    support_factor: Option<f64>,
     /// Built-in scenes: simulate to this time (s) with the GPU solver first (0: the scene as built).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     time: f64,
+}
+
+/// The meaning of a particle's h (`--h-means`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum HMeans {
+    /// h is the support radius: W(r, h) = 0 for r >= h.
+    Support,
+    /// h is a smoothing length: the support is the kernel's factor times h.
+    SmoothingLength,
 }
 
 #[derive(Args)]
@@ -436,6 +451,25 @@ struct Loaded {
 
 fn load_source(src: &SourceArgs) -> Result<Loaded> {
     let mut loaded = load_particles(src)?;
+    let factor = match (src.support_factor, src.h_means) {
+        (Some(f), _) => f,
+        (None, HMeans::SmoothingLength) => src.kernel.support_factor(),
+        (None, HMeans::Support) => 1.0,
+    };
+    if !(factor.is_finite() && factor > 0.0) {
+        return Err(Error::Invalid(format!(
+            "--support-factor {factor}: give a positive number"
+        )));
+    }
+    if factor != 1.0 {
+        for h in loaded.particles.support.iter_mut() {
+            *h = (*h as f64 * factor) as f32;
+        }
+        if src.scene.is_none() {
+            // The default view frames the grown supports.
+            loaded.camera = loaded.particles.three_quarter_view();
+        }
+    }
     loaded.camera = loaded.camera.moved_away(src.camera_distance)?;
     Ok(loaded)
 }

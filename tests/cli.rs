@@ -1050,3 +1050,66 @@ fn docs_cli_md_is_the_help_of_every_command() {
         "docs/cli.md differs from the binary's help: run TOPOCAST_BLESS_CLI_DOCS=1 cargo test --release --test cli docs_cli"
     );
 }
+
+/// `--h-means smoothing-length` reads a file's h as a smoothing length: the
+/// kernel's support factor (Wendland C4: 2) times it is the support, the
+/// same render as the support written in the file; `--support-factor`
+/// overrides the factor.
+#[test]
+fn h_means_smoothing_length_scales_the_support_by_the_kernels_factor() {
+    let write = |name: &str, h: f32| {
+        let path = scratch(name);
+        let mut text = String::from("x,y,z,h,value\n");
+        for i in 0..27 {
+            let (a, b, c) = (i % 3, (i / 3) % 3, i / 9);
+            text += &format!(
+                "{},{},{},{h},{}\n",
+                a as f32 * 0.1,
+                b as f32 * 0.1,
+                c as f32 * 0.1,
+                i as f32 / 26.0
+            );
+        }
+        std::fs::write(&path, text).unwrap();
+        path
+    };
+    let small = write("hmeans-small.csv", 0.125);
+    let large = write("hmeans-large.csv", 0.25);
+    let render = |input: &std::path::Path, extra: &[&str], out: &str| {
+        let out = scratch(out);
+        let status = topocast()
+            .args(["render", "--input"])
+            .arg(input)
+            .args([
+                "--kernel",
+                "wendland-c4",
+                "--method",
+                "reference",
+                "--size",
+                "48x36",
+                "--linear",
+            ])
+            .arg(&out)
+            .args(["--out"])
+            .arg(scratch("hmeans.png"))
+            .args(extra)
+            .status()
+            .unwrap();
+        assert!(status.success(), "render {extra:?}");
+        std::fs::read(out).unwrap()
+    };
+    let support = render(&large, &[], "hmeans-support.npy");
+    let smoothing = render(
+        &small,
+        &["--h-means", "smoothing-length"],
+        "hmeans-smoothing.npy",
+    );
+    let factor = render(&small, &["--support-factor", "2"], "hmeans-factor.npy");
+    let plain = render(&small, &[], "hmeans-plain.npy");
+    assert_eq!(
+        support, smoothing,
+        "h = 0.125 as a smoothing length is a support of 0.25"
+    );
+    assert_eq!(support, factor);
+    assert_ne!(support, plain, "the factor changes the render");
+}

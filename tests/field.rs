@@ -37,7 +37,7 @@ fn kernel_integral(kernel: Kernel, h: f64) -> f64 {
 
 #[test]
 fn each_kernel_integrates_to_one() {
-    for kernel in [Kernel::WendlandC2, Kernel::CubicSpline] {
+    for kernel in Kernel::ALL {
         for h in [1e-3, 0.1, 1.0, 37.5] {
             let i = kernel_integral(kernel, h);
             assert!(
@@ -50,7 +50,7 @@ fn each_kernel_integrates_to_one() {
 
 #[test]
 fn kernels_vanish_at_and_beyond_the_support() {
-    for kernel in [Kernel::WendlandC2, Kernel::CubicSpline] {
+    for kernel in Kernel::ALL {
         assert_eq!(kernel.weight(1.0, 1.0), 0.0);
         assert_eq!(kernel.weight(2.0, 1.0), 0.0);
         assert!(kernel.weight(0.999, 1.0) > 0.0);
@@ -83,7 +83,7 @@ pub fn lattice(n: usize, s: f32, h: f32, value: impl Fn([f32; 3]) -> f32) -> Par
 #[test]
 fn uniform_lattice_reproduces_a_constant_field_in_the_interior() {
     let (n, s) = (16usize, 0.1f32);
-    for kernel in [Kernel::WendlandC2, Kernel::CubicSpline] {
+    for kernel in Kernel::ALL {
         // The SPH interpolant needs enough neighbours to be a partition of unity.
         let set = lattice(n, s, 4.0 * s, |_| 2.5);
         let q = set.field("q").unwrap().to_vec();

@@ -48,6 +48,50 @@ fn basic_matches_reference_on_all_scenes() {
     common::assert_validation_clean(&ctx);
 }
 
+/// Every kernel, through both GPU methods (basic's grid gather and tc's
+/// slab cache), against the f64 reference's twin of it.
+#[test]
+fn every_kernel_matches_the_reference_with_both_gpu_methods() {
+    use topocast::render::tc::{TcRenderer, TcSwitches};
+    let ctx = common::gpu();
+    let basic = BasicRenderer::new(&ctx).unwrap();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let scene = scenes::tsensor(3);
+    let field = scene.particles.field("concentration").unwrap();
+    for kernel in Kernel::ALL {
+        let mut settings = RenderSettings::for_particles(
+            &scene.particles,
+            scene.camera,
+            scene.transfer.clone(),
+            64,
+            48,
+        );
+        settings.kernel = kernel;
+        let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
+        assert!(
+            cpu.pixels.iter().filter(|p| p[3] > 0.05).count() > 100,
+            "{kernel:?} covers the view"
+        );
+        let (gpu, _) = basic
+            .render(&ctx, &scene.particles, field, &settings)
+            .unwrap();
+        let err = metrics::compare(&gpu, &cpu).unwrap();
+        assert!(err.max_abs <= MAX_ABS, "basic, {kernel:?}: {err:?}");
+        let (gpu, _) = tc
+            .render(
+                &ctx,
+                &scene.particles,
+                field,
+                &settings,
+                &TcSwitches::exact(),
+            )
+            .unwrap();
+        let err = metrics::compare(&gpu, &cpu).unwrap();
+        assert!(err.max_abs <= MAX_ABS, "tc, {kernel:?}: {err:?}");
+    }
+    common::assert_validation_clean(&ctx);
+}
+
 #[test]
 fn cubic_spline_and_sph_interpolant_also_match() {
     let ctx = common::gpu();

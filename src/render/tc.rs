@@ -579,10 +579,10 @@ impl TcRenderer {
             | (switches.slab_cache as u32) << 2
             | (switches.lod as u32) << 3
             | mode.code() << 4
-            | kernel.gpu_id() << 6
-            | interpolant.gpu_id() << 7
-            | (entry_copies as u32) << 8
-            | rays_per_lane << 9;
+            | kernel.gpu_id() << 6 // three bits: six kernels
+            | interpolant.gpu_id() << 9
+            | (entry_copies as u32) << 10
+            | rays_per_lane << 11;
         if let Some((_, stage)) = self.variants.borrow().iter().find(|(k, _)| *k == key) {
             return Ok(stage.clone());
         }

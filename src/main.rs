@@ -29,6 +29,10 @@ enum Command {
     Render(RenderArgs),
     /// Evaluate the field of eq. (1) at points (one line per point).
     Sample(SampleArgs),
+    /// The field of eq. (1) on a cross-section plane (NaN where no support covers a pixel).
+    Slice(SliceArgs),
+    /// The field of eq. (1) at the cell centres of a box (.npy or ParaView's .vti).
+    Grid(GridArgs),
     /// Build the octree on the GPU and report its shape, memory and stage timings.
     Tree(TreeArgs),
     /// Time every method on every scene against the reference (writes results.json and table.md).
@@ -226,6 +230,107 @@ struct SampleArgs {
     /// Deepest octree level for --method tc.
     #[arg(long, default_value_t = topocast::octree::DEFAULT_MAX_DEPTH)]
     max_depth: u32,
+}
+
+#[derive(Args)]
+struct SliceArgs {
+    #[command(flatten)]
+    source: SourceArgs,
+    /// The plane's normal: the image axes are the other two in cyclic order (z: x, y; x: y, z; y: z, x).
+    #[arg(long, value_enum)]
+    axis: topocast::app::resample::Axis,
+    /// The plane's coordinate on --axis.
+    #[arg(long, allow_hyphen_values = true)]
+    at: f64,
+    /// Pixels WIDTHxHEIGHT.
+    #[arg(long, default_value = "512x512", value_parser = parse_size)]
+    size: (u32, u32),
+    /// XMIN,XMAX,YMIN,YMAX on the image axes (default: the supports' extent, square pixels).
+    #[arg(long, value_parser = parse_window, allow_hyphen_values = true)]
+    window: Option<[f64; 4]>,
+    /// The values as float32 .npy, shape (HEIGHT, WIDTH), row 0 at YMIN.
+    #[arg(long)]
+    values: Option<PathBuf>,
+    /// A PNG of the values through the transfer function's colours (YMIN at the bottom; NaN as the background).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Transfer-function preset for --out (its colours over the values' range).
+    #[arg(long, default_value = "viridis")]
+    tf: String,
+    /// Write the stats JSON here.
+    #[arg(long)]
+    stats: Option<PathBuf>,
+    #[arg(long, value_enum, default_value_t = topocast::app::resample::Sampler::Tc)]
+    method: topocast::app::resample::Sampler,
+    /// Deepest octree level for --method tc.
+    #[arg(long, default_value_t = topocast::octree::DEFAULT_MAX_DEPTH)]
+    max_depth: u32,
+}
+
+#[derive(Args)]
+struct GridArgs {
+    #[command(flatten)]
+    source: SourceArgs,
+    /// Cells NXxNYxNZ.
+    #[arg(long, value_parser = parse_size3)]
+    size: [u32; 3],
+    /// X0,X1,Y0,Y1,Z0,Z1 (default: the supports' extent).
+    #[arg(long, value_parser = parse_bounds, allow_hyphen_values = true)]
+    bounds: Option<[f64; 6]>,
+    /// The values as float32 .npy, shape (NZ, NY, NX): C order, i along x.
+    #[arg(long, required_unless_present = "out")]
+    values: Option<PathBuf>,
+    /// VTK XML ImageData (.vti) with one float32 point array named after the field.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Write the stats JSON here.
+    #[arg(long)]
+    stats: Option<PathBuf>,
+    #[arg(long, value_enum, default_value_t = topocast::app::resample::Sampler::Tc)]
+    method: topocast::app::resample::Sampler,
+    /// Deepest octree level for --method tc.
+    #[arg(long, default_value_t = topocast::octree::DEFAULT_MAX_DEPTH)]
+    max_depth: u32,
+}
+
+fn parse_floats<const N: usize>(s: &str, what: &str) -> std::result::Result<[f64; N], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| {
+            x.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("'{x}' is not a number"))
+        })
+        .collect::<std::result::Result<_, _>>()?;
+    let a: [f64; N] = v.try_into().map_err(|_| format!("'{s}': give {what}"))?;
+    if a.iter().any(|x| !x.is_finite()) || (0..N / 2).any(|i| a[2 * i + 1] <= a[2 * i]) {
+        return Err(format!("'{s}': give {what}, each max above its min"));
+    }
+    Ok(a)
+}
+
+fn parse_window(s: &str) -> std::result::Result<[f64; 4], String> {
+    parse_floats::<4>(s, "XMIN,XMAX,YMIN,YMAX")
+}
+
+fn parse_bounds(s: &str) -> std::result::Result<[f64; 6], String> {
+    parse_floats::<6>(s, "X0,X1,Y0,Y1,Z0,Z1")
+}
+
+fn parse_size3(s: &str) -> std::result::Result<[u32; 3], String> {
+    let v: Vec<u32> = s
+        .split(['x', 'X'])
+        .map(|x| {
+            x.trim()
+                .parse::<u32>()
+                .map_err(|_| format!("'{x}' is not a count"))
+        })
+        .collect::<std::result::Result<_, _>>()?;
+    let a: [u32; 3] = v.try_into().map_err(|_| format!("'{s}' is not NXxNYxNZ"))?;
+    if a.iter().any(|n| *n == 0 || *n > 2048) {
+        return Err(format!("'{s}': give 1 to 2048 cells per axis"));
+    }
+    Ok(a)
 }
 
 /// How `sample` evaluates eq. (1).
@@ -911,6 +1016,160 @@ fn cmd_sample(args: SampleArgs) -> Result<()> {
     Ok(())
 }
 
+/// The stats JSON of `slice` and `grid`.
+fn resample_stats(
+    path: &Path,
+    command: &str,
+    sampled: &topocast::app::resample::Sampled,
+    total_ms: f64,
+) -> Result<()> {
+    let covered = sampled.values.iter().filter(|v| !v.is_nan()).count();
+    let json = serde_json::json!({
+        "command": command,
+        "timings_ms": { "build": sampled.build_ms, "cast": sampled.cast_ms, "total": total_ms },
+        "timing_source": "wall clock",
+        "samples": sampled.values.len(),
+        "covered_samples": covered,
+        "device": sampled.device,
+        "memory_bytes": sampled.memory_bytes,
+        "fallbacks": Vec::<String>::new(),
+    });
+    std::fs::write(
+        path,
+        serde_json::to_string_pretty(&json).unwrap_or_default(),
+    )
+    .map_err(|e| Error::io(path, e))
+}
+
+fn cmd_slice(args: SliceArgs) -> Result<()> {
+    use topocast::app::resample;
+    let start = std::time::Instant::now();
+    if args.values.is_none() && args.out.is_none() {
+        return Err(Error::Invalid(
+            "give --values FILE.npy, --out FILE.png or both".into(),
+        ));
+    }
+    let loaded = load_source(&args.source)?;
+    let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
+    let (w, h) = args.size;
+    let window = args
+        .window
+        .unwrap_or_else(|| resample::default_window(&loaded.particles, args.axis, w, h));
+    let points = resample::slice_points(args.axis, args.at, window, w, h);
+    let sampled = resample::evaluate(
+        args.method,
+        None,
+        &loaded.particles,
+        values,
+        &points,
+        args.source.kernel,
+        args.source.interpolant,
+        args.max_depth,
+    )?;
+    if let Some(path) = &args.values {
+        topocast::data::npy::write_f32(path, &[h as usize, w as usize], &sampled.values)?;
+    }
+    if let Some(path) = &args.out {
+        let finite: Vec<f32> = sampled
+            .values
+            .iter()
+            .copied()
+            .filter(|v| v.is_finite())
+            .collect();
+        let lo = finite.iter().copied().fold(f32::INFINITY, f32::min);
+        let hi = finite.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let domain = if lo < hi {
+            [lo, hi]
+        } else {
+            [lo - 0.5, lo + 0.5]
+        };
+        let table = TransferFunction::preset(&args.tf, domain)?.table();
+        let bg = topocast::render::BACKGROUND;
+        let srgb = |c: f32| {
+            let c = c.clamp(0.0, 1.0);
+            let s = if c <= 0.0031308 {
+                12.92 * c
+            } else {
+                1.055 * c.powf(1.0 / 2.4) - 0.055
+            };
+            (s * 255.0).round() as u8
+        };
+        let mut img = image::RgbaImage::new(w, h);
+        for (i, v) in sampled.values.iter().enumerate() {
+            let (x, y) = (i as u32 % w, i as u32 / w);
+            let rgb = if v.is_finite() {
+                let u = ((v - domain[0]) / (domain[1] - domain[0])).clamp(0.0, 1.0);
+                let e = table[(u * (table.len() - 1) as f32).round() as usize];
+                [e[0], e[1], e[2]]
+            } else {
+                bg
+            };
+            img.put_pixel(
+                x,
+                h - 1 - y,
+                image::Rgba([srgb(rgb[0]), srgb(rgb[1]), srgb(rgb[2]), 255]),
+            );
+        }
+        img.save(path)
+            .map_err(|e| Error::io(path, std::io::Error::other(e.to_string())))?;
+    }
+    let total_ms = start.elapsed().as_secs_f64() * 1e3;
+    if let Some(path) = &args.stats {
+        resample_stats(path, "slice", &sampled, total_ms)?;
+    }
+    let covered = sampled.values.iter().filter(|v| !v.is_nan()).count();
+    println!(
+        "{}: slice {:?} = {} of {}, {w}x{h}, window {window:?}, {covered} covered: build {:.1} ms, sampling {:.1} ms ({:.2} M samples/s, {})",
+        loaded.label, args.axis, args.at, loaded.field, sampled.build_ms, sampled.cast_ms,
+        points.len() as f64 / sampled.cast_ms.max(1e-9) / 1e3, sampled.device
+    );
+    Ok(())
+}
+
+fn cmd_grid(args: GridArgs) -> Result<()> {
+    use topocast::app::resample;
+    let start = std::time::Instant::now();
+    let loaded = load_source(&args.source)?;
+    let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
+    let bounds = args.bounds.unwrap_or_else(|| {
+        let (lo, hi) = loaded.particles.support_bounds();
+        [lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]].map(f64::from)
+    });
+    let points = resample::grid_points(bounds, args.size);
+    let sampled = resample::evaluate(
+        args.method,
+        None,
+        &loaded.particles,
+        values,
+        &points,
+        args.source.kernel,
+        args.source.interpolant,
+        args.max_depth,
+    )?;
+    let [nx, ny, nz] = args.size.map(|n| n as usize);
+    if let Some(path) = &args.values {
+        topocast::data::npy::write_f32(path, &[nz, ny, nx], &sampled.values)?;
+    }
+    if let Some(path) = &args.out {
+        std::fs::write(
+            path,
+            resample::vti(&loaded.field, bounds, args.size, &sampled.values),
+        )
+        .map_err(|e| Error::io(path, e))?;
+    }
+    let total_ms = start.elapsed().as_secs_f64() * 1e3;
+    if let Some(path) = &args.stats {
+        resample_stats(path, "grid", &sampled, total_ms)?;
+    }
+    let covered = sampled.values.iter().filter(|v| !v.is_nan()).count();
+    println!(
+        "{}: grid {nx}x{ny}x{nz} of {} in {bounds:?}, {covered} covered: build {:.1} ms, sampling {:.1} ms ({:.2} M samples/s, {})",
+        loaded.label, loaded.field, sampled.build_ms, sampled.cast_ms,
+        points.len() as f64 / sampled.cast_ms.max(1e-9) / 1e3, sampled.device
+    );
+    Ok(())
+}
+
 fn cmd_info(json: bool) -> Result<()> {
     let ctx = Context::new()?;
     let info = ctx.info();
@@ -1322,6 +1581,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Render(a) => cmd_render(a),
         Command::Sample(a) => cmd_sample(a),
+        Command::Slice(a) => cmd_slice(a),
+        Command::Grid(a) => cmd_grid(a),
         Command::Bench(a) => cmd_bench(a),
         Command::Tree(a) => cmd_tree(a),
         Command::Occupancy(a) => cmd_occupancy(a),

@@ -1,0 +1,187 @@
+//! `slice` and `grid` (src/app/resample.rs): the GPU paths against their
+//! f64 twin, NaN exactly where the twin has no coverage, bit-identical
+//! reruns; the files the commands write.
+
+mod common;
+
+use topocast::app::resample::{evaluate, grid_points, slice_points, Axis, Sampler};
+use topocast::sim::scenes;
+use topocast::{Interpolant, Kernel};
+
+fn agree(name: &str, gpu: &[f32], cpu: &[f32], scale: f32) {
+    assert_eq!(gpu.len(), cpu.len());
+    let mut covered = 0;
+    for (i, (g, c)) in gpu.iter().zip(cpu).enumerate() {
+        assert_eq!(
+            g.is_nan(),
+            c.is_nan(),
+            "{name}: point {i}: {g} where the twin has {c}"
+        );
+        if !c.is_nan() {
+            covered += 1;
+            assert!(
+                (g - c).abs() <= 1e-5 * scale,
+                "{name}: point {i}: {g} against {c}"
+            );
+        }
+    }
+    assert!(
+        covered > gpu.len() / 20,
+        "{name}: only {covered} of {} covered",
+        gpu.len()
+    );
+    assert!(
+        covered < gpu.len(),
+        "{name}: some points lie outside every support"
+    );
+}
+
+#[test]
+fn slices_and_grids_match_their_f64_twin_and_rerun_bit_identically() {
+    // Random particles in the unit cube, about 30 neighbours each.
+    let n = 4000;
+    let h = 2.0 * (1.0 / n as f32).cbrt();
+    let owned = scenes::random_set(n, h, h, 7);
+    let set = &owned;
+    let values = set.field("value").unwrap();
+    let scale = values.iter().fold(0f32, |m, v| m.max(v.abs()));
+    let (lo, hi) = set.support_bounds();
+    let window = topocast::app::resample::default_window(set, Axis::Y, 61, 47);
+    // Through a particle (off the lattice of the others by a little).
+    let through = 0.5013;
+    let slice = slice_points(Axis::Y, through, window, 61, 47);
+    let bounds = [lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]].map(f64::from);
+    let grid = grid_points(bounds, [23, 17, 19]);
+    let ctx = common::gpu();
+    for (what, points) in [("slice", &slice), ("grid", &grid)] {
+        for kernel in [Kernel::WendlandC2, Kernel::QuinticSpline] {
+            let run = |s| {
+                evaluate(
+                    s,
+                    Some(&ctx),
+                    set,
+                    values,
+                    points,
+                    kernel,
+                    Interpolant::Shepard,
+                    8,
+                )
+                .unwrap()
+                .values
+            };
+            let cpu = run(Sampler::Reference);
+            for sampler in [Sampler::Tc, Sampler::Basic] {
+                let gpu = run(sampler);
+                agree(&format!("{what} {kernel:?} {sampler:?}"), &gpu, &cpu, scale);
+                let again = run(sampler);
+                assert!(
+                    gpu.iter()
+                        .zip(&again)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{what} {sampler:?}: a rerun differs"
+                );
+            }
+        }
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn the_points_follow_the_documented_layout() {
+    // Axis z: the image axes are (x, y); pixel (i, j) at (xmin + (i + .5) dx, ymin + (j + .5) dy).
+    let p = slice_points(Axis::Z, 2.0, [0.0, 4.0, 10.0, 12.0], 4, 2);
+    assert_eq!(p[0], [0.5, 10.5, 2.0]);
+    assert_eq!(p[5], [1.5, 11.5, 2.0]);
+    // Axis x: (y, z); axis y: (z, x).
+    assert_eq!(
+        slice_points(Axis::X, 7.0, [0.0, 2.0, 0.0, 2.0], 2, 2)[1],
+        [7.0, 1.5, 0.5]
+    );
+    assert_eq!(
+        slice_points(Axis::Y, 7.0, [0.0, 2.0, 0.0, 2.0], 2, 2)[1],
+        [0.5, 7.0, 1.5]
+    );
+    // C order, i along x.
+    let g = grid_points([0.0, 2.0, 0.0, 4.0, 0.0, 6.0], [2, 2, 2]);
+    assert_eq!(g[0], [0.5, 1.0, 1.5]);
+    assert_eq!(g[1], [1.5, 1.0, 1.5]);
+    assert_eq!(g[2], [0.5, 3.0, 1.5]);
+    assert_eq!(g[4], [0.5, 1.0, 4.5]);
+}
+
+#[test]
+fn grid_and_slice_write_npy_vti_png_and_stats() {
+    let dir = std::env::temp_dir().join(format!("topocast-resample-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bin = env!("CARGO_BIN_EXE_topocast");
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(bin).args(args).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let npy = dir.join("g.npy");
+    let vti = dir.join("g.vti");
+    let stats = dir.join("g.json");
+    run(&[
+        "grid",
+        "--scene",
+        "tsensor",
+        "--size",
+        "7x5x3",
+        "--values",
+        npy.to_str().unwrap(),
+        "--out",
+        vti.to_str().unwrap(),
+        "--stats",
+        stats.to_str().unwrap(),
+    ]);
+    let bytes = std::fs::read(&npy).unwrap();
+    let header = String::from_utf8_lossy(&bytes[10..128]).into_owned();
+    assert!(
+        header.contains("'shape': (3, 5, 7)") && header.contains("<f4"),
+        "{header}"
+    );
+    let text = std::fs::read_to_string(&vti).unwrap();
+    assert!(
+        text.contains("<ImageData WholeExtent=\"0 6 0 4 0 2\""),
+        "{}",
+        &text[..300]
+    );
+    assert!(text.contains("Name=\"concentration\""));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    for key in ["build", "cast", "total"] {
+        assert!(
+            json["timings_ms"][key].as_f64().is_some(),
+            "timings_ms.{key}"
+        );
+    }
+    assert_eq!(json["samples"], 105);
+    assert!(
+        json["device"].is_string() && json["memory_bytes"].is_u64() && json["fallbacks"].is_array()
+    );
+    let png = dir.join("s.png");
+    let snpy = dir.join("s.npy");
+    run(&[
+        "slice",
+        "--scene",
+        "tsensor",
+        "--axis",
+        "z",
+        "--at",
+        "0.05",
+        "--size",
+        "40x30",
+        "--out",
+        png.to_str().unwrap(),
+        "--values",
+        snpy.to_str().unwrap(),
+    ]);
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (40, 30));
+    let bytes = std::fs::read(&snpy).unwrap();
+    assert!(String::from_utf8_lossy(&bytes[10..128]).contains("'shape': (30, 40)"));
+}

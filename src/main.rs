@@ -1085,15 +1085,7 @@ fn cmd_slice(args: SliceArgs) -> Result<()> {
         };
         let table = TransferFunction::preset(&args.tf, domain)?.table();
         let bg = topocast::render::BACKGROUND;
-        let srgb = |c: f32| {
-            let c = c.clamp(0.0, 1.0);
-            let s = if c <= 0.0031308 {
-                12.92 * c
-            } else {
-                1.055 * c.powf(1.0 / 2.4) - 0.055
-            };
-            (s * 255.0).round() as u8
-        };
+        let srgb = topocast::render::linear_to_srgb8;
         let mut img = image::RgbaImage::new(w, h);
         for (i, v) in sampled.values.iter().enumerate() {
             let (x, y) = (i as u32 % w, i as u32 / w);

@@ -1415,15 +1415,7 @@ pub fn run_composited(
         let hidden_mean_row = hidden.iter().sum::<usize>() as f64 / hidden.len().max(1) as f64;
         if let Some(path) = out {
             // The host's blend, premultiplied: volume + (1 - alpha) * mesh, then sRGB.
-            let srgb = |c: f32| {
-                let c = c.clamp(0.0, 1.0);
-                let s = if c <= 0.0031308 {
-                    12.92 * c
-                } else {
-                    1.055 * c.powf(1.0 / 2.4) - 0.055
-                };
-                (s * 255.0).round() as u8
-            };
+            let srgb = topocast::render::linear_to_srgb8;
             let mut rgba = Vec::with_capacity(over.len() * 4);
             for (v, m) in over.iter().zip(&mesh) {
                 for k in 0..3 {

@@ -293,8 +293,9 @@ pub struct Image {
 /// Background the PNG output composites over (linear RGB).
 pub const BACKGROUND: [f32; 3] = [0.02, 0.02, 0.03];
 
-#[cfg(feature = "png")]
-fn linear_to_srgb(c: f32) -> f32 {
+/// The sRGB encoding of a linear channel, clamped to `[0, 1]` (what
+/// `glsl/embed/present.comp` and [`Image::to_rgba8`] write).
+pub fn linear_to_srgb(c: f32) -> f32 {
     let c = c.clamp(0.0, 1.0);
     if c <= 0.0031308 {
         12.92 * c
@@ -315,13 +316,8 @@ impl Image {
         let mut out = image::RgbaImage::new(self.width, self.height);
         for (i, px) in out.pixels_mut().enumerate() {
             let p = self.pixels[i];
-            let rgb = [0, 1, 2].map(|k| linear_to_srgb(p[k] + (1.0 - p[3]) * BACKGROUND[k]));
-            *px = image::Rgba([
-                (rgb[0] * 255.0).round() as u8,
-                (rgb[1] * 255.0).round() as u8,
-                (rgb[2] * 255.0).round() as u8,
-                255,
-            ]);
+            let [r, g, b] = [0, 1, 2].map(|k| linear_to_srgb8(p[k] + (1.0 - p[3]) * BACKGROUND[k]));
+            *px = image::Rgba([r, g, b, 255]);
         }
         out
     }
@@ -588,4 +584,9 @@ pub fn flag_fallbacks(flags: &crate::gpu::types::Flags, settings: &RenderSetting
         ));
     }
     out
+}
+
+/// [`linear_to_srgb`] as an 8-bit channel.
+pub fn linear_to_srgb8(c: f32) -> u8 {
+    (linear_to_srgb(c) * 255.0).round() as u8
 }

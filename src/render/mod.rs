@@ -294,7 +294,7 @@ pub struct Image {
 pub const BACKGROUND: [f32; 3] = [0.02, 0.02, 0.03];
 
 /// The sRGB encoding of a linear channel, clamped to `[0, 1]` (what
-/// `glsl/embed/present.comp` and [`Image::to_rgba8`] write).
+/// `glsl/embed/present.comp` and `Image::to_rgba8` (feature `png`) write).
 pub fn linear_to_srgb(c: f32) -> f32 {
     let c = c.clamp(0.0, 1.0);
     if c <= 0.0031308 {

@@ -225,8 +225,8 @@ struct SampleArgs {
     /// CSV with header x,y,z.
     #[arg(long)]
     points: PathBuf,
-    #[arg(long, value_enum, default_value_t = SampleMethod::Reference)]
-    method: SampleMethod,
+    #[arg(long, value_enum, default_value_t = topocast::app::resample::Sampler::Reference)]
+    method: topocast::app::resample::Sampler,
     /// Deepest octree level for --method tc.
     #[arg(long, default_value_t = topocast::octree::DEFAULT_MAX_DEPTH)]
     max_depth: u32,
@@ -331,18 +331,6 @@ fn parse_size3(s: &str) -> std::result::Result<[u32; 3], String> {
         return Err(format!("'{s}': give 1 to 2048 cells per axis"));
     }
     Ok(a)
-}
-
-/// How `sample` evaluates eq. (1).
-#[derive(Clone, Copy, PartialEq, Eq)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
-enum SampleMethod {
-    /// CPU, f64, exact.
-    Reference,
-    /// GPU, uniform-grid gather.
-    Basic,
-    /// GPU, through the octree's influence cache (full detail, no LOD).
-    Tc,
 }
 
 #[derive(Args)]
@@ -952,59 +940,17 @@ fn cmd_sample(args: SampleArgs) -> Result<()> {
     let loaded = load_source(&args.source)?;
     let points = topocast::data::particles::load_points(&args.points)?;
     let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
-    let (kernel, interpolant) = (args.source.kernel, args.source.interpolant);
-    if interpolant == Interpolant::Sph && loaded.particles.volumes().is_none() {
-        return Err(Error::Invalid(
-            "the SPH interpolant needs 'mass' and 'density' fields".into(),
-        ));
-    }
-    // A GPU method's (numerator, denominator) pairs as field values.
-    let values_of = |sums: &[[f32; 2]]| -> Vec<Option<f64>> {
-        sums.iter()
-            .map(|s| topocast::data::field::FieldSum::from_gpu(*s).value(interpolant))
-            .collect()
-    };
-    let results: Vec<Option<f64>> = match args.method {
-        SampleMethod::Tc => {
-            let ctx = Context::new()?;
-            let pipelines = topocast::octree::OctreePipelines::new(&ctx)?;
-            let built = topocast::octree::build_for(
-                &ctx,
-                &pipelines,
-                &loaded.particles,
-                values,
-                args.max_depth,
-            )?;
-            let sums = pipelines.sample(
-                &ctx,
-                &built.particles,
-                &built.tree,
-                &points,
-                kernel,
-                interpolant,
-            )?;
-            values_of(&sums)
-        }
-        SampleMethod::Reference => {
-            let f = reference::ReferenceField::new(&loaded.particles, values, kernel, interpolant);
-            points
-                .iter()
-                .map(|p| f.value(glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)))
-                .collect()
-        }
-        SampleMethod::Basic => {
-            let ctx = Context::new()?;
-            let sums = BasicRenderer::new(&ctx)?.sample(
-                &ctx,
-                &loaded.particles,
-                values,
-                &points,
-                kernel,
-                interpolant,
-            )?;
-            values_of(&sums)
-        }
-    };
+    let results = topocast::app::resample::evaluate(
+        args.method,
+        None,
+        &loaded.particles,
+        values,
+        &points,
+        args.source.kernel,
+        args.source.interpolant,
+        args.max_depth,
+    )?
+    .field;
     let mut out = String::with_capacity(results.len() * 16);
     for r in results {
         match r {
@@ -1023,12 +969,12 @@ fn resample_stats(
     sampled: &topocast::app::resample::Sampled,
     total_ms: f64,
 ) -> Result<()> {
-    let covered = sampled.values.iter().filter(|v| !v.is_nan()).count();
+    let covered = sampled.field.iter().filter(|v| v.is_some()).count();
     let json = serde_json::json!({
         "command": command,
         "timings_ms": { "build": sampled.build_ms, "cast": sampled.cast_ms, "total": total_ms },
         "timing_source": "wall clock",
-        "samples": sampled.values.len(),
+        "samples": sampled.field.len(),
         "covered_samples": covered,
         "device": sampled.device,
         "memory_bytes": sampled.memory_bytes,
@@ -1066,16 +1012,12 @@ fn cmd_slice(args: SliceArgs) -> Result<()> {
         args.source.interpolant,
         args.max_depth,
     )?;
+    let field = sampled.values();
     if let Some(path) = &args.values {
-        topocast::data::npy::write_f32(path, &[h as usize, w as usize], &sampled.values)?;
+        topocast::data::npy::write_f32(path, &[h as usize, w as usize], &field)?;
     }
     if let Some(path) = &args.out {
-        let finite: Vec<f32> = sampled
-            .values
-            .iter()
-            .copied()
-            .filter(|v| v.is_finite())
-            .collect();
+        let finite: Vec<f32> = field.iter().copied().filter(|v| v.is_finite()).collect();
         let lo = finite.iter().copied().fold(f32::INFINITY, f32::min);
         let hi = finite.iter().copied().fold(f32::NEG_INFINITY, f32::max);
         let domain = if lo < hi {
@@ -1087,7 +1029,7 @@ fn cmd_slice(args: SliceArgs) -> Result<()> {
         let bg = topocast::render::BACKGROUND;
         let srgb = topocast::render::linear_to_srgb8;
         let mut img = image::RgbaImage::new(w, h);
-        for (i, v) in sampled.values.iter().enumerate() {
+        for (i, v) in field.iter().enumerate() {
             let (x, y) = (i as u32 % w, i as u32 / w);
             let rgb = if v.is_finite() {
                 let u = ((v - domain[0]) / (domain[1] - domain[0])).clamp(0.0, 1.0);
@@ -1109,7 +1051,7 @@ fn cmd_slice(args: SliceArgs) -> Result<()> {
     if let Some(path) = &args.stats {
         resample_stats(path, "slice", &sampled, total_ms)?;
     }
-    let covered = sampled.values.iter().filter(|v| !v.is_nan()).count();
+    let covered = sampled.field.iter().filter(|v| v.is_some()).count();
     println!(
         "{}: slice {:?} = {} of {}, {w}x{h}, window {window:?}, {covered} covered: build {:.1} ms, sampling {:.1} ms ({:.2} M samples/s, {})",
         loaded.label, args.axis, args.at, loaded.field, sampled.build_ms, sampled.cast_ms,
@@ -1139,13 +1081,14 @@ fn cmd_grid(args: GridArgs) -> Result<()> {
         args.max_depth,
     )?;
     let [nx, ny, nz] = args.size.map(|n| n as usize);
+    let field = sampled.values();
     if let Some(path) = &args.values {
-        topocast::data::npy::write_f32(path, &[nz, ny, nx], &sampled.values)?;
+        topocast::data::npy::write_f32(path, &[nz, ny, nx], &field)?;
     }
     if let Some(path) = &args.out {
         std::fs::write(
             path,
-            resample::vti(&loaded.field, bounds, args.size, &sampled.values),
+            resample::vti(&loaded.field, bounds, args.size, &field),
         )
         .map_err(|e| Error::io(path, e))?;
     }
@@ -1153,7 +1096,7 @@ fn cmd_grid(args: GridArgs) -> Result<()> {
     if let Some(path) = &args.stats {
         resample_stats(path, "grid", &sampled, total_ms)?;
     }
-    let covered = sampled.values.iter().filter(|v| !v.is_nan()).count();
+    let covered = sampled.field.iter().filter(|v| v.is_some()).count();
     println!(
         "{}: grid {nx}x{ny}x{nz} of {} in {bounds:?}, {covered} covered: build {:.1} ms, sampling {:.1} ms ({:.2} M samples/s, {})",
         loaded.label, loaded.field, sampled.build_ms, sampled.cast_ms,

@@ -67,7 +67,7 @@ fn slices_and_grids_match_their_f64_twin_and_rerun_bit_identically() {
                     8,
                 )
                 .unwrap()
-                .values
+                .values()
             };
             let cpu = run(Sampler::Reference);
             for sampler in [Sampler::Tc, Sampler::Basic] {

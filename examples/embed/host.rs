@@ -380,6 +380,49 @@ impl Host {
         }
     }
 
+    /// Records the copy of `image` (its colour aspect, in
+    /// `TRANSFER_SRC_OPTIMAL`) into `buffer`, and makes it visible to the
+    /// host's reads.
+    pub fn record_copy_to_host(
+        &self,
+        cmd: vk::CommandBuffer,
+        image: &HostImage,
+        buffer: &HostBuffer,
+    ) {
+        let region = [vk::BufferImageCopy::default()
+            .image_subresource(
+                vk::ImageSubresourceLayers::default()
+                    .aspect_mask(vk::ImageAspectFlags::COLOR)
+                    .layer_count(1),
+            )
+            .image_extent(vk::Extent3D {
+                width: image.width,
+                height: image.height,
+                depth: 1,
+            })];
+        let to_host = [vk::MemoryBarrier::default()
+            .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
+            .dst_access_mask(vk::AccessFlags::HOST_READ)];
+        unsafe {
+            self.device.cmd_copy_image_to_buffer(
+                cmd,
+                image.image,
+                vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+                buffer.buffer,
+                &region,
+            );
+            self.device.cmd_pipeline_barrier(
+                cmd,
+                vk::PipelineStageFlags::TRANSFER,
+                vk::PipelineStageFlags::HOST,
+                vk::DependencyFlags::empty(),
+                &to_host,
+                &[],
+                &[],
+            );
+        }
+    }
+
     /// Records `body` into a fresh command buffer, submits it and waits.
     pub fn submit(
         &self,
@@ -508,18 +551,7 @@ pub fn run(
     let (pos_h, value) = host_particles(particles);
     let n = pos_h.len();
     // topocast reads the particles as storage and as uniform texel buffers.
-    let particle_usage =
-        vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::UNIFORM_TEXEL_BUFFER;
-    let pos_buf = host.buffer(
-        (n * 16) as u64,
-        particle_usage,
-        Some(bytemuck::cast_slice(&pos_h)),
-    )?;
-    let val_buf = host.buffer(
-        (n * 4) as u64,
-        particle_usage,
-        Some(bytemuck::cast_slice(&value)),
-    )?;
+    let (pos_buf, val_buf) = upload_particles(&host, &pos_h, &value)?;
     let image = host.storage_image(width, height)?;
     let readback = host.buffer(
         width as u64 * height as u64 * 4,
@@ -527,15 +559,7 @@ pub fn run(
         None,
     )?;
     let report = (|| -> Result<Report, String> {
-        let ctx = topocast::Context::from_raw(topocast::gpu::RawHandles {
-            instance: host.instance.clone(),
-            physical_device: host.physical_device,
-            device: host.device.clone(),
-            queue: host.queue,
-            queue_family: host.queue_family,
-            debug_utils: host.validation,
-        })
-        .map_err(|e| e.to_string())?;
+        let ctx = context(&host)?;
         // The same view and colours `topocast render --input FILE` picks for these particles.
         let set = ParticleSet {
             positions: pos_h.iter().map(|p| [p[0], p[1], p[2]]).collect(),
@@ -608,36 +632,7 @@ pub fn run(
                     &[],
                     &to_copy,
                 );
-                let region = [vk::BufferImageCopy::default()
-                    .image_subresource(
-                        vk::ImageSubresourceLayers::default()
-                            .aspect_mask(vk::ImageAspectFlags::COLOR)
-                            .layer_count(1),
-                    )
-                    .image_extent(vk::Extent3D {
-                        width,
-                        height,
-                        depth: 1,
-                    })];
-                d.cmd_copy_image_to_buffer(
-                    cmd,
-                    image.image,
-                    vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-                    readback.buffer,
-                    &region,
-                );
-                let to_host = [vk::MemoryBarrier::default()
-                    .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
-                    .dst_access_mask(vk::AccessFlags::HOST_READ)];
-                d.cmd_pipeline_barrier(
-                    cmd,
-                    vk::PipelineStageFlags::TRANSFER,
-                    vk::PipelineStageFlags::HOST,
-                    vk::DependencyFlags::empty(),
-                    &to_host,
-                    &[],
-                    &[],
-                );
+                host.record_copy_to_host(cmd, &image, &readback);
                 Ok(())
             })?;
             if renderer.frame_complete(&ctx).map_err(|e| e.to_string())? {
@@ -1182,36 +1177,7 @@ pub fn cast_over(
                 &[],
                 &to_copy,
             );
-            let region = [vk::BufferImageCopy::default()
-                .image_subresource(
-                    vk::ImageSubresourceLayers::default()
-                        .aspect_mask(vk::ImageAspectFlags::COLOR)
-                        .layer_count(1),
-                )
-                .image_extent(vk::Extent3D {
-                    width,
-                    height,
-                    depth: 1,
-                })];
-            d.cmd_copy_image_to_buffer(
-                cmd,
-                out.image,
-                vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-                readback.buffer,
-                &region,
-            );
-            let to_host = [vk::MemoryBarrier::default()
-                .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
-                .dst_access_mask(vk::AccessFlags::HOST_READ)];
-            d.cmd_pipeline_barrier(
-                cmd,
-                vk::PipelineStageFlags::TRANSFER,
-                vk::PipelineStageFlags::HOST,
-                vk::DependencyFlags::empty(),
-                &to_host,
-                &[],
-                &[],
-            );
+            host.record_copy_to_host(cmd, &out, &readback);
             Ok(())
         });
         if let Err(e) = recorded {
@@ -1368,37 +1334,8 @@ pub fn run_composited(
             Some(&opaque),
         )?;
         // The mesh colour (left in TRANSFER_SRC_OPTIMAL by the opaque pass).
-        host.submit(|cmd| unsafe {
-            let region = [vk::BufferImageCopy::default()
-                .image_subresource(
-                    vk::ImageSubresourceLayers::default()
-                        .aspect_mask(vk::ImageAspectFlags::COLOR)
-                        .layer_count(1),
-                )
-                .image_extent(vk::Extent3D {
-                    width,
-                    height,
-                    depth: 1,
-                })];
-            host.device.cmd_copy_image_to_buffer(
-                cmd,
-                color.image,
-                vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-                color_readback.buffer,
-                &region,
-            );
-            let to_host = [vk::MemoryBarrier::default()
-                .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
-                .dst_access_mask(vk::AccessFlags::HOST_READ)];
-            host.device.cmd_pipeline_barrier(
-                cmd,
-                vk::PipelineStageFlags::TRANSFER,
-                vk::PipelineStageFlags::HOST,
-                vk::DependencyFlags::empty(),
-                &to_host,
-                &[],
-                &[],
-            );
+        host.submit(|cmd| {
+            host.record_copy_to_host(cmd, &color, &color_readback);
             Ok(())
         })?;
         let (through, _) = cast_over(&host, &ctx, &mut renderer, &settings, &volume, &depth, None)?;

@@ -114,8 +114,9 @@ pub fn grid_points(bounds: [f64; 6], size: [u32; 3]) -> Vec<[f32; 3]> {
 
 /// What evaluating the points cost and found.
 pub struct Sampled {
-    /// The field at each point, NaN where no support covers it.
-    pub values: Vec<f32>,
+    /// The field at each point, `None` where no support covers it (f64:
+    /// the reference's own precision; `sample` prints it).
+    pub field: Vec<Option<f64>>,
     /// Milliseconds (wall clock) of the structure's build (octree, grid; 0
     /// for the reference) and of the sampling.
     pub build_ms: f64,
@@ -125,6 +126,17 @@ pub struct Sampled {
     pub device: String,
     /// GPU bytes the method held (0 for the reference).
     pub memory_bytes: u64,
+}
+
+impl Sampled {
+    /// The field as float32, NaN where no support covers a point (what
+    /// `slice` and `grid` write).
+    pub fn values(&self) -> Vec<f32> {
+        self.field
+            .iter()
+            .map(|v| v.map_or(f32::NAN, |v| v as f32))
+            .collect()
+    }
 }
 
 /// Eq. (1) of `values` at every point, through `sampler`, on `ctx` (or a
@@ -145,13 +157,9 @@ pub fn evaluate(
             "the SPH interpolant needs 'mass' and 'density' fields".into(),
         ));
     }
-    let field_of = |sums: &[[f32; 2]]| -> Vec<f32> {
+    let field_of = |sums: &[[f32; 2]]| -> Vec<Option<f64>> {
         sums.iter()
-            .map(|s| {
-                crate::data::field::FieldSum::from_gpu(*s)
-                    .value(interpolant)
-                    .map_or(f32::NAN, |v| v as f32)
-            })
+            .map(|s| crate::data::field::FieldSum::from_gpu(*s).value(interpolant))
             .collect()
     };
     match sampler {
@@ -162,13 +170,10 @@ pub fn evaluate(
             let start = Instant::now();
             let out = points
                 .iter()
-                .map(|p| {
-                    f.value(glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-                        .map_or(f32::NAN, |v| v as f32)
-                })
+                .map(|p| f.value(glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)))
                 .collect();
             Ok(Sampled {
-                values: out,
+                field: out,
                 build_ms,
                 cast_ms: start.elapsed().as_secs_f64() * 1e3,
                 device: "cpu (f64 reference)".into(),
@@ -198,7 +203,7 @@ pub fn evaluate(
                 interpolant,
             )?;
             Ok(Sampled {
-                values: field_of(&sums),
+                field: field_of(&sums),
                 build_ms,
                 cast_ms: start.elapsed().as_secs_f64() * 1e3,
                 device: ctx.info().name.clone(),
@@ -218,7 +223,7 @@ pub fn evaluate(
             let sums =
                 BasicRenderer::new(ctx)?.sample(ctx, set, values, points, kernel, interpolant)?;
             Ok(Sampled {
-                values: field_of(&sums),
+                field: field_of(&sums),
                 build_ms: 0.0,
                 cast_ms: start.elapsed().as_secs_f64() * 1e3,
                 device: ctx.info().name.clone(),

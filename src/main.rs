@@ -31,6 +31,8 @@ enum Command {
     Sample(SampleArgs),
     /// The field of eq. (1) on a cross-section plane (NaN where no support covers a pixel).
     Slice(SliceArgs),
+    /// Column projection along an axis: the kernel integrated along each pixel's line of sight (SPLASH's default view).
+    Project(ProjectArgs),
     /// The field of eq. (1) at the cell centres of a box (.npy or ParaView's .vti).
     Grid(GridArgs),
     /// Build the octree on the GPU and report its shape, memory and stage timings.
@@ -265,6 +267,54 @@ struct SliceArgs {
     /// Deepest octree level for --method tc.
     #[arg(long, default_value_t = topocast::octree::DEFAULT_MAX_DEPTH)]
     max_depth: u32,
+}
+
+#[derive(Args)]
+struct ProjectArgs {
+    #[command(flatten)]
+    source: SourceArgs,
+    /// The line of sight: the image axes are the other two in cyclic order (z: x, y; x: y, z; y: z, x).
+    #[arg(long, value_enum)]
+    axis: topocast::app::resample::Axis,
+    /// Pixels WIDTHxHEIGHT.
+    #[arg(long, default_value = "512x512", value_parser = parse_size)]
+    size: (u32, u32),
+    /// XMIN,XMAX,YMIN,YMAX on the image axes (default: the supports' extent, square pixels).
+    #[arg(long, value_parser = parse_window, allow_hyphen_values = true)]
+    window: Option<[f64; 4]>,
+    /// Divide by the column's weight sum_i w_i Y_i (a line-of-sight average; NaN where no support meets the line).
+    #[arg(long)]
+    normalize: bool,
+    /// w_i: m_i / rho_i (sph; the default where mass and density exist) or 1 (unit).
+    #[arg(long, value_enum)]
+    weights: Option<topocast::render::projection::Weights>,
+    /// The values as float32 .npy, shape (HEIGHT, WIDTH), row 0 at YMIN.
+    #[arg(long)]
+    values: Option<PathBuf>,
+    /// A PNG of the values through the transfer function's colours (YMIN at the bottom).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Transfer-function preset for --out (its colours over the values' range).
+    #[arg(long, default_value = "viridis")]
+    tf: String,
+    /// Map the values to colours on a log10 scale (zero and negative values as the background).
+    #[arg(long)]
+    log: bool,
+    /// Write the stats JSON here.
+    #[arg(long)]
+    stats: Option<PathBuf>,
+    /// gpu (the uniform grid's column gather) or reference (the f64 twin).
+    #[arg(long, value_enum, default_value_t = ProjectMethod::Gpu)]
+    method: ProjectMethod,
+}
+
+/// How `project` sums its columns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum ProjectMethod {
+    /// GPU: per-pixel gather through the uniform grid of the flattened particles.
+    Gpu,
+    /// CPU, f64: each particle scattered over its pixels.
+    Reference,
 }
 
 #[derive(Args)]
@@ -987,6 +1037,154 @@ fn resample_stats(
     .map_err(|e| Error::io(path, e))
 }
 
+/// A PNG of an image of values through preset `tf`'s colours over their
+/// finite range (log10 of the positive ones with `log`), row 0 at the
+/// bottom; NaN (and, with `log`, values <= 0) as the background.
+fn values_png(path: &Path, field: &[f32], (w, h): (u32, u32), tf: &str, log: bool) -> Result<()> {
+    let mapped: Vec<f32> = field
+        .iter()
+        .map(|v| {
+            if !log {
+                *v
+            } else if *v > 0.0 {
+                v.log10()
+            } else {
+                f32::NAN
+            }
+        })
+        .collect();
+    let finite: Vec<f32> = mapped.iter().copied().filter(|v| v.is_finite()).collect();
+    let lo = finite.iter().copied().fold(f32::INFINITY, f32::min);
+    let hi = finite.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let domain = if lo < hi {
+        [lo, hi]
+    } else if lo.is_finite() {
+        [lo - 0.5, lo + 0.5]
+    } else {
+        [0.0, 1.0]
+    };
+    let table = TransferFunction::preset(tf, domain)?.table();
+    let bg = topocast::render::BACKGROUND;
+    let srgb = topocast::render::linear_to_srgb8;
+    let mut img = image::RgbaImage::new(w, h);
+    for (i, v) in mapped.iter().enumerate() {
+        let (x, y) = (i as u32 % w, i as u32 / w);
+        let rgb = if v.is_finite() {
+            let u = ((v - domain[0]) / (domain[1] - domain[0])).clamp(0.0, 1.0);
+            let e = table[(u * (table.len() - 1) as f32).round() as usize];
+            [e[0], e[1], e[2]]
+        } else {
+            bg
+        };
+        img.put_pixel(
+            x,
+            h - 1 - y,
+            image::Rgba([srgb(rgb[0]), srgb(rgb[1]), srgb(rgb[2]), 255]),
+        );
+    }
+    img.save(path)
+        .map_err(|e| Error::io(path, std::io::Error::other(e.to_string())))
+}
+
+fn cmd_project(args: ProjectArgs) -> Result<()> {
+    use topocast::render::projection::{
+        project_reference, ColumnInputs, ColumnProjector, ColumnSums, ProjectionView, Weights,
+    };
+    let start = std::time::Instant::now();
+    if args.values.is_none() && args.out.is_none() {
+        return Err(Error::Invalid(
+            "give --values FILE.npy, --out FILE.png or both".into(),
+        ));
+    }
+    let loaded = load_source(&args.source)?;
+    let set = &loaded.particles;
+    let field = match &args.source.field {
+        Some(name) => Some(set.select_field(Some(name))?),
+        None => None,
+    };
+    let weights = args.weights.unwrap_or(if set.volumes().is_some() {
+        Weights::Sph
+    } else {
+        Weights::Unit
+    });
+    let inputs = ColumnInputs::new(set, field.map(|f| f.1), weights)?;
+    let quantity = match (field, weights) {
+        (Some((name, _)), _) => name.to_string(),
+        (None, Weights::Sph) => "surface density".to_string(),
+        (None, Weights::Unit) => "column number".to_string(),
+    };
+    let (w, h) = args.size;
+    let window = args
+        .window
+        .unwrap_or_else(|| topocast::app::resample::default_window(set, args.axis, w, h));
+    let view = ProjectionView {
+        axis: args.axis,
+        window,
+        width: w,
+        height: h,
+    };
+    let kernel = args.source.kernel;
+    let (sums, build_ms, cast_ms, device, memory_bytes) = match args.method {
+        ProjectMethod::Reference => {
+            let t = std::time::Instant::now();
+            let sums = project_reference(set, &inputs, kernel, &view);
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            (sums, 0.0, ms, "cpu (f64 reference)".to_string(), 0)
+        }
+        ProjectMethod::Gpu => {
+            let ctx = topocast::gpu::Context::new()?;
+            let projector = ColumnProjector::new(&ctx)?;
+            let (gpu, times) = projector.project(&ctx, set, &inputs, kernel, &view)?;
+            (
+                ColumnSums::from_gpu(&gpu),
+                times.build_ms,
+                times.cast_ms,
+                ctx.info().name.clone(),
+                times.memory_bytes,
+            )
+        }
+    };
+    let values = sums.values(args.normalize);
+    if let Some(path) = &args.values {
+        topocast::data::npy::write_f32(path, &[h as usize, w as usize], &values)?;
+    }
+    if let Some(path) = &args.out {
+        values_png(path, &values, (w, h), &args.tf, args.log)?;
+    }
+    let total_ms = start.elapsed().as_secs_f64() * 1e3;
+    let covered = sums.covered();
+    if let Some(path) = &args.stats {
+        let json = serde_json::json!({
+            "command": "project",
+            "quantity": quantity,
+            "normalized": args.normalize,
+            "weights": weights,
+            "kernel": kernel,
+            "timings_ms": { "build": build_ms, "cast": cast_ms, "total": total_ms },
+            "timing_source": if args.method == ProjectMethod::Gpu { "vulkan timestamps" } else { "wall clock" },
+            "samples": values.len(),
+            "covered_samples": covered,
+            "device": device,
+            "memory_bytes": memory_bytes,
+            "fallbacks": Vec::<String>::new(),
+        });
+        std::fs::write(
+            path,
+            serde_json::to_string_pretty(&json).unwrap_or_default(),
+        )
+        .map_err(|e| Error::io(path, e))?;
+    }
+    println!(
+        "{}: {} projected along {:?}{}, {w}x{h}, window {window:?}, {covered} covered: build {build_ms:.1} ms, columns {cast_ms:.1} ms ({:.2} M pixels/s, {device})",
+        loaded.label,
+        quantity,
+        args.axis,
+        if args.normalize { ", normalised" } else { "" },
+        values.len() as f64 / cast_ms.max(1e-9) / 1e3,
+    );
+    Ok(())
+}
+
 fn cmd_slice(args: SliceArgs) -> Result<()> {
     use topocast::app::resample;
     let start = std::time::Instant::now();
@@ -1017,35 +1215,7 @@ fn cmd_slice(args: SliceArgs) -> Result<()> {
         topocast::data::npy::write_f32(path, &[h as usize, w as usize], &field)?;
     }
     if let Some(path) = &args.out {
-        let finite: Vec<f32> = field.iter().copied().filter(|v| v.is_finite()).collect();
-        let lo = finite.iter().copied().fold(f32::INFINITY, f32::min);
-        let hi = finite.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let domain = if lo < hi {
-            [lo, hi]
-        } else {
-            [lo - 0.5, lo + 0.5]
-        };
-        let table = TransferFunction::preset(&args.tf, domain)?.table();
-        let bg = topocast::render::BACKGROUND;
-        let srgb = topocast::render::linear_to_srgb8;
-        let mut img = image::RgbaImage::new(w, h);
-        for (i, v) in field.iter().enumerate() {
-            let (x, y) = (i as u32 % w, i as u32 / w);
-            let rgb = if v.is_finite() {
-                let u = ((v - domain[0]) / (domain[1] - domain[0])).clamp(0.0, 1.0);
-                let e = table[(u * (table.len() - 1) as f32).round() as usize];
-                [e[0], e[1], e[2]]
-            } else {
-                bg
-            };
-            img.put_pixel(
-                x,
-                h - 1 - y,
-                image::Rgba([srgb(rgb[0]), srgb(rgb[1]), srgb(rgb[2]), 255]),
-            );
-        }
-        img.save(path)
-            .map_err(|e| Error::io(path, std::io::Error::other(e.to_string())))?;
+        values_png(path, &field, (w, h), &args.tf, false)?;
     }
     let total_ms = start.elapsed().as_secs_f64() * 1e3;
     if let Some(path) = &args.stats {
@@ -1517,6 +1687,7 @@ fn main() -> ExitCode {
         Command::Render(a) => cmd_render(a),
         Command::Sample(a) => cmd_sample(a),
         Command::Slice(a) => cmd_slice(a),
+        Command::Project(a) => cmd_project(a),
         Command::Grid(a) => cmd_grid(a),
         Command::Bench(a) => cmd_bench(a),
         Command::Tree(a) => cmd_tree(a),

@@ -120,3 +120,72 @@ fn uncovered_points_are_empty_not_nan() {
     let f = ReferenceField::new(&empty, &[], Kernel::WendlandC2, Interpolant::Shepard);
     assert_eq!(f.value(DVec3::ZERO), None);
 }
+
+/// F(u) by composite Simpson's rule on 200,000 panels in s: slow, simple and
+/// independent of the Gauss-Legendre pieces of `ColumnKernel::exact`.
+fn column_by_simpson(kernel: Kernel, u: f64) -> f64 {
+    if u >= 1.0 {
+        return 0.0;
+    }
+    let end = (1.0 - u).sqrt();
+    let n = 200_000;
+    let d = end / n as f64;
+    let f = |s: f64| kernel.shape((u + s * s).sqrt());
+    let mut sum = f(0.0) + f(end);
+    for i in 1..n {
+        sum += f(i as f64 * d) * if i % 2 == 1 { 4.0 } else { 2.0 };
+    }
+    2.0 * sum * d / 3.0
+}
+
+#[test]
+fn column_kernels_are_the_line_of_sight_integral_to_1e6_and_integrate_to_one() {
+    use topocast::data::field::ColumnKernel;
+    for kernel in Kernel::ALL {
+        let column = ColumnKernel::new(kernel);
+        let norm = kernel.norm();
+        let peak = norm * ColumnKernel::exact(kernel, 0.0);
+        // The quadrature against an independent one, where the integrand bends.
+        for u in [
+            0.0, 1e-9, 1e-6, 1e-4, 0.01, 0.04, 0.11, 0.36, 0.5, 0.8, 0.99, 0.999999,
+        ] {
+            let (a, b) = (ColumnKernel::exact(kernel, u), column_by_simpson(kernel, u));
+            assert!(
+                (a - b).abs() <= 1e-9 * (1.0 + b.abs()),
+                "{kernel:?}: F({u}) = {a} by Gauss-Legendre, {b} by Simpson"
+            );
+        }
+        // The table between its points (the worst place for interpolation).
+        let mut worst = 0f64;
+        let mut state = 12345u64;
+        for i in 0..4000 {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let r = (state >> 11) as f64 / (1u64 << 53) as f64;
+            // Half the points near u = 0, where F bends most.
+            let u = if i % 2 == 0 { r } else { r * r * r * 1e-2 };
+            let err = (column.normalised_column(u) - norm * ColumnKernel::exact(kernel, u)).abs();
+            worst = worst.max(err / peak);
+        }
+        assert!(
+            worst <= 1e-6,
+            "{kernel:?}: the table is {worst:e} of Y(0) off"
+        );
+        assert_eq!(column.normalised_column(1.0), 0.0);
+        assert_eq!(column.normalised_column(1.5), 0.0);
+        // Over the plane, Y integrates to 1: 2 pi int R Y dR = pi int norm F(u) du (h = 1).
+        let n = ColumnKernel::INTERVALS;
+        let total: f64 = (0..n)
+            .map(|i| 0.5 * (column.table[i] + column.table[i + 1]) / n as f64)
+            .sum::<f64>()
+            * std::f64::consts::PI;
+        assert!(
+            (total - 1.0).abs() < 1e-6,
+            "{kernel:?}: the column kernel integrates to {total}"
+        );
+        // And Y(R, h) scales as 1 / h^2.
+        let (y1, y2) = (column.weight(0.09, 1.0), column.weight(0.36, 2.0));
+        assert!((y1 - 4.0 * y2).abs() < 1e-12 * y1);
+    }
+}

@@ -11,34 +11,7 @@ use crate::render::reference::ReferenceField;
 use crate::{Interpolant, Kernel, ParticleSet};
 use std::time::Instant;
 
-/// A coordinate axis (`--axis`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum Axis {
-    /// x.
-    X,
-    /// y.
-    Y,
-    /// z.
-    Z,
-}
-
-impl Axis {
-    /// The axis's index: x 0, y 1, z 2.
-    pub fn index(self) -> usize {
-        match self {
-            Axis::X => 0,
-            Axis::Y => 1,
-            Axis::Z => 2,
-        }
-    }
-
-    /// The image's (horizontal, vertical) axes: the other two in cyclic
-    /// order (z: (x, y), x: (y, z), y: (z, x)).
-    pub fn image_axes(self) -> (usize, usize) {
-        let a = self.index();
-        ((a + 1) % 3, (a + 2) % 3)
-    }
-}
+pub use crate::render::projection::Axis;
 
 /// Which sampling path evaluates the points.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]

@@ -175,3 +175,135 @@ impl FieldSum {
         })
     }
 }
+
+/// The kernel integrated along a line of sight, for column projections:
+/// `Y(R, h) = integral W(sqrt(R^2 + z^2), h) dz = norm / h^2 * F(R^2 / h^2)`,
+/// with `F(u) = 2 * integral_0^sqrt(1-u) shape(sqrt(u + s^2)) ds`, zero for
+/// `u >= 1`. [`ColumnKernel::exact`] integrates F by Gauss-Legendre
+/// quadrature on the pieces where the integrand is smooth; the table
+/// samples it at [`ColumnKernel::INTERVALS`] + 1 equal steps of u (squared
+/// distances: no square root per pair) and interpolates linearly, within
+/// 1e-6 of F(0) (`tests/field.rs`). The GPU reads the same table as
+/// float32 texels (`glsl/field/project_basic.comp`).
+#[derive(Clone, Debug)]
+pub struct ColumnKernel {
+    /// The kernel it integrates.
+    pub kernel: Kernel,
+    /// `norm * F(u)` at `u = i / INTERVALS`, `i = 0..=INTERVALS` (the last is 0).
+    pub table: Vec<f64>,
+}
+
+impl ColumnKernel {
+    /// Steps of the table in u = R^2 / h^2.
+    pub const INTERVALS: usize = 16384;
+
+    /// Tabulates `kernel`'s line-of-sight integral.
+    pub fn new(kernel: Kernel) -> Self {
+        let n = Self::INTERVALS;
+        let norm = kernel.norm();
+        let table = (0..=n)
+            .map(|i| norm * Self::exact(kernel, i as f64 / n as f64))
+            .collect();
+        ColumnKernel { kernel, table }
+    }
+
+    /// F(u) by quadrature, to about 1e-13: 12-point Gauss-Legendre on each
+    /// interval between the spline's joints, refined geometrically towards
+    /// s = 0, where q = sqrt(u + s^2) bends sharply for small u.
+    pub fn exact(kernel: Kernel, u: f64) -> f64 {
+        if !(u < 1.0) {
+            return 0.0;
+        }
+        let u = u.max(0.0);
+        let end = (1.0 - u).sqrt();
+        let joints: &[f64] = match kernel {
+            Kernel::CubicSpline => &[0.5],
+            Kernel::QuarticSpline => &[0.2, 0.6],
+            Kernel::QuinticSpline => &[1.0 / 3.0, 2.0 / 3.0],
+            _ => &[],
+        };
+        let mut cuts = vec![0.0, end];
+        cuts.extend(
+            joints
+                .iter()
+                .filter(|q| *q * *q > u)
+                .map(|q| (q * q - u).sqrt()),
+        );
+        let mut s = u.sqrt();
+        while s > 0.0 && s < end {
+            cuts.push(s);
+            s *= 2.0;
+        }
+        let mut s = u.sqrt() * 0.5;
+        while s > 1e-9 * end {
+            cuts.push(s);
+            s *= 0.5;
+        }
+        cuts.sort_by(f64::total_cmp);
+        let (nodes, weights) = gauss_legendre_12();
+        let mut sum = 0.0;
+        for w in cuts.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            if b <= a {
+                continue;
+            }
+            let (mid, half) = (0.5 * (a + b), 0.5 * (b - a));
+            for (x, wt) in nodes.iter().zip(weights) {
+                let s = mid + half * x;
+                sum += half * wt * kernel.shape((u + s * s).sqrt());
+            }
+        }
+        2.0 * sum
+    }
+
+    /// `norm * F(u)` from the table (linear interpolation), zero for u >= 1.
+    pub fn normalised_column(&self, u: f64) -> f64 {
+        if !(u < 1.0) {
+            return 0.0;
+        }
+        let x = u.max(0.0) * Self::INTERVALS as f64;
+        let i = (x as usize).min(Self::INTERVALS - 1);
+        let f = x - i as f64;
+        self.table[i] * (1.0 - f) + self.table[i + 1] * f
+    }
+
+    /// Y(R, h) from `R^2`: the column weight of a particle with support h.
+    pub fn weight(&self, r2: f64, h: f64) -> f64 {
+        self.normalised_column(r2 / (h * h)) / (h * h)
+    }
+
+    /// The table as float32 (the GPU's texels).
+    pub fn table_f32(&self) -> Vec<f32> {
+        self.table.iter().map(|v| *v as f32).collect()
+    }
+}
+
+/// Nodes and weights of 12-point Gauss-Legendre quadrature on [-1, 1],
+/// by Newton's method on the Legendre polynomial.
+fn gauss_legendre_12() -> ([f64; 12], [f64; 12]) {
+    const N: usize = 12;
+    let mut nodes = [0.0; N];
+    let mut weights = [0.0; N];
+    for i in 0..N {
+        let mut x = (PI * (i as f64 + 0.75) / (N as f64 + 0.5)).cos();
+        let mut dp = 1.0;
+        for _ in 0..100 {
+            // P_N(x) and its derivative by the three-term recurrence.
+            let (mut p0, mut p1) = (1.0, x);
+            for k in 2..=N {
+                let p2 = ((2 * k - 1) as f64 * x * p1 - (k - 1) as f64 * p0) / k as f64;
+                p0 = p1;
+                p1 = p2;
+            }
+            dp = N as f64 * (x * p1 - p0) / (x * x - 1.0);
+            let dx = p1 / dp;
+            x -= dx;
+            if dx.abs() < 1e-16 {
+                break;
+            }
+        }
+        nodes[i] = x;
+        weights[i] = 2.0 / ((1.0 - x * x) * dp * dp);
+    }
+    (nodes, weights)
+}

@@ -8,6 +8,7 @@ pub mod grid;
 pub mod metrics;
 pub mod model;
 pub mod occupancy;
+pub mod projection;
 pub mod reference;
 pub mod stats;
 pub mod tc;

@@ -1,0 +1,392 @@
+//! Column projections (`topocast project`, SPLASH's default view, sarracen's
+//! `interpolate_3d_proj`): at each pixel centre of a view along a coordinate
+//! axis, `sum_i w_i q_i Y_i(r_perp)` and `sum_i w_i Y_i`, where `Y` is the
+//! kernel integrated exactly along the line of sight
+//! ([`ColumnKernel`](crate::data::field::ColumnKernel)). The f64 twin
+//! [`project_reference`] scatters each particle over the pixels its support
+//! covers; the GPU path [`ColumnProjector`] gathers per pixel through the
+//! basic uniform grid (`glsl/field/project_basic.comp`).
+
+use crate::data::field::{ColumnKernel, Kernel};
+use crate::data::particles::{GpuParticles, ParticleSet};
+use crate::error::{Error, Result};
+use crate::gpu::{ComputeStage, Context, GpuTimer};
+use crate::render::grid::{GridPipelines, UniformGrid};
+use crate::render::{finish_passes, MAX_PASSES, PASS_BUDGET};
+use ash::vk;
+
+/// A coordinate axis: the line of sight of a projection, the normal of a slice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum Axis {
+    /// x.
+    X,
+    /// y.
+    Y,
+    /// z.
+    Z,
+}
+
+impl Axis {
+    /// The axis's index: x 0, y 1, z 2.
+    pub fn index(self) -> usize {
+        match self {
+            Axis::X => 0,
+            Axis::Y => 1,
+            Axis::Z => 2,
+        }
+    }
+
+    /// The image's (horizontal, vertical) axes: the other two in cyclic
+    /// order (z: (x, y), x: (y, z), y: (z, x)).
+    pub fn image_axes(self) -> (usize, usize) {
+        let a = self.index();
+        ((a + 1) % 3, (a + 2) % 3)
+    }
+}
+
+/// The per-particle weight `w_i` of a projection (`--weights`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum Weights {
+    /// `m_i / rho_i` (needs mass and density).
+    Sph,
+    /// 1 for every particle.
+    Unit,
+}
+
+/// The view of a projection: the axis, the window `[xmin, xmax, ymin, ymax]`
+/// on the image axes and the pixels. Pixel (i, j), row j = 0 at ymin, is
+/// centred at `(xmin + (i + 0.5) dx, ymin + (j + 0.5) dy)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProjectionView {
+    /// The line of sight.
+    pub axis: Axis,
+    /// `[xmin, xmax, ymin, ymax]` on the image axes.
+    pub window: [f64; 4],
+    /// Pixels across.
+    pub width: u32,
+    /// Pixels up.
+    pub height: u32,
+}
+
+/// What a projection sums per particle: `q_i` and `w_i`.
+pub struct ColumnInputs {
+    /// The projected quantity.
+    pub q: Vec<f32>,
+    /// The weight.
+    pub w: Vec<f32>,
+}
+
+impl ColumnInputs {
+    /// `q` is `field`, or without one the density (the surface density
+    /// `sum m_i Y_i` with SPH weights), or 1 with unit weights; `w` follows
+    /// `weights`.
+    pub fn new(set: &ParticleSet, field: Option<&[f32]>, weights: Weights) -> Result<Self> {
+        let w = match weights {
+            Weights::Sph => set.volumes().ok_or_else(|| {
+                Error::Invalid(
+                    "--weights sph needs 'mass' and 'density' fields; use --weights unit".into(),
+                )
+            })?,
+            Weights::Unit => vec![1.0; set.len()],
+        };
+        let q = match (field, weights) {
+            (Some(f), _) => f.to_vec(),
+            (None, Weights::Sph) => set
+                .density()
+                .map(|d| d.to_vec())
+                .ok_or_else(|| Error::Invalid("no 'density' field".into()))?,
+            (None, Weights::Unit) => vec![1.0; set.len()],
+        };
+        Ok(ColumnInputs { q, w })
+    }
+}
+
+/// The two sums per pixel, row by row from ymin.
+#[derive(Clone, Debug, Default)]
+pub struct ColumnSums {
+    /// `sum_i w_i q_i Y_i`.
+    pub numerator: Vec<f64>,
+    /// `sum_i w_i Y_i`: zero exactly where no support covers the pixel's line.
+    pub denominator: Vec<f64>,
+}
+
+impl ColumnSums {
+    /// From the GPU's (numerator, denominator) pairs.
+    pub fn from_gpu(sums: &[[f32; 2]]) -> Self {
+        ColumnSums {
+            numerator: sums.iter().map(|s| s[0] as f64).collect(),
+            denominator: sums.iter().map(|s| s[1] as f64).collect(),
+        }
+    }
+
+    /// The image: `normalize` divides by the weight sum (NaN where no
+    /// support covers the line), otherwise the column integral (0 there).
+    pub fn values(&self, normalize: bool) -> Vec<f32> {
+        self.numerator
+            .iter()
+            .zip(&self.denominator)
+            .map(|(n, d)| {
+                if !normalize {
+                    *n as f32
+                } else if *d > 0.0 {
+                    (n / d) as f32
+                } else {
+                    f32::NAN
+                }
+            })
+            .collect()
+    }
+
+    /// Pixels whose line meets some support.
+    pub fn covered(&self) -> usize {
+        self.denominator.iter().filter(|d| **d > 0.0).count()
+    }
+}
+
+/// The f64 twin: each particle adds `w q Y` and `w Y` to every pixel whose
+/// centre lies within its support, in particle order.
+pub fn project_reference(
+    set: &ParticleSet,
+    inputs: &ColumnInputs,
+    kernel: Kernel,
+    view: &ProjectionView,
+) -> ColumnSums {
+    let column = ColumnKernel::new(kernel);
+    let (w, h) = (view.width as usize, view.height as usize);
+    let (u, v) = view.axis.image_axes();
+    let [x0, x1, y0, y1] = view.window;
+    let (dx, dy) = ((x1 - x0) / w as f64, (y1 - y0) / h as f64);
+    let mut out = ColumnSums {
+        numerator: vec![0.0; w * h],
+        denominator: vec![0.0; w * h],
+    };
+    // Pixel centre c = x0 + (i + 0.5) dx lies within [p - r, p + r] for i in this range.
+    let span = |p: f64, r: f64, o: f64, d: f64, n: usize| -> (usize, usize) {
+        let lo = ((p - r - o) / d - 0.5).ceil().max(0.0);
+        let hi = ((p + r - o) / d - 0.5).floor().min(n as f64 - 1.0);
+        if hi < lo {
+            (1, 0)
+        } else {
+            (lo as usize, hi as usize)
+        }
+    };
+    for (k, pos) in set.positions.iter().enumerate() {
+        let r = set.support[k] as f64;
+        if !(r > 0.0) {
+            continue;
+        }
+        let (pu, pv) = (pos[u] as f64, pos[v] as f64);
+        let (i0, i1) = span(pu, r, x0, dx, w);
+        let (j0, j1) = span(pv, r, y0, dy, h);
+        let wk = inputs.w[k] as f64;
+        let wq = wk * inputs.q[k] as f64;
+        for j in j0..=j1 {
+            let cy = y0 + (j as f64 + 0.5) * dy - pv;
+            for i in i0..=i1 {
+                let cx = x0 + (i as f64 + 0.5) * dx - pu;
+                let y = column.weight(cx * cx + cy * cy, r);
+                if y > 0.0 {
+                    out.numerator[j * w + i] += wq * y;
+                    out.denominator[j * w + i] += wk * y;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// What a GPU projection cost.
+#[derive(Clone, Debug, Default)]
+pub struct ProjectionTimes {
+    /// Milliseconds (GPU timestamps) of the grid's build and of the gathers'
+    /// first submission; later resumed passes are in `total_ms`.
+    pub build_ms: f64,
+    /// See `build_ms`.
+    pub cast_ms: f64,
+    /// Passes the gathers took.
+    pub passes: u32,
+    /// GPU bytes held.
+    pub memory_bytes: u64,
+}
+
+/// The GPU path: the basic uniform grid of the particles flattened onto the
+/// image plane, and the per-pixel column gather.
+pub struct ColumnProjector {
+    grid: GridPipelines,
+    gather: ComputeStage,
+}
+
+const PASSES_PER_SUBMIT: u32 = 8;
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct ProjectPush {
+    window: [f32; 4],
+    count: u32,
+    width: u32,
+    height: u32,
+    axis: u32,
+    intervals: u32,
+    pass: u32,
+    budget: u32,
+}
+
+impl ColumnProjector {
+    /// Creates the grid's and the gather's pipelines.
+    pub fn new(ctx: &Context) -> Result<Self> {
+        Ok(ColumnProjector {
+            grid: GridPipelines::new(ctx)?,
+            gather: ComputeStage::new(ctx, "field/project_basic", &[])?,
+        })
+    }
+
+    /// The two sums at every pixel of `view`, as (numerator, denominator).
+    pub fn project(
+        &self,
+        ctx: &Context,
+        set: &ParticleSet,
+        inputs: &ColumnInputs,
+        kernel: Kernel,
+        view: &ProjectionView,
+    ) -> Result<(Vec<[f32; 2]>, ProjectionTimes)> {
+        let pixels = view.width as u64 * view.height as u64;
+        if pixels == 0 || pixels > u32::MAX as u64 / 2 {
+            return Err(Error::Invalid(format!(
+                "a projection of {}x{} pixels",
+                view.width, view.height
+            )));
+        }
+        let n = set.len();
+        if inputs.q.len() != n || inputs.w.len() != n {
+            return Err(Error::Invalid(
+                "one q and one w per particle are needed".into(),
+            ));
+        }
+        let a = view.axis.index();
+        let pos_h: Vec<[f32; 4]> = set
+            .positions
+            .iter()
+            .zip(&set.support)
+            .map(|(p, h)| {
+                let mut q = [p[0], p[1], p[2], *h];
+                q[a] = 0.0;
+                q
+            })
+            .collect();
+        let gpu = GpuParticles::new(
+            n as u32,
+            ctx.upload_buffer("projection pos_h (flattened)", bytemuck::cast_slice(&pos_h))?,
+            ctx.upload_buffer("projection q", bytemuck::cast_slice(&inputs.q))?,
+            ctx.upload_buffer("projection w", bytemuck::cast_slice(&inputs.w))?,
+            ctx.upload_buffer("projection merge weight", bytemuck::cast_slice(&inputs.w))?,
+        )?;
+        let grid = UniformGrid::new(ctx, gpu.count)?;
+        let table = ctx
+            .upload_buffer(
+                "projection column kernel table",
+                bytemuck::cast_slice(&ColumnKernel::new(kernel).table_f32()),
+            )?
+            .with_texel_format(vk::Format::R32_SFLOAT)?;
+        let out = ctx.storage_buffer("projection sums", pixels * 8)?;
+        let state = ctx.storage_buffer("projection gather state", pixels * 16)?;
+        let unfinished = ctx.storage_buffer(
+            "projection unfinished pixels per pass",
+            MAX_PASSES as u64 * 4,
+        )?;
+        let buffers = [
+            &grid.params,
+            &grid.cell_start,
+            &grid.cell_end,
+            &grid.sorted_pos_h,
+            &grid.sorted_value,
+            &grid.sorted_volume,
+            &table,
+            &out,
+            &state,
+            &unfinished,
+        ];
+        let w = view.window.map(|x| x as f32);
+        let record_passes = |cmd: vk::CommandBuffer, first: u32| {
+            for pass in first..first + PASSES_PER_SUBMIT {
+                let push = ProjectPush {
+                    window: w,
+                    count: gpu.count,
+                    width: view.width,
+                    height: view.height,
+                    axis: a as u32,
+                    intervals: ColumnKernel::INTERVALS as u32,
+                    pass,
+                    budget: PASS_BUDGET,
+                };
+                self.gather.dispatch(
+                    cmd,
+                    &buffers,
+                    bytemuck::bytes_of(&push),
+                    [self.gather.groups_for(pixels as u32), 1, 1],
+                );
+                ctx.compute_barrier(cmd);
+            }
+        };
+        let mut timer = GpuTimer::new(ctx, 4)?;
+        ctx.submit_and_wait("column projection", |cmd| {
+            ctx.cmd_fill(cmd, &unfinished, 0);
+            ctx.compute_barrier(cmd);
+            timer.begin(cmd);
+            timer.mark(cmd, "start");
+            self.grid.record(ctx, cmd, &gpu, &grid);
+            timer.mark(cmd, "build");
+            record_passes(cmd, 0);
+            timer.mark(cmd, "cast");
+            Ok(())
+        })?;
+        let marks = timer.read()?;
+        let at = |name: &str| {
+            marks
+                .iter()
+                .find(|(n, _)| n == name)
+                .map_or(0.0, |(_, ms)| *ms)
+        };
+        let (build_ms, cast_ms) = (at("build"), at("cast") - at("build"));
+        let passes = finish_passes(
+            &format!("project: the gathers at {pixels} pixels"),
+            "use --method reference",
+            PASSES_PER_SUBMIT,
+            PASSES_PER_SUBMIT,
+            MAX_PASSES,
+            |pass| Ok(ctx.read_pod::<u32>(&unfinished, pass as usize + 1)?[pass as usize]),
+            |first| {
+                ctx.submit_and_wait("column projection passes", |cmd| {
+                    record_passes(cmd, first);
+                    Ok(())
+                })
+            },
+        )?;
+        let sums = ctx.read_pod::<[f32; 2]>(&out, pixels as usize)?;
+        Ok((
+            sums,
+            ProjectionTimes {
+                build_ms,
+                cast_ms,
+                passes,
+                memory_bytes: gpu.bytes()
+                    + table.size()
+                    + out.size()
+                    + state.size()
+                    + grid_bytes(&grid),
+            },
+        ))
+    }
+}
+
+fn grid_bytes(grid: &UniformGrid) -> u64 {
+    grid.cell_start.size()
+        + grid.cell_end.size()
+        + grid.sorted_pos_h.size()
+        + grid.sorted_value.size()
+        + grid.sorted_volume.size()
+        + grid.order.size()
+}

@@ -1,0 +1,167 @@
+//! `project` (src/render/projection.rs): the GPU column gather against its
+//! f64 twin on every axis, normalised and not, with both weights; NaN
+//! exactly where the twin's column meets no support; bit-identical reruns;
+//! synchronization validation clean.
+
+mod common;
+
+use topocast::render::projection::{
+    project_reference, Axis, ColumnInputs, ColumnProjector, ColumnSums, ProjectionView, Weights,
+};
+use topocast::sim::scenes;
+use topocast::Kernel;
+
+fn agree(name: &str, gpu: &[f32], cpu: &[f32]) -> usize {
+    assert_eq!(gpu.len(), cpu.len());
+    let scale = cpu
+        .iter()
+        .filter(|v| v.is_finite())
+        .fold(0f32, |m, v| m.max(v.abs()));
+    assert!(scale > 0.0, "{name}: an empty image");
+    let mut covered = 0;
+    for (i, (g, c)) in gpu.iter().zip(cpu).enumerate() {
+        assert_eq!(
+            g.is_nan(),
+            c.is_nan(),
+            "{name}: pixel {i}: {g} where the twin has {c}"
+        );
+        if !c.is_nan() {
+            if *c != 0.0 {
+                covered += 1;
+            }
+            assert!(
+                (g - c).abs() <= 1e-5 * scale,
+                "{name}: pixel {i}: {g} against {c} (scale {scale})"
+            );
+        }
+    }
+    covered
+}
+
+#[test]
+fn projections_match_their_f64_twin_and_rerun_bit_identically() {
+    let n = 3000;
+    let h = 2.0 * (1.0 / n as f32).cbrt();
+    let mut set = scenes::random_set(n, 0.5 * h, 1.5 * h, 11);
+    // Mass and density, so that both weights apply.
+    let density: Vec<f32> = (0..n).map(|i| 900.0 + (i % 17) as f32 * 10.0).collect();
+    let mass: Vec<f32> = (0..n).map(|i| 0.5 + (i % 5) as f32 * 0.1).collect();
+    set.fields.push(("density".into(), density));
+    set.fields.push(("mass".into(), mass));
+    let values = set.field("value").unwrap().to_vec();
+    let ctx = common::gpu();
+    let projector = ColumnProjector::new(&ctx).unwrap();
+    let (lo, _) = set.support_bounds();
+    for (axis, kernel, weights, field) in [
+        (Axis::Z, Kernel::WendlandC2, Weights::Sph, None),
+        (Axis::X, Kernel::CubicSpline, Weights::Unit, Some(&values)),
+        (Axis::Y, Kernel::QuinticSpline, Weights::Sph, Some(&values)),
+    ] {
+        let inputs = ColumnInputs::new(&set, field.map(|v| v.as_slice()), weights).unwrap();
+        // A window wider than the particles on one side, so that some lines meet nothing.
+        let (u, v) = axis.image_axes();
+        let view = ProjectionView {
+            axis,
+            window: [lo[u] as f64 - 0.3, 1.1, lo[v] as f64, 1.05],
+            width: 53,
+            height: 41,
+        };
+        let cpu = project_reference(&set, &inputs, kernel, &view);
+        let (gpu, _) = projector
+            .project(&ctx, &set, &inputs, kernel, &view)
+            .unwrap();
+        let gpu_sums = ColumnSums::from_gpu(&gpu);
+        for normalize in [false, true] {
+            let name = format!("{axis:?} {kernel:?} {weights:?} normalize {normalize}");
+            let covered = agree(&name, &gpu_sums.values(normalize), &cpu.values(normalize));
+            let pixels = (view.width * view.height) as usize;
+            assert!(covered > pixels / 2, "{name}: only {covered} covered");
+            assert!(covered < pixels, "{name}: every line meets a support");
+        }
+        // Unnormalised, an uncovered pixel is exactly zero; normalised, NaN.
+        let open = cpu.denominator.iter().position(|d| *d == 0.0).unwrap();
+        assert_eq!(gpu_sums.values(false)[open], 0.0);
+        assert!(gpu_sums.values(true)[open].is_nan());
+        let (again, _) = projector
+            .project(&ctx, &set, &inputs, kernel, &view)
+            .unwrap();
+        assert!(
+            gpu.iter()
+                .flatten()
+                .zip(again.iter().flatten())
+                .all(|(a, b)| a.to_bits() == b.to_bits()),
+            "{axis:?}: a rerun differs"
+        );
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn surface_density_integrates_to_the_total_mass() {
+    // Sum over pixels of sum_i m_i Y_i dx dy = sum_i m_i when every support
+    // lies inside the window: the column kernel integrates to 1 over the plane.
+    let n = 400;
+    let mut set = scenes::random_set(n, 0.08, 0.12, 3);
+    let density = vec![1000.0f32; n];
+    let mass: Vec<f32> = (0..n).map(|i| 1.0 + (i % 3) as f32).collect();
+    let total: f64 = mass.iter().map(|m| *m as f64).sum();
+    set.fields.push(("density".into(), density));
+    set.fields.push(("mass".into(), mass));
+    let inputs = ColumnInputs::new(&set, None, Weights::Sph).unwrap();
+    let view = ProjectionView {
+        axis: Axis::Z,
+        window: [-0.2, 1.2, -0.2, 1.2],
+        width: 700,
+        height: 700,
+    };
+    let cpu = project_reference(&set, &inputs, Kernel::WendlandC2, &view);
+    let cell = (1.4 / 700.0) * (1.4 / 700.0);
+    let integral: f64 = cpu.numerator.iter().sum::<f64>() * cell;
+    assert!(
+        (integral - total).abs() < 2e-3 * total,
+        "surface density integrates to {integral}, the mass is {total}"
+    );
+}
+
+#[test]
+fn project_writes_npy_png_and_stats() {
+    let dir = std::env::temp_dir().join(format!("topocast-project-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bin = env!("CARGO_BIN_EXE_topocast");
+    let (npy, png, stats) = (dir.join("p.npy"), dir.join("p.png"), dir.join("p.json"));
+    let out = std::process::Command::new(bin)
+        .args([
+            "project", "--scene", "tsensor", "--axis", "y", "--size", "48x32",
+        ])
+        .args(["--normalize", "--log", "--weights", "unit"])
+        .arg("--values")
+        .arg(&npy)
+        .arg("--out")
+        .arg(&png)
+        .arg("--stats")
+        .arg(&stats)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bytes = std::fs::read(&npy).unwrap();
+    assert!(String::from_utf8_lossy(&bytes[10..128]).contains("'shape': (32, 48)"));
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (48, 32));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    for key in ["build", "cast", "total"] {
+        assert!(
+            json["timings_ms"][key].as_f64().is_some(),
+            "timings_ms.{key}"
+        );
+    }
+    assert_eq!(json["samples"], 48 * 32);
+    assert_eq!(json["normalized"], true);
+    assert!(
+        json["device"].is_string() && json["memory_bytes"].is_u64() && json["fallbacks"].is_array()
+    );
+}

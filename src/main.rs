@@ -94,6 +94,12 @@ struct SourceArgs {
     /// Built-in scenes: simulate to this time (s) with the GPU solver first (0: the scene as built).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     time: f64,
+    /// Periodic boundaries: each particle's support wraps across the box's faces (minimum image). The box is --box, or the Phantom header's xmin..zmax.
+    #[arg(long)]
+    periodic: bool,
+    /// The periodic box X0,X1,Y0,Y1,Z0,Z1 (with --periodic).
+    #[arg(long = "box", value_parser = parse_bounds, allow_hyphen_values = true, requires = "periodic")]
+    periodic_box: Option<[f64; 6]>,
 }
 
 /// The meaning of a particle's h (`--h-means`).
@@ -590,9 +596,31 @@ struct Loaded {
     field: String,
     camera: Camera,
     transfer: TransferFunction,
+    /// With --periodic: the box, whose images `particles` already holds.
+    periodic_box: Option<[f64; 6]>,
+}
+
+impl Loaded {
+    /// Points wrapped into the periodic box (unchanged without one).
+    fn wrap_points(&self, points: &mut [[f32; 3]]) {
+        if let Some(b) = self.periodic_box {
+            for p in points.iter_mut() {
+                for a in 0..3 {
+                    let (lo, len) = (b[2 * a], b[2 * a + 1] - b[2 * a]);
+                    p[a] = (lo + (p[a] as f64 - lo).rem_euclid(len)) as f32;
+                }
+            }
+        }
+    }
 }
 
 fn load_source(src: &SourceArgs) -> Result<Loaded> {
+    load_source_periodic_on(src, [true; 3])
+}
+
+/// As `load_source`, with periodic images only on the axes `periodic` names
+/// (a projection leaves out its line of sight).
+fn load_source_periodic_on(src: &SourceArgs, periodic: [bool; 3]) -> Result<Loaded> {
     let mut loaded = load_particles(src)?;
     let factor = match (src.support_factor, src.h_means) {
         (Some(f), _) => f,
@@ -614,6 +642,27 @@ fn load_source(src: &SourceArgs) -> Result<Loaded> {
         }
     }
     loaded.camera = loaded.camera.moved_away(src.camera_distance)?;
+    if src.periodic {
+        let bounds = match (src.periodic_box, &src.input) {
+            (Some(b), _) => b,
+            (None, Some(path)) => std::fs::read(path)
+                .ok()
+                .and_then(|bytes| topocast::data::formats::phantom_box(&bytes))
+                .ok_or_else(|| {
+                    Error::Invalid(format!(
+                        "--periodic: {} names no box; give --box X0,X1,Y0,Y1,Z0,Z1",
+                        path.display()
+                    ))
+                })?,
+            (None, None) => {
+                return Err(Error::Invalid(
+                    "--periodic: give --box X0,X1,Y0,Y1,Z0,Z1".into(),
+                ))
+            }
+        };
+        loaded.particles = loaded.particles.with_periodic_images(bounds, periodic)?;
+        loaded.periodic_box = Some(bounds);
+    }
     Ok(loaded)
 }
 
@@ -640,6 +689,7 @@ fn load_particles(src: &SourceArgs) -> Result<Loaded> {
             field: "value".into(),
             camera,
             transfer: TransferFunction::preset("coolwarm", domain)?,
+            periodic_box: None,
         });
     }
     if let Some(name) = &src.scene {
@@ -656,6 +706,7 @@ fn load_particles(src: &SourceArgs) -> Result<Loaded> {
             field,
             camera: scene.camera,
             transfer: scene.transfer,
+            periodic_box: None,
         });
     }
     let path = src
@@ -681,6 +732,7 @@ fn load_particles(src: &SourceArgs) -> Result<Loaded> {
         field,
         camera,
         transfer: TransferFunction::preset("coolwarm", domain)?,
+        periodic_box: None,
     })
 }
 
@@ -988,7 +1040,8 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
 
 fn cmd_sample(args: SampleArgs) -> Result<()> {
     let loaded = load_source(&args.source)?;
-    let points = topocast::data::particles::load_points(&args.points)?;
+    let mut points = topocast::data::particles::load_points(&args.points)?;
+    loaded.wrap_points(&mut points);
     let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
     let results = topocast::app::resample::evaluate(
         args.method,
@@ -1086,6 +1139,16 @@ fn values_png(path: &Path, field: &[f32], (w, h): (u32, u32), tf: &str, log: boo
         .map_err(|e| Error::io(path, std::io::Error::other(e.to_string())))
 }
 
+/// A periodic box's faces as the window of a view along `axis`.
+fn box_window(
+    periodic_box: Option<[f64; 6]>,
+    axis: topocast::app::resample::Axis,
+) -> Option<[f64; 4]> {
+    let b = periodic_box?;
+    let (u, v) = axis.image_axes();
+    Some([b[2 * u], b[2 * u + 1], b[2 * v], b[2 * v + 1]])
+}
+
 fn cmd_project(args: ProjectArgs) -> Result<()> {
     use topocast::render::projection::{
         project_reference, ColumnInputs, ColumnProjector, ColumnSums, ProjectionView, Weights,
@@ -1096,7 +1159,9 @@ fn cmd_project(args: ProjectArgs) -> Result<()> {
             "give --values FILE.npy, --out FILE.png or both".into(),
         ));
     }
-    let loaded = load_source(&args.source)?;
+    let mut periodic = [true; 3];
+    periodic[args.axis.index()] = false;
+    let loaded = load_source_periodic_on(&args.source, periodic)?;
     let set = &loaded.particles;
     let field = match &args.source.field {
         Some(name) => Some(set.select_field(Some(name))?),
@@ -1114,9 +1179,10 @@ fn cmd_project(args: ProjectArgs) -> Result<()> {
         (None, Weights::Unit) => "column number".to_string(),
     };
     let (w, h) = args.size;
-    let window = args
-        .window
-        .unwrap_or_else(|| topocast::app::resample::default_window(set, args.axis, w, h));
+    let window = args.window.unwrap_or_else(|| {
+        box_window(loaded.periodic_box, args.axis)
+            .unwrap_or_else(|| topocast::app::resample::default_window(set, args.axis, w, h))
+    });
     let view = ProjectionView {
         axis: args.axis,
         window,
@@ -1196,10 +1262,12 @@ fn cmd_slice(args: SliceArgs) -> Result<()> {
     let loaded = load_source(&args.source)?;
     let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
     let (w, h) = args.size;
-    let window = args
-        .window
-        .unwrap_or_else(|| resample::default_window(&loaded.particles, args.axis, w, h));
-    let points = resample::slice_points(args.axis, args.at, window, w, h);
+    let window = args.window.unwrap_or_else(|| {
+        box_window(loaded.periodic_box, args.axis)
+            .unwrap_or_else(|| resample::default_window(&loaded.particles, args.axis, w, h))
+    });
+    let mut points = resample::slice_points(args.axis, args.at, window, w, h);
+    loaded.wrap_points(&mut points);
     let sampled = resample::evaluate(
         args.method,
         None,
@@ -1235,11 +1303,12 @@ fn cmd_grid(args: GridArgs) -> Result<()> {
     let start = std::time::Instant::now();
     let loaded = load_source(&args.source)?;
     let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
-    let bounds = args.bounds.unwrap_or_else(|| {
+    let bounds = args.bounds.or(loaded.periodic_box).unwrap_or_else(|| {
         let (lo, hi) = loaded.particles.support_bounds();
         [lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]].map(f64::from)
     });
-    let points = resample::grid_points(bounds, args.size);
+    let mut points = resample::grid_points(bounds, args.size);
+    loaded.wrap_points(&mut points);
     let sampled = resample::evaluate(
         args.method,
         None,

@@ -794,7 +794,12 @@ fn tags(body: &[u8]) -> Vec<String> {
         .collect()
 }
 
-fn read_phantom(bytes: &[u8], path: &Path) -> Result<Points> {
+/// A Phantom dump's first records up to the header's end: the header's
+/// (tag, value) pairs, the reader there and the size of a real.
+fn phantom_header<'a>(
+    bytes: &'a [u8],
+    path: &'a Path,
+) -> Result<(Vec<(String, f64)>, Records<'a>, usize)> {
     let mut r = Records {
         bytes,
         pos: 0,
@@ -843,6 +848,28 @@ fn read_phantom(bytes: &[u8], path: &Path) -> Result<Points> {
             }
         }
     }
+    Ok((header, r, real))
+}
+
+/// The periodic box `[xmin, xmax, ymin, ymax, zmin, zmax]` a Phantom dump's
+/// header gives (`None` where it has none, or `bytes` are no Phantom dump).
+pub fn phantom_box(bytes: &[u8]) -> Option<[f64; 6]> {
+    let (header, _, _) = phantom_header(bytes, Path::new("")).ok()?;
+    let get = |name: &str| header.iter().find(|(n, _)| n == name).map(|(_, v)| *v);
+    let b = [
+        get("xmin")?,
+        get("xmax")?,
+        get("ymin")?,
+        get("ymax")?,
+        get("zmin")?,
+        get("zmax")?,
+    ];
+    (b[0] < b[1] && b[2] < b[3] && b[4] < b[5] && b.iter().all(|v| v.is_finite())).then_some(b)
+}
+
+fn read_phantom(bytes: &[u8], path: &Path) -> Result<Points> {
+    let (header, mut r, real) = phantom_header(bytes, path)?;
+    let sizes = phantom_sizes(real);
     let get = |name: &str| header.iter().find(|(n, _)| n == name).map(|(_, v)| *v);
     let hfact = get("hfact").ok_or_else(|| r.error(r.pos, "the header has no hfact".into()))?;
     let mass_of_gas =

@@ -148,6 +148,84 @@ impl ParticleSet {
         (lo, hi)
     }
 
+    /// The set in a periodic box `[x0, x1, y0, y1, z0, z1]`: every particle
+    /// wrapped into the box, plus an image across each face, edge and corner
+    /// whose support reaches into the box, on the axes `periodic` names
+    /// (a projection leaves its line of sight out: its column already
+    /// integrates a whole period). Inside the box the field is then that of
+    /// the minimum image. Supports must be under half the box's edge.
+    pub fn with_periodic_images(&self, bounds: [f64; 6], periodic: [bool; 3]) -> Result<Self> {
+        let lo = [bounds[0], bounds[2], bounds[4]];
+        let len = [
+            bounds[1] - bounds[0],
+            bounds[3] - bounds[2],
+            bounds[5] - bounds[4],
+        ];
+        if len.iter().any(|l| !(l.is_finite() && *l > 0.0)) {
+            return Err(Error::Invalid(format!(
+                "--box {bounds:?}: each max must exceed its min"
+            )));
+        }
+        let largest = self.support.iter().fold(0f32, |m, h| m.max(*h)) as f64;
+        for a in 0..3 {
+            if periodic[a] && 2.0 * largest >= len[a] {
+                return Err(Error::Invalid(format!(
+                    "a support of {largest} is half the periodic box's edge {} or more: the minimum image is not unique",
+                    len[a]
+                )));
+            }
+        }
+        let mut out = ParticleSet {
+            positions: Vec::with_capacity(self.len()),
+            support: Vec::with_capacity(self.len()),
+            fields: self
+                .fields
+                .iter()
+                .map(|(n, _)| (n.clone(), Vec::new()))
+                .collect(),
+        };
+        for (i, p) in self.positions.iter().enumerate() {
+            let h = self.support[i] as f64;
+            let mut home = [0f64; 3];
+            for a in 0..3 {
+                home[a] = p[a] as f64;
+                if periodic[a] {
+                    home[a] = lo[a] + (home[a] - lo[a]).rem_euclid(len[a]);
+                }
+            }
+            // Per axis, the shifts whose image's support meets the box.
+            let shifts = |a: usize| -> Vec<f64> {
+                let mut v = vec![0.0];
+                if periodic[a] {
+                    if home[a] - lo[a] < h {
+                        v.push(len[a]);
+                    }
+                    if lo[a] + len[a] - home[a] < h {
+                        v.push(-len[a]);
+                    }
+                }
+                v
+            };
+            let (sx, sy, sz) = (shifts(0), shifts(1), shifts(2));
+            for dz in &sz {
+                for dy in &sy {
+                    for dx in &sx {
+                        out.positions.push([
+                            (home[0] + dx) as f32,
+                            (home[1] + dy) as f32,
+                            (home[2] + dz) as f32,
+                        ]);
+                        out.support.push(self.support[i]);
+                        for (k, (_, f)) in self.fields.iter().enumerate() {
+                            out.fields[k].1.push(f[i]);
+                        }
+                    }
+                }
+            }
+        }
+        Ok(out)
+    }
+
     /// Mean support radius (0 for an empty set).
     pub fn mean_support(&self) -> f64 {
         if self.support.is_empty() {

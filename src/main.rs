@@ -163,6 +163,123 @@ struct RenderArgs {
     rays_per_invocation: Option<u32>,
     #[command(flatten)]
     tc: TcArgs,
+    #[command(flatten)]
+    camera: CameraArgs,
+    #[command(flatten)]
+    look: LookArgs,
+    /// Render N frames around the target (a full turn of azimuth from the view's own), numbered as --out says (default turntable_%04d.png).
+    #[arg(long, value_name = "N")]
+    turntable: Option<u32>,
+}
+
+/// Where the camera stands (`render`, `view`): each flag replaces one part
+/// of the scene's own view; the orbit angles keep its target and distance.
+#[derive(Args, Clone, Default)]
+struct CameraArgs {
+    /// Degrees around the up axis (0: from the side of +z, or of +x where up is z; 90: a quarter turn, right-handed about up).
+    #[arg(long, allow_hyphen_values = true)]
+    azimuth: Option<f64>,
+    /// Degrees above the plane normal to up (within -90..90).
+    #[arg(long, allow_hyphen_values = true)]
+    elevation: Option<f64>,
+    /// The eye X,Y,Z.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    eye: Option<[f64; 3]>,
+    /// The point looked at X,Y,Z.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    target: Option<[f64; 3]>,
+    /// The up vector X,Y,Z.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    up: Option<[f64; 3]>,
+    /// Vertical field of view in degrees.
+    #[arg(long)]
+    fov: Option<f64>,
+}
+
+impl CameraArgs {
+    fn apply(&self, camera: Camera) -> Result<Camera> {
+        let mut c = camera;
+        if let Some(e) = self.eye {
+            c.position = e;
+        }
+        if let Some(t) = self.target {
+            c.target = t;
+        }
+        if let Some(u) = self.up {
+            c.up = u;
+        }
+        if let Some(f) = self.fov {
+            c.fov_y_deg = f;
+        }
+        if self.azimuth.is_some() || self.elevation.is_some() {
+            let (az, el) = c.angles();
+            c = c.orbit(self.azimuth.unwrap_or(az), self.elevation.unwrap_or(el))?;
+        }
+        c.basis()?;
+        Ok(c)
+    }
+}
+
+/// How an image of values looks: its colours' domain, a colour bar, the background.
+#[derive(Args, Clone, Default)]
+struct LookArgs {
+    /// The transfer function's domain MIN,MAX (default: the field's range).
+    #[arg(long, value_parser = parse_domain, allow_hyphen_values = true)]
+    domain: Option<[f32; 2]>,
+    /// Add a labelled colour bar (the field's name and the domain) to the right of the image.
+    #[arg(long)]
+    colorbar: bool,
+    /// The PNG's background: linear R,G,B in 0..1, or transparent (a PNG with alpha).
+    #[arg(long, value_parser = parse_background)]
+    background: Option<topocast::render::Background>,
+}
+
+fn parse_vec3(s: &str) -> std::result::Result<[f64; 3], String> {
+    parse_numbers::<3>(s, "X,Y,Z")
+}
+
+fn parse_domain(s: &str) -> std::result::Result<[f32; 2], String> {
+    let [a, b] = parse_floats::<2>(s, "MIN,MAX")?;
+    if !(a < b) {
+        return Err(format!("{s}: MIN must be below MAX"));
+    }
+    Ok([a as f32, b as f32])
+}
+
+fn parse_background(s: &str) -> std::result::Result<topocast::render::Background, String> {
+    if s.eq_ignore_ascii_case("transparent") {
+        return Ok(topocast::render::Background::Transparent);
+    }
+    let c = parse_numbers::<3>(s, "R,G,B or transparent")?;
+    if c.iter().any(|v| !(0.0..=1.0).contains(v)) {
+        return Err(format!("{s}: each channel lies within 0..1"));
+    }
+    Ok(topocast::render::Background::Colour(c.map(|v| v as f32)))
+}
+
+/// Saves `img` as a PNG, with a colour bar to its right when `bar` gives
+/// the table, the domain and the label.
+fn save_png_with_bar(
+    img: image::RgbaImage,
+    bar: Option<(&[[f32; 3]], [f32; 2], &str)>,
+    path: &Path,
+) -> Result<()> {
+    let img = match bar {
+        None => img,
+        Some((colours, domain, label)) => {
+            let (w, h) = img.dimensions();
+            let bw = (h / 3).clamp(110, 200);
+            let strip = topocast::app::charts::colorbar_strip(bw, h, colours, domain, label)?;
+            let mut out = image::RgbaImage::new(w + bw, h);
+            image::imageops::replace(&mut out, &img, 0, 0);
+            let strip = image::RgbaImage::from_raw(bw, h, strip)
+                .ok_or_else(|| Error::Unsupported("colour bar buffer".into()))?;
+            image::imageops::replace(&mut out, &strip, w as i64, 0);
+            out
+        }
+    };
+    img.save(path)
+        .map_err(|e| Error::io(path, std::io::Error::other(e.to_string())))
 }
 
 #[derive(Args)]
@@ -273,6 +390,8 @@ struct SliceArgs {
     /// Deepest octree level for --method tc.
     #[arg(long, default_value_t = topocast::octree::DEFAULT_MAX_DEPTH)]
     max_depth: u32,
+    #[command(flatten)]
+    look: LookArgs,
 }
 
 #[derive(Args)]
@@ -312,6 +431,8 @@ struct ProjectArgs {
     /// gpu (the uniform grid's column gather) or reference (the f64 twin).
     #[arg(long, value_enum, default_value_t = ProjectMethod::Gpu)]
     method: ProjectMethod,
+    #[command(flatten)]
+    look: LookArgs,
 }
 
 /// How `project` sums its columns.
@@ -350,6 +471,15 @@ struct GridArgs {
 }
 
 fn parse_floats<const N: usize>(s: &str, what: &str) -> std::result::Result<[f64; N], String> {
+    let a = parse_numbers::<N>(s, what)?;
+    if (0..N / 2).any(|i| a[2 * i + 1] <= a[2 * i]) {
+        return Err(format!("'{s}': give {what}, each max above its min"));
+    }
+    Ok(a)
+}
+
+/// N finite comma-separated numbers, in any order.
+fn parse_numbers<const N: usize>(s: &str, what: &str) -> std::result::Result<[f64; N], String> {
     let v: Vec<f64> = s
         .split(',')
         .map(|x| {
@@ -359,8 +489,8 @@ fn parse_floats<const N: usize>(s: &str, what: &str) -> std::result::Result<[f64
         })
         .collect::<std::result::Result<_, _>>()?;
     let a: [f64; N] = v.try_into().map_err(|_| format!("'{s}': give {what}"))?;
-    if a.iter().any(|x| !x.is_finite()) || (0..N / 2).any(|i| a[2 * i + 1] <= a[2 * i]) {
-        return Err(format!("'{s}': give {what}, each max above its min"));
+    if a.iter().any(|x| !x.is_finite()) {
+        return Err(format!("'{s}': give {what}, finite numbers"));
     }
     Ok(a)
 }
@@ -540,6 +670,8 @@ struct ViewArgs {
     /// tc: the error tolerance (as render's --tolerance).
     #[arg(long, value_name = "E", default_value_t = topocast::render::tc::DEFAULT_TOLERANCE, value_parser = parse_tolerance, allow_hyphen_values = true)]
     tolerance: f32,
+    #[command(flatten)]
+    camera: CameraArgs,
 }
 
 #[derive(Args)]
@@ -590,6 +722,7 @@ fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
 }
 
 /// Particles plus the view that shows them.
+#[derive(Clone)]
 struct Loaded {
     label: String,
     particles: ParticleSet,
@@ -856,20 +989,39 @@ fn cmd_render(args: RenderArgs) -> Result<()> {
         .transpose()?
         .flatten()
     else {
-        let loaded = load_source(&args.source)?;
-        return render_loaded(&args, loaded, None);
+        let mut loaded = load_source(&args.source)?;
+        loaded.camera = args.camera.apply(loaded.camera)?;
+        let Some(frames) = args.turntable else {
+            return render_loaded(&args, loaded, None);
+        };
+        // A turntable: the view turned about its target's up axis, frame by frame.
+        let pattern = numbered_out(&args.out, "turntable_%04d.png")?;
+        if frames == 0 {
+            return Err(Error::Invalid(
+                "--turntable 0: give 1 or more frames".into(),
+            ));
+        }
+        let (azimuth, elevation) = loaded.camera.angles();
+        for k in 0..frames {
+            let mut frame = loaded.clone();
+            frame.camera = loaded
+                .camera
+                .orbit(azimuth + 360.0 * k as f64 / frames as f64, elevation)?;
+            render_loaded(
+                &args,
+                frame,
+                Some(PathBuf::from(sequence_name(&pattern, k as u64))),
+            )?;
+        }
+        return Ok(());
     };
     // A sequence: every frame with the first frame's camera and colours.
-    let out_pattern = args
-        .out
-        .as_ref()
-        .map(|p| p.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "frame_%04d.png".into());
-    if !out_pattern.contains('%') {
-        return Err(Error::Invalid(format!(
-            "--out {out_pattern}: a sequence needs a numbered output such as frame_%04d.png"
-        )));
+    if args.turntable.is_some() {
+        return Err(Error::Invalid(
+            "--turntable turns one frame: give one file, not a sequence".into(),
+        ));
     }
+    let out_pattern = numbered_out(&args.out, "frame_%04d.png")?;
     let mut first: Option<(Camera, TransferFunction)> = None;
     for (k, path) in files {
         let mut source = args.source.clone();
@@ -880,7 +1032,10 @@ fn cmd_render(args: RenderArgs) -> Result<()> {
                 loaded.camera = *camera;
                 loaded.transfer = transfer.clone();
             }
-            None => first = Some((loaded.camera, loaded.transfer.clone())),
+            None => {
+                loaded.camera = args.camera.apply(loaded.camera)?;
+                first = Some((loaded.camera, loaded.transfer.clone()))
+            }
         }
         render_loaded(
             &args,
@@ -891,9 +1046,26 @@ fn cmd_render(args: RenderArgs) -> Result<()> {
     Ok(())
 }
 
+/// `--out` as a numbered pattern (`%04d`), or `default`.
+fn numbered_out(out: &Option<PathBuf>, default: &str) -> Result<String> {
+    let pattern = out
+        .as_ref()
+        .map(|p| p.to_string_lossy().into_owned())
+        .unwrap_or_else(|| default.into());
+    if !pattern.contains('%') {
+        return Err(Error::Invalid(format!(
+            "--out {pattern}: numbered frames need a pattern such as {default}"
+        )));
+    }
+    Ok(pattern)
+}
+
 fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Result<()> {
     let (width, height) = args.size;
     let mut transfer = loaded.transfer.clone();
+    if let Some(d) = args.look.domain {
+        transfer.domain = d;
+    }
     if let Some(tf) = &args.tf {
         transfer = if Path::new(tf).exists() {
             TransferFunction::load(Path::new(tf), transfer.domain)?
@@ -941,7 +1113,17 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
     let out = out
         .or_else(|| args.out.clone())
         .unwrap_or_else(|| PathBuf::from(format!("{}-{}.png", loaded.label, args.method.name())));
-    image.save_png(&out)?;
+    let table = settings.transfer.table();
+    let colours: Vec<[f32; 3]> = table.iter().map(|e| [e[0], e[1], e[2]]).collect();
+    save_png_with_bar(
+        image.to_rgba8_over(args.look.background.unwrap_or_default()),
+        args.look.colorbar.then_some((
+            colours.as_slice(),
+            settings.transfer.domain,
+            loaded.field.as_str(),
+        )),
+        &out,
+    )?;
     if let Some(path) = &args.linear {
         image.save_npy(path)?;
     }
@@ -1093,7 +1275,15 @@ fn resample_stats(
 /// A PNG of an image of values through preset `tf`'s colours over their
 /// finite range (log10 of the positive ones with `log`), row 0 at the
 /// bottom; NaN (and, with `log`, values <= 0) as the background.
-fn values_png(path: &Path, field: &[f32], (w, h): (u32, u32), tf: &str, log: bool) -> Result<()> {
+fn values_png(
+    path: &Path,
+    field: &[f32],
+    (w, h): (u32, u32),
+    tf: &str,
+    log: bool,
+    look: &LookArgs,
+    label: &str,
+) -> Result<()> {
     let mapped: Vec<f32> = field
         .iter()
         .map(|v| {
@@ -1109,34 +1299,55 @@ fn values_png(path: &Path, field: &[f32], (w, h): (u32, u32), tf: &str, log: boo
     let finite: Vec<f32> = mapped.iter().copied().filter(|v| v.is_finite()).collect();
     let lo = finite.iter().copied().fold(f32::INFINITY, f32::min);
     let hi = finite.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let domain = if lo < hi {
-        [lo, hi]
-    } else if lo.is_finite() {
-        [lo - 0.5, lo + 0.5]
-    } else {
-        [0.0, 1.0]
+    let domain = match look.domain {
+        Some(d) if log => {
+            if !(d[0] > 0.0) {
+                return Err(Error::Invalid(format!(
+                    "--log --domain {},{}: a log scale needs MIN > 0",
+                    d[0], d[1]
+                )));
+            }
+            [d[0].log10(), d[1].log10()]
+        }
+        Some(d) => d,
+        None if lo < hi => [lo, hi],
+        None if lo.is_finite() => [lo - 0.5, lo + 0.5],
+        None => [0.0, 1.0],
     };
     let table = TransferFunction::preset(tf, domain)?.table();
-    let bg = topocast::render::BACKGROUND;
+    let (bg, bg_alpha) = match look.background.unwrap_or_default() {
+        topocast::render::Background::Colour(c) => (c, 255),
+        topocast::render::Background::Transparent => ([0.0; 3], 0),
+    };
     let srgb = topocast::render::linear_to_srgb8;
     let mut img = image::RgbaImage::new(w, h);
     for (i, v) in mapped.iter().enumerate() {
         let (x, y) = (i as u32 % w, i as u32 / w);
-        let rgb = if v.is_finite() {
+        let (rgb, alpha) = if v.is_finite() {
             let u = ((v - domain[0]) / (domain[1] - domain[0])).clamp(0.0, 1.0);
             let e = table[(u * (table.len() - 1) as f32).round() as usize];
-            [e[0], e[1], e[2]]
+            ([e[0], e[1], e[2]], 255)
         } else {
-            bg
+            (bg, bg_alpha)
         };
         img.put_pixel(
             x,
             h - 1 - y,
-            image::Rgba([srgb(rgb[0]), srgb(rgb[1]), srgb(rgb[2]), 255]),
+            image::Rgba([srgb(rgb[0]), srgb(rgb[1]), srgb(rgb[2]), alpha]),
         );
     }
-    img.save(path)
-        .map_err(|e| Error::io(path, std::io::Error::other(e.to_string())))
+    let colours: Vec<[f32; 3]> = table.iter().map(|e| [e[0], e[1], e[2]]).collect();
+    let label = if log {
+        format!("log10 {label}")
+    } else {
+        label.to_string()
+    };
+    save_png_with_bar(
+        img,
+        look.colorbar
+            .then_some((colours.as_slice(), domain, label.as_str())),
+        path,
+    )
 }
 
 /// A periodic box's faces as the window of a view along `axis`.
@@ -1215,7 +1426,15 @@ fn cmd_project(args: ProjectArgs) -> Result<()> {
         topocast::data::npy::write_f32(path, &[h as usize, w as usize], &values)?;
     }
     if let Some(path) = &args.out {
-        values_png(path, &values, (w, h), &args.tf, args.log)?;
+        values_png(
+            path,
+            &values,
+            (w, h),
+            &args.tf,
+            args.log,
+            &args.look,
+            &quantity,
+        )?;
     }
     let total_ms = start.elapsed().as_secs_f64() * 1e3;
     let covered = sums.covered();
@@ -1283,7 +1502,15 @@ fn cmd_slice(args: SliceArgs) -> Result<()> {
         topocast::data::npy::write_f32(path, &[h as usize, w as usize], &field)?;
     }
     if let Some(path) = &args.out {
-        values_png(path, &field, (w, h), &args.tf, false)?;
+        values_png(
+            path,
+            &field,
+            (w, h),
+            &args.tf,
+            false,
+            &args.look,
+            &loaded.field,
+        )?;
     }
     let total_ms = start.elapsed().as_secs_f64() * 1e3;
     if let Some(path) = &args.stats {
@@ -1628,6 +1855,7 @@ fn cmd_view(args: ViewArgs) -> Result<()> {
             )
         }
     };
+    let camera = args.camera.apply(camera)?;
     topocast::app::view::run(topocast::app::view::ViewOptions {
         scene,
         particles,

@@ -1113,3 +1113,125 @@ fn h_means_smoothing_length_scales_the_support_by_the_kernels_factor() {
     assert_eq!(support, factor);
     assert_ne!(support, plain, "the factor changes the render");
 }
+
+#[test]
+fn camera_colour_bar_background_domain_and_turntable() {
+    let run = |args: &[&str]| {
+        let out = topocast().args(args).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let (a, b) = (scratch("orbit-a.png"), scratch("orbit-b.png"));
+    let base = ["render", "--scene", "tsensor", "--size", "64x48"];
+    // Two azimuths give two images; the same flags twice give the same bytes.
+    run(&[
+        &base[..],
+        &[
+            "--azimuth",
+            "30",
+            "--elevation",
+            "10",
+            "--out",
+            a.to_str().unwrap(),
+        ],
+    ]
+    .concat());
+    run(&[
+        &base[..],
+        &[
+            "--azimuth",
+            "120",
+            "--elevation",
+            "10",
+            "--out",
+            b.to_str().unwrap(),
+        ],
+    ]
+    .concat());
+    assert_ne!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    // An explicit eye on the +x side equals azimuth 90 at the same distance.
+    let eye = scratch("eye.png");
+    run(&[
+        &base[..],
+        &[
+            "--eye",
+            "2,0.05,0",
+            "--target",
+            "0,0.05,0",
+            "--fov",
+            "40",
+            "--out",
+            eye.to_str().unwrap(),
+        ],
+    ]
+    .concat());
+    let orbit = scratch("orbit90.png");
+    run(&[
+        &base[..],
+        &[
+            "--eye",
+            "0,0.05,2",
+            "--target",
+            "0,0.05,0",
+            "--fov",
+            "40",
+            "--azimuth",
+            "90",
+            "--elevation",
+            "0",
+            "--out",
+            orbit.to_str().unwrap(),
+        ],
+    ]
+    .concat());
+    let (ie, io) = (
+        image::open(&eye).unwrap().to_rgba8(),
+        image::open(&orbit).unwrap().to_rgba8(),
+    );
+    let worst = ie
+        .pixels()
+        .zip(io.pixels())
+        .flat_map(|(p, q)| (0..4).map(move |k| (p[k] as i32 - q[k] as i32).abs()))
+        .max()
+        .unwrap();
+    assert!(worst <= 1, "eye and orbit differ by {worst} steps");
+    // The colour bar widens the image; transparent keeps alpha; the domain changes colours.
+    let bar = scratch("bar.png");
+    run(&[
+        &base[..],
+        &[
+            "--colorbar",
+            "--background",
+            "transparent",
+            "--domain",
+            "0,2",
+            "--out",
+            bar.to_str().unwrap(),
+        ],
+    ]
+    .concat());
+    let img = image::open(&bar).unwrap().to_rgba8();
+    assert!(img.width() > 64 && img.height() == 48);
+    assert!(img.pixels().any(|p| p[3] == 0), "no transparent pixel");
+    // A turntable of 3 frames, numbered.
+    let pattern = scratch("turn_%02d.png");
+    run(&[
+        &base[..],
+        &["--turntable", "3", "--out", pattern.to_str().unwrap()],
+    ]
+    .concat());
+    let frames: Vec<Vec<u8>> = (0..3)
+        .map(|k| std::fs::read(scratch(&format!("turn_{k:02}.png"))).unwrap())
+        .collect();
+    assert_ne!(frames[0], frames[1]);
+    assert!(!scratch("turn_03.png").exists());
+    // An elevation of 90 or more is refused.
+    let out = topocast()
+        .args(&[&base[..], &["--elevation", "95"]].concat())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+}

@@ -544,3 +544,77 @@ pub fn text_strip(width: u32, height: u32, text: &str) -> Result<Vec<u8>> {
         .flat_map(|p| [p[0], p[1], p[2], 255])
         .collect())
 }
+
+/// A vertical colour bar, `width x height` RGBA8 on the renders' dark
+/// background: `colours` (linear RGB, the transfer function's table from
+/// its domain's low end) from bottom to top, labelled with `label` and five
+/// values across `domain`.
+pub fn colorbar_strip(
+    width: u32,
+    height: u32,
+    colours: &[[f32; 3]],
+    domain: [f32; 2],
+    label: &str,
+) -> Result<Vec<u8>> {
+    ensure_font()?;
+    let srgb = crate::render::linear_to_srgb8;
+    let bg = crate::render::BACKGROUND.map(srgb);
+    let mut rgb = vec![0u8; width as usize * height as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
+        let err = |e: plotters::drawing::DrawingAreaErrorKind<_>| Error::Unsupported(e.to_string());
+        root.fill(&RGBColor(bg[0], bg[1], bg[2])).map_err(err)?;
+        let font = (height as f64 / 28.0).clamp(9.0, 16.0);
+        let style = (FAMILY, font).into_font().color(&RGBColor(235, 235, 235));
+        let top = (font * 2.0) as i32;
+        let bottom = height as i32 - (font * 0.8) as i32;
+        let (x0, x1) = (6, 6 + (width as i32 / 5).max(8));
+        let span = (bottom - top).max(1);
+        for y in top..bottom {
+            let t = (bottom - 1 - y) as f32 / (span - 1).max(1) as f32;
+            let c =
+                colours[((t * (colours.len() - 1) as f32).round() as usize).min(colours.len() - 1)];
+            let c = c.map(srgb);
+            root.draw(&Rectangle::new(
+                [(x0, y), (x1, y + 1)],
+                RGBColor(c[0], c[1], c[2]).filled(),
+            ))
+            .map_err(err)?;
+        }
+        root.draw_text(label, &style, (4, (font * 0.4) as i32))
+            .map_err(err)?;
+        for k in 0..5 {
+            let t = k as f32 / 4.0;
+            let v = domain[0] + t * (domain[1] - domain[0]);
+            let y = bottom - 1 - (t * (span - 1) as f32) as i32;
+            root.draw(&PathElement::new(
+                vec![(x1, y), (x1 + 4, y)],
+                RGBColor(235, 235, 235),
+            ))
+            .map_err(err)?;
+            root.draw_text(&tick_label(v), &style, (x1 + 7, y - (font * 0.45) as i32))
+                .map_err(err)?;
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(rgb
+        .chunks_exact(3)
+        .flat_map(|p| [p[0], p[1], p[2], 255])
+        .collect())
+}
+
+/// A colour bar's value: plain with three decimals where that reads well, else scientific.
+fn tick_label(v: f32) -> String {
+    let a = v.abs();
+    if a == 0.0 || (1e-2..1e4).contains(&a) {
+        let s = format!("{v:.3}");
+        let s = s.trim_end_matches('0').trim_end_matches('.');
+        if s == "-0" {
+            "0".into()
+        } else {
+            s.to_string()
+        }
+    } else {
+        format!("{v:.2e}")
+    }
+}

@@ -68,6 +68,47 @@ impl Camera {
         })
     }
 
+    /// The camera's direction from its target as (azimuth, elevation) in
+    /// degrees, in the frame [`Camera::orbit`] uses.
+    pub fn angles(&self) -> (f64, f64) {
+        let (u, r0, r1) = self.orbit_frame();
+        let d = (DVec3::from(self.position) - DVec3::from(self.target)).normalize_or_zero();
+        let el = d.dot(u).clamp(-1.0, 1.0).asin().to_degrees();
+        let az = d.dot(r1).atan2(d.dot(r0)).to_degrees();
+        (az, el)
+    }
+
+    /// The same target, distance, up and fov, seen from `azimuth` degrees
+    /// around the up axis (0: from the side of +z, or of +x where up is z;
+    /// 90: a quarter turn, right-handed about up) and `elevation` degrees
+    /// above the plane normal to up (SPLASH's and ParaView's orbit angles).
+    pub fn orbit(&self, azimuth_deg: f64, elevation_deg: f64) -> crate::Result<Camera> {
+        if !(azimuth_deg.is_finite() && elevation_deg.is_finite() && elevation_deg.abs() < 90.0) {
+            return Err(crate::Error::Invalid(format!(
+                "--azimuth {azimuth_deg} --elevation {elevation_deg}: the elevation must lie within (-90, 90) degrees"
+            )));
+        }
+        let (u, r0, r1) = self.orbit_frame();
+        let target = DVec3::from(self.target);
+        let dist = (DVec3::from(self.position) - target).length();
+        let (az, el) = (azimuth_deg.to_radians(), elevation_deg.to_radians());
+        let d = el.cos() * (az.cos() * r0 + az.sin() * r1) + el.sin() * u;
+        Ok(Camera {
+            position: (target + d * dist).to_array(),
+            ..*self
+        })
+    }
+
+    /// Up, and the two directions of azimuth 0 and 90 degrees.
+    fn orbit_frame(&self) -> (DVec3, DVec3, DVec3) {
+        let u = DVec3::from(self.up).normalize_or(DVec3::Y);
+        // Azimuth 0 lies along +z (or +x where up is along z).
+        let seed = if u.z.abs() > 0.9 { DVec3::X } else { DVec3::Z };
+        let r0 = (seed - u * seed.dot(u)).normalize();
+        let r1 = u.cross(r0);
+        (u, r0, r1)
+    }
+
     /// The orthonormal view basis; an error if position equals target, up is parallel
     /// to the view direction, or the fov is outside (0, 180) degrees.
     pub fn basis(&self) -> crate::Result<CameraBasis> {
@@ -100,5 +141,43 @@ impl CameraBasis {
         let sx = (2.0 * (x as f64 + 0.5) / width as f64 - 1.0) * self.tan_half_fov * aspect;
         let sy = (1.0 - 2.0 * (y as f64 + 0.5) / height as f64) * self.tan_half_fov;
         (self.forward + sx * self.right + sy * self.up).normalize()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn orbit_angles_round_trip_and_keep_target_and_distance() {
+        let c = Camera {
+            position: [1.0, 2.0, 5.0],
+            target: [1.0, 0.0, 1.0],
+            up: [0.0, 1.0, 0.0],
+            fov_y_deg: 40.0,
+        };
+        let o = c.orbit(90.0, 0.0).unwrap();
+        // Up y: azimuth 90 stands on the +x side of the target, level with it.
+        let d = DVec3::from(o.position) - DVec3::from(o.target);
+        assert!((d.normalize() - DVec3::X).length() < 1e-12, "{d}");
+        let dist = (DVec3::from(c.position) - DVec3::from(c.target)).length();
+        assert!((d.length() - dist).abs() < 1e-12);
+        for (az, el) in [(0.0, 0.0), (37.0, 20.0), (-120.0, -45.0), (179.0, 80.0)] {
+            let (a, e) = c.orbit(az, el).unwrap().angles();
+            assert!(
+                (a - az).abs() < 1e-9 && (e - el).abs() < 1e-9,
+                "{az},{el} -> {a},{e}"
+            );
+        }
+        // Up z: azimuth 0 is the +x side.
+        let z = Camera {
+            up: [0.0, 0.0, 1.0],
+            ..c
+        }
+        .orbit(0.0, 0.0)
+        .unwrap();
+        let d = DVec3::from(z.position) - DVec3::from(z.target);
+        assert!((d.normalize() - DVec3::X).length() < 1e-12, "{d}");
+        assert!(c.orbit(0.0, 90.0).is_err());
     }
 }

@@ -305,6 +305,21 @@ pub fn linear_to_srgb(c: f32) -> f32 {
     }
 }
 
+/// What a PNG composites the image over (`--background`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Background {
+    /// An opaque linear RGB colour.
+    Colour([f32; 3]),
+    /// Nothing: the PNG keeps the image's alpha (colour un-premultiplied).
+    Transparent,
+}
+
+impl Default for Background {
+    fn default() -> Self {
+        Background::Colour(BACKGROUND)
+    }
+}
+
 impl Image {
     /// Whether any pixel's channel is NaN or infinite (a broken render).
     pub fn has_non_finite(&self) -> bool {
@@ -314,11 +329,28 @@ impl Image {
     /// 8-bit sRGB, composited over [`BACKGROUND`].
     #[cfg(feature = "png")]
     pub fn to_rgba8(&self) -> image::RgbaImage {
+        self.to_rgba8_over(Background::default())
+    }
+
+    /// 8-bit sRGB over `background`; transparent keeps the alpha, with the
+    /// colour divided by it (PNG's alpha is straight, not premultiplied).
+    #[cfg(feature = "png")]
+    pub fn to_rgba8_over(&self, background: Background) -> image::RgbaImage {
         let mut out = image::RgbaImage::new(self.width, self.height);
         for (i, px) in out.pixels_mut().enumerate() {
             let p = self.pixels[i];
-            let [r, g, b] = [0, 1, 2].map(|k| linear_to_srgb8(p[k] + (1.0 - p[3]) * BACKGROUND[k]));
-            *px = image::Rgba([r, g, b, 255]);
+            *px = match background {
+                Background::Colour(bg) => {
+                    let [r, g, b] = [0, 1, 2].map(|k| linear_to_srgb8(p[k] + (1.0 - p[3]) * bg[k]));
+                    image::Rgba([r, g, b, 255])
+                }
+                Background::Transparent => {
+                    let a = p[3].clamp(0.0, 1.0);
+                    let inv = if a > 0.0 { 1.0 / a } else { 0.0 };
+                    let [r, g, b] = [0, 1, 2].map(|k| linear_to_srgb8(p[k] * inv));
+                    image::Rgba([r, g, b, (a * 255.0).round() as u8])
+                }
+            };
         }
         out
     }

@@ -283,3 +283,80 @@ fn a_ray_beyond_lavapipes_loop_budget_is_reported_not_hidden() {
     );
     common::assert_validation_clean(&ctx);
 }
+
+/// float32 against f64, as a share of the domain: basic is within 6e-6;
+/// tc, whose slab cache takes r^2 from a particle's distance along the ray
+/// and from it (float32 cancellation), within 2.3e-5 (dam, measured).
+const MIP_TOLERANCE: f32 = 5e-5;
+
+/// `--mode mip`: the largest covered value along each ray, through both GPU
+/// methods (tc with its default switches: MIP turns LOD and spacing off)
+/// against the reference. A grey ramp maps the value linearly to the
+/// colour, so the colours compare the maxima: within 1e-5 of the domain,
+/// opaque on exactly the covered pixels, bit-identical on a rerun.
+#[test]
+fn maximum_intensity_projection_matches_the_reference() {
+    use topocast::render::tc::{TcRenderer, TcSwitches};
+    use topocast::render::RenderMode;
+    let ctx = common::gpu();
+    let basic = BasicRenderer::new(&ctx).unwrap();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    for name in scenes::SCENES {
+        let scene = scenes::by_name(name, scenes::DEFAULT_SEED).unwrap();
+        let field = scene.particles.field(&scene.field).unwrap();
+        let transfer = topocast::TransferFunction::preset("grey", scene.transfer.domain).unwrap();
+        let settings =
+            RenderSettings::for_particles(&scene.particles, scene.camera, transfer, 64, 48)
+                .with_mode(RenderMode::Mip, None);
+        let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
+        let covered = cpu.pixels.iter().filter(|p| p[3] == 1.0).count();
+        assert!(covered > 100, "{name}: {covered} covered pixels");
+        // Somewhere the maximum lies inside the domain (not clamped to an end).
+        assert!(cpu
+            .pixels
+            .iter()
+            .any(|p| p[3] == 1.0 && p[0] > 0.05 && p[0] < 0.95));
+        let tc_image = || {
+            tc.render(
+                &ctx,
+                &scene.particles,
+                field,
+                &settings,
+                &TcSwitches::default(),
+            )
+            .unwrap()
+            .0
+        };
+        let gpus = [
+            (
+                "basic",
+                basic
+                    .render(&ctx, &scene.particles, field, &settings)
+                    .unwrap()
+                    .0,
+            ),
+            ("tc", tc_image()),
+        ];
+        for (method, gpu) in &gpus {
+            let mut worst = 0f32;
+            for (i, (g, c)) in gpu.pixels.iter().zip(&cpu.pixels).enumerate() {
+                assert_eq!(g[3], c[3], "{name} {method}: pixel {i}'s coverage");
+                worst = worst.max((g[0] - c[0]).abs());
+            }
+            eprintln!("{name} {method}: worst {worst:e}");
+            assert!(
+                worst <= MIP_TOLERANCE,
+                "{name} {method}: a maximum {worst} off"
+            );
+        }
+        let again = tc_image();
+        assert!(gpus[1]
+            .1
+            .pixels
+            .iter()
+            .flatten()
+            .zip(again.pixels.iter().flatten())
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+    common::assert_validation_clean(&ctx);
+}

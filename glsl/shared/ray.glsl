@@ -41,7 +41,15 @@ float edge_fade(RenderParams p, float weight_sum) {
 // Front-to-back "over": colour is premultiplied, alpha corrected for the
 // step; `spacing`: the sample stands for that many steps (tc's adaptive
 // sample spacing).
+// MIP (limits.z 1) keeps the largest covered value in acc.x and 1 in acc.y
+// once covered; the host maps it through the transfer function
+// (Shading::mip_colour), and alpha stays 0, so no ray terminates early.
 void composite_spaced(RenderParams p, float value, float weight_sum, float spacing, inout vec4 acc) {
+    if (p.limits.z == 1u) {
+        acc.x = acc.y > 0.0 ? max(acc.x, value) : value;
+        acc.y = 1.0;
+        return;
+    }
     vec4 c = transfer_lookup(p, value);
     float alpha = (1.0 - pow(1.0 - c.a, p.forward.w * spacing)) * edge_fade(p, weight_sum);
     float w = (1.0 - acc.a) * alpha;

@@ -1090,7 +1090,7 @@ impl State {
                     let next = match self.settings.mode {
                         RenderMode::Dvr => RenderMode::Iso,
                         RenderMode::Iso => RenderMode::Mixed,
-                        RenderMode::Mixed => RenderMode::Dvr,
+                        RenderMode::Mixed | RenderMode::Mip => RenderMode::Dvr,
                     };
                     let domain = self.settings.transfer.domain;
                     self.settings = self

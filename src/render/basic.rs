@@ -34,7 +34,12 @@ pub fn render_params(settings: &RenderSettings) -> Result<RenderParams> {
             settings.kernel.gpu_id(),
             settings.interpolant.gpu_id(),
         ],
-        limits: [settings.max_steps, TABLE_SIZE as u32, 0, 0],
+        limits: [
+            settings.max_steps,
+            TABLE_SIZE as u32,
+            (settings.mode == super::RenderMode::Mip) as u32,
+            0,
+        ],
     })
 }
 
@@ -267,9 +272,9 @@ impl BasicRenderer {
     ) -> Result<(Image, RenderReport)> {
         settings.validate(particles)?;
         settings.validate_field(particles, field)?;
-        if settings.mode != super::RenderMode::Dvr {
+        if !settings.mode.is_volume() {
             return Err(Error::Unsupported(
-                "the basic raycaster renders dvr only; iso and mixed modes need --method tc or reference".into(),
+                "the basic raycaster renders dvr and mip only; iso and mixed modes need --method tc or reference".into(),
             ));
         }
         let gpu = GpuParticles::upload(ctx, particles, field)?;
@@ -278,7 +283,7 @@ impl BasicRenderer {
         let mut timer = GpuTimer::new(ctx, 8)?;
         let (stages, passes) =
             self.render_frame(ctx, &gpu, &grid, &target, settings, &mut timer)?;
-        let image = target.frame.read_image(ctx)?;
+        let image = super::mip_to_colour(target.frame.read_image(ctx)?, settings);
         let flags = target.frame.read_flags(ctx)?;
         let report = RenderReport {
             timings_ms: stages,

@@ -102,16 +102,26 @@ pub enum RenderMode {
     Iso,
     /// Volume rendering with the shaded isosurface composited in.
     Mixed,
+    /// Maximum intensity projection: the largest covered value of eq. (1)
+    /// along the ray, opaque in the transfer function's colour there (yt's
+    /// and ParaView's MIP views); exact (no LOD, every step sampled).
+    Mip,
 }
 
 impl RenderMode {
-    /// The shaders' code: 0 dvr, 1 iso, 2 mixed.
+    /// The shaders' code: 0 dvr, 1 iso, 2 mixed. MIP runs dvr's code, whose
+    /// compositing keeps the maximum instead (`RenderParams.limits.z` 1).
     pub fn code(self) -> u32 {
         match self {
-            RenderMode::Dvr => 0,
+            RenderMode::Dvr | RenderMode::Mip => 0,
             RenderMode::Iso => 1,
             RenderMode::Mixed => 2,
         }
+    }
+
+    /// Whether rays march as dvr's do (each on its own, packets not overlapping).
+    pub fn is_volume(self) -> bool {
+        matches!(self, RenderMode::Dvr | RenderMode::Mip)
     }
 }
 
@@ -303,6 +313,27 @@ pub fn linear_to_srgb(c: f32) -> f32 {
     } else {
         1.055 * c.powf(1.0 / 2.4) - 0.055
     }
+}
+
+/// A GPU frame's MIP accumulators as colours (the shaders keep the maximum,
+/// the host maps it as the reference does); other modes pass unchanged.
+pub(crate) fn mip_to_colour(mut image: Image, settings: &RenderSettings) -> Image {
+    if settings.mode != RenderMode::Mip {
+        return image;
+    }
+    let table = settings.transfer.table();
+    let [lo, hi] = settings.transfer.domain;
+    let shading = model::Shading {
+        table: &table,
+        domain_lo: lo as f64,
+        inv_range: 1.0 / (hi as f64 - lo as f64),
+        opacity_exponent: 1.0,
+        edge_weight: 0.0,
+    };
+    for p in image.pixels.iter_mut() {
+        *p = shading.mip_colour(*p);
+    }
+    image
 }
 
 /// What a PNG composites the image over (`--background`).

@@ -70,6 +70,28 @@ impl Shading<'_> {
         }
     }
 
+    /// MIP's accumulation (the twin of `composite_spaced` with
+    /// `limits.z` 1): the largest covered value in `acc[0]`, 1 in `acc[1]`.
+    pub fn keep_maximum(value: f64, acc: &mut [f64; 4]) {
+        acc[0] = if acc[1] > 0.0 {
+            acc[0].max(value)
+        } else {
+            value
+        };
+        acc[1] = 1.0;
+    }
+
+    /// A MIP pixel's colour from its accumulator: the table's colour at the
+    /// maximum, opaque; transparent where no sample was covered.
+    pub fn mip_colour(&self, acc: [f32; 4]) -> [f32; 4] {
+        if acc[1] > 0.0 {
+            let c = self.lookup(acc[0] as f64);
+            [c[0] as f32, c[1] as f32, c[2] as f32, 1.0]
+        } else {
+            [0.0; 4]
+        }
+    }
+
     /// Front-to-back "over" of one sample into `acc` (premultiplied).
     pub fn composite(&self, value: f64, weight_sum: f64, acc: &mut [f64; 4]) {
         let c = self.lookup(value);

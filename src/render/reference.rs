@@ -258,7 +258,7 @@ pub fn render(
                             let p = basis.eye + (k as f64 * step) * dir;
                             let sum = f.sum(p);
                             let value = sum.value(f.interpolant);
-                            if settings.mode != RenderMode::Dvr {
+                            if !settings.mode.is_volume() {
                                 if let (Some(v), Some(pv)) = (value, prev) {
                                     if crosses(pv, v, iso) {
                                         let g = gradient(f, &basis, settings, x, y, k, v, pv);
@@ -278,8 +278,10 @@ pub fn render(
                                 prev = value;
                             }
                             if let Some(v) = value {
-                                if settings.mode != RenderMode::Iso {
-                                    shading.composite(v, sum.denominator, &mut acc);
+                                match settings.mode {
+                                    RenderMode::Iso => {}
+                                    RenderMode::Mip => Shading::keep_maximum(v, &mut acc),
+                                    _ => shading.composite(v, sum.denominator, &mut acc),
                                 }
                             }
                             if acc[3] >= ert {
@@ -288,7 +290,12 @@ pub fn render(
                         }
                     }
                 }
-                acc.map(|c| c as f32)
+                let acc = acc.map(|c| c as f32);
+                if settings.mode == RenderMode::Mip {
+                    shading.mip_colour(acc)
+                } else {
+                    acc
+                }
             })
         })
         .collect();

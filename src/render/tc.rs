@@ -312,7 +312,7 @@ pub fn packet_rect(
 
 /// Packet stride of a render mode: iso and mixed packets overlap by one ray on each side.
 pub fn packet_stride(edge: u32, mode: RenderMode) -> u32 {
-    if mode == RenderMode::Dvr {
+    if mode.is_volume() {
         edge
     } else {
         edge - 2
@@ -569,7 +569,7 @@ impl TcRenderer {
             ..*switches
         };
         let rays_per_lane = self.rays_per_invocation(ctx, frame_rays);
-        if self.shape.edge < 4 && mode != RenderMode::Dvr {
+        if self.shape.edge < 4 && !mode.is_volume() {
             return Err(Error::Invalid(
                 "iso and mixed modes need a slab edge of at least 4 rays".into(),
             ));
@@ -819,6 +819,18 @@ impl TcRenderer {
         rebuild: bool,
         before: &mut dyn FnMut(vk::CommandBuffer, &mut GpuTimer),
     ) -> Result<Vec<(String, f64)>> {
+        // MIP is exact: no LOD, every step sampled (tolerance 0).
+        let exact;
+        let switches = if settings.mode == RenderMode::Mip {
+            exact = TcSwitches {
+                lod: false,
+                tolerance: 0.0,
+                ..*switches
+            };
+            &exact
+        } else {
+            switches
+        };
         // Where LOD cannot engage (see `lod_cannot_engage`) the variant without it renders the same image.
         let variant = TcSwitches {
             lod: switches.lod && !lod_idle,
@@ -948,7 +960,7 @@ impl TcRenderer {
             .map(|(_, t)| t)
             .sum();
         stages.insert(0, ("build".into(), build_ms));
-        let image = target.frame.read_image(ctx)?;
+        let image = super::mip_to_colour(target.frame.read_image(ctx)?, settings);
         let flags = target.frame.read_flags(ctx)?;
         let mut report = RenderReport {
             timings_ms: stages,

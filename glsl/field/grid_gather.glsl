@@ -26,10 +26,7 @@ ivec3 grid_home_cell(vec3 p, GridParams g) {
 uint gather_visited = 0u, gather_tests = 0u, gather_useful = 0u;
 
 // Adds particle j's term at x to (num, den): num sums q_i w_i (Shepard) or
-// V_i q_i w_i (SPH), den sums w_i. A shader that defines GRID_COLUMN
-// (field/project_basic.comp) sums column weights Y instead, from its own
-// column_weight(d2, h), and weighs both sums by the volume slot:
-// num += V_i q_i Y_i, den += V_i Y_i.
+// V_i q_i w_i (SPH), den sums w_i.
 void grid_add(vec3 x, uint j, uint kernel, uint interpolant, inout float num, inout float den) {
     vec4 p = texelFetch(sorted_pos_h, int(j));
     vec3 d = x - p.xyz;
@@ -37,16 +34,10 @@ void grid_add(vec3 x, uint j, uint kernel, uint interpolant, inout float num, in
     ++gather_tests;
     if (d2 < p.w * p.w) {
         ++gather_useful;
-        float q = texelFetch(sorted_value, int(j)).x;
-#ifdef GRID_COLUMN
-        float vy = texelFetch(sorted_volume, int(j)).x * column_weight(d2, p.w);
-        num += vy * q;
-        den += vy;
-#else
         float w = kernel_weight(kernel, d2, p.w);
+        float q = texelFetch(sorted_value, int(j)).x;
         num += (interpolant == 1u ? texelFetch(sorted_volume, int(j)).x * q : q) * w;
         den += w;
-#endif
     }
 }
 

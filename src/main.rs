@@ -197,26 +197,19 @@ struct CameraArgs {
 }
 
 impl CameraArgs {
+    fn change(&self) -> topocast::data::camera::CameraChange {
+        topocast::data::camera::CameraChange {
+            eye: self.eye,
+            target: self.target,
+            up: self.up,
+            fov_y_deg: self.fov,
+            azimuth_deg: self.azimuth,
+            elevation_deg: self.elevation,
+        }
+    }
+
     fn apply(&self, camera: Camera) -> Result<Camera> {
-        let mut c = camera;
-        if let Some(e) = self.eye {
-            c.position = e;
-        }
-        if let Some(t) = self.target {
-            c.target = t;
-        }
-        if let Some(u) = self.up {
-            c.up = u;
-        }
-        if let Some(f) = self.fov {
-            c.fov_y_deg = f;
-        }
-        if self.azimuth.is_some() || self.elevation.is_some() {
-            let (az, el) = c.angles();
-            c = c.orbit(self.azimuth.unwrap_or(az), self.elevation.unwrap_or(el))?;
-        }
-        c.basis()?;
-        Ok(c)
+        self.change().apply(camera)
     }
 }
 
@@ -606,6 +599,8 @@ struct BenchArgs {
     /// Simulate each scene to this time (s) with the GPU solver first: a frame of the running simulation.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     time: f64,
+    #[command(flatten)]
+    camera: CameraArgs,
 }
 
 #[derive(Args)]
@@ -1731,6 +1726,7 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
         methods: args.methods,
         tolerance: args.tolerance,
         tolerances: args.tolerances,
+        camera: args.camera.change(),
     };
     let results = topocast::app::bench::run(&ctx, &options)?;
     print!("{}", topocast::app::bench::table_markdown(&results));

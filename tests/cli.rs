@@ -515,6 +515,9 @@ fn bench_writes_results_table_and_both_charts() {
             "4,16",
             "--slab-slices",
             "1,3",
+            // The views turned: bench takes render's camera flags.
+            "--azimuth",
+            "40",
             "--out-dir",
             dir_s,
         ])

@@ -61,6 +61,9 @@ pub struct BenchOptions {
     pub tolerance: f32,
     /// The tolerances of the trade-off sweep's curve.
     pub tolerances: Vec<f32>,
+    /// Changes to every scene's view (`--azimuth`, `--eye`, ...), applied
+    /// after each camera distance's move.
+    pub camera: crate::data::camera::CameraChange,
 }
 
 impl BenchOptions {
@@ -102,6 +105,7 @@ impl BenchOptions {
             methods: Vec::new(),
             tolerance: crate::render::tc::DEFAULT_TOLERANCE,
             tolerances: TOLERANCES.to_vec(),
+            camera: Default::default(),
         }
     }
 }
@@ -612,7 +616,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
         let sort_keys_per_s = keys_per_s(sort_keys, Spread::of(&sort_ms).median_ms);
         let target = bench.target(&bench.tc, w, h)?;
         for &distance in &options.camera_distances {
-            let camera = s.camera.moved_away(distance)?;
+            let camera = options.camera.apply(s.camera.moved_away(distance)?)?;
             let settings = s.settings(camera, w, h);
             let diagonal = {
                 let (lo, hi) = s.particles.support_bounds();

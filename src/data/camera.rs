@@ -16,6 +16,53 @@ pub struct Camera {
     pub fov_y_deg: f64,
 }
 
+/// Changes a user asks of a view (`--eye`, `--target`, `--up`, `--fov`,
+/// `--azimuth`, `--elevation`): each replaces one part of it; the orbit
+/// angles turn the eye about the (new) target at its distance.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CameraChange {
+    /// The eye.
+    pub eye: Option<[f64; 3]>,
+    /// The point looked at.
+    pub target: Option<[f64; 3]>,
+    /// The up vector.
+    pub up: Option<[f64; 3]>,
+    /// Vertical field of view, degrees.
+    pub fov_y_deg: Option<f64>,
+    /// Degrees about up ([`Camera::orbit`]); the other angle kept when only one is given.
+    pub azimuth_deg: Option<f64>,
+    /// Degrees above the plane normal to up.
+    pub elevation_deg: Option<f64>,
+}
+
+impl CameraChange {
+    /// `camera` with the changes; an error for a degenerate result.
+    pub fn apply(&self, camera: Camera) -> crate::Result<Camera> {
+        let mut c = camera;
+        if let Some(e) = self.eye {
+            c.position = e;
+        }
+        if let Some(t) = self.target {
+            c.target = t;
+        }
+        if let Some(u) = self.up {
+            c.up = u;
+        }
+        if let Some(f) = self.fov_y_deg {
+            c.fov_y_deg = f;
+        }
+        if self.azimuth_deg.is_some() || self.elevation_deg.is_some() {
+            let (az, el) = c.angles();
+            c = c.orbit(
+                self.azimuth_deg.unwrap_or(az),
+                self.elevation_deg.unwrap_or(el),
+            )?;
+        }
+        c.basis()?;
+        Ok(c)
+    }
+}
+
 /// Orthonormal view basis derived from a [`Camera`].
 #[derive(Clone, Copy, Debug)]
 pub struct CameraBasis {

@@ -72,13 +72,16 @@ Read from sarracen 1.4.1's source (file: lines of the installed package):
 
 import argparse
 import datetime
+import hashlib
 import importlib.metadata
 import json
 import os
 import platform
+import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -349,8 +352,9 @@ def with_xy_images(sdf, box, window):
 
 # --- running the tools -------------------------------------------------------
 
-def run_topocast(binary, dataset, case, raw_dir, tag, repeats):
-    """Run one case `repeats` times; every run's stats, the last run's values."""
+def run_topocast(binary, dataset, case, raw_dir, tag, repeats, shown):
+    """Run one case `repeats` times; every run's stats, the last run's values.
+    `shown` is the binary's name in the report (`binary` is its snapshot)."""
     npy = raw_dir / f"{tag}.topocast.npy"
     stats_path = raw_dir / f"{tag}.topocast.stats.json"
     cmd = [binary, case["topocast"][0], *dataset["load"], *case["topocast"][1:],
@@ -370,8 +374,8 @@ def run_topocast(binary, dataset, case, raw_dir, tag, repeats):
                          timing_source=stats.get("timing_source"),
                          summary=proc.stdout.strip().splitlines()[-1:]))
     values = np.load(npy).astype(np.float64)
-    return values, dict(command=cmd, runs=runs, samples=stats["samples"],
-                        device=stats.get("device"),
+    return values, dict(command=[shown, *cmd[1:]], runs=runs,
+                        samples=stats["samples"], device=stats.get("device"),
                         fallbacks=stats.get("fallbacks"),
                         covered_samples=stats.get("covered_samples"))
 
@@ -421,18 +425,19 @@ def run_sarracen(dataset, case, repeats, backend):
     sarracen_call(kind, sdf, target, case, TINY, kernel, be)
     warmup = time.perf_counter() - t0
 
-    shipped = None
-    if kind == "proj":
-        # As a user gets it: a fresh kernel object, recompiling inside.
-        t0 = time.perf_counter()
-        sarracen_call(kind, sdf, target, case, n, CubicSplineKernel(), be)
-        shipped = time.perf_counter() - t0
-
     warm = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         values = sarracen_call(kind, sdf, target, case, n, kernel, be)
         warm.append(time.perf_counter() - t0)
+
+    shipped = None
+    if kind == "proj":
+        # As a user gets it: a fresh kernel object, recompiling inside. After
+        # the timed calls, since the next call after a compile is slower.
+        t0 = time.perf_counter()
+        sarracen_call(kind, sdf, target, case, n, CubicSplineKernel(), be)
+        shipped = time.perf_counter() - t0
 
     # The weight sum, for coverage only (not timed).
     cov_case = dict(case, sarracen=(kind, dict(case["sarracen"][1],
@@ -459,7 +464,7 @@ def compare(a, b, weight_sum):
                sarracen_only=int((~a_cov & b_cov).sum()))
     if not both.any():
         return dict(out, compared=0)
-    ref_max = float(np.abs(b[both]).max())
+    ref_max = float(np.abs(b[b_cov]).max())
     sel = both & (np.abs(b) > REL_FLOOR * ref_max)
     rel = np.abs(a[sel] - b[sel]) / np.abs(b[sel])
     worst = np.unravel_index(np.flatnonzero(sel)[np.argmax(rel)], a.shape)
@@ -524,11 +529,13 @@ def write_report(out_dir, meta, results):
           f"{meta['date']}; image {meta['size']}x{meta['size']}, grid "
           f"{meta['grid']}^3; {meta['repeats']} timed run(s) per tool and case.",
           "",
-          f"- topocast: `{meta['topocast']}` ({meta['topocast_version']}), "
-          f"device {meta['device']}",
+          f"- topocast: `{meta['topocast']}` ({meta['topocast_version']}, "
+          f"built {meta['topocast_mtime']}, sha256 "
+          f"{meta['topocast_sha256'][:12]}), device {meta['device']}",
           f"- sarracen {meta['sarracen_version']}, backend "
           f"{meta['sarracen_backend']}, numba {meta['numba_version']} with "
-          f"{meta['numba_threads']} threads, numpy {meta['numpy_version']}, "
+          f"{meta['numba_threads']} threads ({meta['numba_threading_layer']}),"
+          f" numpy {meta['numpy_version']}, "
           f"pandas {meta['pandas_version']}; {meta['cpu']} ({meta['cpus']} CPUs)",
           "",
           "## Agreement", "",
@@ -593,6 +600,11 @@ def write_report(out_dir, meta, results):
     md.append("- sarracen's uncovered pixels are 0 (np.nan_to_num), "
               "topocast's NaN; the coverage columns compare supports, not "
               "values.")
+    if "llvmpipe" in str(meta["device"]):
+        md.append("- llvmpipe (a CPU Vulkan driver): its timestamps have been "
+                  "seen out of order (negative or near-zero cast times), so "
+                  "topocast's cast column is unreliable here; trust the wall "
+                  "clock.")
     for r in results:
         bogus = r["speed"]["topocast_nonpositive_cast_ms"]
         if bogus:
@@ -652,7 +664,13 @@ def main():
     out_dir = Path(args.out)
     raw_dir = out_dir / "arrays"
     raw_dir.mkdir(parents=True, exist_ok=True)
-    binary = str(Path(args.topocast).resolve())
+    # Run a private copy: a cargo build that replaces the binary mid-run
+    # would otherwise mix two versions in one report.
+    original = Path(args.topocast).resolve()
+    snapshot_dir = tempfile.TemporaryDirectory(prefix="topocast-peers-")
+    binary = str(Path(snapshot_dir.name) / "topocast")
+    shutil.copy2(original, binary)
+    sha256 = hashlib.sha256(Path(binary).read_bytes()).hexdigest()
     version = subprocess.run([binary, "--version"], capture_output=True,
                              text=True).stdout.strip()
 
@@ -664,7 +682,8 @@ def main():
             tag = (ds["name"] + " " + case["case"]).lower()
             tag = "_".join("".join(ch if ch.isalnum() else " " for ch in tag)
                            .split())
-            a, topo = run_topocast(binary, ds, case, raw_dir, tag, args.repeats)
+            a, topo = run_topocast(binary, ds, case, raw_dir, tag,
+                                   args.repeats, str(original))
             device = device or topo["device"]
             b, wsum, sarr = run_sarracen(ds, case, args.repeats,
                                          args.sarracen_backend)
@@ -685,16 +704,21 @@ def main():
     meta = dict(
         date=datetime.datetime.now().isoformat(timespec="seconds"),
         size=args.size, grid=args.grid, repeats=args.repeats,
-        topocast=binary, topocast_version=version, device=device,
+        topocast=str(original), topocast_version=version,
+        topocast_sha256=sha256, topocast_mtime=datetime.datetime.fromtimestamp(
+            Path(binary).stat().st_mtime).isoformat(timespec="seconds"),
+        device=device,
         sarracen_version=importlib.metadata.version("sarracen"),
         sarracen_backend=results[0]["sarracen"]["backend"],
         numba_version=numba.__version__,
         numba_threads=numba.get_num_threads(),
+        numba_threading_layer=numba.threading_layer(),
         numpy_version=np.__version__, pandas_version=pd.__version__,
         python=platform.python_version(), cpu=cpu_name(),
         cpus=os.cpu_count(), rel_floor=REL_FLOOR,
         datasets={"sedov": str(SEDOV.resolve()), "dam": str(DAM.resolve())})
     write_report(out_dir, meta, results)
+    snapshot_dir.cleanup()
     print(f"wrote {out_dir / 'report.md'} and {out_dir / 'report.json'}")
 
 

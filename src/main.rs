@@ -378,7 +378,7 @@ struct SliceArgs {
     /// Write the stats JSON here.
     #[arg(long)]
     stats: Option<PathBuf>,
-    #[arg(long, value_enum, default_value_t = topocast::app::resample::Sampler::Tc)]
+    #[arg(long, value_enum, default_value_t = topocast::app::resample::Sampler::Bricks)]
     method: topocast::app::resample::Sampler,
     /// Deepest octree level for --method tc.
     #[arg(long, default_value_t = topocast::octree::DEFAULT_MAX_DEPTH)]
@@ -456,7 +456,7 @@ struct GridArgs {
     /// Write the stats JSON here.
     #[arg(long)]
     stats: Option<PathBuf>,
-    #[arg(long, value_enum, default_value_t = topocast::app::resample::Sampler::Tc)]
+    #[arg(long, value_enum, default_value_t = topocast::app::resample::Sampler::Bricks)]
     method: topocast::app::resample::Sampler,
     /// Deepest octree level for --method tc.
     #[arg(long, default_value_t = topocast::octree::DEFAULT_MAX_DEPTH)]
@@ -729,16 +729,35 @@ struct Loaded {
 }
 
 impl Loaded {
-    /// Points wrapped into the periodic box (unchanged without one).
-    fn wrap_points(&self, points: &mut [[f32; 3]]) {
+    /// Points wrapped into the periodic box (unchanged without one); whether any moved.
+    fn wrap_points(&self, points: &mut [[f32; 3]]) -> bool {
+        let mut moved = false;
         if let Some(b) = self.periodic_box {
             for p in points.iter_mut() {
                 for a in 0..3 {
                     let (lo, len) = (b[2 * a], b[2 * a + 1] - b[2 * a]);
-                    p[a] = (lo + (p[a] as f64 - lo).rem_euclid(len)) as f32;
+                    let w = (lo + (p[a] as f64 - lo).rem_euclid(len)) as f32;
+                    moved |= w != p[a];
+                    p[a] = w;
                 }
             }
         }
+        moved
+    }
+}
+
+/// The bricked sampler samples the lattice as laid out; where periodic
+/// wrapping moved points off it, tc samples the wrapped points instead.
+fn bricks_or_points(
+    method: topocast::app::resample::Sampler,
+    wrapped: bool,
+) -> topocast::app::resample::Sampler {
+    use topocast::app::resample::Sampler;
+    if method == Sampler::Bricks && wrapped {
+        eprintln!("fallback: points outside the periodic box were wrapped into it; sampling them through the octree (tc)");
+        Sampler::Tc
+    } else {
+        method
     }
 }
 
@@ -1218,7 +1237,7 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
 fn cmd_sample(args: SampleArgs) -> Result<()> {
     let loaded = load_source(&args.source)?;
     let mut points = topocast::data::particles::load_points(&args.points)?;
-    loaded.wrap_points(&mut points);
+    let _ = loaded.wrap_points(&mut points);
     let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
     let results = topocast::app::resample::evaluate(
         args.method,
@@ -1253,7 +1272,7 @@ fn resample_stats(
     let json = serde_json::json!({
         "command": command,
         "timings_ms": { "build": sampled.build_ms, "cast": sampled.cast_ms, "total": total_ms },
-        "timing_source": "wall clock",
+        "timing_source": sampled.timing_source,
         "samples": sampled.field.len(),
         "covered_samples": covered,
         "device": sampled.device,
@@ -1481,12 +1500,15 @@ fn cmd_slice(args: SliceArgs) -> Result<()> {
             .unwrap_or_else(|| resample::default_window(&loaded.particles, args.axis, w, h))
     });
     let mut points = resample::slice_points(args.axis, args.at, window, w, h);
-    loaded.wrap_points(&mut points);
-    let sampled = resample::evaluate(
-        args.method,
+    let wrapped = loaded.wrap_points(&mut points);
+    let method = bricks_or_points(args.method, wrapped);
+    let lattice = topocast::render::lattice::Lattice::plane(args.axis, args.at, window, w, h);
+    let sampled = resample::evaluate_lattice(
+        method,
         None,
         &loaded.particles,
         values,
+        &lattice,
         &points,
         args.source.kernel,
         args.source.interpolant,
@@ -1530,12 +1552,15 @@ fn cmd_grid(args: GridArgs) -> Result<()> {
         [lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]].map(f64::from)
     });
     let mut points = resample::grid_points(bounds, args.size);
-    loaded.wrap_points(&mut points);
-    let sampled = resample::evaluate(
-        args.method,
+    let wrapped = loaded.wrap_points(&mut points);
+    let method = bricks_or_points(args.method, wrapped);
+    let lattice = topocast::render::lattice::Lattice::cells(bounds, args.size);
+    let sampled = resample::evaluate_lattice(
+        method,
         None,
         &loaded.particles,
         values,
+        &lattice,
         &points,
         args.source.kernel,
         args.source.interpolant,

@@ -5,7 +5,7 @@
 
 mod common;
 
-use topocast::app::resample::{evaluate, grid_points, Sampler};
+use topocast::app::resample::{evaluate_lattice, grid_points, Sampler};
 use topocast::data::field::ColumnKernel;
 use topocast::render::projection::{
     project_reference, Axis, ColumnInputs, ColumnProjector, ColumnSums, ProjectionView, Weights,
@@ -59,12 +59,19 @@ fn slices_and_grids_in_a_periodic_box_match_the_minimum_image_brute_force() {
         .collect();
     let ctx = common::gpu();
     let scale = values.iter().fold(0f32, |m, v| m.max(v.abs())) as f64;
-    for sampler in [Sampler::Reference, Sampler::Tc, Sampler::Basic] {
-        let got = evaluate(
+    let lattice = topocast::render::lattice::Lattice::cells(BOX, [9, 7, 8]);
+    for sampler in [
+        Sampler::Reference,
+        Sampler::Bricks,
+        Sampler::Tc,
+        Sampler::Basic,
+    ] {
+        let got = evaluate_lattice(
             sampler,
             Some(&ctx),
             &images,
             &image_values,
+            &lattice,
             &points,
             kernel,
             Interpolant::Shepard,

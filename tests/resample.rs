@@ -4,7 +4,8 @@
 
 mod common;
 
-use topocast::app::resample::{evaluate, grid_points, slice_points, Axis, Sampler};
+use topocast::app::resample::{evaluate_lattice, grid_points, slice_points, Axis, Sampler};
+use topocast::render::lattice::Lattice;
 use topocast::sim::scenes;
 use topocast::{Interpolant, Kernel};
 
@@ -41,7 +42,12 @@ fn slices_and_grids_match_their_f64_twin_and_rerun_bit_identically() {
     // Random particles in the unit cube, about 30 neighbours each.
     let n = 4000;
     let h = 2.0 * (1.0 / n as f32).cbrt();
-    let owned = scenes::random_set(n, h, h, 7);
+    let mut owned = scenes::random_set(n, h, h, 7);
+    // Mass and density for the SPH interpolant: volumes 1/n fill the unit cube.
+    owned.fields.push(("density".into(), vec![1000.0; n]));
+    owned
+        .fields
+        .push(("mass".into(), vec![1000.0 / n as f32; n]));
     let set = &owned;
     let values = set.field("value").unwrap();
     let scale = values.iter().fold(0f32, |m, v| m.max(v.abs()));
@@ -50,27 +56,37 @@ fn slices_and_grids_match_their_f64_twin_and_rerun_bit_identically() {
     // Through a particle (off the lattice of the others by a little).
     let through = 0.5013;
     let slice = slice_points(Axis::Y, through, window, 61, 47);
+    let slice_lattice = Lattice::plane(Axis::Y, through, window, 61, 47);
     let bounds = [lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]].map(f64::from);
     let grid = grid_points(bounds, [23, 17, 19]);
+    let grid_lattice = Lattice::cells(bounds, [23, 17, 19]);
     let ctx = common::gpu();
-    for (what, points) in [("slice", &slice), ("grid", &grid)] {
-        for kernel in [Kernel::WendlandC2, Kernel::QuinticSpline] {
+    for (what, points, lattice) in [
+        ("slice", &slice, &slice_lattice),
+        ("grid", &grid, &grid_lattice),
+    ] {
+        for (kernel, interpolant) in [
+            (Kernel::WendlandC2, Interpolant::Shepard),
+            (Kernel::QuinticSpline, Interpolant::Shepard),
+            (Kernel::CubicSpline, Interpolant::Sph),
+        ] {
             let run = |s| {
-                evaluate(
+                evaluate_lattice(
                     s,
                     Some(&ctx),
                     set,
                     values,
+                    lattice,
                     points,
                     kernel,
-                    Interpolant::Shepard,
+                    interpolant,
                     8,
                 )
                 .unwrap()
                 .values()
             };
             let cpu = run(Sampler::Reference);
-            for sampler in [Sampler::Tc, Sampler::Basic] {
+            for sampler in [Sampler::Bricks, Sampler::Tc, Sampler::Basic] {
                 let gpu = run(sampler);
                 agree(&format!("{what} {kernel:?} {sampler:?}"), &gpu, &cpu, scale);
                 let again = run(sampler);

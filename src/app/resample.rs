@@ -16,6 +16,9 @@ pub use crate::render::projection::Axis;
 /// Which sampling path evaluates the points.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Sampler {
+    /// GPU, the lattice binned into bricks, each brick's particles read by
+    /// subgroup rounds (slices and grids; `render::lattice`).
+    Bricks,
     /// GPU, through the octree's influence cache (full detail, no LOD).
     Tc,
     /// GPU, uniform-grid gather.
@@ -99,6 +102,8 @@ pub struct Sampled {
     pub device: String,
     /// GPU bytes the method held (0 for the reference).
     pub memory_bytes: u64,
+    /// How `build_ms` and `cast_ms` were measured.
+    pub timing_source: &'static str,
 }
 
 impl Sampled {
@@ -136,6 +141,10 @@ pub fn evaluate(
             .collect()
     };
     match sampler {
+        Sampler::Bricks => Err(Error::Invalid(
+            "--method bricks samples the lattices of slice and grid; use --method tc for points"
+                .into(),
+        )),
         Sampler::Reference => {
             let start = Instant::now();
             let f = ReferenceField::new(set, values, kernel, interpolant);
@@ -151,6 +160,7 @@ pub fn evaluate(
                 cast_ms: start.elapsed().as_secs_f64() * 1e3,
                 device: "cpu (f64 reference)".into(),
                 memory_bytes: 0,
+                timing_source: "wall clock",
             })
         }
         Sampler::Tc => {
@@ -181,6 +191,7 @@ pub fn evaluate(
                 cast_ms: start.elapsed().as_secs_f64() * 1e3,
                 device: ctx.info().name.clone(),
                 memory_bytes: built.tree.bytes() + built.particles.bytes(),
+                timing_source: "wall clock",
             })
         }
         Sampler::Basic => {
@@ -201,9 +212,66 @@ pub fn evaluate(
                 cast_ms: start.elapsed().as_secs_f64() * 1e3,
                 device: ctx.info().name.clone(),
                 memory_bytes: ctx.memory_in_use(),
+                timing_source: "wall clock",
             })
         }
     }
+}
+
+/// As [`evaluate`] at the points of `lattice` (`slice_points`' and
+/// `grid_points`' layout): [`Sampler::Bricks`] samples the lattice itself,
+/// the others its points.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_lattice(
+    sampler: Sampler,
+    ctx: Option<&Context>,
+    set: &ParticleSet,
+    values: &[f32],
+    lattice: &crate::render::lattice::Lattice,
+    points: &[[f32; 3]],
+    kernel: Kernel,
+    interpolant: Interpolant,
+    max_depth: u32,
+) -> Result<Sampled> {
+    if sampler != Sampler::Bricks {
+        return evaluate(
+            sampler,
+            ctx,
+            set,
+            values,
+            points,
+            kernel,
+            interpolant,
+            max_depth,
+        );
+    }
+    let volumes = match interpolant {
+        Interpolant::Sph => set.volumes().ok_or_else(|| {
+            Error::Invalid("the SPH interpolant needs 'mass' and 'density' fields".into())
+        })?,
+        Interpolant::Shepard => vec![1.0; set.len()],
+    };
+    let own;
+    let ctx = match ctx {
+        Some(c) => c,
+        None => {
+            own = Context::new()?;
+            &own
+        }
+    };
+    let sampler = crate::render::lattice::LatticeSampler::new(ctx)?;
+    let (sums, times) = sampler.sample(ctx, set, values, &volumes, kernel, interpolant, lattice)?;
+    Ok(Sampled {
+        field: sums
+            .iter()
+            .map(|s| crate::data::field::FieldSum::from_gpu(*s).value(interpolant))
+            .collect(),
+        build_ms: times.build_ms,
+        cast_ms: times.cast_ms,
+        device: ctx.info().name.clone(),
+        memory_bytes: times.memory_bytes,
+        timing_source: "vulkan timestamps",
+    })
 }
 
 /// VTK XML ImageData (ParaView reads it): one float32 point array named

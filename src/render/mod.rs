@@ -5,6 +5,7 @@
 
 pub mod basic;
 pub mod grid;
+pub mod lattice;
 pub mod metrics;
 pub mod model;
 pub mod occupancy;

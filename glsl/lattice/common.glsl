@@ -1,0 +1,45 @@
+// Sampling a regular lattice of points through bricks of it (`project`,
+// `slice`, `grid` on the GPU): the push constants, and each particle's box
+// of bricks. Coordinates are in the lattice's axes (a0, a1, a2): the host
+// uploads each particle as (its coordinates on a0, a1, a2, its support h).
+// Point (i0, i1, i2) lies at first + i * spacing, output index
+// (i2 * n1 + i1) * n0 + i0. A column lattice (`project`) has one point
+// along a2 and integrates the particles along it: their a2 is ignored.
+// CPU twin: src/render/lattice.rs (brick_box, Bricks).
+#ifndef TOPOCAST_LATTICE_COMMON_GLSL
+#define TOPOCAST_LATTICE_COMMON_GLSL
+
+const uint LATTICE_COLUMN = 0u;   // sum_i w_i q_i Y_i(r_perp) and sum_i w_i Y_i
+const uint LATTICE_POINTS = 1u;   // eq. (1)'s sums at each point
+
+layout(push_constant) uniform Push {
+    vec4 first;     // xyz: point (0, 0, 0)
+    vec4 spacing;   // xyz: the step along a0, a1, a2
+    uvec4 dims;     // xyz: points along a0, a1, a2; w: particles
+    uvec4 brick;    // xyz: a brick's edge in points (multiples of the workgroup's block); w: bricks along a0
+    uvec4 bricks;   // x: bricks along a1, y: along a2, z: the column table's steps, w: pairs
+    uvec4 mode;     // x: LATTICE_COLUMN or LATTICE_POINTS, y: kernel, z: interpolant (0 Shepard, 1 SPH), w: pass (x-z: also the gather's specialization)
+    uint budget;    // loop iterations a pass may spend per SIMD batch
+} pc;
+
+// The bricks whose points may lie within a support of h at p: the points'
+// range widened by one on each side against rounding; x > (empty) where
+// the support misses the lattice or h <= 0. Returns lo in .xyz of the
+// first, hi in the second.
+bool brick_box(vec3 p, float h, out uvec3 lo, out uvec3 hi) {
+    vec3 a = ceil((p - h - pc.first.xyz) / pc.spacing.xyz) - 1.0;
+    vec3 b = floor((p + h - pc.first.xyz) / pc.spacing.xyz) + 1.0;
+    vec3 top = vec3(pc.dims.xyz) - 1.0;
+    if (pc.mode.x == LATTICE_COLUMN) {   // a column meets every particle along a2
+        a.z = 0.0;
+        b.z = 0.0;
+    }
+    lo = uvec3(0u);
+    hi = uvec3(0u);
+    if (!(h > 0.0) || any(greaterThan(a, top)) || any(lessThan(b, vec3(0.0)))) return false;
+    lo = uvec3(clamp(a, vec3(0.0), top)) / pc.brick.xyz;
+    hi = uvec3(clamp(b, vec3(0.0), top)) / pc.brick.xyz;
+    return true;
+}
+
+#endif

@@ -1,0 +1,122 @@
+#version 460
+// Sampling a lattice through bricks (lattice/common.glsl): per point, the
+// sums over its brick's list of particles (sorted pairs; lattice/pairs.comp).
+//  - columns (`project`): sum_i w_i q_i Y_i(r_perp) and sum_i w_i Y_i, with
+//    Y the kernel integrated along a2, from a table in u = r_perp^2 / h^2
+//    (src/data/field.rs, ColumnKernel: norm * F(u));
+//  - points (`slice`, `grid`): eq. (1)'s numerator (q_i W_i, or V_i q_i W_i
+//    for the SPH interpolant, V_i = w_i) and sum_i W_i.
+// A workgroup is a block of 64 points (8x8x1 on a one-layer lattice, else
+// 4x4x4) inside one brick, so its subgroups walk one list together: each
+// round an invocation reads one pair's particle (one gather per quantity
+// for the subgroup) and every invocation takes each by shuffle. Writes
+// (numerator, denominator). Resumable: a pass spends at most `budget`
+// iterations per SIMD batch and the next pass goes on.
+// CPU twins: src/render/projection.rs (project_reference) and the f64
+// reference field (src/render/reference.rs).
+#extension GL_KHR_shader_subgroup_shuffle : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
+#extension GL_KHR_shader_subgroup_vote : require
+#include "lattice/common.glsl"
+#include "shared/kernels.glsl"
+
+layout(local_size_x = 64) in;   // 1-D: lavapipe numbers subgroups reliably only in 1-D workgroups
+
+// What the gather sums, as specialization constants: each variant holds
+// only its own per-test code (lavapipe runs both sides of a branch).
+layout(constant_id = 0) const uint MODE = 0u;          // LATTICE_COLUMN or LATTICE_POINTS
+layout(constant_id = 1) const uint KERNEL = 0u;        // KERNEL_* of shared/kernels.glsl
+layout(constant_id = 2) const uint INTERPOLANT = 0u;   // 0 Shepard, 1 SPH
+
+layout(std430, set = 0, binding = 0) readonly buffer BrickStart { uint brick_start[]; };
+layout(std430, set = 0, binding = 1) readonly buffer BrickEnd { uint brick_end[]; };
+layout(set = 0, binding = 2) uniform usamplerBuffer order;   // per pair in brick order: its particle
+layout(set = 0, binding = 3) uniform samplerBuffer pos_h;    // per particle: a0, a1, a2, h
+layout(set = 0, binding = 4) uniform samplerBuffer q_values;
+layout(set = 0, binding = 5) uniform samplerBuffer w_values;
+layout(set = 0, binding = 6) uniform samplerBuffer column_table;   // norm * F(u), steps + 1 texels
+layout(std430, set = 0, binding = 7) buffer Samples { vec2 samples[]; };   // also the sums between passes
+// Per point: the next pair of its brick's list; 0xFFFFFFFF once finished.
+layout(std430, set = 0, binding = 8) buffer GatherState { uint next_pair[]; };
+// Per pass: points it left unfinished.
+layout(std430, set = 0, binding = 9) buffer Unfinished { uint unfinished[]; };
+
+const uint DONE = 0xFFFFFFFFu;
+
+// Y(r_perp, h) from u = r_perp^2 / h^2 < 1 and 1 / h^2: the table at u,
+// linearly interpolated, times 1 / h^2.
+float column_weight(float u, float inv_h2) {
+    float x = u * float(pc.bricks.z);
+    float i = min(floor(x), float(pc.bricks.z - 1u));
+    float a = texelFetch(column_table, int(i)).x;
+    float b = texelFetch(column_table, int(i) + 1).x;
+    return mix(a, b, x - i) * inv_h2;
+}
+
+void main() {
+    uvec3 block = pc.dims.z == 1u ? uvec3(8u, 8u, 1u) : uvec3(4u);
+    uint l = gl_LocalInvocationID.x;
+    uvec3 at = gl_WorkGroupID.xyz * block + uvec3(l % block.x, (l / block.x) % block.y, l / (block.x * block.y));
+    bool inside = all(lessThan(at, pc.dims.xyz));
+    uint point = (at.z * pc.dims.y + at.y) * pc.dims.x + at.x;
+    // The brick of the nearest point in the lattice: the same for the whole
+    // subgroup (a block lies in one brick, bricks being multiples of blocks).
+    uvec3 near = min(at, pc.dims.xyz - 1u);
+    uvec3 b = near / pc.brick.xyz;
+    uint brick = (b.z * pc.bricks.x + b.y) * pc.brick.w + b.x;
+    uint start = brick_start[brick];
+    uint end = max(min(brick_end[brick], pc.bricks.w), start);   // bounded even for a corrupt table
+    uint mine_next = start;
+    vec2 s = vec2(0.0);
+    if (pc.mode.w > 0u && inside) {
+        mine_next = next_pair[point];
+        s = samples[point];
+    }
+    // Points outside the lattice still take part in the subgroup's rounds
+    // (their reads serve the others) but keep nothing.
+    bool keeps = inside && mine_next != DONE;
+    uint j = subgroupMin(keeps ? mine_next : DONE);
+    if (j == DONE) return;
+    j = clamp(j, start, end);
+    vec3 c = pc.first.xyz + vec3(at) * pc.spacing.xyz;
+    const bool column = MODE == LATTICE_COLUMN;
+    const bool sph = INTERPOLANT == 1u;
+    uint size = gl_SubgroupSize;
+    uint rounds = min((end - j + size - 1u) / size, max(pc.budget / (size + 2u), 1u));
+    for (uint n = 0u; n < rounds; ++n, j += size) {
+        // (a0, a1, a2, 1 / h^2) and (q, w, 1 / h^3): once per pair, not per
+        // test; past the list's end all 0, which adds nothing.
+        uint mine = j + gl_SubgroupInvocationID;
+        vec4 p = vec4(0.0);
+        vec3 aux = vec3(0.0);
+        if (mine < end) {
+            uint i = texelFetch(order, int(mine)).x;
+            p = texelFetch(pos_h, int(i));
+            float inv_h = 1.0 / p.w;
+            p.w = inv_h * inv_h;
+            aux = vec3(texelFetch(q_values, int(i)).x, texelFetch(w_values, int(i)).x, p.w * inv_h);
+        }
+        for (uint k = 0u; k < size; ++k) {
+            vec4 pk = subgroupShuffle(p, k);
+            vec3 ak = subgroupShuffle(aux, k);
+            vec3 r = c - pk.xyz;
+            if (column) r.z = 0.0;
+            float u = dot(r, r) * pk.w;
+            if (u < 1.0) {
+                if (column) {
+                    float wy = ak.y * column_weight(u, pk.w);
+                    s += vec2(wy * ak.x, wy);
+                } else {
+                    float w = kernel_weight_q(KERNEL, sqrt(u), ak.z);
+                    s += vec2((sph ? ak.y * ak.x : ak.x) * w, w);
+                }
+            }
+        }
+    }
+    j = min(j, end);
+    if (!keeps) return;
+    samples[point] = s;
+    bool finished = j >= end;
+    next_pair[point] = finished ? DONE : j;
+    if (!finished) atomicAdd(unfinished[pc.mode.w], 1u);
+}

@@ -336,7 +336,7 @@ fn render_modes_reach_the_stats_and_basic_refuses_iso() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
-    assert!(stderr.contains("dvr only"), "{stderr}");
+    assert!(stderr.contains("dvr and mip only"), "{stderr}");
 }
 
 /// Runs topocast with `args`, asserts it succeeded and parses its stdout as JSON.

@@ -11,7 +11,7 @@ use crate::render::reference::ReferenceField;
 use crate::{Interpolant, Kernel, ParticleSet};
 use std::time::Instant;
 
-pub use crate::render::projection::Axis;
+pub use crate::render::lattice::Axis;
 
 /// Which sampling path evaluates the points.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]

@@ -14,10 +14,40 @@ use crate::error::{Error, Result};
 use crate::gpu::scan::{CountSource, Scan, ScanScratch};
 use crate::gpu::sort::{RadixSort, SortScratch};
 use crate::gpu::{Buffer, ComputeStage, Context, GpuTimer};
-use crate::render::projection::{Axis, ProjectionView};
 use crate::render::{finish_passes, MAX_PASSES, PASS_BUDGET};
 use ash::vk;
 use std::cell::Cell;
+
+/// A coordinate axis: the line of sight of a projection, the normal of a slice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum Axis {
+    /// x.
+    X,
+    /// y.
+    Y,
+    /// z.
+    Z,
+}
+
+impl Axis {
+    /// The axis's index: x 0, y 1, z 2.
+    pub fn index(self) -> usize {
+        match self {
+            Axis::X => 0,
+            Axis::Y => 1,
+            Axis::Z => 2,
+        }
+    }
+
+    /// The image's (horizontal, vertical) axes: the other two in cyclic
+    /// order (z: (x, y), x: (y, z), y: (z, x)).
+    pub fn image_axes(self) -> (usize, usize) {
+        let a = self.index();
+        ((a + 1) % 3, (a + 2) % 3)
+    }
+}
 
 /// A regular lattice of points in the world axes `axes` (a0, a1, a2):
 /// point (i0, i1, i2) at `first + i * spacing`, output index
@@ -38,14 +68,6 @@ pub struct Lattice {
 }
 
 impl Lattice {
-    /// The pixel centres of a projection, integrating along its axis.
-    pub fn columns(view: &ProjectionView) -> Self {
-        Lattice {
-            column: true,
-            ..Self::plane(view.axis, 0.0, view.window, view.width, view.height)
-        }
-    }
-
     /// The pixel centres of a slice at `axis = at` (`app::resample::slice_points`' layout).
     pub fn plane(axis: Axis, at: f64, window: [f64; 4], width: u32, height: u32) -> Self {
         let (u, v) = axis.image_axes();
@@ -452,7 +474,8 @@ impl LatticeSampler {
         })?;
         let marks = timer.read()?;
         build_ms += mark_ms(&marks, "build");
-        let cast_ms = mark_ms(&marks, "cast") - mark_ms(&marks, "build");
+        // GpuTimer::read gives each mark the time since the one before.
+        let cast_ms = mark_ms(&marks, "cast");
         let passes = finish_passes(
             &format!("lattice: the gathers at {points} points"),
             "use --method reference",

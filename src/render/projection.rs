@@ -13,36 +13,7 @@ use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::render::lattice::{Lattice, LatticeSampler, LatticeTimes};
 
-/// A coordinate axis: the line of sight of a projection, the normal of a slice.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
-#[serde(rename_all = "kebab-case")]
-pub enum Axis {
-    /// x.
-    X,
-    /// y.
-    Y,
-    /// z.
-    Z,
-}
-
-impl Axis {
-    /// The axis's index: x 0, y 1, z 2.
-    pub fn index(self) -> usize {
-        match self {
-            Axis::X => 0,
-            Axis::Y => 1,
-            Axis::Z => 2,
-        }
-    }
-
-    /// The image's (horizontal, vertical) axes: the other two in cyclic
-    /// order (z: (x, y), x: (y, z), y: (z, x)).
-    pub fn image_axes(self) -> (usize, usize) {
-        let a = self.index();
-        ((a + 1) % 3, (a + 2) % 3)
-    }
-}
+pub use crate::render::lattice::Axis;
 
 /// The per-particle weight `w_i` of a projection (`--weights`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -197,6 +168,14 @@ pub fn project_reference(
     out
 }
 
+/// The pixel centres of a projection as a lattice integrating along its axis.
+pub fn column_lattice(view: &ProjectionView) -> Lattice {
+    Lattice {
+        column: true,
+        ..Lattice::plane(view.axis, 0.0, view.window, view.width, view.height)
+    }
+}
+
 /// The GPU path of projections: a column lattice through the bricked
 /// sampler ([`LatticeSampler`]), whose pipelines it holds.
 pub struct ColumnProjector {
@@ -227,7 +206,7 @@ impl ColumnProjector {
             &inputs.w,
             kernel,
             crate::Interpolant::Shepard,
-            &Lattice::columns(view),
+            &column_lattice(view),
         )
     }
 }

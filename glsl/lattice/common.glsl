@@ -22,20 +22,42 @@ layout(push_constant) uniform Push {
     uint budget;    // loop iterations a pass may spend per SIMD batch
 } pc;
 
+// The workgroup's block of 64 points: 8x8x1 on a one-layer lattice, else
+// 4x4x4 (Lattice::block).
+uvec3 lattice_block() {
+    return pc.dims.z == 1u ? uvec3(8u, 8u, 1u) : uvec3(4u);
+}
+
 // The bricks whose points may lie within a support of h at p: the points'
 // range widened by one on each side against rounding; x > (empty) where
 // the support misses the lattice or h <= 0. Returns lo in .xyz of the
 // first, hi in the second.
 bool brick_box(vec3 p, float h, out uvec3 lo, out uvec3 hi) {
-    vec3 a = ceil((p - h - pc.first.xyz) / pc.spacing.xyz) - 1.0;
-    vec3 b = floor((p + h - pc.first.xyz) / pc.spacing.xyz) + 1.0;
+    // On a one-layer lattice of points (a slice) the support meets the
+    // plane in a disc: its radius bounds the box (grown a little for the
+    // float rounding of the gather's own test).
+    float r = h;
+    if (pc.mode.x == LATTICE_POINTS && pc.dims.z == 1u) {
+        float dz = p.z - pc.first.z;
+        r = sqrt(max(h * h - dz * dz, 0.0)) * (1.0 + 1.0e-5) + 1.0e-6 * h;
+    }
+    vec3 ext = vec3(r, r, h);
+    vec3 a = ceil((p - ext - pc.first.xyz) / pc.spacing.xyz) - 1.0;
+    vec3 b = floor((p + ext - pc.first.xyz) / pc.spacing.xyz) + 1.0;
     vec3 top = vec3(pc.dims.xyz) - 1.0;
+    lo = uvec3(0u);
+    hi = uvec3(0u);
     if (pc.mode.x == LATTICE_COLUMN) {   // a column meets every particle along a2
         a.z = 0.0;
         b.z = 0.0;
+    } else if (pc.dims.z == 1u) {
+        // One layer (a slice): the plane itself, which a support meets only
+        // within h of it (a2's spacing means nothing; widening by a point
+        // would take in every particle within h + 1 of it).
+        if (!(abs(p.z - pc.first.z) <= h * (1.0 + 1.0e-6))) return false;
+        a.z = 0.0;
+        b.z = 0.0;
     }
-    lo = uvec3(0u);
-    hi = uvec3(0u);
     if (!(h > 0.0) || any(greaterThan(a, top)) || any(lessThan(b, vec3(0.0)))) return false;
     lo = uvec3(clamp(a, vec3(0.0), top)) / pc.brick.xyz;
     hi = uvec3(clamp(b, vec3(0.0), top)) / pc.brick.xyz;

@@ -7,7 +7,8 @@
 //  - points (`slice`, `grid`): eq. (1)'s numerator (q_i W_i, or V_i q_i W_i
 //    for the SPH interpolant, V_i = w_i) and sum_i W_i.
 // A workgroup is a block of 64 points (8x8x1 on a one-layer lattice, else
-// 4x4x4) inside one brick, so its subgroups walk one list together: each
+// 4x4x4; only blocks whose brick holds pairs, lattice/blocks.comp) inside
+// one brick, so its subgroups walk one list together: each
 // round an invocation reads one pair's particle (one gather per quantity
 // for the subgroup) and every invocation takes each by shuffle. Writes
 // (numerator, denominator). Resumable: a pass spends at most `budget`
@@ -40,6 +41,11 @@ layout(std430, set = 0, binding = 7) buffer Samples { vec2 samples[]; };   // al
 layout(std430, set = 0, binding = 8) buffer GatherState { uint next_pair[]; };
 // Per pass: points it left unfinished.
 layout(std430, set = 0, binding = 9) buffer Unfinished { uint unfinished[]; };
+// The blocks to sample (lattice/blocks.comp): one workgroup each, in rows
+// of LIST_ROW workgroups; their count in the dispatch buffer's w.
+layout(std430, set = 0, binding = 10) readonly buffer Blocks { uint blocks[]; };
+layout(std430, set = 0, binding = 11) readonly buffer Dispatch { uvec4 dispatch_args; };
+const uint LIST_ROW = 32768u;   // as lattice/dispatch.comp
 
 const uint DONE = 0xFFFFFFFFu;
 
@@ -54,9 +60,14 @@ float column_weight(float u, float inv_h2) {
 }
 
 void main() {
-    uvec3 block = pc.dims.z == 1u ? uvec3(8u, 8u, 1u) : uvec3(4u);
+    uvec3 block = lattice_block();
+    uvec3 grid = (pc.dims.xyz + block - 1u) / block;
+    uint listed = gl_WorkGroupID.y * LIST_ROW + gl_WorkGroupID.x;
+    if (listed >= dispatch_args.w) return;   // the last row's tail
+    uint id = blocks[listed];
+    uvec3 block_at = uvec3(id % grid.x, (id / grid.x) % grid.y, id / (grid.x * grid.y));
     uint l = gl_LocalInvocationID.x;
-    uvec3 at = gl_WorkGroupID.xyz * block + uvec3(l % block.x, (l / block.x) % block.y, l / (block.x * block.y));
+    uvec3 at = block_at * block + uvec3(l % block.x, (l / block.x) % block.y, l / (block.x * block.y));
     bool inside = all(lessThan(at, pc.dims.xyz));
     uint point = (at.z * pc.dims.y + at.y) * pc.dims.x + at.x;
     // The brick of the nearest point in the lattice: the same for the whole

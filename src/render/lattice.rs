@@ -216,6 +216,8 @@ pub struct LatticeSampler {
     count: ComputeStage,
     pairs: ComputeStage,
     ranges: ComputeStage,
+    blocks: ComputeStage,
+    dispatch: ComputeStage,
     gathers: std::cell::RefCell<Vec<([u32; 3], std::rc::Rc<ComputeStage>)>>,
     scan: Scan,
     sort: RadixSort,
@@ -228,6 +230,8 @@ impl LatticeSampler {
             count: ComputeStage::new(ctx, "lattice/count", &[])?,
             pairs: ComputeStage::new(ctx, "lattice/pairs", &[])?,
             ranges: ComputeStage::new(ctx, "lattice/ranges", &[])?,
+            blocks: ComputeStage::new(ctx, "lattice/blocks", &[])?,
+            dispatch: ComputeStage::new(ctx, "lattice/dispatch", &[])?,
             gathers: Default::default(),
             scan: Scan::new(ctx)?,
             sort: RadixSort::new(ctx)?,
@@ -414,6 +418,10 @@ impl LatticeSampler {
             held(ctx.storage_buffer("lattice unfinished points per pass", MAX_PASSES as u64 * 4)?);
         let block = lattice.block();
         let groups = [0, 1, 2].map(|a| lattice.dims[a].div_ceil(block[a]));
+        let block_count = groups[0] * groups[1] * groups[2];
+        let block_list =
+            held(ctx.storage_buffer("lattice blocks to sample", block_count as u64 * 4)?);
+        let dispatch = held(ctx.storage_buffer("lattice gather dispatch", 16)?);
         let gather = self.gather(ctx, [push.mode[0], push.mode[1], push.mode[2]])?;
         let gather_buffers = [
             &brick_start,
@@ -426,12 +434,20 @@ impl LatticeSampler {
             &out,
             &state,
             &unfinished,
+            &block_list,
+            &dispatch,
         ];
         let record_passes = |cmd: vk::CommandBuffer, first: u32| {
             for pass in first..first + PASSES_PER_SUBMIT {
                 let mut push = push;
                 push.mode[3] = pass;
-                gather.dispatch(cmd, &gather_buffers, bytemuck::bytes_of(&push), groups);
+                gather.dispatch_indirect(
+                    cmd,
+                    &gather_buffers,
+                    bytemuck::bytes_of(&push),
+                    &dispatch,
+                    0,
+                );
                 ctx.compute_barrier(cmd);
             }
         };
@@ -441,6 +457,9 @@ impl LatticeSampler {
             ctx.cmd_fill(cmd, &unfinished, 0);
             ctx.cmd_fill(cmd, &brick_start, 0);
             ctx.cmd_fill(cmd, &brick_end, 0);
+            // Points of blocks that are never launched keep (0, 0): no coverage.
+            ctx.cmd_fill(cmd, &out, 0);
+            ctx.cmd_write_u32(cmd, &dispatch, 0, &[0, 1, 1, 0]);
             ctx.compute_barrier(cmd);
             timer.begin(cmd);
             timer.mark(cmd, "start");
@@ -465,6 +484,15 @@ impl LatticeSampler {
                     bytemuck::bytes_of(&[pairs as u32, total]),
                     [self.ranges.groups_for(pairs as u32), 1, 1],
                 );
+                ctx.compute_barrier(cmd);
+                self.blocks.dispatch(
+                    cmd,
+                    &[&brick_start, &brick_end, &dispatch, &block_list],
+                    bytemuck::bytes_of(&push),
+                    [self.blocks.groups_for(block_count), 1, 1],
+                );
+                ctx.compute_barrier(cmd);
+                self.dispatch.dispatch(cmd, &[&dispatch], &[], [1, 1, 1]);
                 ctx.compute_barrier(cmd);
             }
             timer.mark(cmd, "build");

@@ -201,3 +201,60 @@ fn grid_and_slice_write_npy_vti_png_and_stats() {
     let bytes = std::fs::read(&snpy).unwrap();
     assert!(String::from_utf8_lossy(&bytes[10..128]).contains("'shape': (30, 40)"));
 }
+
+#[test]
+fn a_lattice_of_more_blocks_than_one_dispatch_row_is_sampled_whole() {
+    // 132^3 points: 33^3 = 35,937 blocks of 4^3, more than the 32,768
+    // workgroups of one row of the gather's indirect dispatch.
+    // The SPH interpolant: where only a support's rim reaches a point,
+    // Shepard's ratio of two float32 sums of near-zero weights is off by up
+    // to a few 1e-5 in every GPU path, which is not what this test is about.
+    let n = 3000;
+    let h = 2.0 * (1.0 / n as f32).cbrt();
+    let mut set = scenes::random_set(n, h, h, 9);
+    set.fields.push(("density".into(), vec![1000.0; n]));
+    set.fields.push(("mass".into(), vec![1000.0 / n as f32; n]));
+    let values = set.field("value").unwrap();
+    let scale = values.iter().fold(0f32, |m, v| m.max(v.abs()));
+    let (lo, hi) = set.support_bounds();
+    let bounds = [lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]].map(f64::from);
+    let size = [132, 132, 132];
+    let lattice = Lattice::cells(bounds, size);
+    let blocks: u32 = lattice
+        .dims
+        .iter()
+        .zip(lattice.block())
+        .map(|(d, b)| d.div_ceil(b))
+        .product();
+    assert!(blocks > 32768, "{blocks} blocks");
+    let points = grid_points(bounds, size);
+    let ctx = common::gpu();
+    let run = |s| {
+        evaluate_lattice(
+            s,
+            Some(&ctx),
+            &set,
+            values,
+            &lattice,
+            &points,
+            Kernel::WendlandC2,
+            Interpolant::Sph,
+            8,
+        )
+        .unwrap()
+        .values()
+    };
+    let gpu = run(Sampler::Bricks);
+    let cpu = run(Sampler::Reference);
+    agree("132^3 grid, bricks", &gpu, &cpu, scale);
+    // The last points (the last row's blocks) are covered where the twin is.
+    let tail = &gpu[gpu.len() - 132 * 132..];
+    assert_eq!(
+        tail.iter().filter(|v| v.is_nan()).count(),
+        cpu[cpu.len() - 132 * 132..]
+            .iter()
+            .filter(|v| v.is_nan())
+            .count()
+    );
+    common::assert_validation_clean(&ctx);
+}

@@ -360,24 +360,8 @@ struct SliceArgs {
     /// The plane's coordinate on --axis.
     #[arg(long, allow_hyphen_values = true)]
     at: f64,
-    /// Pixels WIDTHxHEIGHT.
-    #[arg(long, default_value = "512x512", value_parser = parse_size)]
-    size: (u32, u32),
-    /// XMIN,XMAX,YMIN,YMAX on the image axes (default: the supports' extent, square pixels).
-    #[arg(long, value_parser = parse_window, allow_hyphen_values = true)]
-    window: Option<[f64; 4]>,
-    /// The values as float32 .npy, shape (HEIGHT, WIDTH), row 0 at YMIN.
-    #[arg(long)]
-    values: Option<PathBuf>,
-    /// A PNG of the values through the transfer function's colours (YMIN at the bottom; NaN as the background).
-    #[arg(long)]
-    out: Option<PathBuf>,
-    /// Transfer-function preset for --out (its colours over the values' range).
-    #[arg(long, default_value = "viridis")]
-    tf: String,
-    /// Write the stats JSON here.
-    #[arg(long)]
-    stats: Option<PathBuf>,
+    #[command(flatten)]
+    plane: PlaneArgs,
     #[arg(long, value_enum, default_value_t = topocast::app::resample::Sampler::Bricks)]
     method: topocast::app::resample::Sampler,
     /// Deepest octree level for --method tc.
@@ -387,6 +371,30 @@ struct SliceArgs {
     look: LookArgs,
 }
 
+/// The image a slice or a projection writes: its pixels and window, its
+/// files and its colours.
+#[derive(Args)]
+struct PlaneArgs {
+    /// Pixels WIDTHxHEIGHT.
+    #[arg(long, default_value = "512x512", value_parser = parse_size)]
+    size: (u32, u32),
+    /// XMIN,XMAX,YMIN,YMAX on the image axes (default: the supports' extent, square pixels; with --periodic, the box).
+    #[arg(long, value_parser = parse_window, allow_hyphen_values = true)]
+    window: Option<[f64; 4]>,
+    /// The values as float32 .npy, shape (HEIGHT, WIDTH), row 0 at YMIN.
+    #[arg(long)]
+    values: Option<PathBuf>,
+    /// A PNG of the values through the transfer function's colours (YMIN at the bottom; NaN, no coverage, as the background).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Transfer-function preset for --out (its colours over the values' range, or --domain).
+    #[arg(long, default_value = "viridis")]
+    tf: String,
+    /// Write the stats JSON here.
+    #[arg(long)]
+    stats: Option<PathBuf>,
+}
+
 #[derive(Args)]
 struct ProjectArgs {
     #[command(flatten)]
@@ -394,33 +402,17 @@ struct ProjectArgs {
     /// The line of sight: the image axes are the other two in cyclic order (z: x, y; x: y, z; y: z, x).
     #[arg(long, value_enum)]
     axis: topocast::app::resample::Axis,
-    /// Pixels WIDTHxHEIGHT.
-    #[arg(long, default_value = "512x512", value_parser = parse_size)]
-    size: (u32, u32),
-    /// XMIN,XMAX,YMIN,YMAX on the image axes (default: the supports' extent, square pixels).
-    #[arg(long, value_parser = parse_window, allow_hyphen_values = true)]
-    window: Option<[f64; 4]>,
+    #[command(flatten)]
+    plane: PlaneArgs,
     /// Divide by the column's weight sum_i w_i Y_i (a line-of-sight average; NaN where no support meets the line).
     #[arg(long)]
     normalize: bool,
     /// w_i: m_i / rho_i (sph; the default where mass and density exist) or 1 (unit).
     #[arg(long, value_enum)]
     weights: Option<topocast::render::projection::Weights>,
-    /// The values as float32 .npy, shape (HEIGHT, WIDTH), row 0 at YMIN.
-    #[arg(long)]
-    values: Option<PathBuf>,
-    /// A PNG of the values through the transfer function's colours (YMIN at the bottom).
-    #[arg(long)]
-    out: Option<PathBuf>,
-    /// Transfer-function preset for --out (its colours over the values' range).
-    #[arg(long, default_value = "viridis")]
-    tf: String,
     /// Map the values to colours on a log10 scale (zero and negative values as the background).
     #[arg(long)]
     log: bool,
-    /// Write the stats JSON here.
-    #[arg(long)]
-    stats: Option<PathBuf>,
     /// gpu (the uniform grid's column gather) or reference (the f64 twin).
     #[arg(long, value_enum, default_value_t = ProjectMethod::Gpu)]
     method: ProjectMethod,
@@ -1379,7 +1371,7 @@ fn cmd_project(args: ProjectArgs) -> Result<()> {
         project_reference, ColumnInputs, ColumnProjector, ColumnSums, ProjectionView, Weights,
     };
     let start = std::time::Instant::now();
-    if args.values.is_none() && args.out.is_none() {
+    if args.plane.values.is_none() && args.plane.out.is_none() {
         return Err(Error::Invalid(
             "give --values FILE.npy, --out FILE.png or both".into(),
         ));
@@ -1403,8 +1395,8 @@ fn cmd_project(args: ProjectArgs) -> Result<()> {
         (None, Weights::Sph) => "surface density".to_string(),
         (None, Weights::Unit) => "column number".to_string(),
     };
-    let (w, h) = args.size;
-    let window = args.window.unwrap_or_else(|| {
+    let (w, h) = args.plane.size;
+    let window = args.plane.window.unwrap_or_else(|| {
         box_window(loaded.periodic_box, args.axis)
             .unwrap_or_else(|| topocast::app::resample::default_window(set, args.axis, w, h))
     });
@@ -1436,15 +1428,15 @@ fn cmd_project(args: ProjectArgs) -> Result<()> {
         }
     };
     let values = sums.values(args.normalize);
-    if let Some(path) = &args.values {
+    if let Some(path) = &args.plane.values {
         topocast::data::npy::write_f32(path, &[h as usize, w as usize], &values)?;
     }
-    if let Some(path) = &args.out {
+    if let Some(path) = &args.plane.out {
         values_png(
             path,
             &values,
             (w, h),
-            &args.tf,
+            &args.plane.tf,
             args.log,
             &args.look,
             &quantity,
@@ -1452,7 +1444,7 @@ fn cmd_project(args: ProjectArgs) -> Result<()> {
     }
     let total_ms = start.elapsed().as_secs_f64() * 1e3;
     let covered = sums.covered();
-    if let Some(path) = &args.stats {
+    if let Some(path) = &args.plane.stats {
         let json = serde_json::json!({
             "command": "project",
             "quantity": quantity,
@@ -1487,15 +1479,15 @@ fn cmd_project(args: ProjectArgs) -> Result<()> {
 fn cmd_slice(args: SliceArgs) -> Result<()> {
     use topocast::app::resample;
     let start = std::time::Instant::now();
-    if args.values.is_none() && args.out.is_none() {
+    if args.plane.values.is_none() && args.plane.out.is_none() {
         return Err(Error::Invalid(
             "give --values FILE.npy, --out FILE.png or both".into(),
         ));
     }
     let loaded = load_source(&args.source)?;
     let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
-    let (w, h) = args.size;
-    let window = args.window.unwrap_or_else(|| {
+    let (w, h) = args.plane.size;
+    let window = args.plane.window.unwrap_or_else(|| {
         box_window(loaded.periodic_box, args.axis)
             .unwrap_or_else(|| resample::default_window(&loaded.particles, args.axis, w, h))
     });
@@ -1515,22 +1507,22 @@ fn cmd_slice(args: SliceArgs) -> Result<()> {
         args.max_depth,
     )?;
     let field = sampled.values();
-    if let Some(path) = &args.values {
+    if let Some(path) = &args.plane.values {
         topocast::data::npy::write_f32(path, &[h as usize, w as usize], &field)?;
     }
-    if let Some(path) = &args.out {
+    if let Some(path) = &args.plane.out {
         values_png(
             path,
             &field,
             (w, h),
-            &args.tf,
+            &args.plane.tf,
             false,
             &args.look,
             &loaded.field,
         )?;
     }
     let total_ms = start.elapsed().as_secs_f64() * 1e3;
-    if let Some(path) = &args.stats {
+    if let Some(path) = &args.plane.stats {
         resample_stats(path, "slice", &sampled, total_ms)?;
     }
     let covered = sampled.field.iter().filter(|v| v.is_some()).count();

@@ -11,31 +11,15 @@ use topocast::render::projection::{
 use topocast::sim::scenes;
 use topocast::Kernel;
 
+/// The twin comparison, the scale being the twin's largest |value|;
+/// returns the pixels with a non-zero value.
 fn agree(name: &str, gpu: &[f32], cpu: &[f32]) -> usize {
-    assert_eq!(gpu.len(), cpu.len());
     let scale = cpu
         .iter()
         .filter(|v| v.is_finite())
         .fold(0f32, |m, v| m.max(v.abs()));
     assert!(scale > 0.0, "{name}: an empty image");
-    let mut covered = 0;
-    for (i, (g, c)) in gpu.iter().zip(cpu).enumerate() {
-        assert_eq!(
-            g.is_nan(),
-            c.is_nan(),
-            "{name}: pixel {i}: {g} where the twin has {c}"
-        );
-        if !c.is_nan() {
-            if *c != 0.0 {
-                covered += 1;
-            }
-            assert!(
-                (g - c).abs() <= 1e-5 * scale,
-                "{name}: pixel {i}: {g} against {c} (scale {scale})"
-            );
-        }
-    }
-    covered
+    common::agree_with_twin(name, gpu, cpu, scale).1
 }
 
 #[test]

@@ -10,22 +10,7 @@ use topocast::sim::scenes;
 use topocast::{Interpolant, Kernel};
 
 fn agree(name: &str, gpu: &[f32], cpu: &[f32], scale: f32) {
-    assert_eq!(gpu.len(), cpu.len());
-    let mut covered = 0;
-    for (i, (g, c)) in gpu.iter().zip(cpu).enumerate() {
-        assert_eq!(
-            g.is_nan(),
-            c.is_nan(),
-            "{name}: point {i}: {g} where the twin has {c}"
-        );
-        if !c.is_nan() {
-            covered += 1;
-            assert!(
-                (g - c).abs() <= 1e-5 * scale,
-                "{name}: point {i}: {g} against {c}"
-            );
-        }
-    }
+    let (covered, _) = common::agree_with_twin(name, gpu, cpu, scale);
     assert!(
         covered > gpu.len() / 20,
         "{name}: only {covered} of {} covered",

@@ -117,6 +117,17 @@ impl Sampled {
     }
 }
 
+/// `ctx`, or a context of its own kept in `own`.
+fn context_or_own<'a>(
+    ctx: Option<&'a Context>,
+    own: &'a mut Option<Context>,
+) -> Result<&'a Context> {
+    match ctx {
+        Some(c) => Ok(c),
+        None => Ok(own.insert(Context::new()?)),
+    }
+}
+
 /// Eq. (1) of `values` at every point, through `sampler`, on `ctx` (or a
 /// context of its own for the GPU samplers).
 #[allow(clippy::too_many_arguments)]
@@ -164,14 +175,8 @@ pub fn evaluate(
             })
         }
         Sampler::Tc => {
-            let own;
-            let ctx = match ctx {
-                Some(c) => c,
-                None => {
-                    own = Context::new()?;
-                    &own
-                }
-            };
+            let mut own = None;
+            let ctx = context_or_own(ctx, &mut own)?;
             let pipelines = crate::octree::OctreePipelines::new(ctx)?;
             let start = Instant::now();
             let built = crate::octree::build_for(ctx, &pipelines, set, values, max_depth)?;
@@ -195,14 +200,8 @@ pub fn evaluate(
             })
         }
         Sampler::Basic => {
-            let own;
-            let ctx = match ctx {
-                Some(c) => c,
-                None => {
-                    own = Context::new()?;
-                    &own
-                }
-            };
+            let mut own = None;
+            let ctx = context_or_own(ctx, &mut own)?;
             let start = Instant::now();
             let sums =
                 BasicRenderer::new(ctx)?.sample(ctx, set, values, points, kernel, interpolant)?;
@@ -251,14 +250,8 @@ pub fn evaluate_lattice(
         })?,
         Interpolant::Shepard => vec![1.0; set.len()],
     };
-    let own;
-    let ctx = match ctx {
-        Some(c) => c,
-        None => {
-            own = Context::new()?;
-            &own
-        }
-    };
+    let mut own = None;
+    let ctx = context_or_own(ctx, &mut own)?;
     let sampler = crate::render::lattice::LatticeSampler::new(ctx)?;
     let (sums, times) = sampler.sample(ctx, set, values, &volumes, kernel, interpolant, lattice)?;
     Ok(Sampled {

@@ -111,3 +111,27 @@ pub fn worst_sample_error(
     }
     worst
 }
+
+/// Asserts that a GPU image or grid of values matches its f64 twin: NaN at
+/// exactly the twin's NaN, elsewhere within 1e-5 of `scale`. Returns how
+/// many of the twin's values are finite, and how many of those are non-zero.
+pub fn agree_with_twin(name: &str, gpu: &[f32], cpu: &[f32], scale: f32) -> (usize, usize) {
+    assert_eq!(gpu.len(), cpu.len(), "{name}: lengths");
+    let (mut finite, mut nonzero) = (0, 0);
+    for (i, (g, c)) in gpu.iter().zip(cpu).enumerate() {
+        assert_eq!(
+            g.is_nan(),
+            c.is_nan(),
+            "{name}: point {i}: {g} where the twin has {c}"
+        );
+        if !c.is_nan() {
+            finite += 1;
+            nonzero += (*c != 0.0) as usize;
+            assert!(
+                (g - c).abs() <= 1e-5 * scale,
+                "{name}: point {i}: {g} against {c} (scale {scale})"
+            );
+        }
+    }
+    (finite, nonzero)
+}

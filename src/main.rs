@@ -591,6 +591,12 @@ struct BenchArgs {
     /// Simulate each scene to this time (s) with the GPU solver first: a frame of the running simulation.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     time: f64,
+    /// Periodic boundaries for every subject (as render's --periodic): the box is --box, or a Phantom input's own.
+    #[arg(long)]
+    periodic: bool,
+    /// The periodic box X0,X1,Y0,Y1,Z0,Z1 (with --periodic).
+    #[arg(long = "box", value_parser = parse_bounds, allow_hyphen_values = true, requires = "periodic")]
+    periodic_box: Option<[f64; 6]>,
     #[command(flatten)]
     camera: CameraArgs,
 }
@@ -1744,6 +1750,7 @@ fn cmd_bench(args: BenchArgs) -> Result<()> {
         tolerance: args.tolerance,
         tolerances: args.tolerances,
         camera: args.camera.change(),
+        periodic: args.periodic.then_some(args.periodic_box),
     };
     let results = topocast::app::bench::run(&ctx, &options)?;
     print!("{}", topocast::app::bench::table_markdown(&results));

@@ -252,6 +252,50 @@ fn periodic_runs_from_the_command_line_and_asks_for_a_box() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // bench too: a CSV of particles in the unit box.
+    let csv = dir.join("box.csv");
+    let mut text = String::from("x,y,z,h,value\n");
+    for i in 0..600u32 {
+        let f = |k: u32| (i.wrapping_mul(7919).wrapping_add(k * 104729) % 1000) as f32 / 1000.0;
+        text += &format!("{},{},{},0.15,{}\n", f(1), f(2), f(3), f(4));
+    }
+    std::fs::write(&csv, text).unwrap();
+    let bench_dir = dir.join("bench");
+    let out = run(&[
+        "bench",
+        "--inputs",
+        csv.to_str().unwrap(),
+        "--periodic",
+        "--box",
+        "0,1,0,1,0,1",
+        "--size",
+        "32x24",
+        "--runs",
+        "1",
+        "--warmup",
+        "0",
+        "--no-tradeoff",
+        "--no-scaling",
+        "--no-slab-sweep",
+        "--methods",
+        "tc",
+        "--out-dir",
+        bench_dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let results = std::fs::read_to_string(bench_dir.join("results.json")).unwrap();
+    // The images joined the 600 particles.
+    let particles: usize = results
+        .split("\"particles\": ")
+        .nth(1)
+        .and_then(|t| t.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|n| n.parse().ok())
+        .unwrap();
+    assert!(particles > 600, "{particles} particles");
     let out = run(&[
         "slice",
         "--random",

@@ -64,6 +64,9 @@ pub struct BenchOptions {
     /// Changes to every scene's view (`--azimuth`, `--eye`, ...), applied
     /// after each camera distance's move.
     pub camera: crate::data::camera::CameraChange,
+    /// `--periodic`: every subject wrapped in a periodic box, the one given
+    /// or (`Some(None)`) a Phantom file's own.
+    pub periodic: Option<Option<[f64; 6]>>,
 }
 
 impl BenchOptions {
@@ -106,6 +109,7 @@ impl BenchOptions {
             tolerance: crate::render::tc::DEFAULT_TOLERANCE,
             tolerances: TOLERANCES.to_vec(),
             camera: Default::default(),
+            periodic: None,
         }
     }
 }
@@ -383,10 +387,39 @@ impl Subject {
 
     /// A scene name or, after the scenes, a file of `--inputs`.
     fn named(ctx: &Context, o: &BenchOptions, spec: &SubjectSpec) -> Result<Self> {
-        match spec {
-            SubjectSpec::Scene(name) => Self::scene(ctx, name, o.time),
-            SubjectSpec::File(path) => Self::file(path, o),
+        let mut s = match spec {
+            SubjectSpec::Scene(name) => Self::scene(ctx, name, o.time)?,
+            SubjectSpec::File(path) => Self::file(path, o)?,
+        };
+        if let Some(given) = o.periodic {
+            let bounds = match (given, spec) {
+                (Some(b), _) => b,
+                (None, SubjectSpec::File(path)) => std::fs::read(path)
+                    .ok()
+                    .and_then(|bytes| crate::data::formats::phantom_box(&bytes))
+                    .ok_or_else(|| {
+                        Error::Invalid(format!(
+                            "--periodic: {} names no box; give --box X0,X1,Y0,Y1,Z0,Z1",
+                            path.display()
+                        ))
+                    })?,
+                (None, SubjectSpec::Scene(name)) => {
+                    return Err(Error::Invalid(format!(
+                        "--periodic: scene {name} has no box; give --box X0,X1,Y0,Y1,Z0,Z1"
+                    )))
+                }
+            };
+            // The rendered values travel with the images as a column of their own.
+            const FIELD: &str = "\u{0}bench field";
+            let mut set = std::mem::take(&mut s.particles);
+            set.fields
+                .push((FIELD.into(), std::mem::take(&mut s.field)));
+            let mut images = set.with_periodic_images(bounds, [true; 3])?;
+            let k = images.fields.len() - 1;
+            s.field = images.fields.remove(k).1;
+            s.particles = images;
         }
+        Ok(s)
     }
 
     /// `n` particles uniform in the unit cube, about 30 neighbours each (as `--random`).

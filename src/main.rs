@@ -440,7 +440,7 @@ struct GridArgs {
     #[arg(long, value_parser = parse_bounds, allow_hyphen_values = true)]
     bounds: Option<[f64; 6]>,
     /// The values as float32 .npy, shape (NZ, NY, NX): C order, i along x.
-    #[arg(long, required_unless_present = "out")]
+    #[arg(long, required_unless_present_any = ["out", "preview"])]
     values: Option<PathBuf>,
     /// VTK XML ImageData (.vti) with one float32 point array named after the field.
     #[arg(long)]
@@ -453,6 +453,14 @@ struct GridArgs {
     /// Deepest octree level for --method tc.
     #[arg(long, default_value_t = topocast::octree::DEFAULT_MAX_DEPTH)]
     max_depth: u32,
+    /// A PNG of the grid's middle z layer (x across, y up), as slice draws it.
+    #[arg(long)]
+    preview: Option<PathBuf>,
+    /// Transfer-function preset for --preview.
+    #[arg(long, default_value = "viridis")]
+    tf: String,
+    #[command(flatten)]
+    look: LookArgs,
 }
 
 fn parse_floats<const N: usize>(s: &str, what: &str) -> std::result::Result<[f64; N], String> {
@@ -1575,6 +1583,18 @@ fn cmd_grid(args: GridArgs) -> Result<()> {
             resample::vti(&loaded.field, bounds, args.size, &field),
         )
         .map_err(|e| Error::io(path, e))?;
+    }
+    if let Some(path) = &args.preview {
+        let layer = &field[(nz / 2) * nx * ny..(nz / 2 + 1) * nx * ny];
+        values_png(
+            path,
+            layer,
+            (nx as u32, ny as u32),
+            &args.tf,
+            false,
+            &args.look,
+            &loaded.field,
+        )?;
     }
     let total_ms = start.elapsed().as_secs_f64() * 1e3;
     if let Some(path) = &args.stats {

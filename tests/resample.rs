@@ -138,7 +138,12 @@ fn grid_and_slice_write_npy_vti_png_and_stats() {
         vti.to_str().unwrap(),
         "--stats",
         stats.to_str().unwrap(),
+        "--preview",
+        dir.join("g.png").to_str().unwrap(),
     ]);
+    // The preview is the middle z layer: NX x NY pixels.
+    let preview = image::open(dir.join("g.png")).unwrap();
+    assert_eq!((preview.width(), preview.height()), (7, 5));
     let bytes = std::fs::read(&npy).unwrap();
     let header = String::from_utf8_lossy(&bytes[10..128]).into_owned();
     assert!(

@@ -1711,6 +1711,7 @@ fn cmd_tree(args: TreeArgs) -> Result<()> {
         "lod_particles": s.lod_particles,
         "lod_entries": s.lod_entries,
         "memory_bytes": s.memory_bytes + built.particles.bytes(),
+        "bytes_per_particle": (s.memory_bytes + built.particles.bytes()) as f64 / loaded.particles.len().max(1) as f64,
         "octree_bytes": s.memory_bytes,
         "particle_bytes": built.particles.bytes(),
         "runs": runs.len(),

@@ -554,3 +554,26 @@ fn key_stack_walk_and_descent_match_the_cpu_twin_at_every_level() {
     );
     common::assert_validation_clean(&ctx);
 }
+
+#[test]
+fn a_set_too_large_for_one_binding_is_refused_with_what_fits() {
+    use topocast::octree::Capacities;
+    let limit = 128u64 << 20;
+    let fits = Capacities::largest_set_that_fits(limit, 16);
+    assert!(fits > 1_000_000, "{fits}");
+    assert!(Capacities::initial(fits, 16).largest_buffer().1 <= limit);
+    assert!(Capacities::initial(fits + 1, 16).largest_buffer().1 > limit);
+    // The command names the set's size, the budget and the largest set that fits.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_topocast"))
+        .args(["tree", "--random", "9000000"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("9000000 particles do not fit")
+            && err.contains("bytes per storage buffer")
+            && err.contains("the largest set that fits has about"),
+        "{err}"
+    );
+}

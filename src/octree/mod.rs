@@ -186,6 +186,45 @@ impl Capacities {
             || self.lod_entries > 2 * fitted.lod_entries
     }
 
+    /// The largest storage buffer a build at these capacities binds (the
+    /// particles' own included; entry copies, which are left out where they
+    /// do not fit, excluded): its name and bytes.
+    pub fn largest_buffer(&self) -> (&'static str, u64) {
+        let nodes = self.nodes() as u64;
+        [
+            ("particles pos_h", self.particles as u64 * 16),
+            ("influence keys", self.entries as u64 * 4),
+            (
+                "influence chunk bounds",
+                2 * self.entries.div_ceil(CHUNK) as u64 * 16,
+            ),
+            ("ancestor keys", self.ancestor_slots() as u64 * 4),
+            ("nodes", nodes * std::mem::size_of::<OctreeNode>() as u64),
+            ("neighbours", nodes * 27 * 4),
+            ("lod pos_h", self.internal as u64 * 16),
+            ("lod influence keys", self.lod_entries as u64 * 4),
+        ]
+        .into_iter()
+        .max_by_key(|(_, b)| *b)
+        .unwrap_or(("nodes", 0))
+    }
+
+    /// The most particles whose first build's buffers each fit `limit`
+    /// bytes (the device's `maxStorageBufferRange`).
+    pub fn largest_set_that_fits(limit: u64, max_depth: u32) -> u32 {
+        let fits = |n: u32| Capacities::initial(n, max_depth).largest_buffer().1 <= limit;
+        let (mut lo, mut hi) = (0u32, u32::MAX / 32);
+        while lo < hi {
+            let mid = lo + (hi - lo).div_ceil(2);
+            if fits(mid) {
+                lo = mid;
+            } else {
+                hi = mid - 1;
+            }
+        }
+        lo
+    }
+
     fn ancestor_slots(&self) -> u32 {
         self.occupied * self.max_depth.max(1)
     }
@@ -1235,8 +1274,20 @@ pub fn build_for(
         return Err(Error::Invalid(format!("--max-depth {max_depth}: at most {MAX_SUPPORTED_DEPTH} levels fit the 32-bit shuffled keys")));
     }
     set.validate()?;
+    // A set too large for one binding of some buffer is refused up front,
+    // with what would fit (rather than by whichever allocation fails first).
+    let capacities = Capacities::initial(set.len().min(u32::MAX as usize) as u32, max_depth);
+    let limit = ctx.info().max_storage_buffer_range as u64;
+    let (buffer, bytes) = capacities.largest_buffer();
+    if bytes > limit || set.len() > u32::MAX as usize / 32 {
+        return Err(Error::Unsupported(format!(
+            "{} particles do not fit tc's octree on this device: its {buffer} buffer would take {bytes} bytes, and the device binds at most {limit} bytes per storage buffer (maxStorageBufferRange); the largest set that fits has about {} particles (basic and the reference are not bound by it)",
+            set.len(),
+            Capacities::largest_set_that_fits(limit, max_depth)
+        )));
+    }
     let particles = GpuParticles::upload(ctx, set, field)?;
-    let mut tree = Octree::new(ctx, Capacities::initial(particles.count, max_depth))?;
+    let mut tree = Octree::new(ctx, capacities)?;
     let mut timer = GpuTimer::new(ctx, 16)?;
     let mut stats = pipelines.build(ctx, &particles, &mut tree, &mut timer)?;
     // Right-size a first guess that was far too generous, and build again.

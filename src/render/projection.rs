@@ -2,7 +2,7 @@
 //! `interpolate_3d_proj`): at each pixel centre of a view along a coordinate
 //! axis, `sum_i w_i q_i Y_i(r_perp)` and `sum_i w_i Y_i`, where `Y` is the
 //! kernel integrated exactly along the line of sight
-//! ([`ColumnKernel`](crate::data::field::ColumnKernel)). The f64 twin
+//! ([`ColumnKernel`]). The f64 twin
 //! [`project_reference`] scatters each particle over the pixels its support
 //! covers; the GPU path [`ColumnProjector`] samples a column lattice through
 //! the bricked sampler of [`crate::render::lattice`].

@@ -561,8 +561,12 @@ fn a_set_too_large_for_one_binding_is_refused_with_what_fits() {
     let limit = 128u64 << 20;
     let fits = Capacities::largest_set_that_fits(limit, 16);
     assert!(fits > 1_000_000, "{fits}");
-    assert!(Capacities::initial(fits, 16).largest_buffer().1 <= limit);
-    assert!(Capacities::initial(fits + 1, 16).largest_buffer().1 > limit);
+    let first = |n: u32| Capacities::initial(n, 16).within(limit).largest_buffer().1;
+    assert!(first(fits) <= limit);
+    assert!(first(fits + 1) > limit);
+    // The node-sized guesses are held within one binding; the particles' own
+    // buffers (16 bytes each) set the bound.
+    assert_eq!(fits, (limit / 16) as u32);
     // The command names the set's size, the budget and the largest set that fits.
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_topocast"))
         .args(["tree", "--random", "9000000"])
@@ -573,7 +577,7 @@ fn a_set_too_large_for_one_binding_is_refused_with_what_fits() {
     assert!(
         err.contains("9000000 particles do not fit")
             && err.contains("bytes per storage buffer")
-            && err.contains("the largest set that fits has about"),
+            && err.contains("the largest set that fits has at most"),
         "{err}"
     );
 }

@@ -209,10 +209,32 @@ impl Capacities {
         .unwrap_or(("nodes", 0))
     }
 
+    /// The first guess held within what one binding takes (`limit` bytes):
+    /// the node-sized buffers (nodes, their 27 neighbours, the LOD
+    /// particles) and the ancestor slots are guessed for the worst case of a
+    /// leaf per 8 particles, far above what real sets need (a random set of
+    /// 10^6 has 7,121 nodes against 250,001 guessed), so they are capped; a
+    /// build that needs more grows them as it grows any buffer.
+    pub fn within(mut self, limit: u64) -> Self {
+        let node_bytes = (27 * 4).max(std::mem::size_of::<OctreeNode>() as u64);
+        let internal = ((limit / node_bytes).saturating_sub(1) / 8).min(u32::MAX as u64) as u32;
+        self.internal = self.internal.min(internal.max(8));
+        self.lod_entries = self.lod_entries.min(8 * self.internal);
+        let occupied = (limit / 4 / self.max_depth.max(1) as u64).min(u32::MAX as u64) as u32;
+        self.occupied = self.occupied.min(occupied.max(16));
+        self
+    }
+
     /// The most particles whose first build's buffers each fit `limit`
     /// bytes (the device's `maxStorageBufferRange`).
     pub fn largest_set_that_fits(limit: u64, max_depth: u32) -> u32 {
-        let fits = |n: u32| Capacities::initial(n, max_depth).largest_buffer().1 <= limit;
+        let fits = |n: u32| {
+            Capacities::initial(n, max_depth)
+                .within(limit)
+                .largest_buffer()
+                .1
+                <= limit
+        };
         let (mut lo, mut hi) = (0u32, u32::MAX / 32);
         while lo < hi {
             let mid = lo + (hi - lo).div_ceil(2);
@@ -242,6 +264,8 @@ impl Capacities {
 pub struct Octree {
     /// What the buffers below were sized for.
     pub capacities: Capacities,
+    /// The device's maxStorageBufferRange: a grown buffer stays within it where it can.
+    binding_limit: u64,
     /// One [`OctreeParams`]: root cube origin and edge L, 1 / L, depth D.
     pub params: Buffer,
     /// [`counter::COUNT`] u32: the build's counts and overflow bits ([`counter`]).
@@ -371,6 +395,7 @@ impl Octree {
         .unwrap_or(1);
         Ok(Octree {
             capacities,
+            binding_limit: ctx.info().max_storage_buffer_range as u64,
             params: b("params", 1, std::mem::size_of::<OctreeParams>() as u64)?,
             counters: b("counters", counter::COUNT as u64, 4)?,
             args: b("indirect args", ARGS_UINTS, 4)?,
@@ -509,7 +534,14 @@ impl Octree {
         let fit =
             |raw: u32, cap: u32| -> u32 { cap.max(raw.saturating_add(raw / 4).saturating_add(16)) };
         if bits & overflow::ENTRIES != 0 {
-            c.entries = fit(counters[counter::RAW + counter::ENTRIES], c.entries);
+            // The 25 % to spare only as far as one binding holds (influence
+            // keys and chunk bounds take 4 bytes per entry).
+            let raw = counters[counter::RAW + counter::ENTRIES];
+            let room = (self.binding_limit / 4).min(u32::MAX as u64) as u32;
+            c.entries = fit(raw, c.entries);
+            if raw <= room {
+                c.entries = c.entries.min(room.max(self.capacities.entries));
+            }
         }
         if bits & overflow::OCCUPIED != 0 {
             c.occupied = fit(counters[counter::RAW + counter::OCCUPIED], c.occupied);
@@ -1276,12 +1308,13 @@ pub fn build_for(
     set.validate()?;
     // A set too large for one binding of some buffer is refused up front,
     // with what would fit (rather than by whichever allocation fails first).
-    let capacities = Capacities::initial(set.len().min(u32::MAX as usize) as u32, max_depth);
     let limit = ctx.info().max_storage_buffer_range as u64;
+    let capacities =
+        Capacities::initial(set.len().min(u32::MAX as usize) as u32, max_depth).within(limit);
     let (buffer, bytes) = capacities.largest_buffer();
     if bytes > limit || set.len() > u32::MAX as usize / 32 {
         return Err(Error::Unsupported(format!(
-            "{} particles do not fit tc's octree on this device: its {buffer} buffer would take {bytes} bytes, and the device binds at most {limit} bytes per storage buffer (maxStorageBufferRange); the largest set that fits has about {} particles (basic and the reference are not bound by it)",
+            "{} particles do not fit tc's octree on this device: its {buffer} buffer would take {bytes} bytes, and the device binds at most {limit} bytes per storage buffer (maxStorageBufferRange); the largest set that fits has at most {} particles, fewer where each particle reaches more than 4 nodes (basic and the reference are not bound by it)",
             set.len(),
             Capacities::largest_set_that_fits(limit, max_depth)
         )));
@@ -1291,9 +1324,14 @@ pub fn build_for(
     let mut timer = GpuTimer::new(ctx, 16)?;
     let mut stats = pipelines.build(ctx, &particles, &mut tree, &mut timer)?;
     // Right-size a first guess that was far too generous, and build again.
-    let fitted = tree
-        .capacities
-        .fitted(&tree.read_counters(ctx)?, stats.depth);
+    let counters = tree.read_counters(ctx)?;
+    let mut fitted = tree.capacities.fitted(&counters, stats.depth);
+    // The 25 % to spare only as far as one binding holds (influence keys
+    // and chunk bounds take 4 bytes per entry).
+    let room = (limit / 4).min(u32::MAX as u64) as u32;
+    if counters[counter::ENTRIES] <= room {
+        fitted.entries = fitted.entries.min(room);
+    }
     if tree.capacities.oversized(&fitted) {
         tree = Octree::new(ctx, fitted)?;
         let attempts = stats.attempts;

@@ -752,19 +752,38 @@ impl Loaded {
     }
 }
 
-/// The bricked sampler samples the lattice as laid out; where periodic
-/// wrapping moved points off it, tc samples the wrapped points instead.
-fn bricks_or_points(
+/// Eq. (1) of the loaded field at `lattice`'s points (`points`, its layout),
+/// wrapped into the periodic box if there is one. The bricked sampler
+/// samples the lattice as laid out; where wrapping moved points off it, tc
+/// samples the wrapped points instead (said as a fallback). Returns the
+/// samples and the points as sampled.
+fn sample_lattice(
+    loaded: &Loaded,
+    source: &SourceArgs,
     method: topocast::app::resample::Sampler,
-    wrapped: bool,
-) -> topocast::app::resample::Sampler {
-    use topocast::app::resample::Sampler;
-    if method == Sampler::Bricks && wrapped {
+    lattice: &topocast::render::lattice::Lattice,
+    mut points: Vec<[f32; 3]>,
+    max_depth: u32,
+) -> Result<(topocast::app::resample::Sampled, Vec<[f32; 3]>)> {
+    use topocast::app::resample::{self, Sampler};
+    let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
+    let mut method = method;
+    if loaded.wrap_points(&mut points) && method == Sampler::Bricks {
         eprintln!("fallback: points outside the periodic box were wrapped into it; sampling them through the octree (tc)");
-        Sampler::Tc
-    } else {
-        method
+        method = Sampler::Tc;
     }
+    let sampled = resample::evaluate_lattice(
+        method,
+        None,
+        &loaded.particles,
+        values,
+        lattice,
+        &points,
+        source.kernel,
+        source.interpolant,
+        max_depth,
+    )?;
+    Ok((sampled, points))
 }
 
 fn load_source(src: &SourceArgs) -> Result<Loaded> {
@@ -1499,25 +1518,19 @@ fn cmd_slice(args: SliceArgs) -> Result<()> {
         ));
     }
     let loaded = load_source(&args.source)?;
-    let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
     let (w, h) = args.plane.size;
     let window = args.plane.window.unwrap_or_else(|| {
         box_window(loaded.periodic_box, args.axis)
             .unwrap_or_else(|| resample::default_window(&loaded.particles, args.axis, w, h))
     });
-    let mut points = resample::slice_points(args.axis, args.at, window, w, h);
-    let wrapped = loaded.wrap_points(&mut points);
-    let method = bricks_or_points(args.method, wrapped);
+    let points = resample::slice_points(args.axis, args.at, window, w, h);
     let lattice = topocast::render::lattice::Lattice::plane(args.axis, args.at, window, w, h);
-    let sampled = resample::evaluate_lattice(
-        method,
-        None,
-        &loaded.particles,
-        values,
+    let (sampled, points) = sample_lattice(
+        &loaded,
+        &args.source,
+        args.method,
         &lattice,
-        &points,
-        args.source.kernel,
-        args.source.interpolant,
+        points,
         args.max_depth,
     )?;
     let field = sampled.values();
@@ -1552,24 +1565,18 @@ fn cmd_grid(args: GridArgs) -> Result<()> {
     use topocast::app::resample;
     let start = std::time::Instant::now();
     let loaded = load_source(&args.source)?;
-    let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
     let bounds = args.bounds.or(loaded.periodic_box).unwrap_or_else(|| {
         let (lo, hi) = loaded.particles.support_bounds();
         [lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]].map(f64::from)
     });
-    let mut points = resample::grid_points(bounds, args.size);
-    let wrapped = loaded.wrap_points(&mut points);
-    let method = bricks_or_points(args.method, wrapped);
+    let points = resample::grid_points(bounds, args.size);
     let lattice = topocast::render::lattice::Lattice::cells(bounds, args.size);
-    let sampled = resample::evaluate_lattice(
-        method,
-        None,
-        &loaded.particles,
-        values,
+    let (sampled, points) = sample_lattice(
+        &loaded,
+        &args.source,
+        args.method,
         &lattice,
-        &points,
-        args.source.kernel,
-        args.source.interpolant,
+        points,
         args.max_depth,
     )?;
     let [nx, ny, nz] = args.size.map(|n| n as usize);

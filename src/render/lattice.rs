@@ -14,6 +14,7 @@ use crate::error::{Error, Result};
 use crate::gpu::scan::{CountSource, Scan, ScanScratch};
 use crate::gpu::sort::{RadixSort, SortScratch};
 use crate::gpu::{Buffer, ComputeStage, Context, GpuTimer};
+use crate::render::stats::stage_ms;
 use crate::render::{finish_passes, MAX_PASSES, PASS_BUDGET};
 use ash::vk;
 use std::cell::Cell;
@@ -369,7 +370,7 @@ impl LatticeSampler {
                 timer.mark(cmd, "count");
                 Ok(())
             })?;
-            build_ms += mark_ms(&timer.read()?, "count");
+            build_ms += stage_ms(&timer.read()?, "count");
             let pairs = if n > 0 {
                 ctx.read_pod::<u32>(&scan_scratch.control, 1)?[0] as u64
             } else {
@@ -501,9 +502,9 @@ impl LatticeSampler {
             Ok(())
         })?;
         let marks = timer.read()?;
-        build_ms += mark_ms(&marks, "build");
+        build_ms += stage_ms(&marks, "build");
         // GpuTimer::read gives each mark the time since the one before.
-        let cast_ms = mark_ms(&marks, "cast");
+        let cast_ms = stage_ms(&marks, "cast");
         let passes = finish_passes(
             &format!("lattice: the gathers at {points} points"),
             "use --method reference",
@@ -531,11 +532,4 @@ impl LatticeSampler {
             },
         ))
     }
-}
-
-fn mark_ms(marks: &[(String, f64)], name: &str) -> f64 {
-    marks
-        .iter()
-        .find(|(n, _)| n == name)
-        .map_or(0.0, |(_, ms)| *ms)
 }

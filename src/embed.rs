@@ -319,12 +319,19 @@ impl EmbeddedTc {
                 settings.width, settings.height, self.width, self.height
             )));
         }
+        if settings.camera.ortho && target.depth.is_some() {
+            // (The depth limit is a distance from the eye, a perspective camera's.)
+            return Err(Error::Unsupported(
+                "a host depth image needs a perspective camera: the ray limits are distances from the eye".into(),
+            ));
+        }
         let stage = self.tc.variant(
             ctx,
             switches,
             settings.mode,
             settings.kernel,
             settings.interpolant,
+            settings.camera.ortho,
             self.tree.entry_copies,
             settings.width as u64 * settings.height as u64,
         )?;

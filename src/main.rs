@@ -194,6 +194,9 @@ struct CameraArgs {
     /// Vertical field of view in degrees.
     #[arg(long)]
     fov: Option<f64>,
+    /// Orthographic: parallel rays, framing the plane through the target as the perspective view does (its image is 2 distance tan(fov / 2) high).
+    #[arg(long)]
+    ortho: bool,
 }
 
 impl CameraArgs {
@@ -205,6 +208,7 @@ impl CameraArgs {
             fov_y_deg: self.fov,
             azimuth_deg: self.azimuth,
             elevation_deg: self.elevation,
+            ortho: self.ortho.then_some(true),
         }
     }
 

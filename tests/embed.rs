@@ -80,6 +80,7 @@ fn a_particle_behind_the_hosts_depth_contributes_nothing_and_one_in_front_does()
             target: [0.0, 0.0, 0.0],
             up: [0.0, 1.0, 0.0],
             fov_y_deg: 40.0,
+            ortho: false,
         };
         let transfer = TransferFunction::preset("coolwarm", [0.0, 1.0]).unwrap();
         let settings =

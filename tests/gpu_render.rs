@@ -267,6 +267,7 @@ fn a_ray_beyond_lavapipes_loop_budget_is_reported_not_hidden() {
         target: [0.505, 0.505, 0.5],
         up: [0.0, 1.0, 0.0],
         fov_y_deg: 5.0,
+        ortho: false,
     };
     let tf = topocast::TransferFunction::preset("grey", [-1.0, 2.0]).unwrap();
     let settings = RenderSettings::for_particles(&dense, camera, tf, 8, 8);

@@ -141,7 +141,8 @@ fn check_against_twin(
     let lod_mass: Vec<f32> = read(ctx, &tree.lod_mass, a);
     let lod_count: Vec<f32> = read(ctx, &tree.lod_count, a);
     let lod_range: Vec<[f32; 2]> = read(ctx, &tree.lod_range, a);
-    let lod_fill: Vec<f32> = read(ctx, &tree.lod_fill, a);
+    let lod_fills: Vec<[f32; 2]> = read(ctx, &tree.lod_fill, a);
+    let lod_fill: Vec<f32> = lod_fills.iter().map(|f| f[0]).collect();
     let edge = params.origin_edge[3];
     let range = ParticleSet::field_range(field);
     let scale = (range[1] - range[0])
@@ -184,6 +185,12 @@ fn check_against_twin(
         // The fill: sums of eighths, the same on both sides; a node holding a
         // LOD particle is filled somewhere, and never more than whole.
         assert_eq!(lod_fill[r], c.fill, "{name}: LOD {r} fill");
+        assert_eq!(lod_fills[r][1], c.near_fill, "{name}: LOD {r} near fill");
+        assert!(
+            (0.0..=1.0).contains(&c.near_fill),
+            "{name}: LOD {r} near fill {}",
+            c.near_fill
+        );
         assert!(
             (0.0..=1.0).contains(&lod_fill[r]) && (c.mass <= 0.0 || lod_fill[r] > 0.0),
             "{name}: LOD {r} fill {} (mass {})",

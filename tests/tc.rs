@@ -246,6 +246,7 @@ fn lattice(f: impl Fn([f32; 3]) -> f32) -> (topocast::ParticleSet, Vec<f32>, top
         target: [0.475, 0.475, 0.475],
         up: [0.0, 1.0, 0.0],
         fov_y_deg: 30.0,
+        ortho: false,
     };
     (set, q, camera)
 }
@@ -937,4 +938,80 @@ fn random_frame(
     let target = TcTarget::new(ctx, 64, 48, SlabShape::default().edge, RenderMode::Dvr).unwrap();
     let timer = topocast::gpu::GpuTimer::new(ctx, 8).unwrap();
     (set, settings, built, target, timer)
+}
+
+/// `--ortho`: parallel rays from their own origins. tc (exact, each
+/// mechanism off in turn, and at the default tolerance), basic and the
+/// packets pass 0 runs agree with the f64 reference and the CPU twin on
+/// every scene, near and far; the image is not the perspective one.
+#[test]
+fn orthographic_views_match_the_reference() {
+    use topocast::render::basic::BasicRenderer;
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let basic = BasicRenderer::new(&ctx).unwrap();
+    for name in scenes::SCENES {
+        let scene = scenes::by_name(name, scenes::DEFAULT_SEED).unwrap();
+        let field = scene.particles.field(&scene.field).unwrap();
+        for distance in [1.0, 8.0] {
+            let perspective = scene.camera.moved_away(distance).unwrap();
+            let camera = topocast::Camera {
+                ortho: true,
+                ..perspective
+            };
+            let settings = RenderSettings::for_particles(
+                &scene.particles,
+                camera,
+                scene.transfer.clone(),
+                120,
+                90,
+            );
+            let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
+            let mut switch_sets = exact_switch_sets().to_vec();
+            switch_sets.push(TcSwitches::default());
+            for switches in &switch_sets {
+                let (gpu, report) = tc
+                    .render(&ctx, &scene.particles, field, &settings, switches)
+                    .unwrap();
+                let err = metrics::compare(&gpu, &cpu).unwrap();
+                // (At the tolerance: what issue 18 asks of it, as in perspective.)
+                let close = if switches.lod {
+                    err.frac_covered_pixels_over_3pct <= 0.01
+                } else {
+                    err.max_abs <= MAX_ABS
+                };
+                assert!(
+                    close && err.psnr_db >= 45.0 && err.covered_pixels > 0,
+                    "{name} {distance}x {switches:?}: {err:?}"
+                );
+                assert!(
+                    report.fallbacks.iter().all(|f| !f.contains("cut")),
+                    "{name}: {:?}",
+                    report.fallbacks
+                );
+            }
+            let (gpu, _) = basic
+                .render(&ctx, &scene.particles, field, &settings)
+                .unwrap();
+            let err = metrics::compare(&gpu, &cpu).unwrap();
+            assert!(
+                err.max_abs <= MAX_ABS && err.psnr_db >= 45.0,
+                "{name} {distance}x basic: {err:?}"
+            );
+            let persp = RenderSettings {
+                camera: perspective,
+                ..settings.clone()
+            };
+            // (From afar the two views draw near: compared at 1x.)
+            if distance == 1.0 {
+                let (seen, _) = reference::render(&scene.particles, field, &persp).unwrap();
+                let err = metrics::compare(&seen, &cpu).unwrap();
+                assert!(
+                    err.max_abs > 0.1,
+                    "{name}: the orthographic view looks like the perspective one: {err:?}"
+                );
+            }
+        }
+    }
+    common::assert_validation_clean(&ctx);
 }

@@ -5,12 +5,15 @@
 // et al.): weight m (mass, or h^3 without mass), position and value weighted
 // by m, volume summed, support grown to cover the merged supports but capped
 // at the node edge so that it still spreads into at most 8 nodes of its level.
-// Each also keeps the range (min, max) of the original values beneath it: a
+// Each also keeps the range (min, max) of the original values in reach of
+// it (every particle its leaves' lists hold, home or not): a
 // Shepard-normalised sample is a convex combination of the values in its
 // reach, so LOD particles move it by at most the range over the originals
-// they stand for and those in reach (the bound an error tolerance reads).
-// And its node's fill: the share of its volume in leaves some support
-// reaches (a leaf with a nonempty influence list counts whole), recursively.
+// they stand for and those in reach (the bound an error tolerance reads,
+// over every LOD particle a slab reads).
+// And its node's fill: the share of its volume in nodes home to particles
+// (such a node counts whole; one only reached by its neighbours' supports,
+// outside the free surface, not), recursively.
 // A node cut by the free surface has a fill below 1, and its one LOD
 // particle, which spreads over the whole node, grows the silhouette there.
 // CPU twin: src/octree/cpu.rs (lod_merge).
@@ -35,7 +38,7 @@ layout(std430, set = 0, binding = 12) readonly buffer Counters { uint counters[]
 // magnitude of the particles it replaces.
 layout(std430, set = 0, binding = 13) buffer LodCounts { float lod_count[]; };
 layout(std430, set = 0, binding = 14) buffer LodRanges { vec2 lod_range[]; };
-layout(std430, set = 0, binding = 15) buffer LodFills { float lod_fill[]; };
+layout(std430, set = 0, binding = 15) buffer LodFills { vec2 lod_fill[]; };   // x: fill (y: near fill, octree/lod_near.comp)
 
 layout(push_constant) uniform Push {
     uint level;
@@ -52,27 +55,34 @@ void main() {
     // Pass 1: weighted sums.
     for (uint c = 0u; c < 8u; ++c) {
         OctreeNode child = nodes[first_child + c];
+        bool has_home = false;
         if (child.first_child != NONE) {
             uint rc = (child.first_child - 1u) / 8u;
             float w = lod_mass[rc];
             w_sum += w; wp_sum += w * lod_pos_h[rc].xyz; wq_sum += w * lod_value[rc]; v_sum += lod_volume[rc]; n_sum += lod_count[rc];
-            if (w > 0.0) range = vec2(min(range.x, lod_range[rc].x), max(range.y, lod_range[rc].y));
+            vec2 rr = lod_range[rc];
+            if (rr.x <= rr.y) range = vec2(min(range.x, rr.x), max(range.y, rr.y));
         }
         for (uint e = child.own_start; e < child.own_start + child.own_count; ++e) {
             uint v = entry_values[e];
-            if ((v & HOME_FLAG) == 0u) continue;
             uint i = v & ~HOME_FLAG;
+            // Every value in reach of the node counts towards its range; only
+            // its home particles merge.
+            range = vec2(min(range.x, value[i]), max(range.y, value[i]));
+            if ((v & HOME_FLAG) == 0u) continue;
+            has_home = true;
             float w = mass[i];
             w_sum += w; wp_sum += w * pos_h[i].xyz; wq_sum += w * value[i]; v_sum += volume[i]; n_sum += 1.0;
-            range = vec2(min(range.x, value[i]), max(range.y, value[i]));
         }
-        fill += child.first_child != NONE ? lod_fill[(child.first_child - 1u) / 8u] : (child.own_count > 0u ? 1.0 : 0.0);
+        // (A child home to particles counts whole: a particle that lives at
+        // an internal node's level spans it.)
+        fill += has_home ? 1.0 : child.first_child != NONE ? lod_fill[(child.first_child - 1u) / 8u].x : 0.0;
     }
-    lod_fill[r] = fill * 0.125;
+    lod_fill[r] = vec2(fill * 0.125);
     if (!(w_sum > 0.0)) {   // only spilled-over supports below: no LOD particle
         lod_pos_h[r] = vec4(0.0);
         lod_value[r] = 0.0; lod_mass[r] = 0.0; lod_volume[r] = 0.0; lod_count[r] = 0.0;
-        lod_range[r] = vec2(0.0);
+        lod_range[r] = range;
         return;
     }
     vec3 centre = wp_sum / w_sum;

@@ -64,7 +64,7 @@ void main() {
     bool live = inside && st.at.w != 0u;
 
     Bounds b = bounds;
-    vec3 origin = p.eye.xyz;
+    vec3 origin = camera_origin(p, pixel);
     vec3 dir = camera_ray(p, pixel);
     float step = p.up.w;
     float t_enter, t_exit;

@@ -33,9 +33,11 @@ void main() {
         vec3 x = vec3((c & 1u) != 0u ? b.hi.x : b.lo.x, (c & 2u) != 0u ? b.hi.y : b.lo.y, (c & 4u) != 0u ? b.hi.z : b.lo.z);
         vec3 d = x - p.eye.xyz;
         float z = dot(d, p.forward.xyz);
-        in_front = in_front && z > 1.0e-6 * length(d);
+        // (An orthographic camera sees every point, its rays parallel.)
+        bool ortho = p.limits.w != 0u;
+        in_front = in_front && (ortho || z > 1.0e-6 * length(d));
         // The pixel whose centre's ray points at x (camera_ray inverted).
-        vec2 s = vec2(dot(d, p.right.xyz), dot(d, p.up.xyz)) / max(z, 1.0e-30);
+        vec2 s = vec2(dot(d, p.right.xyz), dot(d, p.up.xyz)) / (ortho ? 1.0 : max(z, 1.0e-30));
         vec2 px = vec2((s.x / (p.eye.w * p.right.w) + 1.0) * 0.5 * float(p.image.x),
                        (1.0 - s.y / p.eye.w) * 0.5 * float(p.image.y)) - 0.5;
         lo = min(lo, px); hi = max(hi, px);

@@ -76,6 +76,10 @@ layout(constant_id = 12) const bool ENTRY_COPIES = true;
 // serve as many rays on a narrow SIMD as on a GPU's warp; an invocation's
 // rays share each particle it takes (one read, one t_p and b^2 per ray).
 layout(constant_id = 13) const uint RAYS_PER_LANE = 1u;
+// An orthographic camera (RenderParams.limits.w): parallel rays, each from
+// its own origin `ray_origin + ray_offs[r]`; a perspective one's rays share
+// `ray_origin`, and its offsets, all zero, are folded away.
+layout(constant_id = 14) const bool ORTHO = false;
 // A 1-D workgroup of SLAB_EDGE^2 / RAYS_PER_LANE invocations, each subgroup a
 // compact block of the packet's rays (main): lavapipe numbers subgroups
 // reliably only in 1-D workgroups.
@@ -178,6 +182,7 @@ void packet_barrier() {
 // the samples' weighted sums, and which of them the sub-box being gathered
 // serves (bit r * SLICES + s: ray r's slice s).
 vec3 ray_origin;
+vec3 ray_offs[RAYS_PER_LANE];
 vec3 ray_dirs[RAYS_PER_LANE];
 float ts[SLICES];
 float acc_num[LANE_SAMPLES], acc_den[LANE_SAMPLES];
@@ -251,6 +256,12 @@ vec4 entry_pos_h_of(uint e, uint j, bool lod) {
 // oblique view the capsule is much tighter than the segment's box.
 vec3 cone_dir;
 float cone_chord;
+// Orthographic: the block's rays run along cone_dir from origins within
+// rect_radius of ray_origin + rect_centre (the capsule's axis); the capsule's
+// axis starts at ray_origin + cap_off.
+vec3 rect_centre;
+float rect_radius;
+vec3 cap_off;
 vec3 cap_dir;
 float cap_ta, cap_tb, cap_r;
 float slice_step;   // the slab's sample spacing
@@ -262,6 +273,7 @@ float reach_per_h, reach_base;
 // Whether a support (centre p.xyz, radius p.w) reaches into the sub-box's capsule.
 bool support_meets_capsule(vec4 p) {
     vec3 rel = p.xyz - ray_origin;
+    if (ORTHO) rel -= cap_off;
     float t = clamp(dot(rel, cap_dir), cap_ta, cap_tb);
     vec3 off = rel - t * cap_dir;
     float r = p.w + cap_r;
@@ -401,8 +413,9 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
             work_tests += uint(bitCount(live_bits & lane_reach));
             work_kernels += uint(bitCount(reach)) * RAYS_PER_LANE;
             [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
-                float tp = dot(rel, ray_dirs[r]);
-                vec3 off = rel - tp * ray_dirs[r];
+                vec3 rel_r = ORTHO ? rel - ray_offs[r] : rel;
+                float tp = dot(rel_r, ray_dirs[r]);
+                vec3 off = rel_r - tp * ray_dirs[r];
                 float b2 = dot(off, off);
                 [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
                     uint i = r * SLICES + s;
@@ -460,6 +473,9 @@ bool lod_within_tolerance(TcParams cfg, inout uint cost) {
     bool ok = true;
     uint depth = leaf_depth;
     uint guard = 0u;
+    // The values every LOD particle in reach stands for, together: an exact
+    // and a LOD sample are both convex combinations of values within it.
+    vec2 reach_range = vec2(3.0e38, -3.0e38);
     do {
         ++cost;
         uint corner = uint(findLSB(todo));
@@ -475,7 +491,7 @@ bool lod_within_tolerance(TcParams cfg, inout uint cost) {
         // filled as much as allowed (a LOD particle of a full neighbour would
         // spread over its empty part).
         bool here = n.level == target_level && n.first_child != NONE;
-        ok = ok && here && texelFetch(lod_fill, int(here ? (n.first_child - 1u) / 8u : 0u)).x >= cfg.tolerance.y;
+        ok = ok && here && texelFetch(lod_fill, int(here ? (n.first_child - 1u) / 8u : 0u)).y >= cfg.tolerance.y;
         uint count = n.level == target_level ? n.lod_count : 0u;
         ok = ok && count <= 64u;
         count = min(count, 64u);
@@ -483,11 +499,12 @@ bool lod_within_tolerance(TcParams cfg, inout uint cost) {
             uint j = texelFetch(lod_entry_values, int(n.lod_start + i)).x & ~HOME_FLAG;
             vec2 range = texelFetch(lod_range, int(j)).xy;
             float fill = texelFetch(lod_fill, int(j)).x;
-            ok = ok && range.y - range.x <= cfg.tolerance.x && fill >= cfg.tolerance.y;
+            reach_range = vec2(min(reach_range.x, range.x), max(reach_range.y, range.y));
+            ok = ok && fill >= cfg.tolerance.y;
         }
         cost += count;
     } while (todo != 0u && ++guard < 8u);
-    return ok;
+    return ok && reach_range.y - reach_range.x <= cfg.tolerance.x;
 }
 
 // The slab's gather over one sub-box, with the influence cache (uniform
@@ -613,6 +630,11 @@ vec3 ray_dir_at(uint r) {
     [[unroll]] for (uint i = 1u; i < RAYS_PER_LANE; ++i) if (r == i) d = ray_dirs[i];
     return d;
 }
+vec3 ray_off_at(uint r) {
+    vec3 o = ray_offs[0];
+    [[unroll]] for (uint i = 1u; i < RAYS_PER_LANE; ++i) if (r == i) o = ray_offs[i];
+    return o;
+}
 // The samples of this invocation's ray r: bits r * SLICES .. r * SLICES + SLICES - 1.
 uint ray_samples(uint r) { return ((1u << SLICES) - 1u) << (r * SLICES); }
 // Slice s of every ray of this invocation.
@@ -628,27 +650,31 @@ uint slice_samples(uint s) {
 // size * RAYS_PER_LANE: invocation sub_ray % size, its ray sub_ray / size),
 // of that ray alone.
 vec3 corner_dir0, corner_dir1, corner_dir2, corner_dir3;   // the subgroup's corner rays
+vec3 corner_off0, corner_off1, corner_off2, corner_off3;   // and their origins' offsets (orthographic)
 void sub_box(float t_a, float t_b, float bulge, uint sub_ray) {
     vec3 lo, hi;
     if (sub_ray < gl_SubgroupSize * RAYS_PER_LANE) {
         vec3 dl = subgroupBroadcast(ray_dir_at(sub_ray / gl_SubgroupSize), sub_ray % gl_SubgroupSize);
-        vec3 a = ray_origin + t_a * dl, b = ray_origin + t_b * dl;
+        vec3 ol = ORTHO ? subgroupBroadcast(ray_off_at(sub_ray / gl_SubgroupSize), sub_ray % gl_SubgroupSize) : vec3(0.0);
+        vec3 a = ray_origin + ol + t_a * dl, b = ray_origin + ol + t_b * dl;
         lo = min(a, b); hi = max(a, b);
         cap_dir = dl;
+        cap_off = ol;
         cap_r = 0.0;
     } else {
-        vec3 a0 = ray_origin + t_a * corner_dir0, b0 = ray_origin + t_b * corner_dir0;
-        vec3 a1 = ray_origin + t_a * corner_dir1, b1 = ray_origin + t_b * corner_dir1;
-        vec3 a2 = ray_origin + t_a * corner_dir2, b2 = ray_origin + t_b * corner_dir2;
-        vec3 a3 = ray_origin + t_a * corner_dir3, b3 = ray_origin + t_b * corner_dir3;
+        vec3 a0 = ray_origin + corner_off0 + t_a * corner_dir0, b0 = ray_origin + corner_off0 + t_b * corner_dir0;
+        vec3 a1 = ray_origin + corner_off1 + t_a * corner_dir1, b1 = ray_origin + corner_off1 + t_b * corner_dir1;
+        vec3 a2 = ray_origin + corner_off2 + t_a * corner_dir2, b2 = ray_origin + corner_off2 + t_b * corner_dir2;
+        vec3 a3 = ray_origin + corner_off3 + t_a * corner_dir3, b3 = ray_origin + corner_off3 + t_b * corner_dir3;
         lo = min(min(min(a0, b0), min(a1, b1)), min(min(a2, b2), min(a3, b3)));
         hi = max(max(max(a0, b0), max(a1, b1)), max(max(a2, b2), max(a3, b3)));
         lo -= vec3(t_b * bulge); hi += vec3(t_b * bulge);
         cap_dir = cone_dir;
-        cap_r = abs(t_b) * cone_chord;
+        cap_off = rect_centre;
+        cap_r = ORTHO ? rect_radius : abs(t_b) * cone_chord;
     }
     // f32 rounding of the samples' positions.
-    float eps = 4.0e-7 * (length(ray_origin) + abs(t_b)) + 1.0e-30;
+    float eps = 4.0e-7 * (length(ray_origin) + rect_radius + abs(t_b)) + 1.0e-30;
     box_lo = lo - eps;
     box_hi = hi + eps;
     cap_ta = t_a; cap_tb = t_b;
@@ -696,6 +722,7 @@ void main() {
     interpolant = INTERPOLANT;
     float step = p.up.w;
     ray_origin = p.eye.xyz;
+    rect_centre = vec3(0.0); rect_radius = 0.0; cap_off = vec3(0.0);
     Bounds b = bounds;
     coarsest_home = home_level(tree, b.lo.w);
 
@@ -729,8 +756,9 @@ void main() {
         // (An identity shuffle: the ray's direction is computed here once; the
         // compiler would otherwise recompute it, three divisions, per particle.)
         ray_dirs[r] = subgroupShuffle(camera_ray(p, pixel[r]), gl_SubgroupInvocationID);
+        ray_offs[r] = ORTHO ? camera_origin(p, pixel[r]) - ray_origin : vec3(0.0);
         float t_enter, t_exit;
-        hits[r] = in_image[r] && b.count.x > 0u && ray_box(ray_origin, ray_dirs[r], b.lo.xyz, b.hi.xyz, t_enter, t_exit);
+        hits[r] = in_image[r] && b.count.x > 0u && ray_box(ray_origin + ray_offs[r], ray_dirs[r], b.lo.xyz, b.hi.xyz, t_enter, t_exit);
         k0[r] = hits[r] ? int(ceil(t_enter / step)) : 0x7fffffff;
         k1[r] = hits[r] ? int(floor(t_exit / step)) : -1;
         float limit = ray_limit[pc.limit_per_pixel != 0u ? pixel[r].y * p.image.x + pixel[r].x : 0u];
@@ -798,7 +826,19 @@ void main() {
     corner_dir2 = camera_ray(p, uvec2(rect_lo.x, rect_hi.y));
     corner_dir3 = camera_ray(p, uvec2(rect_hi));
     vec2 span_tan = 2.0 * p.eye.w * vec2(p.right.w, 1.0) * vec2(rect_hi - rect_lo + 1) / vec2(p.image.xy);
-    float bulge = 2.0 * dot(span_tan, span_tan);
+    // (Parallel rays: the corners' points bound every ray's exactly.)
+    float bulge = ORTHO ? 0.0 : 2.0 * dot(span_tan, span_tan);
+    if (ORTHO) {
+        corner_off0 = camera_origin(p, uvec2(rect_lo)) - ray_origin;
+        corner_off1 = camera_origin(p, uvec2(rect_hi.x, rect_lo.y)) - ray_origin;
+        corner_off2 = camera_origin(p, uvec2(rect_lo.x, rect_hi.y)) - ray_origin;
+        corner_off3 = camera_origin(p, uvec2(rect_hi)) - ray_origin;
+        rect_centre = 0.25 * (corner_off0 + corner_off1 + corner_off2 + corner_off3);
+        rect_radius = max(max(length(corner_off0 - rect_centre), length(corner_off1 - rect_centre)),
+                          max(length(corner_off2 - rect_centre), length(corner_off3 - rect_centre)));
+    } else {
+        corner_off0 = vec3(0.0); corner_off1 = vec3(0.0); corner_off2 = vec3(0.0); corner_off3 = vec3(0.0);
+    }
     cone_dir = normalize(corner_dir0 + corner_dir1 + corner_dir2 + corner_dir3);
     cone_chord = max(max(length(corner_dir0 - cone_dir), length(corner_dir1 - cone_dir)),
                      max(length(corner_dir2 - cone_dir), length(corner_dir3 - cone_dir)));
@@ -860,7 +900,8 @@ void main() {
         // on the distance only, so neighbouring packets pick the same level.
         target_level = leaf_depth;
         if (LEVEL_OF_DETAIL) {
-            float footprint = max(float(SLAB_EDGE) * (float(k) + 0.5 * float(SLICES)) * step * cfg.lod.w, float(SLICES) * step);
+            float depth_t = ORTHO ? 1.0 : (float(k) + 0.5 * float(SLICES)) * step;   // (orthographic: lod.w is the rays' spacing)
+            float footprint = max(float(SLAB_EDGE) * depth_t * cfg.lod.w, float(SLICES) * step);
             float want = footprint * exp2(cfg.lod.x);
             while (target_level > 0u && level_edge(tree, target_level) < want) --target_level;
         }
@@ -983,7 +1024,7 @@ void main() {
                         float left = local[r].x > 0u ? slab_value(s, at - 1u, v) : v;
                         float below = local[r].y + 1u < SLAB_EDGE ? slab_value(s, at + SLAB_EDGE, v) : v;
                         float above = local[r].y > 0u ? slab_value(s, at - SLAB_EDGE, v) : v;
-                        float spacing = max(float(ks) * step * cfg.lod.w, 1e-30);
+                        float spacing = max((ORTHO ? 1.0 : float(ks) * step) * cfg.lod.w, 1e-30);
                         vec3 g = vec3((right - left) / (2.0 * spacing), (above - below) / (2.0 * spacing), (v - prev_value[r]) / step);
                         composite_surface(p, iso, view_alignment(g), mode == 1u ? 1.0 : cfg.lod.z, acc[r]);
                     }
@@ -1042,7 +1083,7 @@ void main() {
                 uint limit_r = 0xFFFFFFFFu;
                 if (live_r != 0u) {
                     uint s_last = uint(findMSB(live_r));
-                    vec3 x = ray_origin + (float(k + gap * s_last) * step) * ray_dirs[r];
+                    vec3 x = ray_origin + ray_offs[r] + (float(k + gap * s_last) * step) * ray_dirs[r];
                     uvec3 side = uvec3(notEqual(node_coords(tree, x, target_level), clo));
                     uint c = side.x << 2u | side.y << 1u | side.z;
                     uint node = c == 0u ? cn[0] : c == 1u ? cn[1] : c == 2u ? cn[2] : c == 3u ? cn[3]
@@ -1053,7 +1094,7 @@ void main() {
                         float e = level_edge(tree, n.level);
                         vec3 nlo = tree.origin_edge.xyz + vec3(key_coords(n.key)) * e;
                         float te, tx;
-                        if (ray_box(ray_origin, ray_dirs[r], nlo, nlo + e, te, tx)) limit_r = uint(max(floor(tx / step), 0.0));
+                        if (ray_box(ray_origin + ray_offs[r], ray_dirs[r], nlo, nlo + e, te, tx)) limit_r = uint(max(floor(tx / step), 0.0));
                     }
                 } else if (!done[r] && k0[r] >= int(k + gap * SLICES)) {
                     limit_r = uint(k0[r]);

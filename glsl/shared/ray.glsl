@@ -6,10 +6,28 @@
 #define TOPOCAST_RAY_GLSL
 #include "types.glsl"
 
-vec3 camera_ray(RenderParams p, uvec2 pixel) {
+// Pixel centre's offsets along right and up on the image plane: at unit
+// distance, or (orthographic, limits.w 1) in world units.
+vec2 camera_screen(RenderParams p, uvec2 pixel) {
     float sx = (2.0 * (float(pixel.x) + 0.5) / float(p.image.x) - 1.0) * p.eye.w * p.right.w;
     float sy = (1.0 - 2.0 * (float(pixel.y) + 0.5) / float(p.image.y)) * p.eye.w;
-    return normalize(p.forward.xyz + sx * p.right.xyz + sy * p.up.xyz);
+    return vec2(sx, sy);
+}
+
+bool camera_ortho(RenderParams p) { return p.limits.w != 0u; }
+
+vec3 camera_ray(RenderParams p, uvec2 pixel) {
+    if (camera_ortho(p)) return p.forward.xyz;
+    vec2 s = camera_screen(p, pixel);
+    return normalize(p.forward.xyz + s.x * p.right.xyz + s.y * p.up.xyz);
+}
+
+// Where the pixel's ray starts (t = 0): the eye, or its point of the plane
+// through the eye normal to the view (orthographic).
+vec3 camera_origin(RenderParams p, uvec2 pixel) {
+    if (!camera_ortho(p)) return p.eye.xyz;
+    vec2 s = camera_screen(p, pixel);
+    return p.eye.xyz + s.x * p.right.xyz + s.y * p.up.xyz;
 }
 
 // Entry and exit distance of a ray through the box [lo, hi]; false if it misses.

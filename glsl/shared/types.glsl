@@ -20,13 +20,13 @@ struct GridParams {
 
 // Camera, transfer-function domain and sampling of one raycast.
 struct RenderParams {
-    vec4 eye;           // xyz: camera position, w: tan(vertical fov / 2)
+    vec4 eye;           // xyz: camera position, w: tan(vertical fov / 2), or the half height (orthographic)
     vec4 right;         // xyz: unit right vector, w: aspect (width / height)
     vec4 up;            // xyz: unit up vector, w: step along the ray
     vec4 forward;       // xyz: unit view direction, w: opacity exponent (step / reference step)
     vec4 tf_domain;     // x: value at the first table entry, y: 1 / (last - first), z: early-termination alpha, w: weight sum where the edge fade ends (0: hard edge)
     uvec4 image;        // x: width, y: height, z: kernel (0 Wendland C2, 1 cubic spline), w: interpolant (0 Shepard, 1 SPH)
-    uvec4 limits;       // x: max samples per ray, y: transfer-function entries, z: 1 for MIP (compositing keeps the maximum), w: unused
+    uvec4 limits;       // x: max samples per ray, y: transfer-function entries, z: 1 for MIP (compositing keeps the maximum), w: 1 for an orthographic camera (eye.w is then the image's half height in world units)
 };
 
 // Counters a kernel raises when a bounded loop hit its bound or a fallback

@@ -321,7 +321,7 @@ fn sub_pixel_particles(set: &ParticleSet, settings: &RenderSettings) -> Result<u
     for (p, h) in set.positions.iter().zip(&set.support) {
         let d = glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) - b.eye;
         let depth = d.dot(b.forward);
-        if depth > 0.0 && (*h as f64) < depth * settings.pixel_angle() {
+        if depth > 0.0 && (*h as f64) < settings.pixel_footprint(depth) {
             n += 1;
         }
     }
@@ -333,22 +333,18 @@ fn sub_pixel_particles(set: &ParticleSet, settings: &RenderSettings) -> Result<u
 pub fn missed_by_every_ray(set: &ParticleSet, settings: &RenderSettings) -> Result<usize> {
     let b = settings.camera.basis()?;
     let (w, h) = (settings.width, settings.height);
-    let aspect = w as f64 / h as f64;
     let mut missed = 0;
     for (p, r) in set.positions.iter().zip(&set.support) {
-        let d = glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) - b.eye;
-        let depth = d.dot(b.forward);
-        if depth <= 0.0 {
+        let x = glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+        let Some((px, depth)) = b.project(x, w, h) else {
             continue;
-        }
-        let sx = d.dot(b.right) / (depth * b.tan_half_fov * aspect);
-        let sy = d.dot(b.up) / (depth * b.tan_half_fov);
-        let px = ((sx + 1.0) * 0.5 * w as f64 - 0.5).round();
-        let py = ((1.0 - sy) * 0.5 * h as f64 - 0.5).round();
-        if px < 0.0 || py < 0.0 || px >= w as f64 || py >= h as f64 {
-            continue; // off screen
+        };
+        let (px, py) = (px[0].round(), px[1].round());
+        if depth <= 0.0 || px < 0.0 || py < 0.0 || px >= w as f64 || py >= h as f64 {
+            continue; // behind the eye or off screen
         }
         let ray = b.ray(px as u32, py as u32, w, h);
+        let d = x - b.origin(px as u32, py as u32, w, h);
         let off = (d - d.dot(ray) * ray).length();
         if off >= *r as f64 {
             missed += 1;
@@ -431,6 +427,7 @@ pub fn regimes(scale: Scale) -> Result<Vec<Regime>> {
             target: [1.0, 0.6, 0.7],
             up: [0.0, 1.0, 0.0],
             fov_y_deg: 60.0,
+            ortho: false,
         };
         out.push(Regime {
             name: "camera-inside",
@@ -506,6 +503,7 @@ pub fn regimes(scale: Scale) -> Result<Vec<Regime>> {
             target: [0.4375, 0.4375, 0.0],
             up: [0.0, 1.0, 0.0],
             fov_y_deg: 30.0,
+            ortho: false,
         };
         settings.step = 1.0 / 64.0;
         settings.reference_step = settings.step;
@@ -598,6 +596,7 @@ pub fn regimes(scale: Scale) -> Result<Vec<Regime>> {
             target: [0.0, 0.0, 0.0],
             up: [0.0, 1.0, 0.0],
             fov_y_deg: 40.0,
+            ortho: false,
         };
         settings.step = 0.01;
         settings.reference_step = 0.01;

@@ -700,6 +700,7 @@ impl State {
                 mode,
                 self.settings.kernel,
                 self.settings.interpolant,
+                self.settings.camera.ortho,
                 self.tree.entry_copies,
                 self.settings.width as u64 * self.settings.height as u64,
             )?;

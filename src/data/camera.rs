@@ -1,8 +1,10 @@
-//! Perspective camera. GLSL twin: `camera_ray` in `glsl/shared/ray.glsl`.
+//! The camera: perspective (a pinhole) or orthographic. GLSL twin:
+//! `camera_ray` and `camera_origin` in `glsl/shared/ray.glsl`.
 
 use glam::DVec3;
 
-/// A pinhole perspective camera in world units, as the settings and scene files give it.
+/// A camera in world units, as the settings and scene files give it: a
+/// pinhole, or with `ortho` parallel rays.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Camera {
     /// Eye position in world space.
@@ -12,8 +14,14 @@ pub struct Camera {
     /// Approximate up vector; re-orthogonalised by [`Camera::basis`], must not be
     /// parallel to the view direction.
     pub up: [f64; 3],
-    /// Vertical field of view in degrees.
+    /// Vertical field of view in degrees. An orthographic camera frames the
+    /// plane through the target as this perspective one would: its image is
+    /// `2 |target - position| tan(fov / 2)` high.
     pub fov_y_deg: f64,
+    /// Orthographic (`--ortho`): every ray runs along the view direction,
+    /// from its own point of the plane through `position` normal to it.
+    #[serde(default)]
+    pub ortho: bool,
 }
 
 /// Changes a user asks of a view (`--eye`, `--target`, `--up`, `--fov`,
@@ -33,6 +41,8 @@ pub struct CameraChange {
     pub azimuth_deg: Option<f64>,
     /// Degrees above the plane normal to up.
     pub elevation_deg: Option<f64>,
+    /// Orthographic rays (`--ortho`); `None` keeps the camera's own.
+    pub ortho: Option<bool>,
 }
 
 impl CameraChange {
@@ -51,6 +61,9 @@ impl CameraChange {
         if let Some(f) = self.fov_y_deg {
             c.fov_y_deg = f;
         }
+        if let Some(o) = self.ortho {
+            c.ortho = o;
+        }
         if self.azimuth_deg.is_some() || self.elevation_deg.is_some() {
             let (az, el) = c.angles();
             c = c.orbit(
@@ -66,7 +79,8 @@ impl CameraChange {
 /// Orthonormal view basis derived from a [`Camera`].
 #[derive(Clone, Copy, Debug)]
 pub struct CameraBasis {
-    /// Eye position in world space: the origin of every ray.
+    /// Eye position in world space: the origin of every perspective ray, the
+    /// centre of an orthographic image.
     pub eye: DVec3,
     /// Unit view direction, from the eye towards the target.
     pub forward: DVec3,
@@ -76,6 +90,9 @@ pub struct CameraBasis {
     pub up: DVec3,
     /// `tan(fov_y / 2)`: the half height of the image plane at unit distance.
     pub tan_half_fov: f64,
+    /// An orthographic camera's half image height in world units; `None`
+    /// for a perspective one.
+    pub ortho_half_height: Option<f64>,
 }
 
 impl Camera {
@@ -96,6 +113,7 @@ impl Camera {
             target: c,
             up: [0.0, 1.0, 0.0],
             fov_y_deg: 40.0,
+            ortho: false,
         }
     }
 
@@ -171,23 +189,86 @@ impl Camera {
             ));
         }
         let up = right.cross(forward);
+        let tan_half_fov = (self.fov_y_deg.to_radians() * 0.5).tan();
+        let distance = (DVec3::from(self.target) - eye).length();
         Ok(CameraBasis {
             eye,
             forward,
             right,
             up,
-            tan_half_fov: (self.fov_y_deg.to_radians() * 0.5).tan(),
+            tan_half_fov,
+            ortho_half_height: self.ortho.then_some(distance * tan_half_fov),
         })
     }
 }
 
 impl CameraBasis {
+    /// The image plane's half height: at unit distance (perspective) or in
+    /// world units (orthographic).
+    fn half_height(&self) -> f64 {
+        self.ortho_half_height.unwrap_or(self.tan_half_fov)
+    }
+
+    /// Pixel (x, y)'s centre as offsets along right and up on the image
+    /// plane (at unit distance, or in world units where orthographic).
+    fn screen(&self, x: u32, y: u32, width: u32, height: u32) -> (f64, f64) {
+        let aspect = width as f64 / height as f64;
+        let sx = (2.0 * (x as f64 + 0.5) / width as f64 - 1.0) * self.half_height() * aspect;
+        let sy = (1.0 - 2.0 * (y as f64 + 0.5) / height as f64) * self.half_height();
+        (sx, sy)
+    }
+
     /// Unit direction of the ray through the centre of pixel (x, y).
     pub fn ray(&self, x: u32, y: u32, width: u32, height: u32) -> DVec3 {
-        let aspect = width as f64 / height as f64;
-        let sx = (2.0 * (x as f64 + 0.5) / width as f64 - 1.0) * self.tan_half_fov * aspect;
-        let sy = (1.0 - 2.0 * (y as f64 + 0.5) / height as f64) * self.tan_half_fov;
+        if self.ortho_half_height.is_some() {
+            return self.forward;
+        }
+        let (sx, sy) = self.screen(x, y, width, height);
         (self.forward + sx * self.right + sy * self.up).normalize()
+    }
+
+    /// Where the ray through the centre of pixel (x, y) starts (t = 0).
+    pub fn origin(&self, x: u32, y: u32, width: u32, height: u32) -> DVec3 {
+        if self.ortho_half_height.is_none() {
+            return self.eye;
+        }
+        let (sx, sy) = self.screen(x, y, width, height);
+        self.eye + sx * self.right + sy * self.up
+    }
+
+    /// The point at distance t along pixel (x, y)'s ray.
+    pub fn point(&self, x: u32, y: u32, width: u32, height: u32, t: f64) -> DVec3 {
+        self.origin(x, y, width, height) + t * self.ray(x, y, width, height)
+    }
+
+    /// Where `x` projects, in continuous pixel coordinates (the pixel (i, j)
+    /// whose centre's ray passes through it is (i, j) itself), and its depth
+    /// along the view direction; `None` behind the eye (perspective).
+    pub fn project(&self, x: DVec3, width: u32, height: u32) -> Option<([f64; 2], f64)> {
+        let d = x - self.eye;
+        let depth = d.dot(self.forward);
+        let scale = match self.ortho_half_height {
+            Some(_) => 1.0,
+            None if depth > 1e-6 * d.length() => 1.0 / depth,
+            None => return None,
+        };
+        let (w, h) = (width as f64, height as f64);
+        let hh = self.half_height();
+        let sx = d.dot(self.right) * scale / (hh * w / h);
+        let sy = d.dot(self.up) * scale / hh;
+        Some((
+            [(sx + 1.0) * 0.5 * w - 0.5, (1.0 - sy) * 0.5 * h - 0.5],
+            depth,
+        ))
+    }
+
+    /// How far apart neighbouring pixels' rays lie at distance t along them
+    /// (a pixel's footprint), for an image `height` pixels high.
+    pub fn pixel_footprint(&self, t: f64, height: u32) -> f64 {
+        match self.ortho_half_height {
+            Some(hh) => 2.0 * hh / height as f64,
+            None => 2.0 * self.tan_half_fov * t / height as f64,
+        }
     }
 }
 
@@ -202,6 +283,7 @@ mod tests {
             target: [1.0, 0.0, 1.0],
             up: [0.0, 1.0, 0.0],
             fov_y_deg: 40.0,
+            ortho: false,
         };
         let o = c.orbit(90.0, 0.0).unwrap();
         // Up y: azimuth 90 stands on the +x side of the target, level with it.
@@ -226,5 +308,35 @@ mod tests {
         let d = DVec3::from(z.position) - DVec3::from(z.target);
         assert!((d.normalize() - DVec3::X).length() < 1e-12, "{d}");
         assert!(c.orbit(0.0, 90.0).is_err());
+    }
+
+    #[test]
+    fn orthographic_rays_are_parallel_and_frame_the_target_plane() {
+        let c = Camera {
+            position: [0.0, 0.0, 4.0],
+            target: [0.0, 0.0, 0.0],
+            up: [0.0, 1.0, 0.0],
+            fov_y_deg: 40.0,
+            ortho: false,
+        };
+        let persp = c.basis().unwrap();
+        let ortho = Camera { ortho: true, ..c }.basis().unwrap();
+        let (w, h) = (64, 48);
+        for (x, y) in [(0, 0), (63, 0), (17, 30), (63, 47)] {
+            assert_eq!(ortho.ray(x, y, w, h), ortho.forward);
+            // On the target plane (t = 4) both views put pixel (x, y) at the same point.
+            let a = persp.point(x, y, w, h, 4.0 / persp.ray(x, y, w, h).dot(persp.forward));
+            let b = ortho.point(x, y, w, h, 4.0);
+            assert!((a - b).length() < 1e-12, "{a} {b}");
+            for basis in [persp, ortho] {
+                let (px, _) = basis.project(basis.point(x, y, w, h, 2.5), w, h).unwrap();
+                assert!((px[0] - x as f64).abs() < 1e-9 && (px[1] - y as f64).abs() < 1e-9);
+            }
+        }
+        let f = ortho.pixel_footprint(1.0, h);
+        assert!((f - ortho.pixel_footprint(100.0, h)).abs() < 1e-15);
+        assert!((f - persp.pixel_footprint(4.0, h)).abs() < 1e-12);
+        assert!(persp.project(DVec3::new(0.0, 0.0, 5.0), w, h).is_none());
+        assert!(ortho.project(DVec3::new(0.0, 0.0, 5.0), w, h).is_some());
     }
 }

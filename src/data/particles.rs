@@ -279,14 +279,12 @@ impl ParticleSet {
             )));
         }
         let b = camera.basis()?;
-        let pixel_angle = 2.0 * (camera.fov_y_deg.to_radians() * 0.5).tan() / image_height as f64;
-        let per_depth = pixel_angle * pixels;
         let mut out = self.clone();
         for (p, h) in out.positions.iter().zip(out.support.iter_mut()) {
             let d = glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) - b.eye;
             let depth = d.dot(b.forward);
             if depth > 0.0 {
-                *h = h.max((depth * per_depth) as f32);
+                *h = h.max((b.pixel_footprint(depth, image_height) * pixels) as f32);
             }
         }
         Ok(out)

@@ -367,16 +367,54 @@ pub struct LodParticle {
     pub volume: f32,
     /// Original particles it stands for.
     pub count: f32,
-    /// (min, max) of the original values it stands for.
+    /// (min, max) of the original values in reach of its node: every
+    /// particle its leaves' influence lists hold.
     pub value_range: [f32; 2],
-    /// The share of its node's volume in leaves some support reaches (a leaf
-    /// with a nonempty influence list counts whole), recursively.
+    /// The share of its node's volume in nodes home to particles (such a
+    /// node counts whole), recursively.
     pub fill: f32,
+    /// The least fill of its node and the node's 26 neighbours at its level
+    /// ([`lod_near`]).
+    pub near_fill: f32,
 }
 
 fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
     let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
     (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+}
+
+/// `glsl/octree/lod_near.comp`: each LOD particle's near fill, the least
+/// fill of its node and the node's 26 neighbours at its level (a neighbour
+/// the level lacks counts 0, one home to a particle 1).
+pub fn lod_near(
+    lod: &mut [LodParticle],
+    internal_node: &[u32],
+    nodes: &[OctreeNode],
+    neighbours: &[u32],
+    entry_values: &[u32],
+) {
+    for r in 0..lod.len() {
+        let t = internal_node[r] as usize;
+        let mut near = 1.0f32;
+        for j in 0..27 {
+            let m = neighbours[27 * t + j];
+            let f = if m == NONE {
+                0.0
+            } else {
+                let n = nodes[m as usize];
+                let own = &entry_values[n.own_start as usize..(n.own_start + n.own_count) as usize];
+                if own.iter().any(|v| v & HOME_FLAG != 0) {
+                    1.0
+                } else if n.first_child != NONE {
+                    lod[(n.first_child as usize - 1) / 8].fill
+                } else {
+                    0.0
+                }
+            };
+            near = near.min(f);
+        }
+        lod[r].near_fill = near;
+    }
 }
 
 /// `glsl/octree/lod_merge.comp`, all levels bottom-up. `particles` gives
@@ -399,10 +437,11 @@ pub fn lod_merge(
         let mut fill = 0.0f32;
         for c in 0..8 {
             let child = nodes[first_child + c];
+            let mut has_home = false;
             if child.first_child != NONE {
                 let l = lod[(child.first_child as usize - 1) / 8];
                 items.push((l.pos_h, l.value, l.mass, l.volume, l.count));
-                if l.mass > 0.0 {
+                if l.value_range[0] <= l.value_range[1] {
                     range = [
                         range[0].min(l.value_range[0]),
                         range[1].max(l.value_range[1]),
@@ -411,16 +450,19 @@ pub fn lod_merge(
             }
             for e in child.own_start..child.own_start + child.own_count {
                 let v = entry_values[e as usize];
+                let (p, q, m, vol) = particles((v & !HOME_FLAG) as usize);
+                // Every value in reach of the node counts towards its range;
+                // only its home particles merge.
+                range = [range[0].min(q), range[1].max(q)];
                 if v & HOME_FLAG != 0 {
-                    let (p, q, m, vol) = particles((v & !HOME_FLAG) as usize);
                     items.push((p, q, m, vol, 1.0));
-                    range = [range[0].min(q), range[1].max(q)];
+                    has_home = true;
                 }
             }
-            fill += if child.first_child != NONE {
-                lod[(child.first_child as usize - 1) / 8].fill
-            } else if child.own_count > 0 {
+            fill += if has_home {
                 1.0
+            } else if child.first_child != NONE {
+                lod[(child.first_child as usize - 1) / 8].fill
             } else {
                 0.0
             };
@@ -439,6 +481,8 @@ pub fn lod_merge(
         let fill = fill * 0.125;
         if !(w_sum > 0.0) {
             lod[r].fill = fill;
+            lod[r].near_fill = fill;
+            lod[r].value_range = range;
             continue;
         }
         let centre = wp_sum.map(|s| s / w_sum);
@@ -461,6 +505,7 @@ pub fn lod_merge(
             count: n_sum,
             value_range: range,
             fill,
+            near_fill: fill,
         };
     }
     lod
@@ -512,9 +557,10 @@ pub fn build(
     let (internal_node, mut nodes, neighbours) =
         nodes(&internal, &occupied, &occupied_start, entries.len() as u32);
     let values: Vec<u32> = entries.iter().map(|e| e.1).collect();
-    let lod = lod_merge(&t, &internal, &internal_node, &nodes, &values, |i| {
+    let mut lod = lod_merge(&t, &internal, &internal_node, &nodes, &values, |i| {
         (pos_h[i], value[i], mass[i], volume[i])
     });
+    lod_near(&mut lod, &internal_node, &nodes, &neighbours, &values);
     let lod_pos: Vec<[f32; 4]> = lod.iter().map(|l| l.pos_h).collect();
     let mut lod_entries = spread(&t, &lod_pos, None, |r| key_level(internal[r]));
     sort(&mut lod_entries);

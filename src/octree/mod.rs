@@ -116,6 +116,7 @@ pub struct OctreePipelines {
     nodes: ComputeStage,
     neighbours: ComputeStage,
     lod_merge: ComputeStage,
+    lod_near: ComputeStage,
     lod_ranges: ComputeStage,
     chunk_bounds: ComputeStage,
     groups: ComputeStage,
@@ -326,7 +327,9 @@ pub struct Octree {
     pub lod_count: Buffer,
     /// (min, max) of the original values beneath each LOD particle.
     pub lod_range: Buffer,
-    /// The share of each internal node's volume its supports reach (cpu::LodParticle::fill).
+    /// Per internal node, (fill, near fill): the share of its volume in leaves
+    /// home to particles, and the least of that over it and its neighbours
+    /// (cpu::LodParticle::fill and near_fill; RG32F).
     pub lod_fill: Buffer,
     lod_counts: Buffer,
     /// LOD influence cache keys: each LOD particle spread at its node's level, sorted.
@@ -440,7 +443,8 @@ impl Octree {
             lod_count: b("lod multiplicity", c.internal as u64, 4)?.with_texel_format(F32)?,
             lod_range: b("lod value range", c.internal as u64, 8)?
                 .with_texel_format(vk::Format::R32G32_SFLOAT)?,
-            lod_fill: b("lod fill", c.internal as u64, 4)?.with_texel_format(F32)?,
+            lod_fill: b("lod fill", c.internal as u64, 8)?
+                .with_texel_format(vk::Format::R32G32_SFLOAT)?,
             lod_counts: b("lod spread counts", c.internal as u64, 4)?,
             lod_entry_keys: b("lod influence keys", c.lod_entries as u64, 4)?,
             lod_entry_values: b("lod influence values", c.lod_entries as u64, 4)?
@@ -589,6 +593,7 @@ impl OctreePipelines {
             nodes: s("octree/nodes")?,
             neighbours: s("octree/neighbours")?,
             lod_merge: s("octree/lod_merge")?,
+            lod_near: s("octree/lod_near")?,
             lod_ranges: s("octree/lod_ranges")?,
             chunk_bounds: s("octree/chunk_bounds")?,
             groups: s("indirect/groups")?,
@@ -990,6 +995,23 @@ impl OctreePipelines {
             );
             ctx.compute_barrier(cmd);
         }
+        // (Slot 3 again: the node array's first pass, long done, had it.)
+        let args = self.record_groups(ctx, cmd, tree, 3, counter::INTERNAL, 64);
+        self.lod_near.dispatch_indirect(
+            cmd,
+            &[
+                &tree.nodes,
+                &tree.neighbours,
+                &tree.internal_node,
+                &tree.entry_values,
+                &tree.lod_fill,
+                &tree.counters,
+            ],
+            &[],
+            &tree.args,
+            args,
+        );
+        ctx.compute_barrier(cmd);
         let lod_spread_bufs = [
             &tree.params,
             &tree.lod_pos_h,

@@ -18,7 +18,7 @@ pub fn render_params(settings: &RenderSettings) -> Result<RenderParams> {
     let v = |v: glam::DVec3, w: f32| [v.x as f32, v.y as f32, v.z as f32, w];
     let [lo, hi] = settings.transfer.domain;
     Ok(RenderParams {
-        eye: v(b.eye, b.tan_half_fov as f32),
+        eye: v(b.eye, b.ortho_half_height.unwrap_or(b.tan_half_fov) as f32),
         right: v(b.right, settings.width as f32 / settings.height as f32),
         up: v(b.up, settings.step),
         forward: v(b.forward, settings.step / settings.reference_step),
@@ -38,7 +38,7 @@ pub fn render_params(settings: &RenderSettings) -> Result<RenderParams> {
             settings.max_steps,
             TABLE_SIZE as u32,
             (settings.mode == super::RenderMode::Mip) as u32,
-            0,
+            b.ortho_half_height.is_some() as u32,
         ],
     })
 }

@@ -202,9 +202,19 @@ impl RenderSettings {
     }
 
     /// Distance between neighbouring rays at unit distance from the eye: the
-    /// spacing of iso gradients' lateral differences and of the LOD footprint.
+    /// spacing of iso gradients' lateral differences and of the LOD footprint
+    /// is t times it. An orthographic camera's rays lie a constant
+    /// [`RenderSettings::pixel_footprint`] apart instead.
     pub fn pixel_angle(&self) -> f64 {
         2.0 * (self.camera.fov_y_deg.to_radians() * 0.5).tan() / self.height as f64
+    }
+
+    /// How far apart neighbouring rays lie at distance t along them.
+    pub fn pixel_footprint(&self, t: f64) -> f64 {
+        match self.camera.basis() {
+            Ok(b) => b.pixel_footprint(t, self.height),
+            Err(_) => t * self.pixel_angle(),
+        }
     }
 
     /// Switches between the soft (default) and the hard edge.

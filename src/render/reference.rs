@@ -188,11 +188,11 @@ pub fn gradient(
         if px < 0 || py < 0 || px >= w as i64 || py >= h as i64 {
             return value;
         }
-        let p = basis.eye + t * basis.ray(px as u32, py as u32, w, h);
+        let p = basis.point(px as u32, py as u32, w, h, t);
         f.value(p).unwrap_or(value)
     };
     let (xi, yi) = (x as i64, y as i64);
-    let spacing = (t * settings.pixel_angle()).max(1e-30);
+    let spacing = settings.pixel_footprint(t).max(1e-30);
     [
         (at(xi + 1, yi) - at(xi - 1, yi)) / (2.0 * spacing),
         (at(xi, yi - 1) - at(xi, yi + 1)) / (2.0 * spacing),
@@ -247,15 +247,16 @@ pub fn render(
             (0..w).map(move |x| {
                 let mut acc = [0.0f64; 4];
                 let dir = basis.ray(x, y, w, h);
+                let origin = basis.origin(x, y, w, h);
                 if let Some((blo, bhi)) = f.bounds {
-                    if let Some((enter, exit)) = ray_box(basis.eye, dir, blo, bhi) {
+                    if let Some((enter, exit)) = ray_box(origin, dir, blo, bhi) {
                         let (k0, k1, cut) = sample_range(enter, exit, step, settings.max_steps);
                         if cut {
                             cut_rays.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                         }
                         let mut prev: Option<f64> = None;
                         for k in k0..=k1 {
-                            let p = basis.eye + (k as f64 * step) * dir;
+                            let p = origin + (k as f64 * step) * dir;
                             let sum = f.sum(p);
                             let value = sum.value(f.interpolant);
                             if !settings.mode.is_volume() {

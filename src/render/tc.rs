@@ -271,8 +271,6 @@ pub fn packet_rect(
     let basis = settings.camera.basis()?;
     let all = [0, 0, packets[0], packets[1]];
     let (w, h) = (settings.width as f64, settings.height as f64);
-    let tan = basis.tan_half_fov;
-    let aspect = w / h;
     let (mut p_lo, mut p_hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
     for c in 0..8 {
         let x = glam::DVec3::new(
@@ -280,15 +278,9 @@ pub fn packet_rect(
             if c & 2 != 0 { hi[1] } else { lo[1] } as f64,
             if c & 4 != 0 { hi[2] } else { lo[2] } as f64,
         );
-        let d = x - basis.eye;
-        let z = d.dot(basis.forward);
-        if z <= 1e-6 * d.length() {
+        let Some((px, _)) = basis.project(x, settings.width, settings.height) else {
             return Ok(all);
-        }
-        let px = [
-            (d.dot(basis.right) / z / (tan * aspect) + 1.0) * 0.5 * w - 0.5,
-            (1.0 - d.dot(basis.up) / z / tan) * 0.5 * h - 0.5,
-        ];
+        };
         for a in 0..2 {
             p_lo[a] = p_lo[a].min(px[a]);
             p_hi[a] = p_hi[a].max(px[a]);
@@ -464,9 +456,8 @@ pub fn lod_cannot_engage(
             (corner - basis.eye).length()
         })
         .fold(0.0, f64::max);
-    let pixel = settings.pixel_angle();
-    // The shader's slab footprint: SLAB_EDGE rays t * pixel apart, or SLICES steps deep.
-    let lateral = shape.edge as f64 * far * pixel;
+    // The shader's slab footprint: SLAB_EDGE rays a pixel's footprint apart, or SLICES steps deep.
+    let lateral = shape.edge as f64 * basis.pixel_footprint(far, settings.height);
     let depth = shape.slices as f64 * settings.step as f64;
     let slab = lateral.max(depth);
     let want = slab * 2f64.powf(switches.lod_bias as f64);
@@ -550,8 +541,8 @@ impl TcRenderer {
             .unwrap_or_else(|| rays_per_invocation(self.shape, ctx.info(), frame_rays))
     }
 
-    /// The raycast pipeline of these switches, render mode, kernel and
-    /// interpolant (compiled on first use).
+    /// The raycast pipeline of these switches, render mode, kernel,
+    /// interpolant and projection (`ortho`; compiled on first use).
     #[allow(clippy::too_many_arguments)]
     pub fn variant(
         &self,
@@ -560,6 +551,7 @@ impl TcRenderer {
         mode: RenderMode,
         kernel: crate::Kernel,
         interpolant: crate::Interpolant,
+        ortho: bool,
         entry_copies: bool,
         frame_rays: u64,
     ) -> Result<Rc<ComputeStage>> {
@@ -582,7 +574,8 @@ impl TcRenderer {
             | kernel.gpu_id() << 6 // three bits: six kernels
             | interpolant.gpu_id() << 9
             | (entry_copies as u32) << 10
-            | rays_per_lane << 11;
+            | (ortho as u32) << 11
+            | rays_per_lane << 12;
         if let Some((_, stage)) = self.variants.borrow().iter().find(|(k, _)| *k == key) {
             return Ok(stage.clone());
         }
@@ -599,6 +592,7 @@ impl TcRenderer {
             }
         }
         spec.push((12, entry_copies as u32));
+        spec.push((14, ortho as u32));
         let stage = Rc::new(ComputeStage::new(ctx, "raycast/tc", &spec)?);
         self.variants.borrow_mut().push((key, stage.clone()));
         Ok(stage)
@@ -626,7 +620,12 @@ impl TcRenderer {
 
     fn tc_params(&self, settings: &RenderSettings, switches: &TcSwitches) -> TcParams {
         let on = |b: bool| b as u32;
-        let pixel = settings.pixel_angle();
+        // (lod.w: the rays' spacing at unit distance, or, orthographic, everywhere.)
+        let pixel = if settings.camera.ortho {
+            settings.pixel_footprint(1.0)
+        } else {
+            settings.pixel_angle()
+        };
         TcParams {
             switches: [
                 on(switches.node_cache),
@@ -842,6 +841,7 @@ impl TcRenderer {
             settings.mode,
             settings.kernel,
             settings.interpolant,
+            settings.camera.ortho,
             tree.entry_copies,
             settings.width as u64 * settings.height as u64,
         )?;

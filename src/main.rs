@@ -404,8 +404,18 @@ struct ProjectArgs {
     #[command(flatten)]
     source: SourceArgs,
     /// The line of sight: the image axes are the other two in cyclic order (z: x, y; x: y, z; y: z, x).
-    #[arg(long, value_enum)]
-    axis: topocast::app::resample::Axis,
+    #[arg(
+        long,
+        value_enum,
+        required_unless_present = "view",
+        conflicts_with = "view"
+    )]
+    axis: Option<topocast::app::resample::Axis>,
+    /// Along the camera's view instead (the scene's own, or a file's three-quarter view, with the camera flags' changes): the image's x runs along the camera's right, y along its up; a projection is orthographic (--ortho or not), and --window is then in those coordinates about the target.
+    #[arg(long)]
+    view: bool,
+    #[command(flatten)]
+    camera: CameraArgs,
     #[command(flatten)]
     plane: PlaneArgs,
     /// Divide by the column's weight sum_i w_i Y_i (a line-of-sight average; NaN where no support meets the line).
@@ -1413,9 +1423,49 @@ fn cmd_project(args: ProjectArgs) -> Result<()> {
             "give --values FILE.npy, --out FILE.png or both".into(),
         ));
     }
+    if args.camera.fov.is_some() {
+        return Err(Error::Invalid(
+            "project: --fov has no meaning for a projection (orthographic; --window sets its extent)"
+                .into(),
+        ));
+    }
+    let camera_changed = args.camera.change() != Default::default()
+        && args.camera.change()
+            != (topocast::data::camera::CameraChange {
+                ortho: Some(true),
+                ..Default::default()
+            });
+    if args.axis.is_some() && camera_changed {
+        return Err(Error::Invalid(
+            "project: the camera flags set the line of sight of --view; --axis projects along a box axis"
+                .into(),
+        ));
+    }
+    if args.view && args.source.periodic {
+        return Err(Error::Unsupported(
+            "project --view with --periodic: a column along an oblique view would cross the box's images without end; project along --axis x, y or z".into(),
+        ));
+    }
+    let axis = args.axis.unwrap_or(topocast::app::resample::Axis::Z);
     let mut periodic = [true; 3];
-    periodic[args.axis.index()] = false;
-    let loaded = load_source_periodic_on(&args.source, periodic)?;
+    periodic[axis.index()] = false;
+    let mut loaded = load_source_periodic_on(&args.source, periodic)?;
+    if args.view {
+        // The particles in the camera's frame about its target (x right,
+        // y up, z along the view): a rigid turn, so supports and kernels
+        // stay as they are, and the z projection is the view's.
+        let camera = args.camera.apply(loaded.camera)?;
+        let b = camera.basis()?;
+        let target = glam::DVec3::from(camera.target);
+        for p in loaded.particles.positions.iter_mut() {
+            let d = glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) - target;
+            *p = [
+                d.dot(b.right) as f32,
+                d.dot(b.up) as f32,
+                d.dot(b.forward) as f32,
+            ];
+        }
+    }
     let set = &loaded.particles;
     let field = match &args.source.field {
         Some(name) => Some(set.select_field(Some(name))?),
@@ -1434,11 +1484,11 @@ fn cmd_project(args: ProjectArgs) -> Result<()> {
     };
     let (w, h) = args.plane.size;
     let window = args.plane.window.unwrap_or_else(|| {
-        box_window(loaded.periodic_box, args.axis)
-            .unwrap_or_else(|| topocast::app::resample::default_window(set, args.axis, w, h))
+        box_window(loaded.periodic_box, axis)
+            .unwrap_or_else(|| topocast::app::resample::default_window(set, axis, w, h))
     });
     let view = ProjectionView {
-        axis: args.axis,
+        axis,
         window,
         width: w,
         height: h,
@@ -1503,10 +1553,10 @@ fn cmd_project(args: ProjectArgs) -> Result<()> {
         .map_err(|e| Error::io(path, e))?;
     }
     println!(
-        "{}: {} projected along {:?}{}, {w}x{h}, window {window:?}, {covered} covered: build {build_ms:.1} ms, columns {cast_ms:.1} ms ({:.2} M pixels/s, {device})",
+        "{}: {} projected along {}{}, {w}x{h}, window {window:?}, {covered} covered: build {build_ms:.1} ms, columns {cast_ms:.1} ms ({:.2} M pixels/s, {device})",
         loaded.label,
         quantity,
-        args.axis,
+        if args.view { "the view".to_string() } else { format!("{axis:?}") },
         if args.normalize { ", normalised" } else { "" },
         values.len() as f64 / cast_ms.max(1e-9) / 1e3,
     );

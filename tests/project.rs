@@ -149,3 +149,80 @@ fn project_writes_npy_png_and_stats() {
         json["device"].is_string() && json["memory_bytes"].is_u64() && json["fallbacks"].is_array()
     );
 }
+
+/// `project --view`: the particles turned into the camera's frame, then
+/// projected along its view. Looking down -z from above the target it is
+/// the z projection, its window moved by the target; the camera flags and
+/// --axis do not mix.
+#[test]
+fn a_projection_along_the_view_is_the_axis_projection_when_they_agree() {
+    let dir = std::env::temp_dir().join(format!("topocast-project-view-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bin = env!("CARGO_BIN_EXE_topocast");
+    let run = |extra: &[&str], name: &str| -> Vec<f32> {
+        let path = dir.join(name);
+        let out = std::process::Command::new(bin)
+            .args(["project", "--scene", "dam", "--size", "40x30"])
+            .args(extra)
+            .arg("--values")
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{extra:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let bytes = std::fs::read(&path).unwrap();
+        let header = u16::from_le_bytes([bytes[8], bytes[9]]) as usize + 10;
+        bytemuck::pod_collect_to_vec(&bytes[header..])
+    };
+    let axis = run(&["--axis", "z", "--window", "0,1,0,0.75"], "axis.npy");
+    let (tx, ty) = (0.4, 0.3);
+    let view = run(
+        &[
+            "--view",
+            "--eye",
+            "0.4,0.3,5",
+            "--target",
+            "0.4,0.3,0.2",
+            "--up",
+            "0,1,0",
+            "--window",
+            &format!("{},{},{},{}", -tx, 1.0 - tx, -ty, 0.75 - ty),
+        ],
+        "view.npy",
+    );
+    let scale = axis.iter().fold(0f32, |m, v| m.max(v.abs()));
+    assert!(scale > 0.0);
+    for (i, (a, v)) in axis.iter().zip(&view).enumerate() {
+        assert!(
+            (a - v).abs() <= 1e-4 * scale,
+            "pixel {i}: along z {a}, along the view {v}"
+        );
+    }
+    // An oblique view differs.
+    let oblique = run(
+        &["--view", "--azimuth", "40", "--elevation", "30"],
+        "oblique.npy",
+    );
+    assert!(oblique
+        .iter()
+        .zip(&axis)
+        .any(|(a, b)| (a - b).abs() > 0.1 * scale));
+    let mixed = std::process::Command::new(bin)
+        .args([
+            "project",
+            "--scene",
+            "dam",
+            "--axis",
+            "z",
+            "--azimuth",
+            "30",
+        ])
+        .args(["--size", "8x8", "--values"])
+        .arg(dir.join("x.npy"))
+        .output()
+        .unwrap();
+    assert!(!mixed.status.success());
+}

@@ -6,10 +6,23 @@
 # (the linker driver, and the compiler should glslang ever be built from
 # source), a TrueType font for the labels of bench's charts, and Xvfb (a
 # virtual X display, for the window of `topocast view` in the tests).
+# With --mpi also Open MPI (mpirun, and the headers and mpicc the `mpi`
+# feature's bindings build against) and libclang (their bindgen): then the
+# test command builds and runs the `mpirun` tests (tests/mpi.rs).
 # As root it runs apt-get; otherwise it prints the exact command to run.
 set -euo pipefail
 
 packages=(libvulkan1 mesa-vulkan-drivers vulkan-validationlayers g++ fonts-dejavu-core xvfb xauth)
+with_mpi=0
+for arg in "$@"; do
+    case "$arg" in
+        --mpi) with_mpi=1 ;;
+        *) echo "setup: unknown option $arg (known: --mpi)" >&2; exit 2 ;;
+    esac
+done
+if [ "$with_mpi" -eq 1 ]; then
+    packages+=(openmpi-bin libopenmpi-dev libclang-dev clang)
+fi
 # glslang: the system's static libraries where the distribution has them
 # (Debian 12, Ubuntu 22.04 and later), else what building it from source needs.
 glslang_packages=(libshaderc-dev glslang-dev spirv-tools)
@@ -46,4 +59,4 @@ if ! command -v cargo >/dev/null 2>&1; then
     echo "setup: cargo not found; install Rust from https://rustup.rs" >&2
     exit 1
 fi
-echo "setup: ok (Vulkan loader, driver, validation layer, shaderc/glslang/SPIRV-Tools, g++, DejaVu font, Xvfb)"
+echo "setup: ok (Vulkan loader, driver, validation layer, shaderc/glslang/SPIRV-Tools, g++, DejaVu font, Xvfb$([ "$with_mpi" -eq 1 ] && echo ", Open MPI, libclang"))"

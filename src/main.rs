@@ -1154,15 +1154,49 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
         .as_ref()
         .map(|c| (c.info().name.clone(), c.info().driver_info.clone()))
         .unwrap_or(("CPU".into(), String::new()));
-    let switches = args.tc.switches();
-    let (image, report) = render_with(
-        args.method,
-        ctx.as_ref(),
-        &loaded,
-        &settings,
-        &switches,
-        args.rays_per_invocation,
-    )?;
+    #[cfg_attr(not(feature = "mpi"), allow(unused_mut))]
+    let mut switches = args.tc.switches();
+    let mut ranks_stats = None;
+    #[cfg(feature = "mpi")]
+    let across_ranks = RANKS.with(|r| {
+        r.borrow().as_ref().map(|ranks| {
+            if args.method != Method::Tc || settings.mode != RenderMode::Dvr {
+                return Err(Error::Unsupported(
+                    "under mpirun, render runs --method tc in dvr mode".into(),
+                ));
+            }
+            // Exact: a tolerance's choices depend on the slabs before,
+            // which another rank casts.
+            switches.lod = false;
+            switches.tolerance = 0.0;
+            topocast::app::ranks::mpi_render::render(
+                ranks,
+                &loaded.particles,
+                &loaded.field,
+                &settings,
+                &switches,
+            )
+        })
+    });
+    #[cfg(not(feature = "mpi"))]
+    let across_ranks: Option<
+        Result<(Image, RenderReport, Vec<topocast::render::stats::RankStats>)>,
+    > = None;
+    let (image, report) = match across_ranks {
+        Some(result) => {
+            let (image, report, stats) = result?;
+            ranks_stats = Some(stats);
+            (image, report)
+        }
+        None => render_with(
+            args.method,
+            ctx.as_ref(),
+            &loaded,
+            &settings,
+            &switches,
+            args.rays_per_invocation,
+        )?,
+    };
     let out = out
         .or_else(|| args.out.clone())
         .unwrap_or_else(|| PathBuf::from(format!("{}-{}.png", loaded.label, args.method.name())));
@@ -1230,6 +1264,7 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
         coarse_sample_share: report.work.and_then(|w| w.coarse_sample_share()),
         error,
         compared_to: args.compare_to.map(|m| m.name().to_string()),
+        ranks: ranks_stats,
     };
     if let Some(p) = &args.stats {
         write_json(p, &stats)?;
@@ -2080,8 +2115,71 @@ fn cmd_stability(args: StabilityArgs) -> Result<()> {
     Ok(())
 }
 
+#[cfg(feature = "mpi")]
+thread_local! {
+    /// MPI, under `mpirun` with more than one rank (rank 0 renders through it).
+    static RANKS: std::cell::RefCell<Option<topocast::app::ranks::mpi_render::Ranks>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// How many ranks the launcher (mpirun) started this process among; 1 when
+/// none did.
+fn launched_ranks() -> usize {
+    ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_SIZE"]
+        .iter()
+        .find_map(|v| std::env::var(v).ok())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1)
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if launched_ranks() > 1 {
+        if !matches!(cli.command, Command::Render(_)) {
+            eprintln!("error: under mpirun only `render` runs across ranks");
+            return ExitCode::FAILURE;
+        }
+        #[cfg(not(feature = "mpi"))]
+        {
+            eprintln!("error: launched by mpirun with {} ranks, but this topocast was built without the `mpi` feature (scripts/setup.sh --mpi, then cargo build --release --features mpi)", launched_ranks());
+            return ExitCode::FAILURE;
+        }
+        #[cfg(feature = "mpi")]
+        {
+            let Some(ranks) = topocast::app::ranks::mpi_render::Ranks::from_launcher() else {
+                eprintln!("error: MPI did not initialise");
+                return ExitCode::FAILURE;
+            };
+            if ranks.rank() != 0 {
+                // A worker: its result, or its error, goes to rank 0, which reports it.
+                let code = match topocast::app::ranks::mpi_render::serve(&ranks) {
+                    Ok(()) => ExitCode::SUCCESS,
+                    Err(_) => ExitCode::FAILURE,
+                };
+                drop(ranks); // MPI_Finalize
+                return code;
+            }
+            RANKS.with(|r| *r.borrow_mut() = Some(ranks));
+        }
+    }
+    let result = run(cli);
+    #[cfg(feature = "mpi")]
+    if let Some(ranks) = RANKS.with(|r| r.borrow_mut().take()) {
+        if let Err(e) = &result {
+            ranks.abort_job(&e.to_string());
+        }
+        drop(ranks); // MPI_Finalize
+    }
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
     let result = match cli.command {
         Command::Render(a) => cmd_render(a),
         Command::Sample(a) => cmd_sample(a),
@@ -2108,11 +2206,5 @@ fn main() -> ExitCode {
             Ok(())
         }
     });
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    result
 }

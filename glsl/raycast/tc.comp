@@ -630,6 +630,11 @@ vec3 ray_dir_at(uint r) {
     [[unroll]] for (uint i = 1u; i < RAYS_PER_LANE; ++i) if (r == i) d = ray_dirs[i];
     return d;
 }
+// Whether x lies in a sort-last rank's half-open box (TcParams.segment_*).
+bool in_segment(TcParams cfg, vec3 x) {
+    return all(greaterThanEqual(x, cfg.segment_lo.xyz)) && all(lessThan(x, cfg.segment_hi.xyz));
+}
+
 vec3 ray_off_at(uint r) {
     vec3 o = ray_offs[0];
     [[unroll]] for (uint i = 1u; i < RAYS_PER_LANE; ++i) if (r == i) o = ray_offs[i];
@@ -763,13 +768,33 @@ void main() {
         k1[r] = hits[r] ? int(floor(t_exit / step)) : -1;
         float limit = ray_limit[pc.limit_per_pixel != 0u ? pixel[r].y * p.image.x + pixel[r].x : 0u];
         if (hits[r] && limit <= t_exit) k1[r] = min(k1[r], int(ceil(limit / step)) - 1);
+        if (hits[r] && cfg.segment_lo.w != 0.0) {
+            // A sort-last rank casts only the samples inside its half-open
+            // box: the box's span along the ray, one step of margin for f32
+            // rounding, then each end moved in to the first sample inside
+            // (the same test on every rank, so each sample is cast once).
+            vec3 o = ray_origin + ray_offs[r];
+            float te, tx;
+            if (ray_box(o, ray_dirs[r], cfg.segment_lo.xyz, cfg.segment_hi.xyz, te, tx)) {
+                int s0 = max(k0[r], int(ceil(te / step)) - 1);
+                int s1 = min(k1[r], int(floor(tx / step)) + 1);
+                for (uint i = 0u; i < 3u && s0 <= s1 && !in_segment(cfg, o + (float(s0) * step) * ray_dirs[r]); ++i) ++s0;
+                for (uint i = 0u; i < 3u && s1 >= s0 && !in_segment(cfg, o + (float(s1) * step) * ray_dirs[r]); ++i) --s1;
+                k0[r] = s0;
+                k1[r] = s1;
+            } else {
+                k1[r] = k0[r] - 1;
+            }
+        }
         if (hits[r] && k1[r] - k0[r] + 1 > int(p.limits.x)) {
             if (pc.pass == 0u) atomicAdd(flags.ray_steps_exceeded, 1u);
             k1[r] = k0[r] + int(p.limits.x) - 1;
         }
         uvec4 state = pc.pass == 0u ? uvec4(0u, NONE, 1u, 0u) : tc_rays[packet * RAYS + ray[r]];
         if (r == 0u) state0 = state;
-        acc[r] = (pc.pass == 0u || !writes[r]) ? vec4(0.0) : image[pixel[r].y * p.image.x + pixel[r].x];
+        // (A segment's pass 0 starts from the opacity its ray brought: the image holds it.)
+        bool fresh = pc.pass == 0u && cfg.segment_hi.w == 0.0;
+        acc[r] = (fresh || !writes[r]) ? vec4(0.0) : image[pixel[r].y * p.image.x + pixel[r].x];
         done[r] = !hits[r] || k1[r] < k0[r] || acc[r].a >= p.tf_domain.z || (state.z & 1u) == 0u;
         // Iso and mixed modes: the previous sample's value along this ray (for the
         // crossing and the gradient along the ray), kept between passes.

@@ -95,6 +95,8 @@ struct TcParams {
     uvec4 mode;         // x: 0 dvr, 1 iso, 2 mixed; y: packet stride in pixels; z: leaf depth override (unused); w: unused
     vec4 lod;           // x: LOD bias (levels; > 0 coarser), y: iso value, z: iso opacity in mixed mode, w: pixel size at unit distance
     vec4 tolerance;     // x: widest value range a LOD particle may stand for, y: least fill of its node (the error tolerance); z: 1 where a tolerance is set (0: the footprint rule alone); w: the error budget of adaptive spacing per ray (0: every step sampled)
+    vec4 segment_lo;    // sort-last ranks (src/render/tc.rs Segment): xyz the half-open box's low corner, w 1 to cast only samples inside it (0: whole rays)
+    vec4 segment_hi;    // xyz its high corner (exclusive); w 1 where pass 0 starts each ray from the opacity in the image (the domains in front)
 };
 
 // The SPH solver (src/sim/sph.rs, glsl/sph/*.comp): constants of one run.

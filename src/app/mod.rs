@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod charts;
+pub mod ranks;
 pub mod resample;
 pub mod simulate;
 pub mod spread;

@@ -240,6 +240,7 @@ impl Gpu {
             validation: Validation::FromEnvironment,
             adapter: None,
             presentation: true,
+            nth: None,
         })?;
         let entry = ctx
             .entry()

@@ -16,7 +16,7 @@ use std::f64::consts::PI;
 /// | M4 cubic | 8 / pi | 1-6u^2+6u^3 (u < 1/2), 2(1-u)^3 |
 /// | M5 quartic | 2.5^3 / (20 pi) | (2.5-s)^4 - 5(1.5-s)^4 + 10(0.5-s)^4, s = 2.5u, negative bases dropped |
 /// | M6 quintic | 3^3 / (120 pi) | (3-s)^5 - 6(2-s)^5 + 15(1-s)^5, s = 3u, negative bases dropped |
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Kernel {
@@ -123,7 +123,7 @@ impl Kernel {
 }
 
 /// How the kernel-weighted particle values are combined into the field.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Interpolant {

@@ -8,7 +8,7 @@ use std::path::Path;
 pub const TABLE_SIZE: usize = 256;
 
 /// A piecewise-linear transfer function: control points over a field-value domain.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TransferFunction {
     /// The preset name, or the file stem for one loaded from a file.
     pub name: String,

@@ -63,6 +63,11 @@ pub struct ContextOptions {
     /// `VK_KHR_surface` with `VK_KHR_xlib_surface` and `VK_KHR_xcb_surface`
     /// (those offered) and the device extension `VK_KHR_swapchain` (`topocast view`).
     pub presentation: bool,
+    /// Which of the qualifying adapters of the best kind (discrete before
+    /// integrated, ..., CPU last) to take, modulo their count: an MPI rank's
+    /// local rank, so that the ranks of one node share its GPUs out. `None`:
+    /// the first.
+    pub nth: Option<usize>,
 }
 
 /// What the device is and what limits the kernels must respect.
@@ -565,6 +570,10 @@ impl Context {
                 }
             }
             candidates.sort_by_key(|(rank, _)| *rank);
+            if let (Some(n), Some(&(best, _))) = (options.nth, candidates.first()) {
+                let kind = candidates.iter().filter(|(r, _)| *r == best).count();
+                candidates.rotate_left(n % kind);
+            }
             let Some((_, pd)) = candidates.first().copied() else {
                 return Err(Error::NoDevice(format!(
                     "no adapter qualifies: {}",

@@ -104,6 +104,12 @@ pub struct TcParams {
     /// tolerance is set (0: the footprint rule alone); w: the error budget of
     /// adaptive spacing per ray (0: every step sampled).
     pub tolerance: [f32; 4],
+    /// Sort-last ranks ([`crate::render::tc::Segment`]): xyz the half-open
+    /// box's low corner, w 1 to cast only the samples inside it.
+    pub segment_lo: [f32; 4],
+    /// xyz the box's high corner (exclusive); w 1 where pass 0 starts each
+    /// ray from the opacity the image holds (the domains in front).
+    pub segment_hi: [f32; 4],
 }
 
 /// The octree's frame, written by `octree/setup.comp`.
@@ -291,6 +297,8 @@ pub fn layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
                 ("mode", offset_of!(TcParams, mode)),
                 ("lod", offset_of!(TcParams, lod)),
                 ("tolerance", offset_of!(TcParams, tolerance)),
+                ("segment_lo", offset_of!(TcParams, segment_lo)),
+                ("segment_hi", offset_of!(TcParams, segment_hi)),
             ],
         ),
         (

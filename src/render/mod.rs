@@ -55,7 +55,7 @@ impl Method {
 }
 
 /// Everything that defines an image, identical for every method.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct RenderSettings {
     /// Image width in pixels (1..=16384).
     pub width: u32,
@@ -92,7 +92,7 @@ pub struct RenderSettings {
 }
 
 /// What a ray shows (section 6): the volume, an isosurface, or both.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum RenderMode {

@@ -72,6 +72,36 @@ pub struct RenderStats {
     /// With `--compare-to`: the name of the method `error` is measured against.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub compared_to: Option<String>,
+    /// Under `mpirun`: what each rank did (src/app/ranks.rs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ranks: Option<Vec<RankStats>>,
+}
+
+/// What one rank did (`--stats`: `ranks`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct RankStats {
+    /// The rank.
+    pub rank: usize,
+    /// Its place in the visibility order (0: in front).
+    pub order: usize,
+    /// Particles it held: its own and its ghosts.
+    pub particles: usize,
+    /// Of them, ghosts (owned by another rank).
+    pub ghosts: usize,
+    /// Its octree build, ms (GPU timestamps).
+    pub build_ms: f64,
+    /// Its cast of its segments, ms (GPU timestamps).
+    pub cast_ms: f64,
+    /// Time it waited for the opacity of the ranks in front, ms (wall clock).
+    pub wait_ms: f64,
+    /// Compositing on rank 0: summing the ranks' images, ms (wall clock).
+    pub composite_ms: f64,
+    /// Bytes it sent: its particles (rank 0), its opacity image, its result.
+    pub bytes_sent: u64,
+    /// Its device.
+    pub device: String,
+    /// Its fallbacks (approximations and exact slow paths), as render reports them.
+    pub fallbacks: Vec<String>,
 }
 
 /// Milliseconds of the stages named `name` in a (name, ms) list (0 if none).

@@ -15,7 +15,7 @@ use std::cell::RefCell;
 use std::rc::Rc;
 
 /// Which of the paper's mechanisms are on.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TcSwitches {
     /// Node cache (section 4): a subgroup walks to its slab's corner nodes once
     /// and keeps them in registers; off: every ray walks the tree on its own.
@@ -160,6 +160,23 @@ pub const PACKET_RECT_ENTRY: u32 = MAX_PASSES;
 /// Passes recorded per submission.
 pub const PASSES_PER_SUBMIT: u32 = 16;
 
+/// The part of every ray one rank of a sort-last render casts (`mpirun`,
+/// src/app/ranks.rs): only the samples whose points lie in the half-open box
+/// `lo <= x < hi` (boxes that tile space give each sample to exactly one
+/// rank), each ray starting from the opacity `incoming` it brought from the
+/// boxes in front, so that early termination stops it where a whole ray
+/// would stop. The image it leaves holds the segment's premultiplied colour
+/// and the opacity after it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Segment {
+    /// The box's low corner (inclusive).
+    pub lo: [f32; 3],
+    /// The box's high corner (exclusive).
+    pub hi: [f32; 3],
+    /// Per pixel (row major), the opacity its ray has on entering the box.
+    pub incoming: Vec<f32>,
+}
+
 /// The per-frame buffers of `tc` besides the octree.
 pub struct TcTarget {
     /// The image, params, transfer table and flags of the frame.
@@ -190,6 +207,9 @@ pub struct TcTarget {
     pub ray_limit: Buffer,
     /// Whether [`TcTarget::ray_limit`] holds one value per pixel.
     pub ray_limit_per_pixel: bool,
+    /// The segment box of a sort-last rank ([`Segment`]); `None` casts
+    /// whole rays into a cleared image.
+    pub segment: std::cell::Cell<Option<([f32; 3], [f32; 3])>>,
     /// Packets across and down the image (rounded up), [`TcTarget::stride`]
     /// pixels apart.
     pub packets: [u32; 2],
@@ -345,6 +365,7 @@ impl TcTarget {
             ray_limit: ctx
                 .upload_buffer("tc ray limit (none)", bytemuck::bytes_of(&NO_RAY_LIMIT))?,
             ray_limit_per_pixel: false,
+            segment: std::cell::Cell::new(None),
             packets,
             stride,
         })
@@ -609,7 +630,7 @@ impl TcRenderer {
         switches: &TcSwitches,
     ) -> Result<()> {
         target.frame.record_update(ctx, cmd, settings)?;
-        let params = self.tc_params(settings, switches);
+        let params = self.tc_params(settings, switches, target.segment.get());
         unsafe {
             ctx.device()
                 .cmd_update_buffer(cmd, target.params.raw(), 0, bytemuck::bytes_of(&params))
@@ -618,7 +639,16 @@ impl TcRenderer {
         Ok(())
     }
 
-    fn tc_params(&self, settings: &RenderSettings, switches: &TcSwitches) -> TcParams {
+    fn tc_params(
+        &self,
+        settings: &RenderSettings,
+        switches: &TcSwitches,
+        segment: Option<([f32; 3], [f32; 3])>,
+    ) -> TcParams {
+        let (segment_lo, segment_hi) = match segment {
+            Some((lo, hi)) => ([lo[0], lo[1], lo[2], 1.0], [hi[0], hi[1], hi[2], 1.0]),
+            None => ([0.0; 4], [0.0; 4]),
+        };
         let on = |b: bool| b as u32;
         // (lod.w: the rays' spacing at unit distance, or, orthographic, everywhere.)
         let pixel = if settings.camera.ortho {
@@ -659,6 +689,8 @@ impl TcRenderer {
                 };
                 [e * (hi - lo).abs(), 1.0 - e, checked, budget]
             },
+            segment_lo,
+            segment_hi,
         }
     }
 
@@ -717,7 +749,10 @@ impl TcRenderer {
             ctx.cmd_fill(cmd, &target.rays, 0);
             ctx.cmd_fill(cmd, &target.partial, 0);
             ctx.cmd_fill(cmd, &target.active, 0);
-            ctx.cmd_fill(cmd, &target.frame.image, 0);
+            // (A segment's image already holds each ray's incoming opacity.)
+            if target.segment.get().is_none() {
+                ctx.cmd_fill(cmd, &target.frame.image, 0);
+            }
             // Pass 0 runs only the packets whose rays may meet the particles.
             let push = [
                 PACKET_RECT_ENTRY,
@@ -925,6 +960,48 @@ impl TcRenderer {
         settings: &RenderSettings,
         switches: &TcSwitches,
     ) -> Result<(Image, RenderReport)> {
+        self.render_part(ctx, set, field, settings, switches, None)
+    }
+
+    /// Renders one rank's [`Segment`] of every ray (DVR, exact switches: a
+    /// tolerance's choices depend on the slabs before, which another rank
+    /// casts). `set` must hold every particle whose support reaches the
+    /// segment's box. The image is premultiplied: the segment's colour, and
+    /// the opacity each ray leaves it with.
+    pub fn render_segment(
+        &self,
+        ctx: &Context,
+        set: &ParticleSet,
+        field: &[f32],
+        settings: &RenderSettings,
+        switches: &TcSwitches,
+        segment: &Segment,
+    ) -> Result<(Image, RenderReport)> {
+        if settings.mode != RenderMode::Dvr || switches.lod && switches.tolerance > 0.0 {
+            return Err(Error::Unsupported(
+                "a ray segment (sort-last ranks) renders dvr with exact switches (--tolerance 0 or --no-lod)".into(),
+            ));
+        }
+        if segment.incoming.len() != settings.width as usize * settings.height as usize {
+            return Err(Error::Invalid(format!(
+                "segment: {} incoming opacities for a {}x{} image",
+                segment.incoming.len(),
+                settings.width,
+                settings.height
+            )));
+        }
+        self.render_part(ctx, set, field, settings, switches, Some(segment))
+    }
+
+    fn render_part(
+        &self,
+        ctx: &Context,
+        set: &ParticleSet,
+        field: &[f32],
+        settings: &RenderSettings,
+        switches: &TcSwitches,
+        segment: Option<&Segment>,
+    ) -> Result<(Image, RenderReport)> {
         settings.validate(set)?;
         settings.validate_field(set, field)?;
         let built = octree::build_for(ctx, &self.octree, set, field, octree::DEFAULT_MAX_DEPTH)?;
@@ -935,6 +1012,11 @@ impl TcRenderer {
             self.shape.edge,
             settings.mode,
         )?;
+        if let Some(s) = segment {
+            let start: Vec<[f32; 4]> = s.incoming.iter().map(|&a| [0.0, 0.0, 0.0, a]).collect();
+            ctx.write_buffer(&target.frame.image, 0, bytemuck::cast_slice(&start))?;
+            target.segment.set(Some((s.lo, s.hi)));
+        }
         let mut timer = GpuTimer::new(ctx, 8)?;
         let leaf_edge = built.stats.root_edge / (1u32 << built.stats.depth) as f32;
         let lod_idle = lod_cannot_engage(set, settings, switches, self.shape, leaf_edge);

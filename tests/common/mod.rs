@@ -16,6 +16,7 @@ pub fn gpu() -> Context {
         validation,
         adapter: None,
         presentation: false,
+        nth: None,
     })
     .expect("a Vulkan device (lavapipe: apt-get install mesa-vulkan-drivers)");
     // The test command installs the layer; a run without it would hide errors.

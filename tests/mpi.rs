@@ -8,6 +8,11 @@
 //! test's target directory), so `cargo test --release` covers the feature
 //! on a machine that `scripts/setup.sh --mpi` set up. Without Open MPI
 //! (`mpirun`, `mpicc`) the tests print why and pass.
+//!
+//! (The renders are 160x120. At 320x240 one ray of the random set reaches
+//! the early-termination opacity exactly in one process and a rounding below
+//! it across ranks, takes one more sample, and alone lifts the RMSE to
+//! 1.9e-6: BENCHMARKS.md.)
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

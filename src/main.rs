@@ -1767,6 +1767,10 @@ fn cmd_tree(args: TreeArgs) -> Result<()> {
     let (_, values) = loaded.particles.select_field(Some(&loaded.field))?;
     let ctx = Context::new()?;
     let pipelines = topocast::octree::OctreePipelines::new(&ctx)?;
+    let chunks = topocast::octree::chunks_for(&ctx, loaded.particles.len(), args.max_depth);
+    if chunks > 1 {
+        return tree_split(&args, &loaded, values, &ctx, &pipelines, chunks);
+    }
     let mut built =
         topocast::octree::build_for(&ctx, &pipelines, &loaded.particles, values, args.max_depth)?;
     // Timed rebuilds on the now right-sized buffers, as every frame of a simulation would.
@@ -1815,6 +1819,94 @@ fn cmd_tree(args: TreeArgs) -> Result<()> {
         "sort_keys_per_s": topocast::app::bench::keys_per_s(sort_keys, sort_ms),
         "sort_digit_bits": pipelines.sort_shape().digit_bits,
         "timings_ms": timings,
+    });
+    if let Some(p) = &args.stats {
+        write_json(p, &json)?;
+    }
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&json).map_err(|e| Error::Invalid(e.to_string()))?
+    );
+    Ok(())
+}
+
+/// `tree` for a set too large for one octree on this device: its k-d
+/// chunks (as tc renders them), each built once; the counts added up, the
+/// memory of the largest chunk (they are built one after another) and of
+/// all of them, the stage times of the builds added.
+fn tree_split(
+    args: &TreeArgs,
+    loaded: &Loaded,
+    values: &[f32],
+    ctx: &Context,
+    pipelines: &topocast::octree::OctreePipelines,
+    chunks: usize,
+) -> Result<()> {
+    let set = &loaded.particles;
+    let d = topocast::octree::split::Decomposition::new(set, chunks);
+    let names: Vec<&str> = set.fields.iter().map(|(n, _)| n.as_str()).collect();
+    let mut chunk_particles = Vec::with_capacity(chunks);
+    let mut per_level: Vec<u32> = Vec::new();
+    let (mut nodes, mut leaves, mut occupied, mut entries) = (0u64, 0u64, 0u64, 0u64);
+    let (mut lod, mut lod_entries, mut depth) = (0u64, 0u64, 0u32);
+    let (mut peak, mut all_bytes) = (0u64, 0u64);
+    let mut timings: std::collections::BTreeMap<String, f64> = Default::default();
+    for c in 0..chunks {
+        let members = d.members(set, c);
+        chunk_particles.push(members.len());
+        if members.is_empty() {
+            continue;
+        }
+        let part = topocast::octree::split::subset(set, &members, &names);
+        let part_values: Vec<f32> = members.iter().map(|&i| values[i]).collect();
+        let built =
+            topocast::octree::build_for(ctx, pipelines, &part, &part_values, args.max_depth)?;
+        let s = &built.stats;
+        depth = depth.max(s.depth);
+        nodes += s.nodes as u64;
+        leaves += s.leaf_nodes as u64;
+        occupied += s.occupied_nodes as u64;
+        entries += s.influence_entries as u64;
+        lod += s.lod_particles as u64;
+        lod_entries += s.lod_entries as u64;
+        if per_level.len() < s.nodes_per_level.len() {
+            per_level.resize(s.nodes_per_level.len(), 0);
+        }
+        for (l, n) in s.nodes_per_level.iter().enumerate() {
+            per_level[l] += n;
+        }
+        let bytes = s.memory_bytes + built.particles.bytes();
+        peak = peak.max(bytes);
+        all_bytes += bytes;
+        for (name, ms) in &built.timings_ms {
+            *timings.entry(name.clone()).or_default() += ms;
+        }
+    }
+    let total: f64 = timings.values().sum();
+    timings.insert("total".into(), total);
+    let held: usize = chunk_particles.iter().sum();
+    let json = serde_json::json!({
+        "scene": loaded.label,
+        "particles": set.len(),
+        "device": ctx.info().name,
+        "chunks": chunks,
+        "chunk_particles": chunk_particles,
+        "ghosts": held.saturating_sub(set.len()),
+        "depth": depth,
+        "max_depth": args.max_depth,
+        "nodes": nodes,
+        "nodes_per_level": per_level,
+        "leaf_nodes": leaves,
+        "occupied_nodes": occupied,
+        "influence_entries": entries,
+        "lod_particles": lod,
+        "lod_entries": lod_entries,
+        "memory_bytes": peak,
+        "memory_bytes_all_chunks": all_bytes,
+        "bytes_per_particle": all_bytes as f64 / set.len().max(1) as f64,
+        "runs": 1,
+        "timings_ms": timings,
+        "note": "split into k-d chunks, each its own octree within the device's storage-buffer bindings (tc renders them as ray segments, front to back); memory_bytes is the largest chunk's, built one after another",
     });
     if let Some(p) = &args.stats {
         write_json(p, &json)?;

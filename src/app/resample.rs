@@ -128,6 +128,77 @@ fn context_or_own<'a>(
     }
 }
 
+/// tc's points of a set too large for one octree: the set split into k-d
+/// chunks ([`crate::octree::split::Decomposition`]), each point sampled
+/// through the octree of the chunk that holds it (its members reach every
+/// point inside it). Returns the sums, build and sample ms (wall clock) and
+/// the largest chunk's memory. A chunk that does not fit doubles the
+/// chunks, at most twice.
+#[allow(clippy::too_many_arguments)]
+fn sample_split(
+    ctx: &Context,
+    pipelines: &crate::octree::OctreePipelines,
+    set: &ParticleSet,
+    values: &[f32],
+    points: &[[f32; 3]],
+    kernel: Kernel,
+    interpolant: Interpolant,
+    max_depth: u32,
+    chunks: usize,
+) -> Result<(Vec<[f32; 2]>, f64, f64, u64)> {
+    let mut chunks = chunks;
+    let mut last_error = None;
+    'attempt: for _ in 0..3 {
+        let d = crate::octree::split::Decomposition::new(set, chunks);
+        let mut at: Vec<Vec<usize>> = vec![Vec::new(); chunks];
+        for (i, p) in points.iter().enumerate() {
+            at[d.owner(*p)].push(i);
+        }
+        let mut sums = vec![[0f32; 2]; points.len()];
+        let (mut build_ms, mut cast_ms, mut memory) = (0.0, 0.0, 0u64);
+        let names: Vec<&str> = set.fields.iter().map(|(n, _)| n.as_str()).collect();
+        for (c, mine) in at.iter().enumerate() {
+            if mine.is_empty() {
+                continue;
+            }
+            let members = d.members(set, c);
+            if members.is_empty() {
+                continue; // no support reaches these points
+            }
+            let part = crate::octree::split::subset(set, &members, &names);
+            let part_values: Vec<f32> = members.iter().map(|&i| values[i]).collect();
+            let start = Instant::now();
+            let built =
+                match crate::octree::build_for(ctx, pipelines, &part, &part_values, max_depth) {
+                    Ok(b) => b,
+                    Err(e) => {
+                        last_error = Some(e);
+                        chunks *= 2;
+                        continue 'attempt;
+                    }
+                };
+            build_ms += start.elapsed().as_secs_f64() * 1e3;
+            memory = memory.max(built.tree.bytes() + built.particles.bytes());
+            let pts: Vec<[f32; 3]> = mine.iter().map(|&i| points[i]).collect();
+            let start = Instant::now();
+            let got = pipelines.sample(
+                ctx,
+                &built.particles,
+                &built.tree,
+                &pts,
+                kernel,
+                interpolant,
+            )?;
+            cast_ms += start.elapsed().as_secs_f64() * 1e3;
+            for (&i, s) in mine.iter().zip(got) {
+                sums[i] = s;
+            }
+        }
+        return Ok((sums, build_ms, cast_ms, memory));
+    }
+    Err(last_error.unwrap_or_else(|| Error::Unsupported("the split sampling failed".into())))
+}
+
 /// Eq. (1) of `values` at every point, through `sampler`, on `ctx` (or a
 /// context of its own for the GPU samplers).
 #[allow(clippy::too_many_arguments)]
@@ -178,6 +249,28 @@ pub fn evaluate(
             let mut own = None;
             let ctx = context_or_own(ctx, &mut own)?;
             let pipelines = crate::octree::OctreePipelines::new(ctx)?;
+            let chunks = crate::octree::chunks_for(ctx, set.len(), max_depth);
+            if chunks > 1 {
+                let (sums, build_ms, cast_ms, memory_bytes) = sample_split(
+                    ctx,
+                    &pipelines,
+                    set,
+                    values,
+                    points,
+                    kernel,
+                    interpolant,
+                    max_depth,
+                    chunks,
+                )?;
+                return Ok(Sampled {
+                    field: field_of(&sums),
+                    build_ms,
+                    cast_ms,
+                    device: ctx.info().name.clone(),
+                    memory_bytes,
+                    timing_source: "wall clock",
+                });
+            }
             let start = Instant::now();
             let built = crate::octree::build_for(ctx, &pipelines, set, values, max_depth)?;
             let build_ms = start.elapsed().as_secs_f64() * 1e3;

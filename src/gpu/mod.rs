@@ -36,6 +36,11 @@ pub const VALIDATION_ENV: &str = "TOPOCAST_VALIDATION";
 /// (case-insensitive), e.g. `TOPOCAST_ADAPTER=llvmpipe`.
 pub const ADAPTER_ENV: &str = "TOPOCAST_ADAPTER";
 
+/// A smaller `maxStorageBufferRange` than the device's (bytes, at least
+/// 65,536), so that the paths of sets too large for one binding (tc's k-d
+/// chunks) run at test sizes: `TOPOCAST_MAX_STORAGE_BUFFER_RANGE=1048576`.
+pub const BINDING_LIMIT_ENV: &str = "TOPOCAST_MAX_STORAGE_BUFFER_RANGE";
+
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
 
 /// Whether to load the validation layer.
@@ -286,7 +291,13 @@ fn query_info(instance: &ash::Instance, pd: vk::PhysicalDevice, queue_family: u3
         max_shared_memory_bytes: limits.max_compute_shared_memory_size,
         max_workgroup_invocations: limits.max_compute_work_group_invocations,
         max_workgroup_count: limits.max_compute_work_group_count,
-        max_storage_buffer_range: limits.max_storage_buffer_range,
+        // (A smaller limit may be set for testing what larger sets meet.)
+        max_storage_buffer_range: std::env::var(BINDING_LIMIT_ENV)
+            .ok()
+            .and_then(|v| v.parse::<u32>().ok())
+            .map_or(limits.max_storage_buffer_range, |v| {
+                v.clamp(1 << 16, limits.max_storage_buffer_range)
+            }),
         max_texel_buffer_elements: limits.max_texel_buffer_elements,
         max_push_constant_bytes: limits.max_push_constants_size,
         timestamp_period_ns: limits.timestamp_period,

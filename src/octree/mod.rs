@@ -24,6 +24,7 @@
 //! every node edge and its inverse exact in f32 (the CPU twin agrees bit for bit).
 
 pub mod cpu;
+pub mod split;
 
 use crate::data::particles::GpuParticles;
 use crate::error::{Error, Result};
@@ -1304,6 +1305,27 @@ pub struct BuiltOctree {
     pub stats: OctreeStats,
     /// (stage, milliseconds) of the last build, as [`GpuTimer::read`] gives them.
     pub timings_ms: Vec<(String, f64)>,
+}
+
+/// Whether `n` particles pass [`build_for`]'s up-front check on `ctx`: each
+/// buffer of the first build within one storage-buffer binding.
+pub fn fits_one_tree(ctx: &Context, n: usize, max_depth: u32) -> bool {
+    let limit = ctx.info().max_storage_buffer_range as u64;
+    let capacities = Capacities::initial(n.min(u32::MAX as usize) as u32, max_depth).within(limit);
+    capacities.largest_buffer().1 <= limit && n <= u32::MAX as usize / 32
+}
+
+/// How many k-d chunks ([`split::Decomposition`]) a set of `n` particles
+/// is cast in, each with its own octree: 1 where one tree holds it, else
+/// enough that each chunk has at most half the largest set one tree holds
+/// (room for ghosts and for more than 4 references a particle).
+pub fn chunks_for(ctx: &Context, n: usize, max_depth: u32) -> usize {
+    if fits_one_tree(ctx, n, max_depth) {
+        return 1;
+    }
+    let limit = ctx.info().max_storage_buffer_range as u64;
+    let per_chunk = (Capacities::largest_set_that_fits(limit, max_depth) / 2).max(1) as usize;
+    n.div_ceil(per_chunk).max(2)
 }
 
 /// Uploads `set` (rendering `field`) and builds its octree once.

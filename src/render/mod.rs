@@ -489,6 +489,20 @@ pub struct Work {
 }
 
 impl Work {
+    /// The counts of two casts added (a split render's chunks).
+    pub fn add(&self, other: &Work) -> Work {
+        Work {
+            candidate_tests: self.candidate_tests + other.candidate_tests,
+            useful_pairs: self.useful_pairs + other.useful_pairs,
+            kernel_evaluations: self.kernel_evaluations + other.kernel_evaluations,
+            barriers: self.barriers + other.barriers,
+            references_read: self.references_read + other.references_read,
+            samples: self.samples + other.samples,
+            node_cache_fills: self.node_cache_fills + other.node_cache_fills,
+            coarse_samples: self.coarse_samples + other.coarse_samples,
+        }
+    }
+
     /// Joins the counters' low and high words in `flags` into 64-bit counts.
     pub fn from_flags(flags: &crate::gpu::types::Flags) -> Self {
         let get = |c: WorkCounter| {

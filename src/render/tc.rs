@@ -177,6 +177,60 @@ pub struct Segment {
     pub incoming: Vec<f32>,
 }
 
+/// Adds `more` to `into`, where a message differs from one there only by
+/// its first number (a count, as "tc: 87 subgroups paused ...") adding the
+/// counts: the fallbacks of a split render's chunks as one frame's.
+fn merge_counted(into: &mut Vec<String>, more: Vec<String>) {
+    let split = |s: &str| -> (String, Option<u64>) {
+        let start = s.find(|c: char| c.is_ascii_digit());
+        match start {
+            Some(i) => {
+                let end = s[i..]
+                    .find(|c: char| !c.is_ascii_digit())
+                    .map_or(s.len(), |e| i + e);
+                (format!("{}#{}", &s[..i], &s[end..]), s[i..end].parse().ok())
+            }
+            None => (s.to_string(), None),
+        }
+    };
+    for m in more {
+        let (key, n) = split(&m);
+        match into.iter_mut().find(|f| split(f).0 == key) {
+            Some(f) => {
+                if let (Some(a), Some(b)) = (split(f).1, n) {
+                    *f = key.replacen('#', &(a + b).to_string(), 1);
+                }
+            }
+            None => into.push(m),
+        }
+    }
+}
+
+/// Segment images in visibility order, composited (sort-last ranks or
+/// chunks): each holds
+/// its segment's premultiplied colour (its rays started from the opacity of
+/// those in front, so the colours add) and the opacity after it, so the
+/// last one's is the whole ray's.
+pub fn composite_in_order(parts: &[&Image]) -> Option<Image> {
+    let last = parts.last()?;
+    let mut out = Image {
+        width: last.width,
+        height: last.height,
+        pixels: last.pixels.clone(),
+    };
+    for (i, px) in out.pixels.iter_mut().enumerate() {
+        let mut rgb = [0f32; 3];
+        for part in parts {
+            let p = part.pixels[i];
+            for c in 0..3 {
+                rgb[c] += p[c];
+            }
+        }
+        px[..3].copy_from_slice(&rgb);
+    }
+    Some(out)
+}
+
 /// The per-frame buffers of `tc` besides the octree.
 pub struct TcTarget {
     /// The image, params, transfer table and flags of the frame.
@@ -960,7 +1014,118 @@ impl TcRenderer {
         settings: &RenderSettings,
         switches: &TcSwitches,
     ) -> Result<(Image, RenderReport)> {
+        let chunks = octree::chunks_for(ctx, set.len(), octree::DEFAULT_MAX_DEPTH);
+        if chunks > 1 && settings.mode == RenderMode::Dvr {
+            return self.render_split(ctx, set, field, settings, switches, chunks);
+        }
         self.render_part(ctx, set, field, settings, switches, None)
+    }
+
+    /// A set too large for one octree on this device
+    /// ([`octree::chunks_for`]): split into k-d chunks
+    /// ([`octree::split::Decomposition`]), each with its members (its
+    /// particles and the ghosts that reach it) and its own octree, built and
+    /// cast as a [`Segment`] one after another front to back, each starting
+    /// from the opacity the chunks in front left. Exact (no LOD, every step).
+    /// A chunk that still does not fit doubles the chunks, at most twice.
+    fn render_split(
+        &self,
+        ctx: &Context,
+        set: &ParticleSet,
+        field: &[f32],
+        settings: &RenderSettings,
+        switches: &TcSwitches,
+        chunks: usize,
+    ) -> Result<(Image, RenderReport)> {
+        settings.validate(set)?;
+        settings.validate_field(set, field)?;
+        let exact = TcSwitches {
+            lod: false,
+            tolerance: 0.0,
+            ..*switches
+        };
+        let pixels = settings.width as usize * settings.height as usize;
+        let mut chunks = chunks;
+        let mut last_error = None;
+        for _ in 0..3 {
+            let d = octree::split::Decomposition::new(set, chunks);
+            let order = d.visibility_order(&settings.camera.basis()?);
+            let mut incoming = vec![0f32; pixels];
+            let mut parts = Vec::with_capacity(chunks);
+            let mut report = RenderReport::default();
+            let (mut build, mut cast, mut largest) = (0.0, 0.0, 0usize);
+            let mut failed = None;
+            for &c in &order {
+                let members = d.members(set, c);
+                largest = largest.max(members.len());
+                let (lo, hi) = d.domains[c];
+                let segment = Segment {
+                    lo,
+                    hi,
+                    incoming: std::mem::take(&mut incoming),
+                };
+                if members.is_empty() {
+                    let pixels = segment
+                        .incoming
+                        .iter()
+                        .map(|&a| [0.0, 0.0, 0.0, a])
+                        .collect();
+                    parts.push(Image {
+                        width: settings.width,
+                        height: settings.height,
+                        pixels,
+                    });
+                } else {
+                    let names: Vec<&str> = set.fields.iter().map(|(n, _)| n.as_str()).collect();
+                    let part = octree::split::subset(set, &members, &names);
+                    let part_field: Vec<f32> = members.iter().map(|&i| field[i]).collect();
+                    match self.render_segment(ctx, &part, &part_field, settings, &exact, &segment) {
+                        Ok((image, r)) => {
+                            for (name, ms) in &r.timings_ms {
+                                match name.as_str() {
+                                    "build" => build += ms,
+                                    "cast" => cast += ms,
+                                    _ => {}
+                                }
+                            }
+                            report.memory_bytes = report.memory_bytes.max(r.memory_bytes);
+                            report.work = match (report.work, r.work) {
+                                (Some(a), Some(b)) => Some(a.add(&b)),
+                                (a, b) => a.or(b),
+                            };
+                            merge_counted(&mut report.fallbacks, r.fallbacks);
+                            parts.push(image);
+                        }
+                        Err(e) => {
+                            failed = Some(e);
+                            break;
+                        }
+                    }
+                }
+                incoming = parts
+                    .last()
+                    .map(|p| p.pixels.iter().map(|p| p[3]).collect())
+                    .unwrap_or_default();
+            }
+            if let Some(e) = failed {
+                last_error = Some(e);
+                chunks *= 2;
+                continue;
+            }
+            let refs: Vec<&Image> = parts.iter().collect();
+            let image = composite_in_order(&refs)
+                .ok_or_else(|| Error::Invalid("no chunk to composite".into()))?;
+            report.timings_ms = vec![("build".into(), build), ("cast".into(), cast)];
+            report.fallbacks.insert(
+                0,
+                format!(
+                    "tc: {} particles split into {chunks} k-d chunks of at most {largest} (ghosts included), each its own octree within the device's storage-buffer bindings, cast front to back as ray segments (exact: no LOD, every step)",
+                    set.len()
+                ),
+            );
+            return Ok((image, report));
+        }
+        Err(last_error.unwrap_or_else(|| Error::Unsupported("the split render failed".into())))
     }
 
     /// Renders one rank's [`Segment`] of every ray (DVR, exact switches: a
@@ -1066,5 +1231,34 @@ impl TcRenderer {
             ));
         }
         Ok((image, report))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chunk_fallbacks_add_their_counts() {
+        let mut all = vec!["tc: 87 subgroups paused (exact)".to_string()];
+        merge_counted(
+            &mut all,
+            vec!["tc: 13 subgroups paused (exact)".into(), "rays cut".into()],
+        );
+        assert_eq!(all, ["tc: 100 subgroups paused (exact)", "rays cut"]);
+    }
+
+    #[test]
+    fn composite_adds_colours_and_keeps_the_last_opacity() {
+        let img = |c: f32, a: f32| Image {
+            width: 1,
+            height: 1,
+            pixels: vec![[c, c, c, a]],
+        };
+        let front = img(0.3, 0.5);
+        let back = img(0.2, 0.9);
+        let out = composite_in_order(&[&front, &back]).unwrap();
+        assert_eq!(out.pixels[0], [0.5, 0.5, 0.5, 0.9]);
+        assert!(composite_in_order(&[]).is_none());
     }
 }

@@ -574,13 +574,29 @@ fn a_set_too_large_for_one_binding_is_refused_with_what_fits() {
     // The node-sized guesses are held within one binding; the particles' own
     // buffers (16 bytes each) set the bound.
     assert_eq!(fits, (limit / 16) as u32);
-    // The command names the set's size, the budget and the largest set that fits.
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_topocast"))
-        .args(["tree", "--random", "9000000"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    // One tree refuses such a set up front, naming its size, the budget and
+    // the largest set that fits (the commands split it instead: tests/split.rs).
+    let ctx = common::gpu();
+    if ctx.info().max_storage_buffer_range as u64 > limit {
+        return; // a device that binds more holds 9 x 10^6 in one tree
+    }
+    let pipelines = topocast::octree::OctreePipelines::new(&ctx).unwrap();
+    let n = 9_000_000;
+    let set = topocast::ParticleSet {
+        positions: (0..n)
+            .map(|i| [(i % 1000) as f32 * 1e-3, 0.5, 0.5])
+            .collect(),
+        support: vec![0.01; n],
+        fields: Vec::new(),
+    };
+    let field = vec![0.0f32; n];
+    let depth = topocast::octree::DEFAULT_MAX_DEPTH;
+    assert!(!topocast::octree::fits_one_tree(&ctx, n, depth));
+    assert!(topocast::octree::chunks_for(&ctx, n, depth) >= 2);
+    let err = match topocast::octree::build_for(&ctx, &pipelines, &set, &field, depth) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("9 x 10^6 particles built one tree on a 128 MiB binding"),
+    };
     assert!(
         err.contains("9000000 particles do not fit")
             && err.contains("bytes per storage buffer")

@@ -539,13 +539,14 @@ impl Bench<'_> {
         let tc = tc.unwrap_or(&self.tc);
         self.progress
             .set_message(format!("{}: {}", s.name, switches.label()));
-        let lod_idle = lod_cannot_engage(
-            &s.particles,
-            settings,
-            switches,
-            tc.shape,
-            leaf_edge(&built.stats),
-        );
+        let lod_idle =
+            lod_cannot_engage(
+                &s.particles,
+                settings,
+                switches,
+                tc.shape,
+                leaf_edge(&built.stats),
+            ) || crate::render::tc::tolerance_refuses_lod(ctx, &built.tree, settings, switches)?;
         let timer = &mut self.timer;
         let (build, cast, total) = timed_runs(self.options.warmup, runs, &self.progress, || {
             tc.render_frame(

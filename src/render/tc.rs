@@ -494,6 +494,43 @@ pub fn specialization_with_kernel(
     ]
 }
 
+/// Whether the error tolerance refuses LOD on every slab of this built
+/// tree, read from its LOD buffers: no node has a near fill of at least
+/// 1 - E, or no LOD particle both stands for values within E x the
+/// transfer function's domain and comes from a node that full. Each is
+/// needed wherever a slab reads a level's LOD particles
+/// (`lod_within_tolerance` in raycast/tc.comp), so where either is missing
+/// the variant without LOD renders the same image and skips the check each
+/// slab would make and fail. False where no tolerance is set (the footprint
+/// rule alone) or LOD is off.
+pub fn tolerance_refuses_lod(
+    ctx: &Context,
+    tree: &Octree,
+    settings: &RenderSettings,
+    switches: &TcSwitches,
+) -> Result<bool> {
+    let e = switches.tolerance;
+    if !switches.lod || !(e > 0.0 && e.is_finite()) {
+        return Ok(false);
+    }
+    let internal = tree.read_counters(ctx)?[octree::counter::INTERNAL] as usize;
+    let internal = internal.min(tree.capacities.internal as usize);
+    if internal == 0 {
+        return Ok(true);
+    }
+    let fill: Vec<[f32; 2]> = ctx.read_pod(&tree.lod_fill, internal)?;
+    let range: Vec<[f32; 2]> = ctx.read_pod(&tree.lod_range, internal)?;
+    // The shader's thresholds (tc_params: tolerance.x and .y), in f32.
+    let [lo, hi] = settings.transfer.domain;
+    let (widest, least_fill) = (e * (hi - lo).abs(), 1.0 - e);
+    let full_node = fill.iter().any(|f| f[1] >= least_fill);
+    let narrow_particle = fill
+        .iter()
+        .zip(&range)
+        .any(|(f, r)| f[0] >= least_fill && r[1] - r[0] <= widest);
+    Ok(!(full_node && narrow_particle))
+}
+
 /// Whether LOD provably cannot engage for these particles and this camera:
 /// no slab's footprint (SLAB_EDGE rays wide at the farthest corner of the
 /// particles' box, or SLICES samples deep) is larger than a leaf, so every
@@ -1184,7 +1221,8 @@ impl TcRenderer {
         }
         let mut timer = GpuTimer::new(ctx, 8)?;
         let leaf_edge = built.stats.root_edge / (1u32 << built.stats.depth) as f32;
-        let lod_idle = lod_cannot_engage(set, settings, switches, self.shape, leaf_edge);
+        let lod_idle = lod_cannot_engage(set, settings, switches, self.shape, leaf_edge)
+            || tolerance_refuses_lod(ctx, &built.tree, settings, switches)?;
         // The tree was built just now (build_for): the frame casts it as it is,
         // and reports that build's time.
         let mut stages = self.frame(

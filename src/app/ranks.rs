@@ -186,24 +186,8 @@ pub mod mpi_render {
         let (_, values) = set.select_field(Some(&job.field))?;
         let (lo, hi) = job.decomposition.domains[rank];
         let segment = Segment { lo, hi, incoming };
-        let (image, report) = if set.is_empty() {
-            // Nothing reaches this domain: its rays pass through unchanged.
-            let pixels = segment
-                .incoming
-                .iter()
-                .map(|&a| [0.0, 0.0, 0.0, a])
-                .collect();
-            (
-                Image {
-                    width: job.settings.width,
-                    height: job.settings.height,
-                    pixels,
-                },
-                RenderReport::default(),
-            )
-        } else {
-            tc.render_segment(&ctx, set, values, &job.settings, &job.switches, &segment)?
-        };
+        let (image, report) =
+            tc.render_segment(&ctx, set, values, &job.settings, &job.switches, &segment)?;
         let stage = |name: &str| {
             report
                 .timings_ms
@@ -466,20 +450,21 @@ pub mod mpi_render {
         };
         let result = result.map(|mut c| {
             c.stats.wait_ms = wait_ms;
-            c.stats.bytes_sent = chain_sent;
+            // What it sent counts this result too: the tag, the stats' length
+            // and the stats (whose own length depends on the count), the image.
+            let fixed = chain_sent + 1 + 8 + std::mem::size_of_val(&c.image.pixels[..]) as u64;
+            let mut stats_len = 0;
+            for _ in 0..4 {
+                c.stats.bytes_sent = fixed + stats_len;
+                let n = serde_json::to_vec(&c.stats).map_or(0, |v| v.len() as u64);
+                if n == stats_len {
+                    break;
+                }
+                stats_len = n;
+            }
             c
         });
-        let mut message = result_message(&result);
-        if let Ok(c) = &result {
-            // The result's own bytes count too.
-            let mut stats = c.stats.clone();
-            stats.bytes_sent += message.len() as u64;
-            message = result_message(&Ok(Cast {
-                image: c.image.clone(),
-                stats,
-            }));
-        }
-        ranks.send(0, TAG_RESULT, &message);
+        ranks.send(0, TAG_RESULT, &result_message(&result));
         Ok(())
     }
 }

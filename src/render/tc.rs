@@ -177,6 +177,19 @@ pub struct Segment {
     pub incoming: Vec<f32>,
 }
 
+impl Segment {
+    /// The image of this segment where no sample adds anything: no colour,
+    /// each ray's incoming opacity (what the cast starts from, and what a
+    /// segment no particle reaches leaves).
+    pub fn pass_through(&self, width: u32, height: u32) -> Image {
+        Image {
+            width,
+            height,
+            pixels: self.incoming.iter().map(|&a| [0.0, 0.0, 0.0, a]).collect(),
+        }
+    }
+}
+
 /// Adds `more` to `into`, where a message differs from one there only by
 /// its first number (a count, as "tc: 87 subgroups paused ...") adding the
 /// counts: the fallbacks of a split render's chunks as one frame's.
@@ -1082,6 +1095,7 @@ impl TcRenderer {
             ..*switches
         };
         let pixels = settings.width as usize * settings.height as usize;
+        let names: Vec<&str> = set.fields.iter().map(|(n, _)| n.as_str()).collect();
         let mut chunks = chunks;
         let mut last_error = None;
         for _ in 0..3 {
@@ -1101,42 +1115,28 @@ impl TcRenderer {
                     hi,
                     incoming: std::mem::take(&mut incoming),
                 };
-                if members.is_empty() {
-                    let pixels = segment
-                        .incoming
-                        .iter()
-                        .map(|&a| [0.0, 0.0, 0.0, a])
-                        .collect();
-                    parts.push(Image {
-                        width: settings.width,
-                        height: settings.height,
-                        pixels,
-                    });
-                } else {
-                    let names: Vec<&str> = set.fields.iter().map(|(n, _)| n.as_str()).collect();
-                    let part = octree::split::subset(set, &members, &names);
-                    let part_field: Vec<f32> = members.iter().map(|&i| field[i]).collect();
-                    match self.render_segment(ctx, &part, &part_field, settings, &exact, &segment) {
-                        Ok((image, r)) => {
-                            for (name, ms) in &r.timings_ms {
-                                match name.as_str() {
-                                    "build" => build += ms,
-                                    "cast" => cast += ms,
-                                    _ => {}
-                                }
+                let part = octree::split::subset(set, &members, &names);
+                let part_field: Vec<f32> = members.iter().map(|&i| field[i]).collect();
+                match self.render_segment(ctx, &part, &part_field, settings, &exact, &segment) {
+                    Ok((image, r)) => {
+                        for (name, ms) in &r.timings_ms {
+                            match name.as_str() {
+                                "build" => build += ms,
+                                "cast" => cast += ms,
+                                _ => {}
                             }
-                            report.memory_bytes = report.memory_bytes.max(r.memory_bytes);
-                            report.work = match (report.work, r.work) {
-                                (Some(a), Some(b)) => Some(a.add(&b)),
-                                (a, b) => a.or(b),
-                            };
-                            merge_counted(&mut report.fallbacks, r.fallbacks);
-                            parts.push(image);
                         }
-                        Err(e) => {
-                            failed = Some(e);
-                            break;
-                        }
+                        report.memory_bytes = report.memory_bytes.max(r.memory_bytes);
+                        report.work = match (report.work, r.work) {
+                            (Some(a), Some(b)) => Some(a.add(&b)),
+                            (a, b) => a.or(b),
+                        };
+                        merge_counted(&mut report.fallbacks, r.fallbacks);
+                        parts.push(image);
+                    }
+                    Err(e) => {
+                        failed = Some(e);
+                        break;
                     }
                 }
                 incoming = parts
@@ -1192,6 +1192,11 @@ impl TcRenderer {
                 settings.height
             )));
         }
+        if set.is_empty() {
+            // No particle reaches the box: its rays pass through unchanged.
+            let image = segment.pass_through(settings.width, settings.height);
+            return Ok((image, RenderReport::default()));
+        }
         self.render_part(ctx, set, field, settings, switches, Some(segment))
     }
 
@@ -1215,8 +1220,8 @@ impl TcRenderer {
             settings.mode,
         )?;
         if let Some(s) = segment {
-            let start: Vec<[f32; 4]> = s.incoming.iter().map(|&a| [0.0, 0.0, 0.0, a]).collect();
-            ctx.write_buffer(&target.frame.image, 0, bytemuck::cast_slice(&start))?;
+            let start = s.pass_through(settings.width, settings.height);
+            ctx.write_buffer(&target.frame.image, 0, bytemuck::cast_slice(&start.pixels))?;
             target.segment.set(Some((s.lo, s.hi)));
         }
         let mut timer = GpuTimer::new(ctx, 8)?;

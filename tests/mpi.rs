@@ -9,10 +9,11 @@
 //! on a machine that `scripts/setup.sh --mpi` set up. Without Open MPI
 //! (`mpirun`, `mpicc`) the tests print why and pass.
 //!
-//! (The renders are 160x120. At 320x240 one ray of the random set reaches
-//! the early-termination opacity exactly in one process and a rounding below
-//! it across ranks, takes one more sample, and alone lifts the RMSE to
-//! 1.9e-6: BENCHMARKS.md.)
+//! The renders are 320x240: enough rays that some reach the early-termination
+//! opacity within a rounding of it, which the continuous cut
+//! (`approach_opaque`) must absorb. A plain threshold let one such ray of the
+//! random set take one more sample across ranks than in one process and lift
+//! the RMSE to 1.9e-6.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -89,7 +90,7 @@ fn render(bin: &Path, subject: &[&str], ranks: usize, name: &str) -> Run {
         .env("TOPOCAST_VALIDATION", "sync")
         .arg("render")
         .args(subject)
-        .args(["--size", "160x120", "--method", "tc", "--tolerance", "0"])
+        .args(["--size", "320x240", "--method", "tc", "--tolerance", "0"])
         .arg("--out")
         .arg(&png)
         .arg("--linear")
@@ -107,10 +108,14 @@ fn render(bin: &Path, subject: &[&str], ranks: usize, name: &str) -> Run {
     let stats: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     // A fallback's kind: without its rank and its counts, which the ranks split.
+    // Notes marked "(exact)" (a subgroup paused and resumed a slab from its
+    // partial sums) tell how the passes were scheduled, which follows each
+    // rank's tree, and change no pixel: only approximations must agree.
     let fallbacks = stats["fallbacks"]
         .as_array()
         .unwrap()
         .iter()
+        .filter(|f| !f.as_str().unwrap().ends_with("(exact)"))
         .map(|f| {
             let f = f.as_str().unwrap();
             let f = f

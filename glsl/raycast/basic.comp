@@ -100,7 +100,7 @@ void main() {
         cell = 0u;
         num = 0.0;
         den = 0.0;
-        done = k > k1 || acc.a >= p.tf_domain.z;
+        done = k > k1 || ray_opaque(acc);
     }
 
     // The safety net under the cost accounting: a batch lavapipe cut is reported.

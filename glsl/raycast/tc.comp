@@ -795,7 +795,7 @@ void main() {
         // (A segment's pass 0 starts from the opacity its ray brought: the image holds it.)
         bool fresh = pc.pass == 0u && cfg.segment_hi.w == 0.0;
         acc[r] = (fresh || !writes[r]) ? vec4(0.0) : image[pixel[r].y * p.image.x + pixel[r].x];
-        done[r] = !hits[r] || k1[r] < k0[r] || acc[r].a >= p.tf_domain.z || (state.z & 1u) == 0u;
+        done[r] = !hits[r] || k1[r] < k0[r] || ray_opaque(acc[r]) || (state.z & 1u) == 0u;
         // Iso and mixed modes: the previous sample's value along this ray (for the
         // crossing and the gradient along the ray), kept between passes.
         prev_value[r] = uintBitsToFloat(state.w);
@@ -1063,7 +1063,7 @@ void main() {
                 slab_change[r] += max(max(dq.r, dq.g), max(dq.b, dq.a));
                 last_q = q;
                 first = false;
-                if (acc[r].a >= p.tf_domain.z && writes[r]) done[r] = true;
+                if (ray_opaque(acc[r]) && writes[r]) done[r] = true;
                 if (ks >= k1[r]) done[r] = true;
             }
         }

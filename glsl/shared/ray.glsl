@@ -62,6 +62,21 @@ float edge_fade(RenderParams p, float weight_sum) {
 // MIP (limits.z 1) keeps the largest covered value in acc.x and 1 in acc.y
 // once covered; the host maps it through the transfer function
 // (Shading::mip_colour), and alpha stays 0, so no ray terminates early.
+// Early ray termination without a jump (twin: Shading::approach_opaque).
+// Past s = 2 ert - 1 (tf_domain.z is ert) the opacity climbs twice as fast
+// and is exactly 1 once it would pass ert, so the stop there (ray_opaque)
+// leaves out nothing: every later sample would weigh 1 - 1 = 0. A plain
+// threshold makes the image jump by a whole sample wherever rounding puts
+// the opacity on either side of it (a sum in another order: another
+// tree, another rank, f64 against f32).
+float approach_opaque(RenderParams p, float a) {
+    return min(1.0, max(a, 2.0 * a - (2.0 * p.tf_domain.z - 1.0)));
+}
+
+bool ray_opaque(vec4 acc) {
+    return acc.a >= 1.0;
+}
+
 void composite_spaced(RenderParams p, float value, float weight_sum, float spacing, inout vec4 acc) {
     if (p.limits.z == 1u) {
         acc.x = acc.y > 0.0 ? max(acc.x, value) : value;
@@ -72,7 +87,7 @@ void composite_spaced(RenderParams p, float value, float weight_sum, float spaci
     float alpha = (1.0 - pow(1.0 - c.a, p.forward.w * spacing)) * edge_fade(p, weight_sum);
     float w = (1.0 - acc.a) * alpha;
     acc.rgb += w * c.rgb;
-    acc.a += w;
+    acc.a = approach_opaque(p, acc.a + w);
 }
 
 void composite(RenderParams p, float value, float weight_sum, inout vec4 acc) {
@@ -98,7 +113,7 @@ void composite_surface(RenderParams p, float iso, float alignment, float opacity
     float spec = ISO_SPECULAR * pow(alignment, ISO_SHININESS);
     float w = (1.0 - acc.a) * opacity;
     acc.rgb += w * (c.rgb * light + spec);
-    acc.a += w;
+    acc.a = approach_opaque(p, acc.a + w);
 }
 
 // lavapipe (llvmpipe) ends every loop of a shader once their iterations

@@ -24,8 +24,8 @@ use std::path::Path;
 /// Largest number of samples one ray may take; a ray that needs more is cut
 /// there and the cut is reported (`fallbacks` in the stats).
 pub const DEFAULT_MAX_STEPS: u32 = 1 << 16;
-/// Default early-termination alpha: a ray stops once its accumulated opacity
-/// reaches it.
+/// Default early-termination alpha: a ray is opaque, and stops, where its
+/// accumulated opacity would pass it ([`RenderSettings::ert_alpha`]).
 pub const DEFAULT_ERT_ALPHA: f32 = 0.99;
 /// Default step along the ray, as a fraction of the mean support radius.
 pub const DEFAULT_STEP_FRACTION: f64 = 0.25;
@@ -73,8 +73,10 @@ pub struct RenderSettings {
     pub step: f32,
     /// Step at which the transfer function's opacities hold as given.
     pub reference_step: f32,
-    /// Early ray termination: a ray stops once its accumulated opacity reaches
-    /// this (default [`DEFAULT_ERT_ALPHA`]).
+    /// Early ray termination (default [`DEFAULT_ERT_ALPHA`]), from 0.5 to 1:
+    /// past 2 ert - 1 a ray's opacity climbs twice as fast, reaches 1 where
+    /// it would pass ert, and the ray stops there. So the cut is continuous:
+    /// no sample is ever half in. 1 turns it off.
     pub ert_alpha: f32,
     /// The most samples one ray may take (default [`DEFAULT_MAX_STEPS`]); a
     /// longer ray is cut there and the cut reported.
@@ -229,7 +231,8 @@ impl RenderSettings {
     }
 
     /// Refuses settings no method can render: an image side outside 1..=16384,
-    /// a non-positive step, the SPH interpolant without volumes, a non-finite
+    /// a non-positive step, an early-termination alpha outside 0.5..=1, the
+    /// SPH interpolant without volumes, a non-finite
     /// iso value or an iso opacity outside 0..=1, or a degenerate camera.
     pub fn validate(&self, particles: &ParticleSet) -> Result<()> {
         if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
@@ -246,6 +249,12 @@ impl RenderSettings {
             return Err(Error::Invalid(format!(
                 "step {} and reference step {} must be positive",
                 self.step, self.reference_step
+            )));
+        }
+        if !(0.5..=1.0).contains(&self.ert_alpha) {
+            return Err(Error::Invalid(format!(
+                "early-termination alpha {} must lie within 0.5..=1",
+                self.ert_alpha
             )));
         }
         if self.interpolant == Interpolant::Sph
@@ -340,6 +349,7 @@ pub(crate) fn mip_to_colour(mut image: Image, settings: &RenderSettings) -> Imag
         inv_range: 1.0 / (hi as f64 - lo as f64),
         opacity_exponent: 1.0,
         edge_weight: 0.0,
+        ert_alpha: 1.0,
     };
     for p in image.pixels.iter_mut() {
         *p = shading.mip_colour(*p);

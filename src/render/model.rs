@@ -41,6 +41,9 @@ pub struct Shading<'a> {
     pub opacity_exponent: f64,
     /// Weight sum at which the edge fade reaches full opacity (0: hard edge).
     pub edge_weight: f64,
+    /// Early termination: the opacity at which a ray is made opaque
+    /// ([`Shading::approach_opaque`]).
+    pub ert_alpha: f64,
 }
 
 /// Hermite smoothstep on [0, 1], as GLSL's `smoothstep(0, 1, x)`.
@@ -100,8 +103,23 @@ impl Shading<'_> {
         acc[0] += w * c[0];
         acc[1] += w * c[1];
         acc[2] += w * c[2];
-        acc[3] += w;
+        acc[3] = self.approach_opaque(acc[3] + w);
     }
+
+    /// Early ray termination without a jump (twin of `approach_opaque` in
+    /// `glsl/shared/ray.glsl`): past s = 2 ert - 1 the opacity climbs twice as
+    /// fast and is exactly 1 once it would pass ert, so stopping there
+    /// ([`ray_opaque`]) leaves out nothing. A plain threshold makes the image
+    /// jump by a whole sample wherever rounding puts the opacity on either
+    /// side of it.
+    pub fn approach_opaque(&self, a: f64) -> f64 {
+        a.max(2.0 * a - (2.0 * self.ert_alpha - 1.0)).min(1.0)
+    }
+}
+
+/// Whether a ray's accumulated opacity is whole, so nothing behind counts.
+pub fn ray_opaque(acc: &[f64; 4]) -> bool {
+    acc[3] >= 1.0
 }
 
 /// Isosurface shading (CPU twin of `composite_surface` in `glsl/shared/ray.glsl`):
@@ -132,7 +150,7 @@ impl Shading<'_> {
         for k in 0..3 {
             acc[k] += w * (c[k] * light + spec);
         }
-        acc[3] += w;
+        acc[3] = self.approach_opaque(acc[3] + w);
     }
 }
 

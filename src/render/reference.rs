@@ -3,7 +3,7 @@
 //! It shares the rendering model (`model.rs`) with every GPU method and is
 //! the ground truth of every comparison.
 
-use super::model::{crosses, ray_box, sample_range, view_alignment, Shading};
+use super::model::{crosses, ray_box, ray_opaque, sample_range, view_alignment, Shading};
 use super::RenderMode;
 use super::{Image, RenderReport, RenderSettings};
 use crate::data::field::{FieldSum, Interpolant, Kernel};
@@ -233,10 +233,10 @@ pub fn render(
         inv_range: 1.0 / (hi as f64 - lo as f64),
         opacity_exponent: settings.step as f64 / settings.reference_step as f64,
         edge_weight: settings.edge_weight as f64,
+        ert_alpha: settings.ert_alpha as f64,
     };
     let (w, h) = (settings.width, settings.height);
     let step = settings.step as f64;
-    let ert = settings.ert_alpha as f64;
     let iso = settings.iso_value as f64;
     let cut_rays = std::sync::atomic::AtomicU64::new(0);
     let cast_start = std::time::Instant::now();
@@ -285,7 +285,7 @@ pub fn render(
                                     _ => shading.composite(v, sum.denominator, &mut acc),
                                 }
                             }
-                            if acc[3] >= ert {
+                            if ray_opaque(&acc) {
                                 break;
                             }
                         }

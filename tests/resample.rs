@@ -194,8 +194,8 @@ fn grid_and_slice_write_npy_vti_png_and_stats() {
 
 #[test]
 fn a_lattice_of_more_blocks_than_one_dispatch_row_is_sampled_whole() {
-    // 132^3 points: 33^3 = 35,937 blocks of 4^3, more than the 32,768
-    // workgroups of one row of the gather's indirect dispatch.
+    // 208^3 points: 26 x 26 x 52 = 35,152 blocks of 8x8x4, more than the
+    // 32,768 workgroups of one row of the gather's indirect dispatch.
     // The SPH interpolant: where only a support's rim reaches a point,
     // Shepard's ratio of two float32 sums of near-zero weights is off by up
     // to a few 1e-5 in every GPU path, which is not what this test is about.
@@ -206,9 +206,12 @@ fn a_lattice_of_more_blocks_than_one_dispatch_row_is_sampled_whole() {
     set.fields.push(("mass".into(), vec![1000.0 / n as f32; n]));
     let values = set.field("value").unwrap();
     let scale = values.iter().fold(0f32, |m, v| m.max(v.abs()));
-    let (lo, hi) = set.support_bounds();
-    let bounds = [lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]].map(f64::from);
-    let size = [132, 132, 132];
+    // Inside the particles' cube, so every point has many supports: with
+    // 9 million points some would otherwise sit on the outer rim of a single
+    // support within float32 rounding, where no float32 path can tell
+    // covered from not (that is the twin tests' subject, not this one's).
+    let bounds = [0.2, 0.8, 0.2, 0.8, 0.2, 0.8];
+    let size = [208, 208, 208];
     let lattice = Lattice::cells(bounds, size);
     let blocks: u32 = lattice
         .dims
@@ -236,15 +239,8 @@ fn a_lattice_of_more_blocks_than_one_dispatch_row_is_sampled_whole() {
     };
     let gpu = run(Sampler::Bricks);
     let cpu = run(Sampler::Reference);
-    agree("132^3 grid, bricks", &gpu, &cpu, scale);
-    // The last points (the last row's blocks) are covered where the twin is.
-    let tail = &gpu[gpu.len() - 132 * 132..];
-    assert_eq!(
-        tail.iter().filter(|v| v.is_nan()).count(),
-        cpu[cpu.len() - 132 * 132..]
-            .iter()
-            .filter(|v| v.is_nan())
-            .count()
-    );
+    // Every point, the last row's blocks' too, is covered and sampled.
+    let (covered, _) = common::agree_with_twin("208^3 grid, bricks", &gpu, &cpu, scale);
+    assert_eq!(covered, gpu.len(), "some points not covered");
     common::assert_validation_clean(&ctx);
 }

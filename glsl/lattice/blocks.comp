@@ -1,5 +1,5 @@
 #version 460
-// The gather's workgroups: one per 64-point block whose brick holds any
+// The gather's workgroups: one per block (lattice_block) whose brick holds any
 // pair, listed here and counted in the dispatch buffer's w (then turned into
 // the indirect dispatch by lattice/dispatch.comp). Empty space launches nothing: on lavapipe every launched
 // workgroup costs tens of microseconds even when it has no work. The list's

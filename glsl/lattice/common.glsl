@@ -22,10 +22,22 @@ layout(push_constant) uniform Push {
     uint budget;    // loop iterations a pass may spend per SIMD batch
 } pc;
 
-// The workgroup's block of 64 points: 8x8x1 on a one-layer lattice, else
-// 4x4x4 (Lattice::block).
+// Points each gather invocation sums: every pair it takes by shuffle is
+// tested at all of them, so a shuffle (on lavapipe dearer than the test)
+// serves LATTICE_POINTS_PER_INVOCATION tests. (Lattice::block.)
+const uint LATTICE_POINTS_PER_INVOCATION = 4u;
+
+// The workgroup's block: 64 invocations in an 8x8 tile, each with its
+// points one tile apart along a1 on a one-layer lattice (8x32x1), else
+// along a2 (8x8x4). (Lattice::block.)
 uvec3 lattice_block() {
-    return pc.dims.z == 1u ? uvec3(8u, 8u, 1u) : uvec3(4u);
+    return pc.dims.z == 1u ? uvec3(8u, 8u * LATTICE_POINTS_PER_INVOCATION, 1u)
+                           : uvec3(8u, 8u, LATTICE_POINTS_PER_INVOCATION);
+}
+
+// The offset of an invocation's point m from its first.
+uvec3 lattice_layer(uint m) {
+    return pc.dims.z == 1u ? uvec3(0u, 8u * m, 0u) : uvec3(0u, 0u, m);
 }
 
 // The bricks whose points may lie within a support of h at p: the points'

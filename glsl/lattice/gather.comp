@@ -6,9 +6,10 @@
 //    (src/data/field.rs, ColumnKernel: norm * F(u));
 //  - points (`slice`, `grid`): eq. (1)'s numerator (q_i W_i, or V_i q_i W_i
 //    for the SPH interpolant, V_i = w_i) and sum_i W_i.
-// A workgroup is a block of 64 points (8x8x1 on a one-layer lattice, else
-// 4x4x4; only blocks whose brick holds pairs, lattice/blocks.comp) inside
-// one brick, so its subgroups walk one list together: each
+// A workgroup is a block of 256 points (8x32x1 on a one-layer lattice,
+// else 8x8x4; 4 per invocation, lattice_block; only blocks whose brick
+// holds pairs, lattice/blocks.comp) inside one brick, so its subgroups
+// walk one list together: each
 // round an invocation reads one pair's particle (one gather per quantity
 // for the subgroup) and every invocation takes each by shuffle. Writes
 // (numerator, denominator). Resumable: a pass spends at most `budget`
@@ -67,29 +68,41 @@ void main() {
     uint id = blocks[listed];
     uvec3 block_at = uvec3(id % grid.x, (id / grid.x) % grid.y, id / (grid.x * grid.y));
     uint l = gl_LocalInvocationID.x;
-    uvec3 at = block_at * block + uvec3(l % block.x, (l / block.x) % block.y, l / (block.x * block.y));
-    bool inside = all(lessThan(at, pc.dims.xyz));
-    uint point = (at.z * pc.dims.y + at.y) * pc.dims.x + at.x;
-    // The brick of the nearest point in the lattice: the same for the whole
-    // subgroup (a block lies in one brick, bricks being multiples of blocks).
-    uvec3 near = min(at, pc.dims.xyz - 1u);
-    uvec3 b = near / pc.brick.xyz;
+    uvec3 first_at = block_at * block + uvec3(l % 8u, l / 8u, 0u);
+    // The brick of the block's nearest point in the lattice: the same for
+    // every point of the block (bricks are multiples of blocks).
+    uvec3 b = min(block_at * block, pc.dims.xyz - 1u) / pc.brick.xyz;
     uint brick = (b.z * pc.bricks.x + b.y) * pc.brick.w + b.x;
     uint start = brick_start[brick];
     uint end = max(min(brick_end[brick], pc.bricks.w), start);   // bounded even for a corrupt table
-    uint mine_next = start;
-    vec2 s = vec2(0.0);
-    if (pc.mode.w > 0u && inside) {
-        mine_next = next_pair[point];
-        s = samples[point];
+    // Per point of this invocation: where it is, whether it lies in the
+    // lattice, its sums so far. Every point of a block walks the same
+    // rounds, so an unfinished one resumes where the block does.
+    const uint P = LATTICE_POINTS_PER_INVOCATION;
+    vec3 c[P];
+    vec2 s[P];
+    bool inside[P];
+    uint point[P];
+    uint resume = DONE;
+    for (uint m = 0u; m < P; ++m) {
+        uvec3 at = first_at + lattice_layer(m);
+        inside[m] = all(lessThan(at, pc.dims.xyz));
+        point[m] = (at.z * pc.dims.y + at.y) * pc.dims.x + at.x;
+        c[m] = pc.first.xyz + vec3(at) * pc.spacing.xyz;
+        s[m] = vec2(0.0);
+        uint next = start;
+        if (pc.mode.w > 0u && inside[m]) {
+            next = next_pair[point[m]];
+            s[m] = samples[point[m]];
+        }
+        if (inside[m]) resume = min(resume, next);
     }
     // Points outside the lattice still take part in the subgroup's rounds
     // (their reads serve the others) but keep nothing.
-    bool keeps = inside && mine_next != DONE;
-    uint j = subgroupMin(keeps ? mine_next : DONE);
+    bool keeps = resume != DONE;
+    uint j = subgroupMin(resume);
     if (j == DONE) return;
     j = clamp(j, start, end);
-    vec3 c = pc.first.xyz + vec3(at) * pc.spacing.xyz;
     const bool column = MODE == LATTICE_COLUMN;
     const bool sph = INTERPOLANT == 1u;
     uint size = gl_SubgroupSize;
@@ -110,24 +123,29 @@ void main() {
         for (uint k = 0u; k < size; ++k) {
             vec4 pk = subgroupShuffle(p, k);
             vec3 ak = subgroupShuffle(aux, k);
-            vec3 r = c - pk.xyz;
-            if (column) r.z = 0.0;
-            float u = dot(r, r) * pk.w;
-            if (u < 1.0) {
-                if (column) {
-                    float wy = ak.y * column_weight(u, pk.w);
-                    s += vec2(wy * ak.x, wy);
-                } else {
-                    float w = kernel_weight_q(KERNEL, sqrt(u), ak.z);
-                    s += vec2((sph ? ak.y * ak.x : ak.x) * w, w);
+            for (uint m = 0u; m < P; ++m) {
+                vec3 r = c[m] - pk.xyz;
+                if (column) r.z = 0.0;
+                float u = dot(r, r) * pk.w;
+                if (u < 1.0) {
+                    if (column) {
+                        float wy = ak.y * column_weight(u, pk.w);
+                        s[m] += vec2(wy * ak.x, wy);
+                    } else {
+                        float w = kernel_weight_q(KERNEL, sqrt(u), ak.z);
+                        s[m] += vec2((sph ? ak.y * ak.x : ak.x) * w, w);
+                    }
                 }
             }
         }
     }
     j = min(j, end);
     if (!keeps) return;
-    samples[point] = s;
     bool finished = j >= end;
-    next_pair[point] = finished ? DONE : j;
-    if (!finished) atomicAdd(unfinished[pc.mode.w], 1u);
+    for (uint m = 0u; m < P; ++m) {
+        if (!inside[m]) continue;
+        samples[point[m]] = s[m];
+        next_pair[point[m]] = finished ? DONE : j;
+        if (!finished) atomicAdd(unfinished[pc.mode.w], 1u);
+    }
 }

@@ -4,8 +4,9 @@
 //! may reach (`lattice/count`, a scan, `lattice/pairs`, a stable radix sort
 //! of the (brick, particle) pairs by brick, `lattice/ranges`), then every
 //! point sums its brick's list (`lattice/gather`): a workgroup is a block of
-//! 64 points inside one brick, so a subgroup reads one pair per invocation
-//! per round and shares them by shuffle. The twins are the f64 reference
+//! points inside one brick, so a subgroup reads one pair per invocation
+//! per round and shares them by shuffle, each invocation testing it at
+//! [`POINTS_PER_INVOCATION`] points. The twins are the f64 reference
 //! field and `projection::project_reference`.
 
 use crate::data::field::{ColumnKernel, Interpolant, Kernel};
@@ -107,12 +108,14 @@ impl Lattice {
         self.len() == 0
     }
 
-    /// The workgroup's block of 64 points: 8x8x1 on a one-layer lattice, else 4x4x4.
+    /// The gather workgroup's block of points: 64 invocations in an 8x8
+    /// tile, each summing [`POINTS_PER_INVOCATION`] points one tile apart
+    /// along a1 on a one-layer lattice (8x32x1), else along a2 (8x8x4).
     pub fn block(&self) -> [u32; 3] {
         if self.dims[2] == 1 {
-            [8, 8, 1]
+            [8, 8 * POINTS_PER_INVOCATION, 1]
         } else {
-            [4, 4, 4]
+            [8, 8, POINTS_PER_INVOCATION]
         }
     }
 }
@@ -126,6 +129,11 @@ pub struct Bricks {
     /// Bricks along each lattice axis.
     pub counts: [u32; 3],
 }
+
+/// Points each gather invocation sums (`LATTICE_POINTS_PER_INVOCATION` in
+/// `glsl/lattice/common.glsl`): each pair taken by shuffle is tested at all
+/// of them.
+pub const POINTS_PER_INVOCATION: u32 = 4;
 
 /// Most bricks a lattice is cut into: bounds each particle's loop over its
 /// bricks within lavapipe's 65535 loop iterations per SIMD batch.

@@ -540,9 +540,11 @@ fn far_camera_engages_lod_at_full_size() {
         with_and_without_lod(&ctx, &tc, &scene.particles, field, &settings);
     assert!(metrics::compare(&exact, &cpu).unwrap().max_abs <= MAX_ABS);
     let lod_error = metrics::compare(&with_lod, &cpu).unwrap();
+    // Far beyond float32 rounding, where exact tc and the reference differ.
+    let lod_change = metrics::compare(&with_lod, &exact).unwrap();
     assert!(
-        lod_error.max_abs > 1e-2,
-        "LOD engages from afar: {lod_error:?}"
+        lod_change.max_abs > 1e-3,
+        "LOD engages from afar: {lod_change:?}"
     );
     // The counters say how much of the frame LOD reconstructed, and none without it.
     let (lod_work, exact_work) = (lod_report.work.unwrap(), exact_report.work.unwrap());

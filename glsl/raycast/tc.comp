@@ -935,7 +935,12 @@ void main() {
         uint own_live = 0u;
         // Its samples lie `gap` steps apart (1 but where adaptive spacing took more).
         uint gap = next_spacing;
-        [[unroll]] for (uint s = 0u; s < SLICES; ++s) ts[s] = float(k + gap * s) * step;
+        // A sample standing for `gap` steps sits at their middle (midpoint
+        // rule): held at the first of them it would lead its steps by half a
+        // gap, and since only slabs inside the fluid are spaced, every exit
+        // would be overestimated (a bias of first order in the step).
+        float mid = 0.5 * float(gap - 1u);
+        [[unroll]] for (uint s = 0u; s < SLICES; ++s) ts[s] = (float(k + gap * s) + mid) * step;
         slice_step = float(gap) * step;
         [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
             [[unroll]] for (uint s = 0u; s < SLICES; ++s) {
@@ -958,7 +963,7 @@ void main() {
         // ray's, and each sample's alone without the slab cache or where even
         // a ray's does not fit. A do-while, so the common case runs one body.
         box_lo = vec3(0.0); box_hi = vec3(0.0);
-        sub_box(float(k) * step, float(k + gap * (SLICES - 1u)) * step, bulge, 0xFFFFFFFFu);
+        sub_box(ts[0], ts[SLICES - 1u], bulge, 0xFFFFFFFFu);
         // The error tolerance: a finer level, down to the leaves, where the
         // level's LOD particles would add more error than it allows.
         if (LEVEL_OF_DETAIL && cfg.tolerance.z != 0.0) {
@@ -979,8 +984,8 @@ void main() {
         do {
             uint sub_ray = per_ray ? sub / slices_n : 0xFFFFFFFFu;
             uint sub_slice = per_sample ? sub % slices_n : 0xFFFFFFFFu;
-            float t_a = float(k + gap * (per_sample ? sub_slice : 0u)) * step;
-            float t_b = per_sample ? t_a : float(k + gap * (SLICES - 1u)) * step;
+            float t_a = (float(k + gap * (per_sample ? sub_slice : 0u)) + mid) * step;
+            float t_b = per_sample ? t_a : ts[SLICES - 1u];
             sub_box(t_a, t_b, bulge, sub_ray);
             ivec3 blo, bhi;
             bool fits = box_fits(blo, bhi);
@@ -990,7 +995,7 @@ void main() {
             uint piece = 0u;
             do {
                 if (pieces > 1u) {
-                    float t = float(k + gap * piece) * step;
+                    float t = (float(k + gap * piece) + mid) * step;
                     sub_box(t, t, bulge, sub_ray);
                     fits = box_fits(blo, bhi);
                 }
@@ -1108,7 +1113,7 @@ void main() {
                 uint limit_r = 0xFFFFFFFFu;
                 if (live_r != 0u) {
                     uint s_last = uint(findMSB(live_r));
-                    vec3 x = ray_origin + ray_offs[r] + (float(k + gap * s_last) * step) * ray_dirs[r];
+                    vec3 x = ray_origin + ray_offs[r] + ((float(k + gap * s_last) + mid) * step) * ray_dirs[r];
                     uvec3 side = uvec3(notEqual(node_coords(tree, x, target_level), clo));
                     uint c = side.x << 2u | side.y << 1u | side.z;
                     uint node = c == 0u ? cn[0] : c == 1u ? cn[1] : c == 2u ? cn[2] : c == 3u ? cn[3]

@@ -1061,9 +1061,12 @@ void main() {
                     prev_value[r] = v;
                     prev_covered[r] = covered;
                 }
-                if (covered && mode != 1u && !done[r]) composite_spaced(p, v, dsum, float(gap), acc[r]);
+                // (It stands for its steps up to the ray's last, k1: the
+                // particles' bounds, a host's depth or a segment's end.)
+                float held = float(min(int(gap), k1[r] - ks + 1));
+                if (covered && mode != 1u && !done[r]) composite_spaced(p, v, dsum, held, acc[r]);
                 // The sample's contribution per step, and how much it changed.
-                vec4 q = (acc[r] - before) / float(gap);
+                vec4 q = (acc[r] - before) / held;
                 vec4 dq = first ? vec4(0.0) : abs(q - last_q);
                 slab_change[r] += max(max(dq.r, dq.g), max(dq.b, dq.a));
                 last_q = q;
@@ -1096,6 +1099,7 @@ void main() {
                 bool counts = writes[r] && !done[r];
                 fits = fits && (!counts || (inside[r] && was_inside[r] && err_spent[r] + per_step <= cfg.tolerance.w));
             }
+            // (Spacing 4 was tried and not kept: ARCHITECTURE.md.)
             next_spacing = subgroupAll(fits) ? 2u : 1u;
         }
 

@@ -810,6 +810,7 @@ void main() {
     // interpolant, without normalisation, ramps over a whole support at a
     // free surface, and the estimate left 3.5 % of free-surface-sph's
     // covered pixels off by more than 3 % (STABILITY.md): every step there.)
+    const float SPACING_CAUTION = 4.0;
     bool adaptive = mode == 0u && cfg.tolerance.w > 0.0 && SLICES > 1u && INTERPOLANT == 0u;
     // A subgroup none of whose rays meets the particles' bounds has nothing to
     // do in DVR (which never waits for another subgroup): the frame's start
@@ -1096,8 +1097,13 @@ void main() {
                 // over its surface; one just in has seen only the surface's
                 // start, which an interpolant without normalisation, SPH's,
                 // ramps over a whole support.)
+                // (The next slab is spaced only where 4 times its estimate
+                // fits: with midpoint samples, whose error the estimate
+                // does not model, 1 time left 1.45 % of the stability
+                // suite's large-supports covered pixels off by more than
+                // 3 %, 2 times 1.08 %, 4 times 0.66 %: ARCHITECTURE.md.)
                 bool counts = writes[r] && !done[r];
-                fits = fits && (!counts || (inside[r] && was_inside[r] && err_spent[r] + per_step <= cfg.tolerance.w));
+                fits = fits && (!counts || (inside[r] && was_inside[r] && err_spent[r] + SPACING_CAUTION * per_step <= cfg.tolerance.w));
             }
             // (Spacing 4 was tried and not kept: ARCHITECTURE.md.)
             next_spacing = subgroupAll(fits) ? 2u : 1u;

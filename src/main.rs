@@ -950,6 +950,13 @@ fn needs_gpu(m: Method) -> bool {
     m != Method::Reference
 }
 
+/// `value` as pretty JSON on standard output.
+fn print_json(value: &impl serde::Serialize) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| Error::Invalid(e.to_string()))?;
+    println!("{text}");
+    Ok(())
+}
+
 fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
     let text = serde_json::to_string_pretty(value).map_err(|e| Error::Invalid(e.to_string()))?;
     // Write to a temporary file first so that a failure leaves nothing half-written.
@@ -1709,10 +1716,7 @@ fn cmd_info(json: bool) -> Result<()> {
     let ctx = Context::new()?;
     let info = ctx.info();
     if json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(info).map_err(|e| Error::Invalid(e.to_string()))?
-        );
+        print_json(info)?;
         return Ok(());
     }
     println!("adapter:            {} ({})", info.name, info.device_type);
@@ -1823,10 +1827,7 @@ fn cmd_tree(args: TreeArgs) -> Result<()> {
     if let Some(p) = &args.stats {
         write_json(p, &json)?;
     }
-    println!(
-        "{}",
-        serde_json::to_string_pretty(&json).map_err(|e| Error::Invalid(e.to_string()))?
-    );
+    print_json(&json)?;
     Ok(())
 }
 
@@ -1844,7 +1845,6 @@ fn tree_split(
 ) -> Result<()> {
     let set = &loaded.particles;
     let d = topocast::octree::split::Decomposition::new(set, chunks);
-    let names: Vec<&str> = set.fields.iter().map(|(n, _)| n.as_str()).collect();
     let mut chunk_particles = Vec::with_capacity(chunks);
     let mut per_level: Vec<u32> = Vec::new();
     let (mut nodes, mut leaves, mut occupied, mut entries) = (0u64, 0u64, 0u64, 0u64);
@@ -1852,13 +1852,11 @@ fn tree_split(
     let (mut peak, mut all_bytes) = (0u64, 0u64);
     let mut timings: std::collections::BTreeMap<String, f64> = Default::default();
     for c in 0..chunks {
-        let members = d.members(set, c);
-        chunk_particles.push(members.len());
-        if members.is_empty() {
+        let (part, part_values) = d.chunk(set, values, c);
+        chunk_particles.push(part.len());
+        if part.is_empty() {
             continue;
         }
-        let part = topocast::octree::split::subset(set, &members, &names);
-        let part_values: Vec<f32> = members.iter().map(|&i| values[i]).collect();
         let built =
             topocast::octree::build_for(ctx, pipelines, &part, &part_values, args.max_depth)?;
         let s = &built.stats;
@@ -1911,10 +1909,7 @@ fn tree_split(
     if let Some(p) = &args.stats {
         write_json(p, &json)?;
     }
-    println!(
-        "{}",
-        serde_json::to_string_pretty(&json).map_err(|e| Error::Invalid(e.to_string()))?
-    );
+    print_json(&json)?;
     Ok(())
 }
 
@@ -2134,10 +2129,7 @@ fn cmd_occupancy(args: OccupancyArgs) -> Result<()> {
                 "limits": o.limits,
                 "registers_counted": o.registers_counted,
             });
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&json).map_err(|e| Error::Invalid(e.to_string()))?
-            );
+            print_json(&json)?;
         } else {
             println!(
                 "{}: {} threads, {} registers, {} shared bytes -> occupancy {:.4} ({} blocks of {} threads per multiprocessor), limited by {}",
@@ -2156,10 +2148,7 @@ fn cmd_occupancy(args: OccupancyArgs) -> Result<()> {
     let ctx = Context::new()?;
     let report = topocast::render::occupancy::pipeline_report(&ctx, args.registers)?;
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).map_err(|e| Error::Invalid(e.to_string()))?
-        );
+        print_json(&report)?;
     } else {
         print!("{}", report.text());
     }

@@ -156,17 +156,14 @@ fn sample_split(
         }
         let mut sums = vec![[0f32; 2]; points.len()];
         let (mut build_ms, mut cast_ms, mut memory) = (0.0, 0.0, 0u64);
-        let names: Vec<&str> = set.fields.iter().map(|(n, _)| n.as_str()).collect();
         for (c, mine) in at.iter().enumerate() {
             if mine.is_empty() {
                 continue;
             }
-            let members = d.members(set, c);
-            if members.is_empty() {
+            let (part, part_values) = d.chunk(set, values, c);
+            if part.is_empty() {
                 continue; // no support reaches these points
             }
-            let part = crate::octree::split::subset(set, &members, &names);
-            let part_values: Vec<f32> = members.iter().map(|&i| values[i]).collect();
             let start = Instant::now();
             let built =
                 match crate::octree::build_for(ctx, pipelines, &part, &part_values, max_depth) {

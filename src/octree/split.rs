@@ -158,6 +158,15 @@ impl Decomposition {
             .collect()
     }
 
+    /// Chunk `chunk`'s members as a set of their own, with every field of
+    /// `set`, and `field` at them: what one chunk's octree is built from.
+    pub fn chunk(&self, set: &ParticleSet, field: &[f32], chunk: usize) -> (ParticleSet, Vec<f32>) {
+        let members = self.members(set, chunk);
+        let names: Vec<&str> = set.fields.iter().map(|(n, _)| n.as_str()).collect();
+        let values = members.iter().map(|&i| field[i]).collect();
+        (subset(set, &members, &names), values)
+    }
+
     /// The ranks front to back as every ray of `camera` meets their domains:
     /// at each split the side of the eye first (an orthographic camera's:
     /// the side its rays leave).

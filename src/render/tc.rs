@@ -1095,7 +1095,6 @@ impl TcRenderer {
             ..*switches
         };
         let pixels = settings.width as usize * settings.height as usize;
-        let names: Vec<&str> = set.fields.iter().map(|(n, _)| n.as_str()).collect();
         let mut chunks = chunks;
         let mut last_error = None;
         for _ in 0..3 {
@@ -1107,16 +1106,14 @@ impl TcRenderer {
             let (mut build, mut cast, mut largest) = (0.0, 0.0, 0usize);
             let mut failed = None;
             for &c in &order {
-                let members = d.members(set, c);
-                largest = largest.max(members.len());
+                let (part, part_field) = d.chunk(set, field, c);
+                largest = largest.max(part.len());
                 let (lo, hi) = d.domains[c];
                 let segment = Segment {
                     lo,
                     hi,
                     incoming: std::mem::take(&mut incoming),
                 };
-                let part = octree::split::subset(set, &members, &names);
-                let part_field: Vec<f32> = members.iter().map(|&i| field[i]).collect();
                 match self.render_segment(ctx, &part, &part_field, settings, &exact, &segment) {
                     Ok((image, r)) => {
                         for (name, ms) in &r.timings_ms {

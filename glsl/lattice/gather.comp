@@ -126,15 +126,16 @@ void main() {
             for (uint m = 0u; m < P; ++m) {
                 vec3 r = c[m] - pk.xyz;
                 if (column) r.z = 0.0;
-                float u = dot(r, r) * pk.w;
-                if (u < 1.0) {
-                    if (column) {
-                        float wy = ak.y * column_weight(u, pk.w);
-                        s[m] += vec2(wy * ak.x, wy);
-                    } else {
-                        float w = kernel_weight_q(KERNEL, sqrt(u), ak.z);
-                        s[m] += vec2((sph ? ak.y * ak.x : ak.x) * w, w);
-                    }
+                // (No branch on u < 1: the kernels and the column table are
+                // 0 at u = 1, and a branch that some lane of a SIMD batch
+                // takes saves nothing; 10-25 % faster on lavapipe.)
+                float u = min(dot(r, r) * pk.w, 1.0);
+                if (column) {
+                    float wy = ak.y * column_weight(u, pk.w);
+                    s[m] += vec2(wy * ak.x, wy);
+                } else {
+                    float w = kernel_weight_q(KERNEL, sqrt(u), ak.z);
+                    s[m] += vec2((sph ? ak.y * ak.x : ak.x) * w, w);
                 }
             }
         }

@@ -81,6 +81,56 @@ fn projections_match_their_f64_twin_and_rerun_bit_identically() {
 }
 
 #[test]
+fn a_list_longer_than_a_pass_resumes_to_the_twin() {
+    // 40,000 supports that each cover the whole 16x16 image: one brick
+    // whose list outlasts a pass (PASS_BUDGET) at any subgroup size, so the
+    // gather resumes over later passes (dispatched by lattice/pass_args).
+    let n = 40_000;
+    let set = scenes::random_set(n, 2.0, 2.5, 5);
+    let values = set.field("value").unwrap().to_vec();
+    let ctx = common::gpu();
+    let projector = ColumnProjector::new(&ctx).unwrap();
+    let inputs = ColumnInputs::new(&set, Some(&values), Weights::Unit).unwrap();
+    let view = ProjectionView {
+        axis: Axis::Z,
+        window: [0.2, 0.8, 0.2, 0.8],
+        width: 16,
+        height: 16,
+    };
+    let cpu = project_reference(&set, &inputs, Kernel::CubicSpline, &view);
+    let (gpu, times) = projector
+        .project(&ctx, &set, &inputs, Kernel::CubicSpline, &view)
+        .unwrap();
+    assert!(
+        times.passes > 1,
+        "one pass was enough ({} pairs)",
+        times.pairs
+    );
+    // The sums themselves: a round of pairs lost or taken twice between
+    // passes moves them by about 2e-4 (the ratio of 40,000 f32 sums is
+    // only within about 1e-5).
+    let gpu_sums = ColumnSums::from_gpu(&gpu);
+    assert_eq!(
+        agree(
+            "resumed numerator",
+            &gpu_sums.values(false),
+            &cpu.values(false)
+        ),
+        256
+    );
+    let f32s = |v: &[f64]| v.iter().map(|x| *x as f32).collect::<Vec<f32>>();
+    assert_eq!(
+        agree(
+            "resumed denominator",
+            &f32s(&gpu_sums.denominator),
+            &f32s(&cpu.denominator)
+        ),
+        256
+    );
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
 fn surface_density_integrates_to_the_total_mass() {
     // Sum over pixels of sum_i m_i Y_i dx dy = sum_i m_i when every support
     // lies inside the window: the column kernel integrates to 1 over the plane.

@@ -19,6 +19,7 @@
 #extension GL_KHR_shader_subgroup_shuffle : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_KHR_shader_subgroup_vote : require
+#extension GL_KHR_shader_subgroup_ballot : require
 #include "lattice/common.glsl"
 #include "shared/kernels.glsl"
 
@@ -106,6 +107,20 @@ void main() {
     const bool column = MODE == LATTICE_COLUMN;
     const bool sph = INTERPOLANT == 1u;
     uint size = gl_SubgroupSize;
+    // The box of the subgroup's points: a round tests at them only the
+    // pairs whose support reaches it (a brick's list holds the particles
+    // that reach any of its points, about 5 times those reaching a point
+    // on a grid). Per axis the box's face is one of the points' own
+    // coordinates, so its distance to a particle is at most that of every
+    // point, rounding alike; the margin covers the sums' rounding. A pair
+    // left out would have added exactly 0.
+    vec3 box_lo = c[0], box_hi = c[0];
+    for (uint m = 1u; m < P; ++m) {
+        box_lo = min(box_lo, c[m]);
+        box_hi = max(box_hi, c[m]);
+    }
+    box_lo = subgroupMin(box_lo);
+    box_hi = subgroupMax(box_hi);
     uint rounds = min((end - j + size - 1u) / size, max(pc.budget / (size + 2u), 1u));
     for (uint n = 0u; n < rounds; ++n, j += size) {
         // (a0, a1, a2, 1 / h^2) and (q, w, 1 / h^3): once per pair, not per
@@ -120,7 +135,15 @@ void main() {
             p.w = inv_h * inv_h;
             aux = vec3(texelFetch(q_values, int(i)).x, texelFetch(w_values, int(i)).x, p.w * inv_h);
         }
-        for (uint k = 0u; k < size; ++k) {
+        vec3 off = max(max(box_lo - p.xyz, p.xyz - box_hi), vec3(0.0));
+        if (column) off.z = 0.0;
+        bool near = mine < end && dot(off, off) * p.w < 1.0 + 1.0e-3;
+        uvec4 near_lanes = subgroupBallot(near);
+        // The lanes holding a near pair, in lane order (the sums' order is
+        // the list's): 32 at a time.
+        for (uint word = 0u; word < (size + 31u) / 32u; ++word)
+        for (uint bits = near_lanes[word]; bits != 0u; bits &= bits - 1u) {
+            uint k = word * 32u + uint(findLSB(bits));
             vec4 pk = subgroupShuffle(p, k);
             vec3 ak = subgroupShuffle(aux, k);
             for (uint m = 0u; m < P; ++m) {

@@ -217,6 +217,9 @@ struct LatticePush {
     budget: u32,
 }
 
+/// Gather passes per submission. A pass after the first launches blocks
+/// only where the one before left points unfinished (lattice/pass_args), so
+/// those a frame does not need cost a tiny dispatch each.
 const PASSES_PER_SUBMIT: u32 = 8;
 
 /// The bricked sampler's pipelines; the gather's variants (mode, kernel,
@@ -227,6 +230,7 @@ pub struct LatticeSampler {
     ranges: ComputeStage,
     blocks: ComputeStage,
     dispatch: ComputeStage,
+    pass_args: ComputeStage,
     gathers: std::cell::RefCell<Vec<([u32; 3], std::rc::Rc<ComputeStage>)>>,
     scan: Scan,
     sort: RadixSort,
@@ -241,6 +245,7 @@ impl LatticeSampler {
             ranges: ComputeStage::new(ctx, "lattice/ranges", &[])?,
             blocks: ComputeStage::new(ctx, "lattice/blocks", &[])?,
             dispatch: ComputeStage::new(ctx, "lattice/dispatch", &[])?,
+            pass_args: ComputeStage::new(ctx, "lattice/pass_args", &[])?,
             gathers: Default::default(),
             scan: Scan::new(ctx)?,
             sort: RadixSort::new(ctx)?,
@@ -431,6 +436,8 @@ impl LatticeSampler {
         let block_list =
             held(ctx.storage_buffer("lattice blocks to sample", block_count as u64 * 4)?);
         let dispatch = held(ctx.storage_buffer("lattice gather dispatch", 16)?);
+        let pass_args =
+            held(ctx.storage_buffer("lattice gather dispatch per pass", MAX_PASSES as u64 * 16)?);
         let gather = self.gather(ctx, [push.mode[0], push.mode[1], push.mode[2]])?;
         let gather_buffers = [
             &brick_start,
@@ -450,13 +457,31 @@ impl LatticeSampler {
             for pass in first..first + PASSES_PER_SUBMIT {
                 let mut push = push;
                 push.mode[3] = pass;
-                gather.dispatch_indirect(
-                    cmd,
-                    &gather_buffers,
-                    bytemuck::bytes_of(&push),
-                    &dispatch,
-                    0,
-                );
+                if pass == 0 {
+                    gather.dispatch_indirect(
+                        cmd,
+                        &gather_buffers,
+                        bytemuck::bytes_of(&push),
+                        &dispatch,
+                        0,
+                    );
+                } else {
+                    self.pass_args.dispatch(
+                        cmd,
+                        &[&dispatch, &unfinished, &pass_args],
+                        bytemuck::bytes_of(&pass),
+                        [1, 1, 1],
+                    );
+                    ctx.compute_barrier(cmd);
+                    let offset = pass as u64 * 16;
+                    gather.dispatch_indirect(
+                        cmd,
+                        &gather_buffers,
+                        bytemuck::bytes_of(&push),
+                        &pass_args,
+                        offset,
+                    );
+                }
                 ctx.compute_barrier(cmd);
             }
         };

@@ -27,9 +27,9 @@ layout(push_constant) uniform Push {
 // serves LATTICE_POINTS_PER_INVOCATION tests. (Lattice::block.)
 const uint LATTICE_POINTS_PER_INVOCATION = 4u;
 
-// The workgroup's block: 64 invocations in an 8x8 tile, each with its
-// points one tile apart along a1 on a one-layer lattice (8x32x1), else
-// along a2 (8x8x4). (Lattice::block.)
+// The workgroup's block: 64 invocations in an 8x8 tile, each with 4
+// consecutive points along a1 on a one-layer lattice (the tile's rows 4
+// apart: 8x32x1), else along a2 (8x8x4). (Lattice::block.)
 uvec3 lattice_block() {
     return pc.dims.z == 1u ? uvec3(8u, 8u * LATTICE_POINTS_PER_INVOCATION, 1u)
                            : uvec3(8u, 8u, LATTICE_POINTS_PER_INVOCATION);
@@ -37,7 +37,7 @@ uvec3 lattice_block() {
 
 // The offset of an invocation's point m from its first.
 uvec3 lattice_layer(uint m) {
-    return pc.dims.z == 1u ? uvec3(0u, 8u * m, 0u) : uvec3(0u, 0u, m);
+    return pc.dims.z == 1u ? uvec3(0u, m, 0u) : uvec3(0u, 0u, m);
 }
 
 // The bricks whose points may lie within a support of h at p: the points'

@@ -69,7 +69,11 @@ void main() {
     uint id = blocks[listed];
     uvec3 block_at = uvec3(id % grid.x, (id / grid.x) % grid.y, id / (grid.x * grid.y));
     uint l = gl_LocalInvocationID.x;
-    uvec3 first_at = block_at * block + uvec3(l % 8u, l / 8u, 0u);
+    // The invocation's place in the 8x8 tile: 8 consecutive invocations
+    // in 4x2, 16 in 8x2, 32 in 8x4, so that a subgroup's points lie close
+    // together (the box a round's pairs are culled by).
+    uvec2 tile = uvec2((l & 3u) | ((l >> 1u) & 4u), ((l >> 2u) & 1u) | ((l >> 3u) & 6u));
+    uvec3 first_at = block_at * block + uvec3(tile.x, pc.dims.z == 1u ? tile.y * LATTICE_POINTS_PER_INVOCATION : tile.y, 0u);
     // The brick of the block's nearest point in the lattice: the same for
     // every point of the block (bricks are multiples of blocks).
     uvec3 b = min(block_at * block, pc.dims.xyz - 1u) / pc.brick.xyz;

@@ -109,7 +109,7 @@ impl Lattice {
     }
 
     /// The gather workgroup's block of points: 64 invocations in an 8x8
-    /// tile, each summing [`POINTS_PER_INVOCATION`] points one tile apart
+    /// tile, each summing [`POINTS_PER_INVOCATION`] consecutive points
     /// along a1 on a one-layer lattice (8x32x1), else along a2 (8x8x4).
     pub fn block(&self) -> [u32; 3] {
         if self.dims[2] == 1 {

@@ -25,11 +25,11 @@ layout(push_constant) uniform Push {
 // Points each gather invocation sums: every pair it takes by shuffle is
 // tested at all of them, so a shuffle (on lavapipe dearer than the test)
 // serves LATTICE_POINTS_PER_INVOCATION tests. (Lattice::block.)
-const uint LATTICE_POINTS_PER_INVOCATION = 4u;
+const uint LATTICE_POINTS_PER_INVOCATION = 8u;
 
-// The workgroup's block: 64 invocations in an 8x8 tile, each with 4
-// consecutive points along a1 on a one-layer lattice (the tile's rows 4
-// apart: 8x32x1), else along a2 (8x8x4). (Lattice::block.)
+// The workgroup's block: 64 invocations in an 8x8 tile, each with 8
+// consecutive points along a1 on a one-layer lattice (the tile's rows 8
+// apart: 8x64x1), else along a2 (8x8x8). (Lattice::block.)
 uvec3 lattice_block() {
     return pc.dims.z == 1u ? uvec3(8u, 8u * LATTICE_POINTS_PER_INVOCATION, 1u)
                            : uvec3(8u, 8u, LATTICE_POINTS_PER_INVOCATION);

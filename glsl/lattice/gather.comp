@@ -6,8 +6,8 @@
 //    (src/data/field.rs, ColumnKernel: norm * F(u));
 //  - points (`slice`, `grid`): eq. (1)'s numerator (q_i W_i, or V_i q_i W_i
 //    for the SPH interpolant, V_i = w_i) and sum_i W_i.
-// A workgroup is a block of 256 points (8x32x1 on a one-layer lattice,
-// else 8x8x4; 4 per invocation, lattice_block; only blocks whose brick
+// A workgroup is a block of 512 points (8x64x1 on a one-layer lattice,
+// else 8x8x8; 8 per invocation, lattice_block; only blocks whose brick
 // holds pairs, lattice/blocks.comp) inside one brick, so its subgroups
 // walk one list together: each
 // round an invocation reads one pair's particle (one gather per quantity

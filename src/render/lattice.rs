@@ -110,7 +110,7 @@ impl Lattice {
 
     /// The gather workgroup's block of points: 64 invocations in an 8x8
     /// tile, each summing [`POINTS_PER_INVOCATION`] consecutive points
-    /// along a1 on a one-layer lattice (8x32x1), else along a2 (8x8x4).
+    /// along a1 on a one-layer lattice (8x64x1), else along a2 (8x8x8).
     pub fn block(&self) -> [u32; 3] {
         if self.dims[2] == 1 {
             [8, 8 * POINTS_PER_INVOCATION, 1]
@@ -133,7 +133,7 @@ pub struct Bricks {
 /// Points each gather invocation sums (`LATTICE_POINTS_PER_INVOCATION` in
 /// `glsl/lattice/common.glsl`): each pair taken by shuffle is tested at all
 /// of them.
-pub const POINTS_PER_INVOCATION: u32 = 4;
+pub const POINTS_PER_INVOCATION: u32 = 8;
 
 /// Most bricks a lattice is cut into: bounds each particle's loop over its
 /// bricks within lavapipe's 65535 loop iterations per SIMD batch.

@@ -42,10 +42,14 @@ Read from sarracen 1.4.1's source (file: lines of the installed package):
   values[j][i] and values[k][j][i] are laid out the same way, so the arrays
   compare element by element. hmin=False (the default) leaves h alone.
 
-* Column kernel. sarracen tabulates the line-of-sight integral at 1000 steps
-  of q with the trapezoid rule (kernels/base_kernel.py:102-117) and
-  interpolates linearly; topocast integrates by Gauss-Legendre. The two
-  differ by about 1e-5 relative, more where only a support's rim reaches.
+* Column kernel. sarracen tabulates the line-of-sight integral with the
+  trapezoid rule (kernels/base_kernel.py:102-117), by default at 1000 steps
+  of q, and interpolates linearly; topocast integrates by Gauss-Legendre.
+  At 1000 steps the dam's normalised projection differed by up to 5.5e-2
+  relative where only a support's rim reaches (weight sums 1e-10 of the
+  median); at 100,000 by 9.9e-5. Projections here pass
+  integral_samples=PROJECTION_INTEGRAL_SAMPLES, built once and memoised
+  (below), so the table is not what the comparison measures.
 
 * Coverage. Since sarracen reports 0 where no support reaches, its coverage
   is taken from a separate, untimed call: the weight sum sum (m/rho) W
@@ -109,6 +113,10 @@ REL_FLOOR = 1e-3
 # The warm-up calls' sizes: big enough to touch every code path, too small to
 # cost anything beyond the JIT compile.
 TINY = 8
+
+
+# sarracen's column-kernel table steps for projections (its default: 1000).
+PROJECTION_INTEGRAL_SAMPLES = 100_000
 
 
 class MemoColumnCubicSpline(CubicSplineKernel):
@@ -395,6 +403,7 @@ def _sarracen_call(kind, sdf, target, case, n, kernel, backend):
         w = case["window"]
         return interpolate_3d_proj(sdf, target, x_pixels=n, y_pixels=n,
                                    xlim=(w[0], w[1]), ylim=(w[2], w[3]),
+                                   integral_samples=PROJECTION_INTEGRAL_SAMPLES,
                                    **common, **kw)
     if kind == "cross":
         w = case["window"]
@@ -597,6 +606,10 @@ def write_report(out_dir, meta, results):
               "signature, so the first case using one pays it (the first "
               "projection also builds the column-kernel table) and later "
               "warm-ups are short.")
+    md.append(f"- sarracen's projections use integral_samples="
+              f"{PROJECTION_INTEGRAL_SAMPLES:,} (its default 1000-step column "
+              f"table differs from the exact integral by up to 5e-2 relative "
+              f"at the supports' rims).")
     md.append("- sarracen's uncovered pixels are 0 (np.nan_to_num), "
               "topocast's NaN; the coverage columns compare supports, not "
               "values.")

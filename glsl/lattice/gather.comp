@@ -35,18 +35,19 @@ layout(std430, set = 0, binding = 0) readonly buffer BrickStart { uint brick_sta
 layout(std430, set = 0, binding = 1) readonly buffer BrickEnd { uint brick_end[]; };
 layout(set = 0, binding = 2) uniform usamplerBuffer order;   // per pair in brick order: its particle
 layout(set = 0, binding = 3) uniform samplerBuffer pos_h;    // per particle: a0, a1, a2, h
-layout(set = 0, binding = 4) uniform samplerBuffer q_values;
-layout(set = 0, binding = 5) uniform samplerBuffer w_values;
-layout(set = 0, binding = 6) uniform samplerBuffer column_table;   // norm * F(u), steps + 1 texels
-layout(std430, set = 0, binding = 7) buffer Samples { vec2 samples[]; };   // also the sums between passes
+// Per particle: q, w, 1 / h^2, 1 / h^3 (one texel: on lavapipe a round's
+// fetches cost more than its tests).
+layout(set = 0, binding = 4) uniform samplerBuffer factors;
+layout(set = 0, binding = 5) uniform samplerBuffer column_table;   // norm * F(u), steps + 1 texels
+layout(std430, set = 0, binding = 6) buffer Samples { vec2 samples[]; };   // also the sums between passes
 // Per point: the next pair of its brick's list; 0xFFFFFFFF once finished.
-layout(std430, set = 0, binding = 8) buffer GatherState { uint next_pair[]; };
+layout(std430, set = 0, binding = 7) buffer GatherState { uint next_pair[]; };
 // Per pass: points it left unfinished.
-layout(std430, set = 0, binding = 9) buffer Unfinished { uint unfinished[]; };
+layout(std430, set = 0, binding = 8) buffer Unfinished { uint unfinished[]; };
 // The blocks to sample (lattice/blocks.comp): one workgroup each, in rows
 // of LIST_ROW workgroups; their count in the dispatch buffer's w.
-layout(std430, set = 0, binding = 10) readonly buffer Blocks { uint blocks[]; };
-layout(std430, set = 0, binding = 11) readonly buffer Dispatch { uvec4 dispatch_args; };
+layout(std430, set = 0, binding = 9) readonly buffer Blocks { uint blocks[]; };
+layout(std430, set = 0, binding = 10) readonly buffer Dispatch { uvec4 dispatch_args; };
 const uint LIST_ROW = 32768u;   // as lattice/dispatch.comp
 
 const uint DONE = 0xFFFFFFFFu;
@@ -135,9 +136,9 @@ void main() {
         if (mine < end) {
             uint i = texelFetch(order, int(mine)).x;
             p = texelFetch(pos_h, int(i));
-            float inv_h = 1.0 / p.w;
-            p.w = inv_h * inv_h;
-            aux = vec3(texelFetch(q_values, int(i)).x, texelFetch(w_values, int(i)).x, p.w * inv_h);
+            vec4 f = texelFetch(factors, int(i));
+            p.w = f.z;
+            aux = f.xyw;
         }
         vec3 off = max(max(box_lo - p.xyz, p.xyz - box_hi), vec3(0.0));
         if (column) off.z = 0.0;

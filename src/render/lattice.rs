@@ -308,13 +308,24 @@ impl LatticeSampler {
             )?
             .with_texel_format(vk::Format::R32G32B32A32_SFLOAT)?,
         );
-        let q_buf = held(
-            ctx.upload_buffer("lattice particle values", bytemuck::cast_slice(q))?
-                .with_texel_format(vk::Format::R32_SFLOAT)?,
-        );
-        let w_buf = held(
-            ctx.upload_buffer("lattice particle weights", bytemuck::cast_slice(w))?
-                .with_texel_format(vk::Format::R32_SFLOAT)?,
+        // What the gather weighs each particle by (gather.comp's factors).
+        let factors: Vec<[f32; 4]> = (0..n)
+            .map(|i| {
+                let inv_h = if set.support[i] > 0.0 {
+                    1.0 / set.support[i]
+                } else {
+                    0.0
+                };
+                let inv_h2 = inv_h * inv_h;
+                [q[i], w[i], inv_h2, inv_h2 * inv_h]
+            })
+            .collect();
+        let factors = held(
+            ctx.upload_buffer(
+                "lattice particle factors (q, w, 1/h^2, 1/h^3)",
+                bytemuck::cast_slice(&factors),
+            )?
+            .with_texel_format(vk::Format::R32G32B32A32_SFLOAT)?,
         );
         let offsets = held(ctx.storage_buffer("lattice bricks per particle", n.max(1) as u64 * 4)?);
         let count_buf =
@@ -444,8 +455,7 @@ impl LatticeSampler {
             &brick_end,
             &order,
             &pos_h,
-            &q_buf,
-            &w_buf,
+            &factors,
             &table,
             &out,
             &state,

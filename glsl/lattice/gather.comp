@@ -38,7 +38,7 @@ layout(set = 0, binding = 3) uniform samplerBuffer pos_h;    // per particle: a0
 // Per particle: q, w, 1 / h^2, 1 / h^3 (one texel: on lavapipe a round's
 // fetches cost more than its tests).
 layout(set = 0, binding = 4) uniform samplerBuffer factors;
-layout(set = 0, binding = 5) uniform samplerBuffer column_table;   // norm * F(u), steps + 1 texels
+layout(set = 0, binding = 5) uniform samplerBuffer column_table;   // per step: norm * F(u) at its start, and its rise
 layout(std430, set = 0, binding = 6) buffer Samples { vec2 samples[]; };   // also the sums between passes
 // Per point: the next pair of its brick's list; 0xFFFFFFFF once finished.
 layout(std430, set = 0, binding = 7) buffer GatherState { uint next_pair[]; };
@@ -52,14 +52,14 @@ const uint LIST_ROW = 32768u;   // as lattice/dispatch.comp
 
 const uint DONE = 0xFFFFFFFFu;
 
-// Y(r_perp, h) from u = r_perp^2 / h^2 < 1 and 1 / h^2: the table at u,
-// linearly interpolated, times 1 / h^2.
+// Y(r_perp, h) from u = r_perp^2 / h^2 <= 1 and 1 / h^2: the table at u,
+// linearly interpolated, times 1 / h^2 (0 at u = 1: the last step's start
+// plus its whole rise). One texel per test holds both ends of the step.
 float column_weight(float u, float inv_h2) {
     float x = u * float(pc.bricks.z);
     float i = min(floor(x), float(pc.bricks.z - 1u));
-    float a = texelFetch(column_table, int(i)).x;
-    float b = texelFetch(column_table, int(i) + 1).x;
-    return mix(a, b, x - i) * inv_h2;
+    vec2 step_at = texelFetch(column_table, int(i)).xy;
+    return (step_at.x + step_at.y * (x - i)) * inv_h2;
 }
 
 void main() {

@@ -425,17 +425,20 @@ impl LatticeSampler {
             held(ctx.upload_buffer("lattice pair count", bytemuck::bytes_of(&(pairs as u32)))?);
         let sort_scratch = SortScratch::new(ctx, "lattice pairs", cap as u32)?;
         memory.set(memory.get() + sort_scratch.bytes());
-        let table_values = if lattice.column {
-            ColumnKernel::new(kernel).table_f32()
+        // Per step of the column table: its start and its rise (gather.comp's
+        // column_weight reads one texel per test).
+        let table_values: Vec<[f32; 2]> = if lattice.column {
+            let t = ColumnKernel::new(kernel).table_f32();
+            t.windows(2).map(|w| [w[0], w[1] - w[0]]).collect()
         } else {
-            vec![0.0; ColumnKernel::INTERVALS + 1]
+            vec![[0.0; 2]; ColumnKernel::INTERVALS]
         };
         let table = held(
             ctx.upload_buffer(
-                "lattice column kernel table",
+                "lattice column kernel table (start, rise per step)",
                 bytemuck::cast_slice(&table_values),
             )?
-            .with_texel_format(vk::Format::R32_SFLOAT)?,
+            .with_texel_format(vk::Format::R32G32_SFLOAT)?,
         );
         let out = held(ctx.storage_buffer("lattice sums", points * 8)?);
         let state = held(ctx.storage_buffer("lattice gather state", points * 4)?);

@@ -388,22 +388,25 @@ def run_topocast(binary, dataset, case, raw_dir, tag, repeats, shown):
                         covered_samples=stats.get("covered_samples"))
 
 
-def sarracen_call(kind, sdf, target, case, n, kernel, backend):
-    """One sarracen interpolation of `case` at n pixels (cells) a side."""
+def sarracen_call(kind, sdf, target, case, n, kernel, backend,
+                  samples=None):
+    """One sarracen interpolation of `case` at n pixels (cells) a side;
+    projections with `samples` column-table steps (None: ours)."""
     # normalize=True divides 0 by 0 where no support reaches, then maps the
     # NaN to 0: expected, so numpy's warning is silenced.
     with np.errstate(invalid="ignore", divide="ignore"):
-        return _sarracen_call(kind, sdf, target, case, n, kernel, backend)
+        return _sarracen_call(kind, sdf, target, case, n, kernel, backend,
+                              samples or PROJECTION_INTEGRAL_SAMPLES)
 
 
-def _sarracen_call(kind, sdf, target, case, n, kernel, backend):
+def _sarracen_call(kind, sdf, target, case, n, kernel, backend, samples):
     kw = dict(case["sarracen"][1])
     common = dict(kernel=kernel, dens_weight=False, backend=backend)
     if kind == "proj":
         w = case["window"]
         return interpolate_3d_proj(sdf, target, x_pixels=n, y_pixels=n,
                                    xlim=(w[0], w[1]), ylim=(w[2], w[3]),
-                                   integral_samples=PROJECTION_INTEGRAL_SAMPLES,
+                                   integral_samples=samples,
                                    **common, **kw)
     if kind == "cross":
         w = case["window"]
@@ -442,10 +445,12 @@ def run_sarracen(dataset, case, repeats, backend):
 
     shipped = None
     if kind == "proj":
-        # As a user gets it: a fresh kernel object, recompiling inside. After
-        # the timed calls, since the next call after a compile is slower.
+        # As a user gets it: a fresh kernel object, recompiling inside, and
+        # sarracen's default 1000-step table. After the timed calls, since
+        # the next call after a compile is slower.
         t0 = time.perf_counter()
-        sarracen_call(kind, sdf, target, case, n, CubicSplineKernel(), be)
+        sarracen_call(kind, sdf, target, case, n, CubicSplineKernel(), be,
+                      samples=1000)
         shipped = time.perf_counter() - t0
 
     # The weight sum, for coverage only (not timed).
@@ -575,8 +580,9 @@ def write_report(out_dir, meta, results):
            "(start-up, loading, build, cast, writing). sarracen: wall clock "
            "of the interpolate call after a warm-up call at "
            f"{TINY} pixels a side (its time, mostly numba's JIT compile, is "
-           "the warm-up column); projections also once as shipped, which "
-           "recompiles on every call.", "",
+           "the warm-up column); projections also once as shipped (its "
+           "default 1000-step column table), which recompiles on every "
+           "call.", "",
            "| dataset | case | samples | topocast cast ms | cast M/s | "
            "topocast wall s | wall M/s | sarracen warm-up s | sarracen warm s "
            "| sarracen M/s | sarracen as shipped s |",

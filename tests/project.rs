@@ -8,6 +8,7 @@ mod common;
 use topocast::render::projection::{
     project_reference, Axis, ColumnInputs, ColumnProjector, ColumnSums, ProjectionView, Weights,
 };
+use topocast::render::PASS_BUDGET;
 use topocast::sim::scenes;
 use topocast::Kernel;
 
@@ -82,10 +83,12 @@ fn projections_match_their_f64_twin_and_rerun_bit_identically() {
 
 #[test]
 fn a_list_longer_than_a_pass_resumes_to_the_twin() {
-    // 40,000 supports that each cover the whole 16x16 image: one brick
-    // whose list outlasts a pass (PASS_BUDGET) at any subgroup size, so the
-    // gather resumes over later passes (dispatched by lattice/pass_args).
-    let n = 40_000;
+    // 150,000 supports that each cover the whole 16x16 image: one brick
+    // whose list outlasts the first submission's 8 passes (a pass takes
+    // fewer than PASS_BUDGET pairs at any subgroup size), so the gather
+    // resumes over later passes (dispatched by lattice/pass_args) and in a
+    // later submission.
+    let n = 150_000;
     let set = scenes::random_set(n, 2.0, 2.5, 5);
     let values = set.field("value").unwrap().to_vec();
     let ctx = common::gpu();
@@ -102,31 +105,28 @@ fn a_list_longer_than_a_pass_resumes_to_the_twin() {
         .project(&ctx, &set, &inputs, Kernel::CubicSpline, &view)
         .unwrap();
     assert!(
-        times.passes > 1,
-        "one pass was enough ({} pairs)",
+        times.pairs > 8 * PASS_BUDGET as u64,
+        "{} pairs fit 8 passes",
         times.pairs
     );
-    // The sums themselves: a round of pairs lost or taken twice between
-    // passes moves them by about 2e-4 (the ratio of 40,000 f32 sums is
-    // only within about 1e-5).
+    assert!(times.passes > 8, "{} passes", times.passes);
+    // The sums themselves, within 1e-4: f32 sums of 150,000 terms are
+    // only within about 1e-5 of the twin, and a pass lost or taken twice
+    // (up to PASS_BUDGET pairs) moves them by several per cent.
     let gpu_sums = ColumnSums::from_gpu(&gpu);
-    assert_eq!(
-        agree(
-            "resumed numerator",
-            &gpu_sums.values(false),
-            &cpu.values(false)
-        ),
-        256
-    );
-    let f32s = |v: &[f64]| v.iter().map(|x| *x as f32).collect::<Vec<f32>>();
-    assert_eq!(
-        agree(
-            "resumed denominator",
-            &f32s(&gpu_sums.denominator),
-            &f32s(&cpu.denominator)
-        ),
-        256
-    );
+    for (name, got, want) in [
+        ("numerator", &gpu_sums.numerator, &cpu.numerator),
+        ("denominator", &gpu_sums.denominator, &cpu.denominator),
+    ] {
+        let scale = want.iter().fold(0f64, |m, v| m.max(v.abs()));
+        assert!(scale > 0.0);
+        for (i, (g, c)) in got.iter().zip(want.iter()).enumerate() {
+            assert!(
+                (g - c).abs() <= 1e-4 * scale,
+                "resumed {name}: point {i}: {g} against {c} (scale {scale})"
+            );
+        }
+    }
     common::assert_validation_clean(&ctx);
 }
 

@@ -209,7 +209,7 @@ fn a_lattice_of_more_blocks_than_one_dispatch_row_is_sampled_whole() {
     let values = set.field("value").unwrap();
     let scale = values.iter().fold(0f32, |m, v| m.max(v.abs()));
     // Inside the particles' cube, so every point has many supports: with
-    // 9 million points some would otherwise sit on the outer rim of a single
+    // 5 million points some would otherwise sit on the outer rim of a single
     // support within float32 rounding, where no float32 path can tell
     // covered from not (that is the twin tests' subject, not this one's).
     let bounds = [0.2, 0.8, 0.2, 0.8, 0.2, 0.8];

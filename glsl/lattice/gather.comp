@@ -10,8 +10,9 @@
 // else 8x8x8; 8 per invocation, lattice_block; only blocks whose brick
 // holds pairs, lattice/blocks.comp) inside one brick, so its subgroups
 // walk one list together: each
-// round an invocation reads one pair's particle (one gather per quantity
-// for the subgroup) and every invocation takes each by shuffle. Writes
+// round an invocation reads one pair's particle (its position and its
+// factors, two texels) and every invocation takes by shuffle each that
+// reaches the subgroup's points. Writes
 // (numerator, denominator). Resumable: a pass spends at most `budget`
 // iterations per SIMD batch and the next pass goes on.
 // CPU twins: src/render/projection.rs (project_reference) and the f64
@@ -111,11 +112,11 @@ void main() {
     j = clamp(j, start, end);
     const bool column = MODE == LATTICE_COLUMN;
     const bool sph = INTERPOLANT == 1u;
-    uint size = gl_SubgroupSize;
+    // (A subgroup wider than the workgroup has only its first 64 lanes.)
+    uint size = min(gl_SubgroupSize, 64u);
     // The box of the subgroup's points: a round tests at them only the
-    // pairs whose support reaches it (a brick's list holds the particles
-    // that reach any of its points, about 5 times those reaching a point
-    // on a grid). Per axis the box's face is one of the points' own
+    // pairs whose support reaches it (on a Sedov 128^3 grid a brick's list
+    // held 5 times the particles reaching a point). Per axis the box's face is one of the points' own
     // coordinates, so its distance to a particle is at most that of every
     // point, rounding alike; the margin covers the sums' rounding. A pair
     // left out would have added exactly 0.
@@ -154,16 +155,19 @@ void main() {
             for (uint m = 0u; m < P; ++m) {
                 vec3 r = c[m] - pk.xyz;
                 if (column) r.z = 0.0;
-                // (No branch on u < 1: the kernels and the column table are
-                // 0 at u = 1, and a branch that some lane of a SIMD batch
-                // takes saves nothing; 10-25 % faster on lavapipe.)
+                // (No branch on u < 1, a select: a branch that some lane of
+                // a SIMD batch takes saves nothing; 10-25 % faster on
+                // lavapipe.)
                 float u = min(dot(r, r) * pk.w, 1.0);
                 if (column) {
                     float wy = ak.y * column_weight(u, pk.w);
-                    s[m] += vec2(wy * ak.x, wy);
+                    // (A select, not a branch: a point the support misses
+                    // adds exactly 0, even for a value or weight that is
+                    // not finite, as in the twin.)
+                    s[m] += u < 1.0 ? vec2(wy * ak.x, wy) : vec2(0.0);
                 } else {
                     float w = kernel_weight_q(KERNEL, sqrt(u), ak.z);
-                    s[m] += vec2((sph ? ak.y * ak.x : ak.x) * w, w);
+                    s[m] += u < 1.0 ? vec2((sph ? ak.y * ak.x : ak.x) * w, w) : vec2(0.0);
                 }
             }
         }

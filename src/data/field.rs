@@ -183,8 +183,9 @@ impl FieldSum {
 /// quadrature on the pieces where the integrand is smooth; the table
 /// samples it at [`ColumnKernel::INTERVALS`] + 1 equal steps of u (squared
 /// distances: no square root per pair) and interpolates linearly, within
-/// 1e-6 of F(0) (`tests/field.rs`). The GPU reads the same table as
-/// float32 texels (`glsl/field/project_basic.comp`).
+/// 1e-6 of F(0) (`tests/field.rs`). The GPU reads the same table in
+/// float32, one texel per step (its start and its rise:
+/// `glsl/lattice/gather.comp`, `render/lattice.rs`).
 #[derive(Clone, Debug)]
 pub struct ColumnKernel {
     /// The kernel it integrates.

@@ -156,8 +156,9 @@ impl Bricks {
         let block = lattice.block();
         let mut edge = [0, 1, 2].map(|a| {
             // Half the median support: a brick's list then holds about 3.7
-            // times the pairs its points use ((b + 2h)^3 over 4/3 pi h^3),
-            // and a particle about 6^3 pairs.
+            // times the pairs a point uses ((b + 2h)^3 over 4/3 pi h^3; more
+            // where a block is larger than b), and a particle about 6^3
+            // pairs.
             let span = if lattice.spacing[a] > 0.0 {
                 0.5 * median / lattice.spacing[a]
             } else {

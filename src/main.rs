@@ -950,15 +950,19 @@ fn needs_gpu(m: Method) -> bool {
     m != Method::Reference
 }
 
+/// `value` as pretty JSON text.
+fn pretty_json(value: &impl serde::Serialize) -> Result<String> {
+    serde_json::to_string_pretty(value).map_err(|e| Error::Invalid(e.to_string()))
+}
+
 /// `value` as pretty JSON on standard output.
 fn print_json(value: &impl serde::Serialize) -> Result<()> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| Error::Invalid(e.to_string()))?;
-    println!("{text}");
+    println!("{}", pretty_json(value)?);
     Ok(())
 }
 
 fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| Error::Invalid(e.to_string()))?;
+    let text = pretty_json(value)?;
     // Write to a temporary file first so that a failure leaves nothing half-written.
     let tmp = path.with_extension("json.partial");
     std::fs::write(&tmp, text + "\n").map_err(|e| Error::io(&tmp, e))?;

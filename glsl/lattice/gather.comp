@@ -116,10 +116,10 @@ void main() {
     uint size = min(gl_SubgroupSize, 64u);
     // The box of the subgroup's points: a round tests at them only the
     // pairs whose support reaches it (on a Sedov 128^3 grid a brick's list
-    // held 5 times the particles reaching a point). Per axis the box's face is one of the points' own
-    // coordinates, so its distance to a particle is at most that of every
-    // point, rounding alike; the margin covers the sums' rounding. A pair
-    // left out would have added exactly 0.
+    // held 5 times the particles reaching a point). Per axis the box's face
+    // is one of the points' own coordinates, so its distance to a particle
+    // is at most that of every point, rounding alike; the margin covers the
+    // sums' rounding. A pair left out would have added exactly 0.
     vec3 box_lo = c[0], box_hi = c[0];
     for (uint m = 1u; m < P; ++m) {
         box_lo = min(box_lo, c[m]);
@@ -155,15 +155,14 @@ void main() {
             for (uint m = 0u; m < P; ++m) {
                 vec3 r = c[m] - pk.xyz;
                 if (column) r.z = 0.0;
-                // (No branch on u < 1, a select: a branch that some lane of
-                // a SIMD batch takes saves nothing; 10-25 % faster on
-                // lavapipe.)
+                // A select on u < 1, not a branch (one that some lane of a
+                // SIMD batch takes saves nothing; 10-25 % faster on
+                // lavapipe): a point the support misses adds exactly 0,
+                // even for a value or weight that is not finite, as in the
+                // twin. (u is clamped for the kernel and the table.)
                 float u = min(dot(r, r) * pk.w, 1.0);
                 if (column) {
                     float wy = ak.y * column_weight(u, pk.w);
-                    // (A select, not a branch: a point the support misses
-                    // adds exactly 0, even for a value or weight that is
-                    // not finite, as in the twin.)
                     s[m] += u < 1.0 ? vec2(wy * ak.x, wy) : vec2(0.0);
                 } else {
                     float w = kernel_weight_q(KERNEL, sqrt(u), ak.z);

@@ -471,14 +471,10 @@ impl LatticeSampler {
             for pass in first..first + PASSES_PER_SUBMIT {
                 let mut push = push;
                 push.mode[3] = pass;
-                if pass == 0 {
-                    gather.dispatch_indirect(
-                        cmd,
-                        &gather_buffers,
-                        bytemuck::bytes_of(&push),
-                        &dispatch,
-                        0,
-                    );
+                // Pass 0 launches every listed block; a later one, those
+                // lattice/pass_args gives it.
+                let (args, offset) = if pass == 0 {
+                    (&dispatch, 0)
                 } else {
                     self.pass_args.dispatch(
                         cmd,
@@ -487,15 +483,15 @@ impl LatticeSampler {
                         [1, 1, 1],
                     );
                     ctx.compute_barrier(cmd);
-                    let offset = pass as u64 * 16;
-                    gather.dispatch_indirect(
-                        cmd,
-                        &gather_buffers,
-                        bytemuck::bytes_of(&push),
-                        &pass_args,
-                        offset,
-                    );
-                }
+                    (&pass_args, pass as u64 * 16)
+                };
+                gather.dispatch_indirect(
+                    cmd,
+                    &gather_buffers,
+                    bytemuck::bytes_of(&push),
+                    args,
+                    offset,
+                );
                 ctx.compute_barrier(cmd);
             }
         };

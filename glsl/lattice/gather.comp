@@ -30,14 +30,16 @@ layout(local_size_x = 64) in;   // 1-D: lavapipe numbers subgroups reliably only
 // only its own per-test code (lavapipe runs both sides of a branch).
 layout(constant_id = 0) const uint MODE = 0u;          // LATTICE_COLUMN or LATTICE_POINTS
 layout(constant_id = 1) const uint KERNEL = 0u;        // KERNEL_* of shared/kernels.glsl
-layout(constant_id = 2) const uint INTERPOLANT = 0u;   // 0 Shepard, 1 SPH
+layout(constant_id = 2) const uint INTERPOLANT = 0u;   // 0 Shepard, 1 SPH (the factors hold it)
 
 layout(std430, set = 0, binding = 0) readonly buffer BrickStart { uint brick_start[]; };
 layout(std430, set = 0, binding = 1) readonly buffer BrickEnd { uint brick_end[]; };
 layout(set = 0, binding = 2) uniform usamplerBuffer order;   // per pair in brick order: its particle
 layout(set = 0, binding = 3) uniform samplerBuffer pos_h;    // per particle: a0, a1, a2, h
-// Per particle: q, w, 1 / h^2, 1 / h^3 (one texel: on lavapipe a round's
-// fetches cost more than its tests).
+// Per particle, made on the host (one texel: on lavapipe a round's fetches
+// cost more than its tests): what a unit of shape adds to the numerator and
+// to the denominator, and 1 / h. Points: (V q or q) norm / h^3, norm / h^3;
+// columns: w q / h^2, w / h^2 (the table holds the norm).
 layout(set = 0, binding = 4) uniform samplerBuffer factors;
 layout(set = 0, binding = 5) uniform samplerBuffer column_table;   // per step: norm * F(u) at its start, and its rise
 layout(std430, set = 0, binding = 6) buffer Samples { vec2 samples[]; };   // also the sums between passes
@@ -53,14 +55,14 @@ const uint LIST_ROW = 32768u;   // as lattice/dispatch.comp
 
 const uint DONE = 0xFFFFFFFFu;
 
-// Y(r_perp, h) from u = r_perp^2 / h^2 <= 1 and 1 / h^2: the table at u,
-// linearly interpolated, times 1 / h^2 (0 at u = 1: the last step's start
-// plus its whole rise). One texel per test holds both ends of the step.
-float column_weight(float u, float inv_h2) {
+// Y(r_perp, h) h^2 from u = r_perp^2 / h^2 <= 1: the table at u, linearly
+// interpolated (0 at u = 1: the last step's start plus its whole rise). One
+// texel per test holds both ends of the step.
+float column_shape(float u) {
     float x = u * float(pc.bricks.z);
     float i = min(floor(x), float(pc.bricks.z - 1u));
     vec2 step_at = texelFetch(column_table, int(i)).xy;
-    return (step_at.x + step_at.y * (x - i)) * inv_h2;
+    return step_at.x + step_at.y * (x - i);
 }
 
 void main() {
@@ -71,11 +73,7 @@ void main() {
     uint id = blocks[listed];
     uvec3 block_at = uvec3(id % grid.x, (id / grid.x) % grid.y, id / (grid.x * grid.y));
     uint l = gl_LocalInvocationID.x;
-    // The invocation's place in the 8x8 tile: 8 consecutive invocations
-    // in 4x2, 16 in 8x2, 32 in 8x4, so that a subgroup's points lie close
-    // together (the box a round's pairs are culled by).
-    uvec2 tile = uvec2((l & 3u) | ((l >> 1u) & 4u), ((l >> 2u) & 1u) | ((l >> 3u) & 6u));
-    uvec3 first_at = block_at * block + uvec3(tile.x, pc.dims.z == 1u ? tile.y * LATTICE_POINTS_PER_INVOCATION : tile.y, 0u);
+    uvec3 first_at = block_at * block + lattice_invocation_at(l);
     // The brick of the block's nearest point in the lattice: the same for
     // every point of the block (bricks are multiples of blocks).
     uvec3 b = min(block_at * block, pc.dims.xyz - 1u) / pc.brick.xyz;
@@ -111,15 +109,14 @@ void main() {
     if (j == DONE) return;
     j = clamp(j, start, end);
     const bool column = MODE == LATTICE_COLUMN;
-    const bool sph = INTERPOLANT == 1u;
     // (A subgroup wider than the workgroup has only its first 64 lanes.)
     uint size = min(gl_SubgroupSize, 64u);
     // The box of the subgroup's points: a round tests at them only the
     // pairs whose support reaches it (on a Sedov 128^3 grid a brick's list
     // held 5 times the particles reaching a point). Per axis the box's face
     // is one of the points' own coordinates, so its distance to a particle
-    // is at most that of every point, rounding alike; the margin covers the
-    // sums' rounding. A pair left out would have added exactly 0.
+    // is at most that of every point; the margin covers the rounding of the
+    // tests below. A pair left out would have added exactly 0.
     vec3 box_lo = c[0], box_hi = c[0];
     for (uint m = 1u; m < P; ++m) {
         box_lo = min(box_lo, c[m]);
@@ -127,23 +124,32 @@ void main() {
     }
     box_lo = subgroupMin(box_lo);
     box_hi = subgroupMax(box_hi);
+    // An invocation's points (lattice_layer): at point m = i + 2 t, in
+    // units of a pair's h, u = x_i + yz_t, the squared offsets along a0
+    // and across it; each pair's eight u take six squares and eight adds.
+    float along_y[4], along_z[4];
+    for (uint t = 0u; t < 4u; ++t) {
+        uvec3 o = lattice_layer(2u * t);
+        along_y[t] = float(o.y);
+        along_z[t] = float(o.z);
+    }
     uint rounds = min((end - j + size - 1u) / size, max(pc.budget / (size + 2u), 1u));
     for (uint n = 0u; n < rounds; ++n, j += size) {
-        // (a0, a1, a2, 1 / h^2) and (q, w, 1 / h^3): once per pair, not per
+        // (a0, a1, a2, 1 / h) and the two factors: once per pair, not per
         // test; past the list's end all 0, which adds nothing.
         uint mine = j + gl_SubgroupInvocationID;
         vec4 p = vec4(0.0);
-        vec3 aux = vec3(0.0);
+        vec2 f = vec2(0.0);
         if (mine < end) {
             uint i = texelFetch(order, int(mine)).x;
             p = texelFetch(pos_h, int(i));
-            vec4 f = texelFetch(factors, int(i));
-            p.w = f.z;
-            aux = f.xyw;
+            vec4 fi = texelFetch(factors, int(i));
+            p.w = fi.z;
+            f = fi.xy;
         }
         vec3 off = max(max(box_lo - p.xyz, p.xyz - box_hi), vec3(0.0));
         if (column) off.z = 0.0;
-        bool near = mine < end && dot(off, off) * p.w < 1.0 + 1.0e-3;
+        bool near = mine < end && dot(off, off) * (p.w * p.w) < 1.0 + 1.0e-3;
         uvec4 near_lanes = subgroupBallot(near);
         // The lanes holding a near pair, in lane order (the sums' order is
         // the list's): 32 at a time.
@@ -151,23 +157,29 @@ void main() {
         for (uint bits = near_lanes[word]; bits != 0u; bits &= bits - 1u) {
             uint k = word * 32u + uint(findLSB(bits));
             vec4 pk = subgroupShuffle(p, k);
-            vec3 ak = subgroupShuffle(aux, k);
+            vec2 fk = subgroupShuffle(f, k);
+            // The first point's offset and the lattice's steps in units
+            // of h.
+            vec3 d = (c[0] - pk.xyz) * pk.w;
+            if (column) d.z = 0.0;
+            vec3 st = pc.spacing.xyz * pk.w;
+            float x1 = d.x + st.x;
+            vec2 x = vec2(d.x * d.x, x1 * x1);
+            float yz[4];
+            for (uint t = 0u; t < 4u; ++t) {
+                float y = d.y + along_y[t] * st.y;
+                float z = d.z + along_z[t] * st.z;
+                yz[t] = y * y + z * z;
+            }
             for (uint m = 0u; m < P; ++m) {
-                vec3 r = c[m] - pk.xyz;
-                if (column) r.z = 0.0;
                 // A select on u < 1, not a branch (one that some lane of a
                 // SIMD batch takes saves nothing; 10-25 % faster on
                 // lavapipe): a point the support misses adds exactly 0,
                 // even for a value or weight that is not finite, as in the
                 // twin. (u is clamped for the kernel and the table.)
-                float u = min(dot(r, r) * pk.w, 1.0);
-                if (column) {
-                    float wy = ak.y * column_weight(u, pk.w);
-                    s[m] += u < 1.0 ? vec2(wy * ak.x, wy) : vec2(0.0);
-                } else {
-                    float w = kernel_weight_q(KERNEL, sqrt(u), ak.z);
-                    s[m] += u < 1.0 ? vec2((sph ? ak.y * ak.x : ak.x) * w, w) : vec2(0.0);
-                }
+                float u = min(x[m & 1u] + yz[m >> 1u], 1.0);
+                float shape = column ? column_shape(u) : kernel_shape(KERNEL, sqrt(u));
+                s[m] += u < 1.0 ? fk * shape : vec2(0.0);
             }
         }
     }

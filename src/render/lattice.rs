@@ -309,21 +309,28 @@ impl LatticeSampler {
             )?
             .with_texel_format(vk::Format::R32G32B32A32_SFLOAT)?,
         );
-        // What the gather weighs each particle by (gather.comp's factors).
+        // What a unit of kernel shape at a point adds to the gather's two
+        // sums, and 1 / h (gather.comp's factors), in f64 and then rounded.
+        let sph = interpolant == Interpolant::Sph;
+        let norm = kernel.norm();
         let factors: Vec<[f32; 4]> = (0..n)
             .map(|i| {
-                let inv_h = if set.support[i] > 0.0 {
-                    1.0 / set.support[i]
+                let h = set.support[i] as f64;
+                let inv_h = if h > 0.0 { 1.0 / h } else { 0.0 };
+                let (qi, wi) = (q[i] as f64, w[i] as f64);
+                let (num, den) = if lattice.column {
+                    let s = wi * inv_h * inv_h;
+                    (s * qi, s)
                 } else {
-                    0.0
+                    let s = norm * inv_h * inv_h * inv_h;
+                    (if sph { wi * qi * s } else { qi * s }, s)
                 };
-                let inv_h2 = inv_h * inv_h;
-                [q[i], w[i], inv_h2, inv_h2 * inv_h]
+                [num as f32, den as f32, inv_h as f32, 0.0]
             })
             .collect();
         let factors = held(
             ctx.upload_buffer(
-                "lattice particle factors (q, w, 1/h^2, 1/h^3)",
+                "lattice particle factors (numerator, denominator per shape, 1/h)",
                 bytemuck::cast_slice(&factors),
             )?
             .with_texel_format(vk::Format::R32G32B32A32_SFLOAT)?,

@@ -88,6 +88,95 @@ fn slices_and_grids_match_their_f64_twin_and_rerun_bit_identically() {
 }
 
 #[test]
+fn a_value_that_is_not_finite_spoils_only_its_own_support() {
+    // The gather skips its select on u < 1 only where every factor is
+    // finite; one infinite or NaN value must still reach exactly the
+    // points its support covers, as in the twin.
+    let n = 3000;
+    let h = 2.0 * (1.0 / n as f32).cbrt();
+    let set0 = scenes::random_set(n, h, h, 11);
+    let (lo, hi) = set0.support_bounds();
+    let bounds = [lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]].map(f64::from);
+    let window = topocast::app::resample::default_window(&set0, Axis::Z, 53, 41);
+    let ctx = common::gpu();
+    for bad in [f32::INFINITY, f32::NAN] {
+        let mut set = set0.clone();
+        // The particle nearest the middle of the box.
+        let spoilt = (0..n)
+            .min_by(|a, b| {
+                let d = |i: usize| {
+                    let p = set.positions[i];
+                    (p[0] - 0.5).powi(2) + (p[1] - 0.5).powi(2) + (p[2] - 0.5).powi(2)
+                };
+                d(*a).total_cmp(&d(*b))
+            })
+            .unwrap();
+        let at = set.positions[spoilt][2] as f64;
+        let values = {
+            let v = set.field("value").unwrap().to_vec();
+            let mut v = v;
+            v[spoilt] = bad;
+            v
+        };
+        set.fields.retain(|(name, _)| name != "value");
+        set.fields.push(("value".into(), values.clone()));
+        let scale = values
+            .iter()
+            .filter(|v| v.is_finite())
+            .fold(0f32, |m, v| m.max(v.abs()));
+        let slice = slice_points(Axis::Z, at, window, 53, 41);
+        let slice_lattice = Lattice::plane(Axis::Z, at, window, 53, 41);
+        let grid = grid_points(bounds, [21, 19, 17]);
+        let grid_lattice = Lattice::cells(bounds, [21, 19, 17]);
+        for (what, points, lattice) in [
+            ("slice", &slice, &slice_lattice),
+            ("grid", &grid, &grid_lattice),
+        ] {
+            let run = |s| {
+                evaluate_lattice(
+                    s,
+                    Some(&ctx),
+                    &set,
+                    &values,
+                    lattice,
+                    points,
+                    Kernel::CubicSpline,
+                    Interpolant::Shepard,
+                    8,
+                )
+                .unwrap()
+                .values()
+            };
+            let cpu = run(Sampler::Reference);
+            let gpu = run(Sampler::Bricks);
+            let spoilt_points = cpu
+                .iter()
+                .filter(|c| c.is_infinite() || (bad.is_nan() && c.is_nan()))
+                .count();
+            let finite = cpu.iter().filter(|c| c.is_finite()).count();
+            assert!(
+                spoilt_points > 0 && finite > cpu.len() / 2,
+                "{what} {bad}: {spoilt_points} spoilt, {finite} finite"
+            );
+            for (i, (g, c)) in gpu.iter().zip(&cpu).enumerate() {
+                if c.is_finite() {
+                    assert!(
+                        (g - c).abs() <= 1e-5 * scale,
+                        "{what} {bad}: point {i}: {g} against {c}"
+                    );
+                } else {
+                    assert!(
+                        g.to_bits() == c.to_bits() || (g.is_nan() && c.is_nan()),
+                        "{what} {bad}: point {i}: {g} where the twin has {c}"
+                    );
+                }
+            }
+        }
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
 fn the_points_follow_the_documented_layout() {
     // Axis z: the image axes are (x, y); pixel (i, j) at (xmin + (i + .5) dx, ymin + (j + .5) dy).
     let p = slice_points(Axis::Z, 2.0, [0.0, 4.0, 10.0, 12.0], 4, 2);

@@ -30,7 +30,10 @@ layout(local_size_x = 64) in;   // 1-D: lavapipe numbers subgroups reliably only
 // only its own per-test code (lavapipe runs both sides of a branch).
 layout(constant_id = 0) const uint MODE = 0u;          // LATTICE_COLUMN or LATTICE_POINTS
 layout(constant_id = 1) const uint KERNEL = 0u;        // KERNEL_* of shared/kernels.glsl
-layout(constant_id = 2) const uint INTERPOLANT = 0u;   // 0 Shepard, 1 SPH (the factors hold it)
+// 1 where every particle's factors are finite: a point that a support
+// misses then adds 0 * shape(1) = exactly 0 with no select. (The
+// interpolant is in the factors.)
+layout(constant_id = 2) const uint FINITE_FACTORS = 0u;
 
 layout(std430, set = 0, binding = 0) readonly buffer BrickStart { uint brick_start[]; };
 layout(std430, set = 0, binding = 1) readonly buffer BrickEnd { uint brick_end[]; };
@@ -172,14 +175,16 @@ void main() {
                 yz[t] = y * y + z * z;
             }
             for (uint m = 0u; m < P; ++m) {
-                // A select on u < 1, not a branch (one that some lane of a
-                // SIMD batch takes saves nothing; 10-25 % faster on
-                // lavapipe): a point the support misses adds exactly 0,
-                // even for a value or weight that is not finite, as in the
-                // twin. (u is clamped for the kernel and the table.)
+                // A point the support misses adds exactly 0, even for a
+                // value or weight that is not finite, as in the twin: u is
+                // clamped to 1, where every shape is exactly 0, and only
+                // factors that are not finite need a select on u < 1 (not
+                // a branch: one that some lane of a SIMD batch takes saves
+                // nothing; 10-25 % faster on lavapipe).
                 float u = min(x[m & 1u] + yz[m >> 1u], 1.0);
                 float shape = column ? column_shape(u) : kernel_shape(KERNEL, sqrt(u));
-                s[m] += u < 1.0 ? fk * shape : vec2(0.0);
+                vec2 add = fk * shape;
+                s[m] += FINITE_FACTORS == 1u || u < 1.0 ? add : vec2(0.0);
             }
         }
     }

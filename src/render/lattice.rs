@@ -224,7 +224,7 @@ struct LatticePush {
 const PASSES_PER_SUBMIT: u32 = 8;
 
 /// The bricked sampler's pipelines; the gather's variants (mode, kernel,
-/// interpolant: specialization constants) are created on first use.
+/// finite factors: specialization constants) are created on first use.
 pub struct LatticeSampler {
     count: ComputeStage,
     pairs: ComputeStage,
@@ -302,10 +302,11 @@ impl LatticeSampler {
             memory.set(memory.get() + b.size());
             b
         };
+        let pos_h_values = pos_h;
         let pos_h = held(
             ctx.upload_buffer(
                 "lattice particles (a0, a1, a2, h)",
-                bytemuck::cast_slice(&pos_h),
+                bytemuck::cast_slice(&pos_h_values),
             )?
             .with_texel_format(vk::Format::R32G32B32A32_SFLOAT)?,
         );
@@ -328,6 +329,9 @@ impl LatticeSampler {
                 [num as f32, den as f32, inv_h as f32, 0.0]
             })
             .collect();
+        let finite = [&pos_h_values, &factors]
+            .iter()
+            .all(|a| a.iter().flatten().all(|v| v.is_finite()));
         let factors = held(
             ctx.upload_buffer(
                 "lattice particle factors (numerator, denominator per shape, 1/h)",
@@ -460,7 +464,14 @@ impl LatticeSampler {
         let dispatch = held(ctx.storage_buffer("lattice gather dispatch", 16)?);
         let pass_args =
             held(ctx.storage_buffer("lattice gather dispatch per pass", MAX_PASSES as u64 * 16)?);
-        let gather = self.gather(ctx, [push.mode[0], push.mode[1], push.mode[2]])?;
+        // Finite positions and factors (and a column table that ends in
+        // exactly 0) let a missed point add 0 * shape(1) with no select
+        // (gather.comp).
+        let finite = finite
+            && table_values
+                .last()
+                .is_none_or(|[start, rise]| start + rise == 0.0);
+        let gather = self.gather(ctx, [push.mode[0], push.mode[1], finite as u32])?;
         let gather_buffers = [
             &brick_start,
             &brick_end,

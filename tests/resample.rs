@@ -283,7 +283,7 @@ fn grid_and_slice_write_npy_vti_png_and_stats() {
 
 #[test]
 fn a_lattice_of_more_blocks_than_one_dispatch_row_is_sampled_whole() {
-    // 9 x 9 x 65,544 points: 2 x 2 x 8,193 = 32,772 blocks of 8x8x8, more
+    // 9 x 9 x 131,088 points: 2 x 2 x 8,193 = 32,772 blocks of 8x8x16, more
     // than the 32,768 workgroups of one row of the gather's indirect
     // dispatch (a cube of so many blocks would need more points than
     // lavapipe binds sums for).
@@ -302,7 +302,7 @@ fn a_lattice_of_more_blocks_than_one_dispatch_row_is_sampled_whole() {
     // support within float32 rounding, where no float32 path can tell
     // covered from not (that is the twin tests' subject, not this one's).
     let bounds = [0.2, 0.8, 0.2, 0.8, 0.2, 0.8];
-    let size = [9, 9, 65_544];
+    let size = [9, 9, 131_088];
     let lattice = Lattice::cells(bounds, size);
     let blocks: u32 = lattice
         .dims
@@ -331,7 +331,7 @@ fn a_lattice_of_more_blocks_than_one_dispatch_row_is_sampled_whole() {
     let gpu = run(Sampler::Bricks);
     let cpu = run(Sampler::Reference);
     // Every point, the last row's blocks' too, is covered and sampled.
-    let (covered, _) = common::agree_with_twin("9x9x65544 grid, bricks", &gpu, &cpu, scale);
+    let (covered, _) = common::agree_with_twin("9x9x131088 grid, bricks", &gpu, &cpu, scale);
     assert_eq!(covered, gpu.len(), "some points not covered");
     common::assert_validation_clean(&ctx);
 }

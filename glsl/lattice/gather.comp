@@ -6,8 +6,8 @@
 //    (src/data/field.rs, ColumnKernel: norm * F(u));
 //  - points (`slice`, `grid`): eq. (1)'s numerator (q_i W_i, or V_i q_i W_i
 //    for the SPH interpolant, V_i = w_i) and sum_i W_i.
-// A workgroup is a block of 512 points (8x64x1 on a one-layer lattice,
-// else 8x8x8; 8 per invocation, lattice_block; only blocks whose brick
+// A workgroup is a block of 1024 points (16x64x1 on a one-layer lattice,
+// else 8x8x16; 16 per invocation, lattice_block; only blocks whose brick
 // holds pairs, lattice/blocks.comp) inside one brick, so its subgroups
 // walk one list together: each
 // round an invocation reads one pair's particle (its position and its
@@ -34,6 +34,8 @@ layout(constant_id = 1) const uint KERNEL = 0u;        // KERNEL_* of shared/ker
 // misses then adds 0 * shape(1) = exactly 0 with no select. (The
 // interpolant is in the factors.)
 layout(constant_id = 2) const uint FINITE_FACTORS = 0u;
+// 1 on a lattice of several layers (a grid), 0 on one (lattice_layer).
+layout(constant_id = 3) const uint LAYERED = 0u;
 
 layout(std430, set = 0, binding = 0) readonly buffer BrickStart { uint brick_start[]; };
 layout(std430, set = 0, binding = 1) readonly buffer BrickEnd { uint brick_end[]; };
@@ -127,15 +129,11 @@ void main() {
     }
     box_lo = subgroupMin(box_lo);
     box_hi = subgroupMax(box_hi);
-    // An invocation's points (lattice_layer): at point m = i + 2 t, in
+    // An invocation's points (lattice_layer): at point m = i + XN t, in
     // units of a pair's h, u = x_i + yz_t, the squared offsets along a0
-    // and across it; each pair's eight u take six squares and eight adds.
-    float along_y[4], along_z[4];
-    for (uint t = 0u; t < 4u; ++t) {
-        uvec3 o = lattice_layer(2u * t);
-        along_y[t] = float(o.y);
-        along_z[t] = float(o.z);
-    }
+    // and across it; each pair's P u take XN + P / XN squares and P adds.
+    const uint XN = LAYERED == 1u ? 2u : 4u;
+    const uint TN = P / XN;
     uint rounds = min((end - j + size - 1u) / size, max(pc.budget / (size + 2u), 1u));
     for (uint n = 0u; n < rounds; ++n, j += size) {
         // (a0, a1, a2, 1 / h) and the two factors: once per pair, not per
@@ -166,12 +164,14 @@ void main() {
             vec3 d = (c[0] - pk.xyz) * pk.w;
             if (column) d.z = 0.0;
             vec3 st = pc.spacing.xyz * pk.w;
-            float x1 = d.x + st.x;
-            vec2 x = vec2(d.x * d.x, x1 * x1);
-            float yz[4];
-            for (uint t = 0u; t < 4u; ++t) {
-                float y = d.y + along_y[t] * st.y;
-                float z = d.z + along_z[t] * st.z;
+            float x[XN], yz[TN];
+            for (uint i = 0u; i < XN; ++i) {
+                float xi = d.x + float(i) * st.x;
+                x[i] = xi * xi;
+            }
+            for (uint t = 0u; t < TN; ++t) {
+                float y = d.y + float(LAYERED == 1u ? t & 1u : t) * st.y;
+                float z = d.z + float(LAYERED == 1u ? t >> 1u : 0u) * st.z;
                 yz[t] = y * y + z * z;
             }
             for (uint m = 0u; m < P; ++m) {
@@ -181,7 +181,7 @@ void main() {
                 // factors that are not finite need a select on u < 1 (not
                 // a branch: one that some lane of a SIMD batch takes saves
                 // nothing; 10-25 % faster on lavapipe).
-                float u = min(x[m & 1u] + yz[m >> 1u], 1.0);
+                float u = min(x[m % XN] + yz[m / XN], 1.0);
                 float shape = column ? column_shape(u) : kernel_shape(KERNEL, sqrt(u));
                 vec2 add = fk * shape;
                 s[m] += FINITE_FACTORS == 1u || u < 1.0 ? add : vec2(0.0);

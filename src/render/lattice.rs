@@ -108,14 +108,14 @@ impl Lattice {
         self.len() == 0
     }
 
-    /// The gather workgroup's block of points: 64 invocations in an 8x8
-    /// tile, each summing [`POINTS_PER_INVOCATION`] consecutive points
-    /// along a1 on a one-layer lattice (8x64x1), else along a2 (8x8x8).
+    /// The gather workgroup's block of points: 64 invocations, each
+    /// summing [`POINTS_PER_INVOCATION`] points, 4x4 on a one-layer
+    /// lattice (a block of 16x64x1), else 2x2x4 (8x8x16).
     pub fn block(&self) -> [u32; 3] {
         if self.dims[2] == 1 {
-            [8, 8 * POINTS_PER_INVOCATION, 1]
+            [16, 64, 1]
         } else {
-            [8, 8, POINTS_PER_INVOCATION]
+            [8, 8, 16]
         }
     }
 }
@@ -133,7 +133,7 @@ pub struct Bricks {
 /// Points each gather invocation sums (`LATTICE_POINTS_PER_INVOCATION` in
 /// `glsl/lattice/common.glsl`): each pair taken by shuffle is tested at all
 /// of them.
-pub const POINTS_PER_INVOCATION: u32 = 8;
+pub const POINTS_PER_INVOCATION: u32 = 16;
 
 /// Most bricks a lattice is cut into: bounds each particle's loop over its
 /// bricks within lavapipe's 65535 loop iterations per SIMD batch.
@@ -224,7 +224,7 @@ struct LatticePush {
 const PASSES_PER_SUBMIT: u32 = 8;
 
 /// The bricked sampler's pipelines; the gather's variants (mode, kernel,
-/// finite factors: specialization constants) are created on first use.
+/// finite factors, layered: specialization constants) are created on first use.
 pub struct LatticeSampler {
     count: ComputeStage,
     pairs: ComputeStage,
@@ -232,7 +232,7 @@ pub struct LatticeSampler {
     blocks: ComputeStage,
     dispatch: ComputeStage,
     pass_args: ComputeStage,
-    gathers: std::cell::RefCell<Vec<([u32; 3], std::rc::Rc<ComputeStage>)>>,
+    gathers: std::cell::RefCell<Vec<([u32; 4], std::rc::Rc<ComputeStage>)>>,
     scan: Scan,
     sort: RadixSort,
 }
@@ -253,11 +253,11 @@ impl LatticeSampler {
         })
     }
 
-    fn gather(&self, ctx: &Context, key: [u32; 3]) -> Result<std::rc::Rc<ComputeStage>> {
+    fn gather(&self, ctx: &Context, key: [u32; 4]) -> Result<std::rc::Rc<ComputeStage>> {
         if let Some((_, g)) = self.gathers.borrow().iter().find(|(k, _)| *k == key) {
             return Ok(g.clone());
         }
-        let spec = [(0, key[0]), (1, key[1]), (2, key[2])];
+        let spec = [(0, key[0]), (1, key[1]), (2, key[2]), (3, key[3])];
         let g = std::rc::Rc::new(ComputeStage::new(ctx, "lattice/gather", &spec)?);
         self.gathers.borrow_mut().push((key, g.clone()));
         Ok(g)
@@ -471,7 +471,8 @@ impl LatticeSampler {
             && table_values
                 .last()
                 .is_none_or(|[start, rise]| start + rise == 0.0);
-        let gather = self.gather(ctx, [push.mode[0], push.mode[1], finite as u32])?;
+        let layered = (lattice.dims[2] > 1) as u32;
+        let gather = self.gather(ctx, [push.mode[0], push.mode[1], finite as u32, layered])?;
         let gather_buffers = [
             &brick_start,
             &brick_end,

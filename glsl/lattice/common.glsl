@@ -22,32 +22,28 @@ layout(push_constant) uniform Push {
     uint budget;    // loop iterations a pass may spend per SIMD batch
 } pc;
 
-// Points each gather invocation sums: every pair it takes by shuffle is
-// tested at all of them, so a shuffle (on lavapipe dearer than the test)
-// serves LATTICE_POINTS_PER_INVOCATION tests. (Lattice::block.)
-const uint LATTICE_POINTS_PER_INVOCATION = 16u;
-
-// The workgroup's block: 16x64x1 on a one-layer lattice, else 8x8x16.
+// The workgroup's block: 32x64x1 on a one-layer lattice, else 8x8x16.
 // (Lattice::block.)
 uvec3 lattice_block() {
-    return pc.dims.z == 1u ? uvec3(16u, 64u, 1u) : uvec3(8u, 8u, 16u);
+    return pc.dims.z == 1u ? uvec3(32u, 64u, 1u) : uvec3(8u, 8u, 16u);
 }
 
-// An invocation's points: 4x4 on a one-layer lattice, else 2x2x4 (boxes
-// near a cube, so that the box a subgroup culls its pairs by is too).
-// Point m lies at (m & 3, m >> 2) along (a0, a1) on one layer, else at
-// (m & 1, (m >> 1) & 1, m >> 2).
+// An invocation's points: 4x8 on a one-layer lattice, else 2x2x4 (boxes
+// near a square or cube, so that the box a subgroup culls its pairs by is
+// too). Point m lies at (m & 3, m >> 2) along (a0, a1) on one layer, else
+// at (m & 1, (m >> 1) & 1, m >> 2). (On a grid, 32 points per invocation
+// took no less time than 16 on lavapipe; on a slice 0.9 of it.)
 uvec3 lattice_layer(uint m) {
     return pc.dims.z == 1u ? uvec3(m & 3u, m >> 2u, 0u) : uvec3(m & 1u, (m >> 1u) & 1u, m >> 2u);
 }
 
 // The invocation's first point in its block. A subgroup's points lie
-// close together: 8 consecutive invocations make 4x2 of them (16x8
+// close together: 8 consecutive invocations make 4x2 of them (16x16
 // points) on one layer, else 2x2x2 (4x4x8 points), and 16, 32, 64 grow
 // the box along every axis in turn.
 uvec3 lattice_invocation_at(uint l) {
-    if (pc.dims.z == 1u)   // 4 across a0, 16 along a1
-        return uvec3(4u * (l & 3u), 4u * (l >> 2u), 0u);
+    if (pc.dims.z == 1u)   // 8 across a0, 8 along a1
+        return uvec3(4u * ((l & 3u) | ((l >> 1u) & 4u)), 8u * (((l >> 2u) & 1u) | ((l >> 3u) & 6u)), 0u);
     uvec3 i = uvec3((l & 1u) | ((l >> 2u) & 2u), ((l >> 1u) & 1u) | ((l >> 3u) & 2u), ((l >> 2u) & 1u) | ((l >> 4u) & 2u));
     return uvec3(2u, 2u, 4u) * i;
 }

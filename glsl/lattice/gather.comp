@@ -6,8 +6,8 @@
 //    (src/data/field.rs, ColumnKernel: norm * F(u));
 //  - points (`slice`, `grid`): eq. (1)'s numerator (q_i W_i, or V_i q_i W_i
 //    for the SPH interpolant, V_i = w_i) and sum_i W_i.
-// A workgroup is a block of 1024 points (16x64x1 on a one-layer lattice,
-// else 8x8x16; 16 per invocation, lattice_block; only blocks whose brick
+// A workgroup is a block of points (32x64x1 on a one-layer lattice, 32
+// per invocation, else 8x8x16, 16; lattice_block; only blocks whose brick
 // holds pairs, lattice/blocks.comp) inside one brick, so its subgroups
 // walk one list together: each
 // round an invocation reads one pair's particle (its position and its
@@ -88,7 +88,7 @@ void main() {
     // Per point of this invocation: where it is, whether it lies in the
     // lattice, its sums so far. Every point of a block walks the same
     // rounds, so an unfinished one resumes where the block does.
-    const uint P = LATTICE_POINTS_PER_INVOCATION;
+    const uint P = LAYERED == 1u ? 16u : 32u;   // as lattice_layer
     vec3 c[P];
     vec2 s[P];
     bool inside[P];

@@ -6,7 +6,7 @@
 //! point sums its brick's list (`lattice/gather`): a workgroup is a block of
 //! points inside one brick, so a subgroup reads one pair per invocation
 //! per round and shares them by shuffle, each invocation testing it at
-//! [`POINTS_PER_INVOCATION`] points. The twins are the f64 reference
+//! 32 points of a slice or a projection, 16 of a grid. The twins are the f64 reference
 //! field and `projection::project_reference`.
 
 use crate::data::field::{ColumnKernel, Interpolant, Kernel};
@@ -109,11 +109,11 @@ impl Lattice {
     }
 
     /// The gather workgroup's block of points: 64 invocations, each
-    /// summing [`POINTS_PER_INVOCATION`] points, 4x4 on a one-layer
-    /// lattice (a block of 16x64x1), else 2x2x4 (8x8x16).
+    /// summing 4x8 points on a one-layer lattice (a block of 32x64x1),
+    /// else 2x2x4 (8x8x16) (`lattice_block` in glsl/lattice/common.glsl).
     pub fn block(&self) -> [u32; 3] {
         if self.dims[2] == 1 {
-            [16, 64, 1]
+            [32, 64, 1]
         } else {
             [8, 8, 16]
         }
@@ -129,11 +129,6 @@ pub struct Bricks {
     /// Bricks along each lattice axis.
     pub counts: [u32; 3],
 }
-
-/// Points each gather invocation sums (`LATTICE_POINTS_PER_INVOCATION` in
-/// `glsl/lattice/common.glsl`): each pair taken by shuffle is tested at all
-/// of them.
-pub const POINTS_PER_INVOCATION: u32 = 16;
 
 /// Most bricks a lattice is cut into: bounds each particle's loop over its
 /// bricks within lavapipe's 65535 loop iterations per SIMD batch.

@@ -89,24 +89,25 @@ void main() {
     // lattice, its sums so far. Every point of a block walks the same
     // rounds, so an unfinished one resumes where the block does.
     const uint P = LAYERED == 1u ? 16u : 32u;   // as lattice_layer
-    vec3 c[P];
+    // (Only the sums stay live through the rounds: where a point is and
+    // whether it lies in the lattice are found again at the end.)
     vec2 s[P];
-    bool inside[P];
-    uint point[P];
     uint resume = DONE;
     for (uint m = 0u; m < P; ++m) {
         uvec3 at = first_at + lattice_layer(m);
-        inside[m] = all(lessThan(at, pc.dims.xyz));
-        point[m] = (at.z * pc.dims.y + at.y) * pc.dims.x + at.x;
-        c[m] = pc.first.xyz + vec3(at) * pc.spacing.xyz;
+        bool inside = all(lessThan(at, pc.dims.xyz));
+        uint point = (at.z * pc.dims.y + at.y) * pc.dims.x + at.x;
         s[m] = vec2(0.0);
         uint next = start;
-        if (pc.mode.w > 0u && inside[m]) {
-            next = next_pair[point[m]];
-            s[m] = samples[point[m]];
+        if (pc.mode.w > 0u && inside) {
+            next = next_pair[point];
+            s[m] = samples[point];
         }
-        if (inside[m]) resume = min(resume, next);
+        if (inside) resume = min(resume, next);
     }
+    // The invocation's first point (its others lie at higher indices on
+    // each axis, lattice_layer).
+    vec3 c0 = pc.first.xyz + vec3(first_at) * pc.spacing.xyz;
     // Points outside the lattice still take part in the subgroup's rounds
     // (their reads serve the others) but keep nothing.
     bool keeps = resume != DONE;
@@ -122,11 +123,8 @@ void main() {
     // is one of the points' own coordinates, so its distance to a particle
     // is at most that of every point; the margin covers the rounding of the
     // tests below. A pair left out would have added exactly 0.
-    vec3 box_lo = c[0], box_hi = c[0];
-    for (uint m = 1u; m < P; ++m) {
-        box_lo = min(box_lo, c[m]);
-        box_hi = max(box_hi, c[m]);
-    }
+    vec3 box_lo = c0;
+    vec3 box_hi = pc.first.xyz + vec3(first_at + lattice_layer(P - 1u)) * pc.spacing.xyz;
     box_lo = subgroupMin(box_lo);
     box_hi = subgroupMax(box_hi);
     // An invocation's points (lattice_layer): at point m = i + XN t, in
@@ -161,7 +159,7 @@ void main() {
             vec2 fk = subgroupShuffle(f, k);
             // The first point's offset and the lattice's steps in units
             // of h.
-            vec3 d = (c[0] - pk.xyz) * pk.w;
+            vec3 d = (c0 - pk.xyz) * pk.w;
             if (column) d.z = 0.0;
             vec3 st = pc.spacing.xyz * pk.w;
             float x[XN], yz[TN];
@@ -192,9 +190,11 @@ void main() {
     if (!keeps) return;
     bool finished = j >= end;
     for (uint m = 0u; m < P; ++m) {
-        if (!inside[m]) continue;
-        samples[point[m]] = s[m];
-        next_pair[point[m]] = finished ? DONE : j;
+        uvec3 at = first_at + lattice_layer(m);
+        if (!all(lessThan(at, pc.dims.xyz))) continue;
+        uint point = (at.z * pc.dims.y + at.y) * pc.dims.x + at.x;
+        samples[point] = s[m];
+        next_pair[point] = finished ? DONE : j;
         if (!finished) atomicAdd(unfinished[pc.mode.w], 1u);
     }
 }

@@ -562,6 +562,7 @@ impl LatticeSampler {
         build_ms += stage_ms(&marks, "build");
         // GpuTimer::read gives each mark the time since the one before.
         let cast_ms = stage_ms(&marks, "cast");
+        let mut later_cast_ms = 0.0;
         let passes = finish_passes(
             &format!("lattice: the gathers at {points} points"),
             "use --method reference",
@@ -570,12 +571,20 @@ impl LatticeSampler {
             MAX_PASSES,
             |pass| Ok(ctx.read_pod::<u32>(&unfinished, pass as usize + 1)?[pass as usize]),
             |first| {
+                // Later submissions' passes count in the cast too.
+                let mut timer = GpuTimer::new(ctx, 4)?;
                 ctx.submit_and_wait("lattice sampling passes", |cmd| {
+                    timer.begin(cmd);
+                    timer.mark(cmd, "start");
                     record_passes(cmd, first);
+                    timer.mark(cmd, "cast");
                     Ok(())
-                })
+                })?;
+                later_cast_ms += stage_ms(&timer.read()?, "cast");
+                Ok(())
             },
         )?;
+        let cast_ms = cast_ms + later_cast_ms;
         let sums = ctx.read_pod::<[f32; 2]>(&out, points as usize)?;
         Ok((
             sums,

@@ -180,7 +180,7 @@ void main() {
                 // a branch: one that some lane of a SIMD batch takes saves
                 // nothing; 10-25 % faster on lavapipe).
                 float u = min(x[m % XN] + yz[m / XN], 1.0);
-                float shape = column ? column_shape(u) : kernel_shape(KERNEL, sqrt(u));
+                float shape = column ? column_shape(u) : kernel_shape_u(KERNEL, u);
                 vec2 add = fk * shape;
                 s[m] += FINITE_FACTORS == 1u || u < 1.0 ? add : vec2(0.0);
             }

@@ -213,9 +213,11 @@ struct LatticePush {
     budget: u32,
 }
 
-/// Gather passes per submission. A pass after the first launches blocks
-/// only where the one before left points unfinished (lattice/pass_args), so
-/// those a frame does not need cost a tiny dispatch each.
+/// Gather passes per submission after the first, which records pass 0
+/// alone: most lattices finish there, and on lavapipe 7 passes with nothing
+/// to do still cost 2-5 ms (a dispatch and two barriers each). A pass after
+/// the first launches blocks only where the one before left points
+/// unfinished (lattice/pass_args).
 const PASSES_PER_SUBMIT: u32 = 8;
 
 /// The bricked sampler's pipelines; the gather's variants (mode, kernel,
@@ -481,8 +483,8 @@ impl LatticeSampler {
             &block_list,
             &dispatch,
         ];
-        let record_passes = |cmd: vk::CommandBuffer, first: u32| {
-            for pass in first..first + PASSES_PER_SUBMIT {
+        let record_passes = |cmd: vk::CommandBuffer, first: u32, count: u32| {
+            for pass in first..first + count {
                 let mut push = push;
                 push.mode[3] = pass;
                 // Pass 0 launches every listed block; a later one, those
@@ -554,7 +556,7 @@ impl LatticeSampler {
                 ctx.compute_barrier(cmd);
             }
             timer.mark(cmd, "build");
-            record_passes(cmd, 0);
+            record_passes(cmd, 0, 1);
             timer.mark(cmd, "cast");
             Ok(())
         })?;
@@ -566,7 +568,7 @@ impl LatticeSampler {
         let passes = finish_passes(
             &format!("lattice: the gathers at {points} points"),
             "use --method reference",
-            PASSES_PER_SUBMIT,
+            1,
             PASSES_PER_SUBMIT,
             MAX_PASSES,
             |pass| Ok(ctx.read_pod::<u32>(&unfinished, pass as usize + 1)?[pass as usize]),
@@ -576,7 +578,7 @@ impl LatticeSampler {
                 ctx.submit_and_wait("lattice sampling passes", |cmd| {
                     timer.begin(cmd);
                     timer.mark(cmd, "start");
-                    record_passes(cmd, first);
+                    record_passes(cmd, first, PASSES_PER_SUBMIT);
                     timer.mark(cmd, "cast");
                     Ok(())
                 })?;

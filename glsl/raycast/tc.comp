@@ -394,6 +394,7 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
             // The particle's factors: its value and weight with the kernel's
             // norm and 1 / h^3 folded in (once per particle, not per sample).
             float inv_h = 1.0 / p.w;
+            float inv_h2 = inv_h * inv_h;
             float norm = kernel_norm(KERNEL) * inv_h * inv_h * inv_h;
             // Shepard: sum m q W / sum m W; SPH: sum V q W (V of a LOD particle is already a sum).
             float vq = interpolant == 1u ? q * qv.y : q * m;
@@ -421,11 +422,13 @@ uint gather_list(uint start, uint count, bool lod, bool home_only, uint level, i
                     uint i = r * SLICES + s;
                     if (((reach >> s) & 1u) != 0u) {
                         float dt = t_live[i] - tp;
-                        float qs = sqrt(dt * dt + b2) * inv_h;
-                        float wk = kernel_shape(KERNEL, qs);
+                        // (kernel_shape_u: the cubic spline's inner piece
+                        // in u = q^2, four operations fewer.)
+                        float us = (dt * dt + b2) * inv_h2;
+                        float wk = kernel_shape_u(KERNEL, min(us, 1.0));
                         acc_num[i] += fa * wk;
                         acc_den[i] += fb * wk;
-                        work_useful += qs < 1.0 ? 1u : 0u;
+                        work_useful += us < 1.0 ? 1u : 0u;
                     }
                 }
             }

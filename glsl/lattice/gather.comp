@@ -30,9 +30,9 @@ layout(local_size_x = 64) in;   // 1-D: lavapipe numbers subgroups reliably only
 // only its own per-test code (lavapipe runs both sides of a branch).
 layout(constant_id = 0) const uint MODE = 0u;          // LATTICE_COLUMN or LATTICE_POINTS
 layout(constant_id = 1) const uint KERNEL = 0u;        // KERNEL_* of shared/kernels.glsl
-// 1 where every particle's factors are finite: a point that a support
-// misses then adds 0 * shape(1) = exactly 0 with no select. (The
-// interpolant is in the factors.)
+// 1 where every particle's position and factors are finite: a point that
+// a support misses then adds 0 * shape(1) = exactly 0 with no select.
+// (The interpolant is in the factors.)
 layout(constant_id = 2) const uint FINITE_FACTORS = 0u;
 // 1 on a lattice of several layers (a grid), 0 on one (lattice_layer).
 layout(constant_id = 3) const uint LAYERED = 0u;
@@ -41,9 +41,9 @@ layout(std430, set = 0, binding = 0) readonly buffer BrickStart { uint brick_sta
 layout(std430, set = 0, binding = 1) readonly buffer BrickEnd { uint brick_end[]; };
 layout(set = 0, binding = 2) uniform usamplerBuffer order;   // per pair in brick order: its particle
 layout(set = 0, binding = 3) uniform samplerBuffer pos_h;    // per particle: a0, a1, a2, h
-// Per particle, made on the host (one texel: on lavapipe a round's fetches
-// cost more than its tests): what a unit of shape adds to the numerator and
-// to the denominator, and 1 / h. Points: (V q or q) norm / h^3, norm / h^3;
+// Per particle, made on the host (one texel, so a round fetches two per
+// pair): what a unit of shape adds to the numerator and to the
+// denominator, and 1 / h. Points: (V q or q) norm / h^3, norm / h^3;
 // columns: w q / h^2, w / h^2 (the table holds the norm).
 layout(set = 0, binding = 4) uniform samplerBuffer factors;
 layout(set = 0, binding = 5) uniform samplerBuffer column_table;   // per step: norm * F(u) at its start, and its rise

@@ -326,7 +326,7 @@ impl LatticeSampler {
                 [num as f32, den as f32, inv_h as f32, 0.0]
             })
             .collect();
-        let finite = [&pos_h_values, &factors]
+        let inputs_finite = [&pos_h_values, &factors]
             .iter()
             .all(|a| a.iter().flatten().all(|v| v.is_finite()));
         let factors = held(
@@ -435,7 +435,7 @@ impl LatticeSampler {
         let sort_scratch = SortScratch::new(ctx, "lattice pairs", cap as u32)?;
         memory.set(memory.get() + sort_scratch.bytes());
         // Per step of the column table: its start and its rise (gather.comp's
-        // column_weight reads one texel per test).
+        // column_shape reads one texel per test).
         let table_values: Vec<[f32; 2]> = if lattice.column {
             let t = ColumnKernel::new(kernel).table_f32();
             t.windows(2).map(|w| [w[0], w[1] - w[0]]).collect()
@@ -464,10 +464,10 @@ impl LatticeSampler {
         // Finite positions and factors (and a column table that ends in
         // exactly 0) let a missed point add 0 * shape(1) with no select
         // (gather.comp).
-        let finite = finite
+        let finite = inputs_finite
             && table_values
                 .last()
-                .is_none_or(|[start, rise]| start + rise == 0.0);
+                .map_or(true, |[start, rise]| start + rise == 0.0);
         let layered = (lattice.dims[2] > 1) as u32;
         let gather = self.gather(ctx, [push.mode[0], push.mode[1], finite as u32, layered])?;
         let gather_buffers = [

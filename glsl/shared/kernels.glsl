@@ -75,10 +75,4 @@ float kernel_weight(uint kernel, float d2, float h) {
     return kernel_norm(kernel) / (h * h * h) * kernel_shape(kernel, q);
 }
 
-// The same weight from q = r / h and 1 / h^3, for callers that evaluate one
-// particle at several points (zero for q >= 1).
-float kernel_weight_q(uint kernel, float q, float inv_h3) {
-    return kernel_norm(kernel) * kernel_shape(kernel, q) * inv_h3;
-}
-
 #endif

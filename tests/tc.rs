@@ -559,6 +559,35 @@ fn far_camera_engages_lod_at_full_size() {
     common::assert_validation_clean(&ctx);
 }
 
+#[test]
+fn a_slab_that_outgrows_the_node_cache_goes_ray_by_ray() {
+    // From 16x the dam's distance a subgroup's rays lie more than a leaf
+    // apart, so its slab's box spans more than 2 leaves per axis. Each ray
+    // then gathers its own samples together (one node-cache fill per ray and
+    // slab, fewer fills than samples), sample by sample only where even its
+    // box does not fit, and stays exact.
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let scene = scenes::dam(scenes::DEFAULT_SEED);
+    let camera = scene.camera.moved_away(16.0).unwrap();
+    let settings =
+        RenderSettings::for_particles(&scene.particles, camera, scene.transfer.clone(), 800, 600);
+    let field = scene.particles.field(&scene.field).unwrap();
+    let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
+    let (image, report) = tc
+        .render(&ctx, &scene.particles, field, &settings, &no_lod())
+        .unwrap();
+    let error = metrics::compare(&image, &cpu).unwrap();
+    assert!(error.covered_pixels > 100, "{error:?}");
+    assert!(error.max_abs <= MAX_ABS, "{error:?}");
+    let work = report.work.unwrap();
+    assert!(
+        work.node_cache_fills > 0 && work.node_cache_fills < work.samples,
+        "one fill per ray's slab, not per sample: {work:?}"
+    );
+    common::assert_validation_clean(&ctx);
+}
+
 /// The error tolerance (`TcSwitches::tolerance`): 0 renders the image
 /// without LOD; a small one keeps the far camera's error within 1 % of the
 /// covered pixels where the paper's footprint rule alone (infinity, the

@@ -981,7 +981,9 @@ void main() {
         ivec3 clo, chi;
         bool whole_fits = box_fits(clo, chi);
         bool per_ray = !NODE_CACHE || !whole_fits;
-        bool per_sample = !SLAB_CACHE;
+        // (Without the influence cache a ray's box reaches more cells at
+        // every level than one sample's; one pass could not hold them.)
+        bool per_sample = !SLAB_CACHE || (!INFLUENCE_CACHE && !whole_fits);
         uint rays_n = per_ray ? sub_rays : 1u, slices_n = per_sample ? SLICES : 1u;
         uint sub = 0u;
         uint refs_total = 0u;

@@ -317,9 +317,10 @@ struct TcArgs {
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     lod_bias: f32,
     /// tc: the error LOD and adaptive sample spacing may add to a pixel's
-    /// colour and opacity (0-1). A slab samples every 2nd step where the
-    /// change of the ray's samples predicts an error within what is left of
-    /// E, and reads a level's LOD particles only where its nodes are filled
+    /// colour and opacity (0-1). A slab samples every 2nd or 4th step where
+    /// the change of the ray's samples predicts an error within what is left
+    /// of E (a ray not yet in the fluid: where a surface met in the slab
+    /// would fit), and reads a level's LOD particles only where its nodes are filled
     /// to at least 1 - E and each stands for values within E x the transfer
     /// function's domain. 0 is exact (as --no-lod); inf is the paper's
     /// footprint rule alone, every step sampled.

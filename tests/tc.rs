@@ -671,13 +671,30 @@ fn adaptive_spacing_stays_within_its_tolerance() {
     );
     assert!(share > 0.05, "coarse share {share}");
     assert!(
-        report.fallbacks.iter().any(|f| f.contains("2 steps apart")),
+        report.fallbacks.iter().any(|f| f.contains("steps apart")),
         "{:?}",
         report.fallbacks
     );
     let (_, tight) = render(0.001);
     let tight_share = tight.work.unwrap().coarse_sample_share().unwrap();
     assert!(tight_share < share, "{tight_share} against {share}");
+    // A loose tolerance spaces 4 steps apart and from a ray's first slab:
+    // fewer samples, and no pixel off by much more than it allows (the
+    // estimate is a prediction, not a bound: ARCHITECTURE.md).
+    let default_samples = report.work.unwrap().samples;
+    for loose in [0.05f32, 0.1, 0.2, 1.0] {
+        let (image, loose_report) = render(loose);
+        let samples = loose_report.work.unwrap().samples;
+        assert!(
+            samples * 10 < default_samples * 8,
+            "E = {loose}: {samples} samples against {default_samples}"
+        );
+        let error = metrics::compare(&image, &cpu).unwrap();
+        assert!(
+            error.max_abs <= 1.25 * loose as f64,
+            "E = {loose}: {error:?}"
+        );
+    }
     let (zero, zero_report) = render(0.0);
     let (exact, _) = tc
         .render(&ctx, &scene.particles, field, &settings, &no_lod())

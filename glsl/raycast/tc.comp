@@ -807,7 +807,7 @@ void main() {
         // Adaptive spacing (DVR): the error this ray's coarse slabs spent, kept between passes.
         err_spent[r] = mode == 0u ? unpackHalf2x16(state.z >> 16u).x : 0.0;
     }
-    // The current slab's sample spacing in steps (1 or 2), kept between passes.
+    // The current slab's sample spacing in steps (1, 2 or 4), kept between passes.
     uint next_spacing = mode == 0u ? 1u << ((state0.z >> 3u) & 3u) : 1u;
     // (A slab of one slice sees no change to estimate from: every step. SPH's
     // interpolant, without normalisation, ramps over a whole support at a
@@ -815,6 +815,12 @@ void main() {
     // covered pixels off by more than 3 % (STABILITY.md): every step there.)
     const float SPACING_CAUTION = 4.0;
     bool adaptive = mode == 0u && cfg.tolerance.w > 0.0 && SLICES > 1u && INTERPOLANT == 0u;
+    // A ray's first slab: it has not met the fluid, so the prior of a ray
+    // not inside alone decides (the slab loop's rule, below).
+    if (adaptive && pc.pass == 0u) {
+        float q_max = uintBitsToFloat(cfg.mode.w);
+        next_spacing = 1.5 * q_max <= cfg.tolerance.w ? 4u : 0.5 * q_max <= cfg.tolerance.w ? 2u : 1u;
+    }
     // A subgroup none of whose rays meets the particles' bounds has nothing to
     // do in DVR (which never waits for another subgroup): the frame's start
     // cleared its pixels and left its rays' state finished. Far cameras leave
@@ -1073,7 +1079,8 @@ void main() {
                 if (covered && mode != 1u && !done[r]) composite_spaced(p, v, dsum, held, acc[r]);
                 // The sample's contribution per step, and how much it changed.
                 vec4 q = (acc[r] - before) / held;
-                vec4 dq = first ? vec4(0.0) : abs(q - last_q);
+                // (A ray just entering counts its jump from nothing.)
+                vec4 dq = first ? (was_inside[r] ? vec4(0.0) : abs(q)) : abs(q - last_q);
                 slab_change[r] += max(max(dq.r, dq.g), max(dq.b, dq.a));
                 last_q = q;
                 first = false;
@@ -1083,16 +1090,23 @@ void main() {
         }
 
         // Adaptive sample spacing (DVR), under the error tolerance: a slab
-        // 2 steps apart sums each sample for 2 steps where the lattice sums
-        // 2, so over a sample it errs by about half the change of the
-        // contribution per step between samples 2 apart. The changes between
-        // this slab's samples (slab_change, SLICES / (SLICES - 1) of it for
-        // the slab's SLICES intervals) estimate the change per step, so what
-        // the next slab would err 2 steps apart; a ray spends the estimated
-        // error of every spaced slab from its budget (tolerance.w), and the
-        // next slab is spaced where every ray's budget allows it.
+        // m steps apart sums each sample for m steps where the lattice sums
+        // m, so over a sample it errs by about (m - 1) / 2 times the change
+        // of the contribution per step between samples m apart. The changes
+        // between this slab's samples (slab_change, SLICES / (SLICES - 1) of
+        // it for the slab's SLICES intervals) estimate the change per step,
+        // so what the next slab would err m steps apart; a ray spends the
+        // estimated error of every spaced slab from its budget
+        // (tolerance.w), and the next slab is spaced where every ray's
+        // budget allows it.
         if (adaptive) {
-            bool fits = true;
+            // Spacing m (2 or 4) errs about (m - 1) / 2 x m changes per step
+            // (the next slab's, from this one's), and is held to
+            // SPACING_CAUTION x (m / 2)^2 times that: for m = 2, 4 times the
+            // estimate, as measured; spacing 4's error grows faster than the
+            // estimate's first order, so 16 times.
+            bool fits2 = true, fits4 = true;
+            float q_max = uintBitsToFloat(cfg.mode.w);
             [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
                 float change = float(SLICES) / float(SLICES - 1u) * slab_change[r];
                 float per_step = change / float(gap);
@@ -1102,16 +1116,26 @@ void main() {
                 // over its surface; one just in has seen only the surface's
                 // start, which an interpolant without normalisation, SPH's,
                 // ramps over a whole support.)
-                // (The next slab is spaced only where 4 times its estimate
-                // fits: with midpoint samples, whose error the estimate
-                // does not model, 1 time left 1.45 % of the stability
-                // suite's large-supports covered pixels off by more than
-                // 3 %, 2 times 1.08 %, 4 times 0.66 %: ARCHITECTURE.md.)
+                // (Spacing 2 only where 4 times its estimate fits: with
+                // midpoint samples, whose error the estimate does not
+                // model, 1 time left 1.45 % of the stability suite's
+                // large-supports covered pixels off by more than 3 %, 2
+                // times 1.08 %, 4 times 0.66 %: ARCHITECTURE.md.)
                 bool counts = writes[r] && !done[r];
-                fits = fits && (!counts || (inside[r] && was_inside[r] && err_spent[r] + SPACING_CAUTION * per_step <= cfg.tolerance.w));
+                bool in_both = inside[r] && was_inside[r];
+                // A ray not inside may be spaced where a surface met inside
+                // the slab would fit: a sample held for m steps there errs
+                // about (m - 1) / 2 steps of the most a step adds (q_max).
+                float err2 = in_both ? SPACING_CAUTION * per_step : 0.5 * q_max;
+                float err4 = in_both ? 4.0 * SPACING_CAUTION * 6.0 * per_step : 1.5 * q_max;
+                fits2 = fits2 && (!counts || err_spent[r] + err2 <= cfg.tolerance.w);
+                fits4 = fits4 && (!counts || err_spent[r] + err4 <= cfg.tolerance.w);
             }
-            // (Spacing 4 was tried and not kept: ARCHITECTURE.md.)
-            next_spacing = subgroupAll(fits) ? 2u : 1u;
+            // (Spacing 8 was tried and not kept: a slab's box is as deep as
+            // its samples span, so the particles read per step hardly
+            // fall; dam at E = 4 cast 661 ms against E = 1's 690 ms, RMSE
+            // 1.5e-2 against 4.1e-3.)
+            next_spacing = subgroupAll(fits4) ? 4u : subgroupAll(fits2) ? 2u : 1u;
         }
 
         // Empty-space skipping: where every node the slab read is empty, each

@@ -92,7 +92,7 @@ struct OctreeNode {
 // Switches and settings of the topology-cached raycaster (raycast/tc.comp).
 struct TcParams {
     uvec4 switches;     // x: node cache, y: influence cache, z: slab cache, w: LOD (1 on, 0 off); a record only: tc.comp takes them as specialization constants
-    uvec4 mode;         // x: 0 dvr, 1 iso, 2 mixed; y: packet stride in pixels; z: leaf depth override (unused); w: unused
+    uvec4 mode;         // x: 0 dvr, 1 iso, 2 mixed; y: packet stride in pixels; z: leaf depth override (unused); w: the most one step adds to a ray (adaptive spacing), float bits
     vec4 lod;           // x: LOD bias (levels; > 0 coarser), y: iso value, z: iso opacity in mixed mode, w: pixel size at unit distance
     vec4 tolerance;     // x: widest value range a LOD particle may stand for, y: least fill of its node (the error tolerance); z: 1 where a tolerance is set (0: the footprint rule alone); w: the error budget of adaptive spacing per ray (0: every step sampled)
     vec4 segment_lo;    // sort-last ranks (src/render/tc.rs Segment): xyz the half-open box's low corner, w 1 to cast only samples inside it (0: whole rays)

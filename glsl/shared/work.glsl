@@ -14,7 +14,7 @@ const uint WORK_BARRIERS = 3u;            // workgroup barriers executed, per wo
 const uint WORK_REFERENCES_READ = 4u;     // list entries read (influence references, grid cells' particles)
 const uint WORK_SAMPLES = 5u;             // ray samples evaluated
 const uint WORK_NODE_CACHE_FILLS = 6u;    // tc: node-cache fills (walks, corners, ancestors)
-const uint WORK_COARSE_SAMPLES = 7u;      // tc: samples at a level coarser than the leaves (LOD) or in a slab 2 steps apart
+const uint WORK_COARSE_SAMPLES = 7u;      // tc: samples at a level coarser than the leaves (LOD) or in a slab 2 or 4 steps apart
 const uint WORK_COUNTERS = 8u;
 
 // A 64-bit add as two 32-bit atomics: the low word's old value says whether it wrapped.

@@ -94,7 +94,8 @@ pub struct TcParams {
     /// record only: the raycast takes the switches as specialization constants.
     pub switches: [u32; 4],
     /// x: 0 dvr, 1 iso, 2 mixed; y: packet stride in pixels; z: leaf depth override
-    /// (unused); w: unused.
+    /// (unused); w: the most one step adds to a ray's colour or opacity (f32
+    /// bits; adaptive spacing's prior for a ray about to meet a surface).
     pub mode: [u32; 4],
     /// x: LOD bias in levels (> 0 coarser), y: iso value, z: iso opacity (mixed),
     /// w: pixel size at unit distance.

@@ -466,7 +466,7 @@ pub enum WorkCounter {
     /// `WORK_NODE_CACHE_FILLS`: tc's node-cache fills (walks, corners, ancestors).
     NodeCacheFills = 6,
     /// `WORK_COARSE_SAMPLES`: tc's samples at a level coarser than the leaves
-    /// (LOD) or in a slab 2 steps apart.
+    /// (LOD) or in a slab 2 or 4 steps apart.
     CoarseSamples = 7,
 }
 
@@ -492,7 +492,7 @@ pub struct Work {
     /// tc: node-cache fills.
     pub node_cache_fills: u64,
     /// tc: samples at a level coarser than the leaves (LOD particles) or in
-    /// a slab 2 steps apart (adaptive spacing); `coarse_sample_share` is
+    /// a slab 2 or 4 steps apart (adaptive spacing); `coarse_sample_share` is
     /// their share of `samples`.
     #[serde(default)]
     pub coarse_samples: u64,
@@ -672,7 +672,7 @@ pub fn flag_fallbacks(flags: &crate::gpu::types::Flags, settings: &RenderSetting
     }
     if flags.spaced_slabs > 0 {
         out.push(format!(
-            "{} slabs sampled 2 steps apart (adaptive spacing, within --tolerance: an approximation; --tolerance 0 or --no-lod is exact)",
+            "{} slabs sampled 2 or 4 steps apart (adaptive spacing, within --tolerance: an approximation; --tolerance 0 or --no-lod is exact)",
             flags.spaced_slabs
         ));
     }

@@ -771,7 +771,7 @@ impl TcRenderer {
                 settings.mode.code(),
                 packet_stride(self.shape.edge, settings.mode),
                 0,
-                0,
+                max_step_contribution(settings).to_bits(),
             ],
             lod: [
                 switches.lod_bias,
@@ -1274,9 +1274,51 @@ impl TcRenderer {
     }
 }
 
+/// The most one step of the lattice can add to a ray's colour or opacity:
+/// the transfer function's largest opacity, corrected from its reference
+/// step to the step (colour is premultiplied, so no channel adds more).
+/// Adaptive spacing's prior for a ray about to meet a surface (`mode.w` of
+/// [`TcParams`]).
+fn max_step_contribution(settings: &RenderSettings) -> f32 {
+    let a = settings
+        .transfer
+        .points
+        .iter()
+        .map(|p| p[4])
+        .fold(0.0f32, f32::max)
+        .clamp(0.0, 1.0);
+    let exponent = settings.step / settings.reference_step;
+    if !(exponent.is_finite() && exponent > 0.0) {
+        return 1.0;
+    }
+    1.0 - (1.0 - a).powf(exponent)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_step_adds_at_most_the_largest_opacity_at_its_length() {
+        use crate::data::transfer::TransferFunction;
+        let set = crate::ParticleSet {
+            positions: vec![[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]],
+            support: vec![0.2, 0.2],
+            fields: vec![("rho".into(), vec![0.0, 1.0])],
+        };
+        let transfer = TransferFunction::preset("coolwarm", [0.0, 1.0]).unwrap();
+        let mut settings =
+            RenderSettings::for_particles(&set, set.three_quarter_view(), transfer, 64, 48);
+        settings.reference_step = 0.01;
+        settings.step = 0.01;
+        assert!((max_step_contribution(&settings) - 0.06).abs() < 1e-6);
+        // Half the reference step: 1 - (1 - 0.06)^0.5.
+        settings.step = 0.005;
+        let half = 1.0 - 0.94f32.sqrt();
+        assert!((max_step_contribution(&settings) - half).abs() < 1e-6);
+        settings.transfer = TransferFunction::preset("grey", [0.0, 1.0]).unwrap();
+        assert!((max_step_contribution(&settings) - (1.0 - 0.8f32.sqrt())).abs() < 1e-6);
+    }
 
     #[test]
     fn chunk_fallbacks_add_their_counts() {

@@ -52,16 +52,21 @@ fn with_and_without_lod(
 /// An image and the report of the render that made it.
 type Rendered = (topocast::Image, topocast::render::RenderReport);
 
-/// The fountain seen from 4x its camera's distance at 800x600, where slabs
-/// outgrow the leaves, and its f64 reference image.
-fn far_fountain() -> (scenes::Scene, RenderSettings, topocast::Image) {
-    let scene = scenes::fountain(scenes::DEFAULT_SEED);
-    let camera = scene.camera.moved_away(4.0).unwrap();
+/// A scene seen from `factor` times its camera's distance at 800x600, and
+/// its f64 reference image.
+fn far_view(scene: scenes::Scene, factor: f64) -> (scenes::Scene, RenderSettings, topocast::Image) {
+    let camera = scene.camera.moved_away(factor).unwrap();
     let settings =
         RenderSettings::for_particles(&scene.particles, camera, scene.transfer.clone(), 800, 600);
     let field = scene.particles.field(&scene.field).unwrap();
     let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
     (scene, settings, cpu)
+}
+
+/// The fountain seen from 4x its camera's distance, where slabs outgrow the
+/// leaves.
+fn far_fountain() -> (scenes::Scene, RenderSettings, topocast::Image) {
+    far_view(scenes::fountain(scenes::DEFAULT_SEED), 4.0)
 }
 
 #[test]
@@ -568,12 +573,8 @@ fn a_slab_that_outgrows_the_node_cache_goes_ray_by_ray() {
     // box does not fit, and stays exact.
     let ctx = common::gpu();
     let tc = TcRenderer::new(&ctx).unwrap();
-    let scene = scenes::dam(scenes::DEFAULT_SEED);
-    let camera = scene.camera.moved_away(16.0).unwrap();
-    let settings =
-        RenderSettings::for_particles(&scene.particles, camera, scene.transfer.clone(), 800, 600);
+    let (scene, settings, cpu) = far_view(scenes::dam(scenes::DEFAULT_SEED), 16.0);
     let field = scene.particles.field(&scene.field).unwrap();
-    let (cpu, _) = reference::render(&scene.particles, field, &settings).unwrap();
     let (image, report) = tc
         .render(&ctx, &scene.particles, field, &settings, &no_lod())
         .unwrap();

@@ -70,6 +70,14 @@ float column_shape(float u) {
     return step_at.x + step_at.y * (x - i);
 }
 
+// Whether the invocation's point m (its first at `first_at`) lies in the
+// lattice, and its index there.
+bool lattice_point(uvec3 first_at, uint m, out uint point) {
+    uvec3 at = first_at + lattice_layer(m);
+    point = (at.z * pc.dims.y + at.y) * pc.dims.x + at.x;
+    return all(lessThan(at, pc.dims.xyz));
+}
+
 void main() {
     uvec3 block = lattice_block();
     uvec3 grid = (pc.dims.xyz + block - 1u) / block;
@@ -94,9 +102,8 @@ void main() {
     vec2 s[P];
     uint resume = DONE;
     for (uint m = 0u; m < P; ++m) {
-        uvec3 at = first_at + lattice_layer(m);
-        bool inside = all(lessThan(at, pc.dims.xyz));
-        uint point = (at.z * pc.dims.y + at.y) * pc.dims.x + at.x;
+        uint point;
+        bool inside = lattice_point(first_at, m, point);
         s[m] = vec2(0.0);
         uint next = start;
         if (pc.mode.w > 0u && inside) {
@@ -190,9 +197,8 @@ void main() {
     if (!keeps) return;
     bool finished = j >= end;
     for (uint m = 0u; m < P; ++m) {
-        uvec3 at = first_at + lattice_layer(m);
-        if (!all(lessThan(at, pc.dims.xyz))) continue;
-        uint point = (at.z * pc.dims.y + at.y) * pc.dims.x + at.x;
+        uint point;
+        if (!lattice_point(first_at, m, point)) continue;
         samples[point] = s[m];
         next_pair[point] = finished ? DONE : j;
         if (!finished) atomicAdd(unfinished[pc.mode.w], 1u);

@@ -695,6 +695,23 @@ void sub_box(float t_a, float t_b, float bulge, uint sub_ray) {
     reach_base = (abs(t_b) + cap_r) * chord + 4.0 * eps + 1.0e-3 * slice_step;
 }
 
+// Adaptive spacing: the error a slab spaced m (2 or 4) steps apart is taken
+// to add to a ray.
+// - A ray inside the fluid in this slab and the one before: about (m - 1) / 2
+//   x m changes per step (the next slab's, from this one's), held to
+//   SPACING_CAUTION x (m / 2)^2 times that: for m = 2, 4 times the estimate,
+//   as measured; spacing 4's error grows faster than the estimate's first
+//   order, so 16 times.
+// - A ray not inside, which has seen no change: a surface met inside the
+//   slab, where a sample held for m steps errs about (m - 1) / 2 steps of the
+//   most a step adds (q_max).
+const float SPACING_CAUTION = 4.0;
+float spacing_error(uint m, bool inside_both, float per_step, float q_max) {
+    float fm = float(m);
+    return inside_both ? SPACING_CAUTION * 0.25 * fm * fm * (0.5 * (fm - 1.0) * fm) * per_step
+                       : 0.5 * (fm - 1.0) * q_max;
+}
+
 void main() {
     tree = tree_block;
     RenderParams p = params;
@@ -813,14 +830,14 @@ void main() {
     // interpolant, without normalisation, ramps over a whole support at a
     // free surface, and the estimate left 3.5 % of free-surface-sph's
     // covered pixels off by more than 3 % (STABILITY.md): every step there.)
-    const float SPACING_CAUTION = 4.0;
     bool adaptive = mode == 0u && cfg.tolerance.w > 0.0 && SLICES > 1u && INTERPOLANT == 0u;
+    // The most one step adds to a ray (tc_params), for spacing_error.
+    float q_max = uintBitsToFloat(cfg.mode.w);
     // A ray's first slab: it has not met the fluid, so the prior of a ray
     // not inside alone decides (the slab loop's rule, below).
-    if (adaptive && pc.pass == 0u) {
-        float q_max = uintBitsToFloat(cfg.mode.w);
-        next_spacing = 1.5 * q_max <= cfg.tolerance.w ? 4u : 0.5 * q_max <= cfg.tolerance.w ? 2u : 1u;
-    }
+    if (adaptive && pc.pass == 0u)
+        next_spacing = spacing_error(4u, false, 0.0, q_max) <= cfg.tolerance.w ? 4u
+                     : spacing_error(2u, false, 0.0, q_max) <= cfg.tolerance.w ? 2u : 1u;
     // A subgroup none of whose rays meets the particles' bounds has nothing to
     // do in DVR (which never waits for another subgroup): the frame's start
     // cleared its pixels and left its rays' state finished. Far cameras leave
@@ -1100,13 +1117,7 @@ void main() {
         // (tolerance.w), and the next slab is spaced where every ray's
         // budget allows it.
         if (adaptive) {
-            // Spacing m (2 or 4) errs about (m - 1) / 2 x m changes per step
-            // (the next slab's, from this one's), and is held to
-            // SPACING_CAUTION x (m / 2)^2 times that: for m = 2, 4 times the
-            // estimate, as measured; spacing 4's error grows faster than the
-            // estimate's first order, so 16 times.
             bool fits2 = true, fits4 = true;
-            float q_max = uintBitsToFloat(cfg.mode.w);
             [[unroll]] for (uint r = 0u; r < RAYS_PER_LANE; ++r) {
                 float change = float(SLICES) / float(SLICES - 1u) * slab_change[r];
                 float per_step = change / float(gap);
@@ -1123,13 +1134,8 @@ void main() {
                 // times 1.08 %, 4 times 0.66 %: ARCHITECTURE.md.)
                 bool counts = writes[r] && !done[r];
                 bool in_both = inside[r] && was_inside[r];
-                // A ray not inside may be spaced where a surface met inside
-                // the slab would fit: a sample held for m steps there errs
-                // about (m - 1) / 2 steps of the most a step adds (q_max).
-                float err2 = in_both ? SPACING_CAUTION * per_step : 0.5 * q_max;
-                float err4 = in_both ? 4.0 * SPACING_CAUTION * 6.0 * per_step : 1.5 * q_max;
-                fits2 = fits2 && (!counts || err_spent[r] + err2 <= cfg.tolerance.w);
-                fits4 = fits4 && (!counts || err_spent[r] + err4 <= cfg.tolerance.w);
+                fits2 = fits2 && (!counts || err_spent[r] + spacing_error(2u, in_both, per_step, q_max) <= cfg.tolerance.w);
+                fits4 = fits4 && (!counts || err_spent[r] + spacing_error(4u, in_both, per_step, q_max) <= cfg.tolerance.w);
             }
             // (Spacing 8 was tried and not kept: a slab's box is as deep as
             // its samples span, so the particles read per step hardly

@@ -983,6 +983,8 @@ void main() {
         skip_rounds = resume_mid ? skip_rounds : 0u;
         pass_spent = spent + lane_cost;
         if (!resume_mid) work_samples += bitCount(own_live);
+        // (A slab resumed mid-way was counted in the pass that began it.)
+        bool resumed = resume_mid;
         resume_mid = false;
 
         // Field reconstruction over sub-boxes: the subgroup's whole slab when
@@ -998,9 +1000,9 @@ void main() {
             while (target_level < leaf_depth && !lod_within_tolerance(cfg, lane_cost) && ++refine < 32u) ++target_level;
         }
         // Reported: a coarser level is an approximation (STABILITY.md gives its error).
-        if (LEVEL_OF_DETAIL && target_level < leaf_depth && subgroup_in_image && !resume_mid && subgroupElect()) atomicAdd(flags.lod_slabs, 1u);
-        if (gap > 1u && subgroup_in_image && subgroupElect()) atomicAdd(flags.spaced_slabs, 1u);
-        if (!resume_mid && (target_level < leaf_depth || gap > 1u)) work_coarse += bitCount(own_live);
+        if (LEVEL_OF_DETAIL && target_level < leaf_depth && subgroup_in_image && !resumed && subgroupElect()) atomicAdd(flags.lod_slabs, 1u);
+        if (gap > 1u && subgroup_in_image && !resumed && subgroupElect()) atomicAdd(flags.spaced_slabs, 1u);
+        if (!resumed && (target_level < leaf_depth || gap > 1u)) work_coarse += bitCount(own_live);
         ivec3 clo, chi;
         bool whole_fits = box_fits(clo, chi);
         bool per_ray = !NODE_CACHE || !whole_fits;

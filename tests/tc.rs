@@ -1064,3 +1064,83 @@ fn orthographic_views_match_the_reference() {
     }
     common::assert_validation_clean(&ctx);
 }
+
+/// The largest jump of `img`'s error against `truth` between neighbouring
+/// pixels that `truth` covers, across packet borders (every `stride` pixels)
+/// and inside packets.
+fn error_seam_jumps(
+    img: &topocast::render::Image,
+    truth: &topocast::render::Image,
+    stride: usize,
+) -> (f32, f32) {
+    let mut error = img.clone();
+    for (e, t) in error.pixels.iter_mut().zip(&truth.pixels) {
+        for c in 0..4 {
+            e[c] -= t[c];
+        }
+    }
+    let covered: Vec<bool> = truth.pixels.iter().map(|p| p[3] >= 0.05).collect();
+    let w = img.width as usize;
+    let (mut across, mut inside) = (0.0f32, 0.0f32);
+    for y in 0..img.height as usize {
+        for x in 0..w {
+            for (nx, ny, border) in [
+                (x + 1, y, (x + 1) % stride == 0),
+                (x, y + 1, (y + 1) % stride == 0),
+            ] {
+                if nx >= w
+                    || ny >= img.height as usize
+                    || !covered[y * w + x]
+                    || !covered[ny * w + nx]
+                {
+                    continue;
+                }
+                let (a, b) = (error.pixels[y * w + x], error.pixels[ny * w + nx]);
+                let j = (0..4).map(|c| (a[c] - b[c]).abs()).fold(0.0f32, f32::max);
+                if border {
+                    across = across.max(j)
+                } else {
+                    inside = inside.max(j)
+                }
+            }
+        }
+    }
+    (across, inside)
+}
+
+#[test]
+fn no_seam_where_lod_levels_change() {
+    // On a smooth field, slabs side by side may read different levels: the
+    // footprint rule alone (tolerance infinity) changes the level with
+    // distance across the view. LOD's error must not jump across a packet
+    // border by more than a display level beyond what it does inside.
+    // (Packets that alternate levels, a test of this test, jump 0.27 against
+    // 0.20. A loose tolerance refines some slabs' boxes and not their
+    // neighbours', and leaves a seam this test would refuse: at 96 px, bias 2,
+    // tolerance 0.3 the error jumps 0.1264 across against 0.1223 inside.)
+    let ctx = common::gpu();
+    let tc = TcRenderer::new(&ctx).unwrap();
+    let (set, q, camera) = lattice(|p| p[0] / 0.95);
+    let tf = topocast::TransferFunction::preset("viridis", [0.0, 1.0]).unwrap();
+    for (size, lod_bias, tolerance) in [(48, 0.0, f32::INFINITY), (96, 1.0, f32::INFINITY)] {
+        let settings = RenderSettings::for_particles(&set, camera, tf.clone(), size, size);
+        let switches = TcSwitches {
+            lod_bias,
+            tolerance,
+            ..TcSwitches::default()
+        };
+        let (img, report) = tc.render(&ctx, &set, &q, &settings, &switches).unwrap();
+        let work = report.work.unwrap();
+        assert!(
+            work.coarse_samples > 0 && work.coarse_samples < work.samples,
+            "{size} px, tolerance {tolerance}: some slabs coarser, some at the leaves: {work:?}"
+        );
+        let (cpu, _) = reference::render(&set, &q, &settings).unwrap();
+        let (across, inside) = error_seam_jumps(&img, &cpu, tc.shape.edge as usize);
+        assert!(
+            across <= inside + 1.0 / 255.0,
+            "{size} px, tolerance {tolerance}: LOD's error jumps {across} across packet borders, {inside} inside"
+        );
+    }
+    common::assert_validation_clean(&ctx);
+}

@@ -1264,6 +1264,7 @@ fn render_loaded(args: &RenderArgs, loaded: Loaded, out: Option<PathBuf>) -> Res
         mode: settings.mode,
         iso_value: (settings.mode != RenderMode::Dvr).then_some(settings.iso_value),
         rays_per_invocation: report.rays_per_invocation,
+        passes: report.passes,
         timing_source: if args.method == Method::Reference {
             "CPU wall clock".into()
         } else {

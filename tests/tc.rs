@@ -175,6 +175,12 @@ fn a_slab_too_large_for_one_pass_pauses_and_stays_exact() {
             "{label}: no slab paused {:?}",
             report.fallbacks
         );
+        // (A paused slab goes on in the next pass, and the report counts it.)
+        assert!(
+            report.passes.is_some_and(|p| p >= 2),
+            "{label}: {:?} passes",
+            report.passes
+        );
         assert!(
             report.fallbacks.iter().all(|f| !f.contains("may be wrong")),
             "{label}: {:?}",

@@ -291,6 +291,7 @@ impl BasicRenderer {
             fallbacks: basic_fallbacks(&flags, settings, passes),
             work: Some(super::Work::from_flags(&flags)),
             rays_per_invocation: None,
+            passes: Some(passes),
         };
         if image.has_non_finite() {
             return Err(Error::Unsupported(

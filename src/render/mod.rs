@@ -443,6 +443,12 @@ pub struct RenderReport {
     /// tc: rays each invocation of the cast carried.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rays_per_invocation: Option<u32>,
+    /// GPU methods: dispatches the cast took. Each pass runs what the one
+    /// before left unfinished (tc's packets, basic's rays; one stops once it
+    /// has spent [`PASS_BUDGET`]), so passes beyond the first measure how far
+    /// the costliest packets run past the others.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub passes: Option<u32>,
 }
 
 /// Indices of the work counters in `Flags::work_lo`/`work_hi`

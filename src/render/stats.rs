@@ -51,6 +51,10 @@ pub struct RenderStats {
     /// tc: rays each invocation of the cast carried.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rays_per_invocation: Option<u32>,
+    /// GPU methods: dispatches the cast took (passes beyond the first run
+    /// only what the pass before left unfinished).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub passes: Option<u32>,
     /// Where the times come from: GPU timestamps or CPU wall clock.
     pub timing_source: String,
     /// Stage times in milliseconds.

@@ -1039,7 +1039,14 @@ impl TcRenderer {
                 Ok(())
             },
         )?;
-        stages.push(("passes".into(), passes as f64));
+        // The passes that ran packets: pass p + 1 runs the packets pass p
+        // left, so they end after the first pass that left none.
+        let left: Vec<[u32; 4]> = ctx.read_pod(&target.unfinished, passes as usize)?;
+        let ran = left
+            .iter()
+            .position(|l| l[0] == 0)
+            .map_or(passes, |p| p as u32 + 1);
+        stages.push(("passes".into(), ran as f64));
         Ok(stages)
     }
 
@@ -1239,6 +1246,7 @@ impl TcRenderer {
             false,
             &mut |_, _| {},
         )?;
+        let passes = super::stats::stage_ms(&stages, "passes") as u32;
         stages.retain(|(n, _)| n != "passes");
         let build_ms: f64 = built
             .timings_ms
@@ -1256,6 +1264,7 @@ impl TcRenderer {
             rays_per_invocation: Some(
                 self.rays_per_invocation(ctx, settings.width as u64 * settings.height as u64),
             ),
+            passes: Some(passes),
             ..Default::default()
         };
         report.fallbacks = super::flag_fallbacks(&flags, settings);

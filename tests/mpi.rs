@@ -69,7 +69,18 @@ fn read_npy(path: &Path) -> Vec<f32> {
 
 /// `topocast render` of `subject` on `ranks` ranks (1: no mpirun).
 fn render(bin: &Path, subject: &[&str], ranks: usize, name: &str) -> Run {
-    let dir = std::env::temp_dir().join(format!("topocast-mpi-{}", std::process::id()));
+    // One folder per subject: the tests run in parallel threads of one
+    // process, and two subjects' runs of the same name ("one", "ranks2")
+    // would write the same files.
+    let subject_name: String = subject
+        .join("-")
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+        .collect();
+    let dir = std::env::temp_dir().join(format!(
+        "topocast-mpi-{}-{subject_name}",
+        std::process::id()
+    ));
     std::fs::create_dir_all(&dir).unwrap();
     let (png, npy, json) = (
         dir.join(format!("{name}.png")),

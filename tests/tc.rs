@@ -1073,7 +1073,7 @@ fn orthographic_views_match_the_reference() {
 
 /// The largest jump of `img`'s error against `truth` between neighbouring
 /// pixels that `truth` covers, across packet borders (every `stride` pixels)
-/// and inside packets.
+/// and inside packets ([`seam_jumps`] of the error image).
 fn error_seam_jumps(
     img: &topocast::render::Image,
     truth: &topocast::render::Image,
@@ -1081,36 +1081,14 @@ fn error_seam_jumps(
 ) -> (f32, f32) {
     let mut error = img.clone();
     for (e, t) in error.pixels.iter_mut().zip(&truth.pixels) {
-        for c in 0..4 {
-            e[c] -= t[c];
-        }
+        // (Pixels the truth leaves empty drop out: NaN, refused below.)
+        *e = if t[3] >= 0.05 {
+            std::array::from_fn(|c| e[c] - t[c])
+        } else {
+            [f32::NAN; 4]
+        };
     }
-    let covered: Vec<bool> = truth.pixels.iter().map(|p| p[3] >= 0.05).collect();
-    let w = img.width as usize;
-    let (mut across, mut inside) = (0.0f32, 0.0f32);
-    for y in 0..img.height as usize {
-        for x in 0..w {
-            for (nx, ny, border) in [
-                (x + 1, y, (x + 1) % stride == 0),
-                (x, y + 1, (y + 1) % stride == 0),
-            ] {
-                if nx >= w
-                    || ny >= img.height as usize
-                    || !covered[y * w + x]
-                    || !covered[ny * w + nx]
-                {
-                    continue;
-                }
-                let (a, b) = (error.pixels[y * w + x], error.pixels[ny * w + nx]);
-                let j = (0..4).map(|c| (a[c] - b[c]).abs()).fold(0.0f32, f32::max);
-                if border {
-                    across = across.max(j)
-                } else {
-                    inside = inside.max(j)
-                }
-            }
-        }
-    }
+    let (across, inside, _) = seam_jumps(&error, stride, |a, b| !a[0].is_nan() && !b[0].is_nan());
     (across, inside)
 }
 

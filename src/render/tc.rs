@@ -1007,6 +1007,9 @@ impl TcRenderer {
             Ok(())
         })?;
         let mut stages = timer.read()?;
+        // The passes that ran packets: pass p + 1 runs the packets pass p
+        // left, so they end after the first pass that left none.
+        let mut ran = None;
         let passes = super::finish_passes(
             "the tc raycast",
             "use a larger step or a smaller image",
@@ -1014,9 +1017,22 @@ impl TcRenderer {
             PASSES_PER_SUBMIT,
             MAX_PASSES,
             |pass| {
-                // The pass's count: the x of its indirect command.
-                let last = ctx.read_buffer(&target.unfinished, pass as u64 * 16, 4)?;
-                Ok(bytemuck::pod_read_unaligned(&last))
+                // The counts of the submission's passes (the x of each
+                // indirect command), in one readback; the last one's decides.
+                let first = pass + 1 - PASSES_PER_SUBMIT;
+                let bytes = ctx.read_buffer(
+                    &target.unfinished,
+                    first as u64 * 16,
+                    PASSES_PER_SUBMIT as u64 * 16,
+                )?;
+                let left: Vec<[u32; 4]> = bytemuck::pod_collect_to_vec(&bytes);
+                if ran.is_none() {
+                    ran = left
+                        .iter()
+                        .position(|l| l[0] == 0)
+                        .map(|p| first + p as u32 + 1);
+                }
+                Ok(left.last().map_or(0, |l| l[0]))
             },
             |first| {
                 ctx.submit_and_wait("tc passes", |cmd| {
@@ -1039,14 +1055,7 @@ impl TcRenderer {
                 Ok(())
             },
         )?;
-        // The passes that ran packets: pass p + 1 runs the packets pass p
-        // left, so they end after the first pass that left none.
-        let left: Vec<[u32; 4]> = ctx.read_pod(&target.unfinished, passes as usize)?;
-        let ran = left
-            .iter()
-            .position(|l| l[0] == 0)
-            .map_or(passes, |p| p as u32 + 1);
-        stages.push(("passes".into(), ran as f64));
+        stages.push(("passes".into(), ran.unwrap_or(passes) as f64));
         Ok(stages)
     }
 

@@ -308,7 +308,7 @@ fn commit() -> String {
 const LOD_BIASES: [f32; 3] = [1.0, 2.0, 3.0];
 const STEP_FACTORS: [f32; 3] = [0.5, 2.0, 4.0];
 /// The error tolerances of the trade-off sweep's curve.
-pub const TOLERANCES: [f32; 8] = [0.0, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 1.0];
+pub const TOLERANCES: [f32; 10] = [0.0, 0.005, 0.01, 0.02, 0.05, 0.07, 0.1, 0.2, 0.5, 1.0];
 pub const SCALING_PARTICLES: [usize; 5] = [10_000, 30_000, 100_000, 300_000, 1_000_000];
 pub const SCALING_SIZES: [(u32, u32); 4] = [(256, 256), (640, 480), (1280, 720), (1920, 1080)];
 pub const SLAB_EDGES: [u32; 3] = [4, 8, 16];

@@ -50,6 +50,15 @@ pub struct TcSwitches {
 /// (BENCHMARKS.md, STABILITY.md).
 pub const DEFAULT_TOLERANCE: f32 = 0.02;
 
+/// Levels coarser than the footprint rule (and `lod_bias`) at which a slab's
+/// level search starts when a finite tolerance checks it: the check then
+/// refines level by level down to the first that passes, so a loose tolerance
+/// reads as coarse as `--lod-bias 3` where the field allows it. A tight one
+/// reads what it read from the footprint rule's level: a coarser level's
+/// LOD particles stand for the values of a finer one's together, so its
+/// value check fails wherever the finer one's does.
+pub const LOD_SEARCH_COARSER: f32 = 3.0;
+
 impl Default for TcSwitches {
     fn default() -> Self {
         TcSwitches {
@@ -64,6 +73,13 @@ impl Default for TcSwitches {
 }
 
 impl TcSwitches {
+    /// The level bias a slab starts its level search at: `lod_bias`, plus
+    /// [`LOD_SEARCH_COARSER`] where a finite tolerance refines it.
+    pub fn search_bias(&self) -> f32 {
+        let checked = self.lod && self.tolerance > 0.0 && self.tolerance.is_finite();
+        self.lod_bias + if checked { LOD_SEARCH_COARSER } else { 0.0 }
+    }
+
     /// Every mechanism on, no approximation: no LOD, every step sampled
     /// (`--tolerance 0`). The image matches the reference to f32 rounding.
     pub fn exact() -> Self {
@@ -546,7 +562,8 @@ pub fn tolerance_refuses_lod(
 
 /// Whether LOD provably cannot engage for these particles and this camera:
 /// no slab's footprint (SLAB_EDGE rays wide at the farthest corner of the
-/// particles' box, or SLICES samples deep) is larger than a leaf, so every
+/// particles' box, or SLICES samples deep), scaled by the level search's
+/// start ([`TcSwitches::search_bias`]), is larger than a leaf, so every
 /// slab's LOD level is the leaf level.
 /// The LOD variant would then render exactly what the variant without LOD
 /// renders, only paying for its LOD code (which a CPU driver runs masked).
@@ -585,7 +602,7 @@ pub fn lod_cannot_engage(
     let lateral = shape.edge as f64 * basis.pixel_footprint(far, settings.height);
     let depth = shape.slices as f64 * settings.step as f64;
     let slab = lateral.max(depth);
-    let want = slab * 2f64.powf(switches.lod_bias as f64);
+    let want = slab * 2f64.powf(switches.search_bias() as f64);
     // A margin for f32 rounding in the shader's comparison.
     (leaf_edge as f64) > 1.01 * want
 }
@@ -774,7 +791,7 @@ impl TcRenderer {
                 max_step_contribution(settings).to_bits(),
             ],
             lod: [
-                switches.lod_bias,
+                switches.search_bias(),
                 settings.iso_value,
                 settings.iso_opacity,
                 pixel as f32,

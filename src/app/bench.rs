@@ -126,7 +126,7 @@ pub struct Measured {
     pub error: ImageError,
     pub memory_bytes: u64,
     pub fallbacks: Vec<String>,
-    /// The GPU cast's work counters (last timed frame).
+    /// The GPU cast's work counters (first frame; frames are deterministic).
     pub work: Option<crate::render::Work>,
 }
 
@@ -535,45 +535,98 @@ impl Bench<'_> {
         runs: usize,
         truth: &Image,
     ) -> Result<Measured> {
+        let points = [(switches.clone(), settings.clone())];
+        let mut m = self.tc_interleaved(tc, s, built, target, &points, runs, truth)?;
+        Ok(m.remove(0))
+    }
+
+    /// tc at several settings of one scene and camera, their frames taken
+    /// in turn (each round renders every setting once): the host's load
+    /// drifts over a run, and rounds give every setting the same share of
+    /// it, so their times compare as ratios taken together. Frames are
+    /// deterministic, so each setting's image and counters are read after
+    /// its first frame.
+    fn tc_interleaved(
+        &mut self,
+        tc: Option<&TcRenderer>,
+        s: &Subject,
+        built: &BuiltOctree,
+        target: &TcTarget,
+        points: &[(TcSwitches, RenderSettings)],
+        runs: usize,
+        truth: &Image,
+    ) -> Result<Vec<Measured>> {
         let ctx = self.ctx;
         let tc = tc.unwrap_or(&self.tc);
-        self.progress
-            .set_message(format!("{}: {}", s.name, switches.label()));
-        let lod_idle =
-            lod_cannot_engage(
-                &s.particles,
-                settings,
-                switches,
-                tc.shape,
-                leaf_edge(&built.stats),
-            ) || crate::render::tc::tolerance_refuses_lod(ctx, &built.tree, settings, switches)?;
-        let timer = &mut self.timer;
-        let (build, cast, total) = timed_runs(self.options.warmup, runs, &self.progress, || {
-            tc.render_frame(
-                ctx,
-                &built.particles,
-                &built.tree,
-                target,
-                settings,
-                switches,
-                lod_idle,
-                timer,
+        let mut idle = Vec::with_capacity(points.len());
+        for (switches, settings) in points {
+            idle.push(
+                lod_cannot_engage(
+                    &s.particles,
+                    settings,
+                    switches,
+                    tc.shape,
+                    leaf_edge(&built.stats),
+                ) || crate::render::tc::tolerance_refuses_lod(
+                    ctx,
+                    &built.tree,
+                    settings,
+                    switches,
+                )?,
+            );
+        }
+        let warmup = self.options.warmup;
+        let mut times = vec![(Vec::new(), Vec::new(), Vec::new()); points.len()];
+        let mut seen = Vec::with_capacity(points.len());
+        for run in 0..warmup + runs {
+            for (i, (switches, settings)) in points.iter().enumerate() {
+                self.progress
+                    .set_message(format!("{}: {}", s.name, switches.label()));
+                let t = tc.render_frame(
+                    ctx,
+                    &built.particles,
+                    &built.tree,
+                    target,
+                    settings,
+                    switches,
+                    idle[i],
+                    &mut self.timer,
+                )?;
+                if run == 0 {
+                    let image = target.frame.read_image(ctx)?;
+                    let flags = target.frame.read_flags(ctx)?;
+                    seen.push((metrics::compare(&image, truth)?, flags));
+                }
+                if run >= warmup {
+                    let get = |k: &str| stage_ms(&t, k);
+                    let (build, cast, total) = &mut times[i];
+                    build.push(get("build"));
+                    cast.push(get("cast"));
+                    total.push(get("build") + get("cast"));
+                }
+                self.progress.inc(1);
+            }
+        }
+        let memory_bytes = built.particles.bytes() + built.tree.bytes() + target.bytes();
+        Ok(points
+            .iter()
+            .zip(times)
+            .zip(seen)
+            .map(
+                |(((switches, settings), (build, cast, total)), (error, flags))| Measured {
+                    method: switches.label(),
+                    runs,
+                    timing_source: "GPU timestamps".into(),
+                    build: Spread::of(&build),
+                    cast: Spread::of(&cast),
+                    total: Spread::of(&total),
+                    error,
+                    memory_bytes,
+                    fallbacks: crate::render::flag_fallbacks(&flags, settings),
+                    work: Some(crate::render::Work::from_flags(&flags)),
+                },
             )
-        })?;
-        let image = target.frame.read_image(ctx)?;
-        let flags = target.frame.read_flags(ctx)?;
-        Ok(Measured {
-            method: switches.label(),
-            runs,
-            timing_source: "GPU timestamps".into(),
-            build,
-            cast,
-            total,
-            error: metrics::compare(&image, truth)?,
-            memory_bytes: built.particles.bytes() + built.tree.bytes() + target.bytes(),
-            fallbacks: crate::render::flag_fallbacks(&flags, settings),
-            work: Some(crate::render::Work::from_flags(&flags)),
-        })
+            .collect())
     }
 
     fn build(&self, s: &Subject) -> Result<BuiltOctree> {
@@ -682,15 +735,13 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
                 let m = bench.basic(&s, &settings, runs, &truth)?;
                 rows.push(BenchRow::new(&s.name, distance, n, m));
             }
-            for column in TcSwitches::table1() {
-                // (`--methods` names the columns; the tolerance is the run's.)
-                if !options.runs_method(&column.label()) {
-                    continue;
-                }
-                let switches = options.grid_switches(column);
-                let m = bench.tc(
-                    None, &s, &built, &target, &settings, &switches, runs, &truth,
-                )?;
+            // (`--methods` names the columns; the tolerance is the run's.)
+            let columns: Vec<_> = TcSwitches::table1()
+                .into_iter()
+                .filter(|column| options.runs_method(&column.label()))
+                .map(|column| (options.grid_switches(column), settings.clone()))
+                .collect();
+            for m in bench.tc_interleaved(None, &s, &built, &target, &columns, runs, &truth)? {
                 rows.push(BenchRow::new(&s.name, distance, n, m));
             }
             if distance != options.camera_distances[0] {
@@ -729,19 +780,18 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
                         .map(|&f| ("step", f, TcSwitches::exact(), settings.step * f))
                         .collect(),
                 ];
-                for (series, setting, switches, step) in swept.into_iter().flatten() {
-                    let mut swept_settings = settings.clone();
-                    swept_settings.step = step;
-                    let m = bench.tc(
-                        None,
-                        &s,
-                        &built,
-                        &target,
-                        &swept_settings,
-                        &switches,
-                        runs,
-                        &truth,
-                    )?;
+                let swept: Vec<_> = swept.into_iter().flatten().collect();
+                let points: Vec<_> = swept
+                    .iter()
+                    .map(|&(_, _, switches, step)| {
+                        let mut swept_settings = settings.clone();
+                        swept_settings.step = step;
+                        (switches, swept_settings)
+                    })
+                    .collect();
+                let measured =
+                    bench.tc_interleaved(None, &s, &built, &target, &points, runs, &truth)?;
+                for ((series, setting, _, _), m) in swept.into_iter().zip(measured) {
                     tradeoff.push(SweepPoint {
                         scene: s.name.clone(),
                         series: series.into(),

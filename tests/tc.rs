@@ -1097,16 +1097,24 @@ fn no_seam_where_lod_levels_change() {
     // On a smooth field, slabs side by side may read different levels: the
     // footprint rule alone (tolerance infinity) changes the level with
     // distance across the view. LOD's error must not jump across a packet
-    // border by more than a display level beyond what it does inside.
+    // border by more than a display level beyond what it does inside. The
+    // default tolerance reads no LOD here but spaces samples, subgroup by
+    // subgroup: its error must not jump either.
     // (Packets that alternate levels, a test of this test, jump 0.27 against
-    // 0.20. A loose tolerance refines some slabs' boxes and not their
-    // neighbours', and leaves a seam this test would refuse: at 96 px, bias 2,
-    // tolerance 0.3 the error jumps 0.1264 across against 0.1223 inside.)
+    // 0.20. A loose tolerance spaces some subgroups' slabs 4 steps apart and
+    // their neighbours' 2, and leaves a seam this test would refuse: at 96
+    // px, tolerance 0.3 or 0.5, the error jumps 0.1264 across against 0.1223
+    // inside; tolerance 1 reads LOD everywhere and jumps 0.119 against 0.209.)
     let ctx = common::gpu();
     let tc = TcRenderer::new(&ctx).unwrap();
     let (set, q, camera) = lattice(|p| p[0] / 0.95);
     let tf = topocast::TransferFunction::preset("viridis", [0.0, 1.0]).unwrap();
-    for (size, lod_bias, tolerance) in [(48, 0.0, f32::INFINITY), (96, 1.0, f32::INFINITY)] {
+    let cases = [
+        (48, 0.0, f32::INFINITY),
+        (96, 1.0, f32::INFINITY),
+        (96, 0.0, topocast::render::tc::DEFAULT_TOLERANCE),
+    ];
+    for (size, lod_bias, tolerance) in cases {
         let settings = RenderSettings::for_particles(&set, camera, tf.clone(), size, size);
         let switches = TcSwitches {
             lod_bias,

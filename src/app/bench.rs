@@ -300,6 +300,12 @@ fn timed_runs(
     Ok((Spread::of(&build), Spread::of(&cast), Spread::of(&total)))
 }
 
+/// An f32 setting as the f64 of its shortest decimal (0.07, not
+/// 0.07000000298023224), for the JSON and the chart's labels.
+fn decimal(x: f32) -> f64 {
+    x.to_string().parse().unwrap_or(x as f64)
+}
+
 /// The commit the binary was built from (build.rs; "-dirty" with uncommitted changes).
 fn commit() -> String {
     env!("TOPOCAST_COMMIT").to_string()
@@ -795,7 +801,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
                     tradeoff.push(SweepPoint {
                         scene: s.name.clone(),
                         series: series.into(),
-                        setting: setting as f64,
+                        setting: decimal(setting),
                         method: if series == "step" {
                             format!("tc, step x{setting}")
                         } else {

@@ -320,10 +320,11 @@ struct TcArgs {
     /// colour and opacity (0-1). A slab samples every 2nd or 4th step where
     /// the change of the ray's samples predicts an error within what is left
     /// of E (a ray not yet in the fluid: where a surface met in the slab
-    /// would fit), and reads a level's LOD particles only where its nodes are filled
-    /// to at least 1 - E and each stands for values within E x the transfer
-    /// function's domain. 0 is exact (as --no-lod); inf is the paper's
-    /// footprint rule alone, every step sampled.
+    /// would fit), and reads the coarsest level, from 3 coarser than the
+    /// footprint rule down to the leaves, whose nodes are filled to at least
+    /// 1 - E and whose LOD particles each stand for values within E x the
+    /// transfer function's domain. 0 is exact (as --no-lod); inf is the
+    /// paper's footprint rule alone, every step sampled.
     #[arg(long, value_name = "E", default_value_t = topocast::render::tc::DEFAULT_TOLERANCE, value_parser = parse_tolerance, allow_hyphen_values = true)]
     tolerance: f32,
 }

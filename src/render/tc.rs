@@ -34,11 +34,12 @@ pub struct TcSwitches {
     /// The error tc's approximations may add to a pixel's colour and opacity
     /// (0-1; ARCHITECTURE.md). Adaptive spacing (DVR): a slab samples every
     /// second step where the change of each ray's samples predicts an error
-    /// within what is left of this budget. LOD: a slab reads a level's LOD
-    /// particles only where its corner nodes of that level exist and are
+    /// within what is left of this budget. LOD: a slab reads the coarsest
+    /// level, from [`LOD_SEARCH_COARSER`] levels coarser than the footprint
+    /// rule down to the leaves, whose corner nodes exist and are
     /// filled to at least 1 - `tolerance`, and every LOD particle they list
     /// stands for values within `tolerance` x the domain's width and comes
-    /// from a node as full; elsewhere a finer level, down to the leaves. 0 is
+    /// from a node as full (the leaves where none passes). 0 is
     /// exact (as `lod: false`; so is a negative value or NaN); infinity is
     /// the paper's footprint rule alone, every step sampled.
     pub tolerance: f32,

@@ -525,13 +525,15 @@ pub fn specialization_with_kernel(
 }
 
 /// Whether the error tolerance refuses LOD on every slab of this built
-/// tree, read from its LOD buffers: no node has a near fill of at least
-/// 1 - E, or no LOD particle both stands for values within E x the
-/// transfer function's domain and comes from a node that full. Each is
-/// needed wherever a slab reads a level's LOD particles
-/// (`lod_within_tolerance` in raycast/tc.comp), so where either is missing
-/// the variant without LOD renders the same image and skips the check each
-/// slab would make and fail. False where no tolerance is set (the footprint
+/// tree, read from its node array and LOD buffers: no node passes the part
+/// of the slab check (`lod_within_tolerance` in raycast/tc.comp) that is
+/// its own. That part: an internal node with a near fill of at least
+/// 1 - E, at most 64 LOD particles listed, each from a node at least that
+/// full, their value ranges together within E x the transfer function's
+/// domain. A slab reads a level only where every corner node of its box
+/// passes it, so where no node does the variant without LOD renders the
+/// same image and skips the checks each slab would make and fail (at every
+/// level of its search). False where no tolerance is set (the footprint
 /// rule alone) or LOD is off.
 pub fn tolerance_refuses_lod(
     ctx: &Context,
@@ -543,22 +545,50 @@ pub fn tolerance_refuses_lod(
     if !switches.lod || !(e > 0.0 && e.is_finite()) {
         return Ok(false);
     }
-    let internal = tree.read_counters(ctx)?[octree::counter::INTERNAL] as usize;
-    let internal = internal.min(tree.capacities.internal as usize);
+    let counters = tree.read_counters(ctx)?;
+    let internal =
+        (counters[octree::counter::INTERNAL] as usize).min(tree.capacities.internal as usize);
     if internal == 0 {
         return Ok(true);
     }
+    let nodes = (counters[octree::counter::NODES] as usize).min(1 + 8 * internal);
+    let lod_entries =
+        (counters[octree::counter::LOD_ENTRIES] as usize).min(tree.capacities.lod_entries as usize);
+    let node_array: Vec<crate::gpu::types::OctreeNode> = ctx.read_pod(&tree.nodes, nodes)?;
     let fill: Vec<[f32; 2]> = ctx.read_pod(&tree.lod_fill, internal)?;
     let range: Vec<[f32; 2]> = ctx.read_pod(&tree.lod_range, internal)?;
+    let entries: Vec<u32> = ctx.read_pod(&tree.lod_entry_values, lod_entries)?;
     // The shader's thresholds (tc_params: tolerance.x and .y), in f32.
     let [lo, hi] = settings.transfer.domain;
     let (widest, least_fill) = (e * (hi - lo).abs(), 1.0 - e);
-    let full_node = fill.iter().any(|f| f[1] >= least_fill);
-    let narrow_particle = fill
-        .iter()
-        .zip(&range)
-        .any(|(f, r)| f[0] >= least_fill && r[1] - r[0] <= widest);
-    Ok(!(full_node && narrow_particle))
+    let passes = |n: &crate::gpu::types::OctreeNode| -> bool {
+        if n.first_child == octree::NONE {
+            return false;
+        }
+        let near = fill
+            .get(((n.first_child - 1) / 8) as usize)
+            .map_or(0.0, |f| f[1]);
+        if !(near >= least_fill) || n.lod_count > 64 {
+            return false;
+        }
+        let (start, count) = (n.lod_start as usize, n.lod_count as usize);
+        let Some(list) = entries.get(start..start + count) else {
+            return false;
+        };
+        let mut reach = [f32::MAX, f32::MIN];
+        for &v in list {
+            let j = (v & !octree::HOME_FLAG) as usize;
+            let (Some(f), Some(r)) = (fill.get(j), range.get(j)) else {
+                return false;
+            };
+            if !(f[0] >= least_fill) {
+                return false;
+            }
+            reach = [reach[0].min(r[0]), reach[1].max(r[1])];
+        }
+        list.is_empty() || reach[1] - reach[0] <= widest
+    };
+    Ok(!node_array.iter().any(passes))
 }
 
 /// Whether LOD provably cannot engage for these particles and this camera:

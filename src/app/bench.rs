@@ -541,7 +541,7 @@ impl Bench<'_> {
         runs: usize,
         truth: &Image,
     ) -> Result<Measured> {
-        let points = [(switches.clone(), settings.clone())];
+        let points = [(*switches, settings.clone())];
         let mut m = self.tc_interleaved(tc, s, built, target, &points, runs, truth)?;
         Ok(m.remove(0))
     }
@@ -552,6 +552,7 @@ impl Bench<'_> {
     /// it, so their times compare as ratios taken together. Frames are
     /// deterministic, so each setting's image and counters are read after
     /// its first frame.
+    #[allow(clippy::too_many_arguments)]
     fn tc_interleaved(
         &mut self,
         tc: Option<&TcRenderer>,

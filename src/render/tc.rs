@@ -74,11 +74,21 @@ impl Default for TcSwitches {
 }
 
 impl TcSwitches {
+    /// Whether the tolerance checks LOD slab by slab: LOD on and a finite
+    /// tolerance above 0 (0 is exact, infinity the footprint rule alone).
+    pub fn tolerance_checks_lod(&self) -> bool {
+        self.lod && self.tolerance > 0.0 && self.tolerance.is_finite()
+    }
+
     /// The level bias a slab starts its level search at: `lod_bias`, plus
     /// [`LOD_SEARCH_COARSER`] where a finite tolerance refines it.
     pub fn search_bias(&self) -> f32 {
-        let checked = self.lod && self.tolerance > 0.0 && self.tolerance.is_finite();
-        self.lod_bias + if checked { LOD_SEARCH_COARSER } else { 0.0 }
+        self.lod_bias
+            + if self.tolerance_checks_lod() {
+                LOD_SEARCH_COARSER
+            } else {
+                0.0
+            }
     }
 
     /// Every mechanism on, no approximation: no LOD, every step sampled
@@ -541,10 +551,10 @@ pub fn tolerance_refuses_lod(
     settings: &RenderSettings,
     switches: &TcSwitches,
 ) -> Result<bool> {
-    let e = switches.tolerance;
-    if !switches.lod || !(e > 0.0 && e.is_finite()) {
+    if !switches.tolerance_checks_lod() {
         return Ok(false);
     }
+    let e = switches.tolerance;
     let counters = tree.read_counters(ctx)?;
     let internal =
         (counters[octree::counter::INTERNAL] as usize).min(tree.capacities.internal as usize);

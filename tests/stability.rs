@@ -93,6 +93,36 @@ fn every_method_in_every_regime_holds_its_bound_or_says_why() {
     common::assert_validation_clean(&ctx);
 }
 
+/// The dense leaf at full size, tc without the influence cache: the nodes over
+/// the cluster are home to its particles but hold no LOD particle, so a
+/// coarser level would drop what lies below them. The tolerance's check
+/// refuses such a node (an empty LOD list fails it), and the cell renders at
+/// the leaves within the adaptive spacing's error.
+#[test]
+fn a_node_without_lod_particles_is_never_read_as_lod() {
+    let ctx = common::gpu();
+    let report =
+        stability::run_only(&ctx, Scale::Full, 1, &["dense-leaf".to_string()], |_, _| {}).unwrap();
+    let cell = report
+        .cell("dense-leaf", "tc --no-influence-cache")
+        .unwrap();
+    assert!(
+        cell.fallbacks.iter().all(|f| !f.contains("LOD particles")),
+        "{:?}",
+        cell.fallbacks
+    );
+    let exact_tc = report.cell("dense-leaf", "tc").unwrap();
+    let (a, b) = (
+        cell.error.as_ref().unwrap(),
+        exact_tc.error.as_ref().unwrap(),
+    );
+    assert!(
+        (a.rmse - b.rmse).abs() <= 1e-6 && a.frac_covered_pixels_over_3pct == 0.0,
+        "without the influence cache {a:?}, with it {b:?}"
+    );
+    common::assert_validation_clean(&ctx);
+}
+
 /// Shepard normalisation's edge artefact (SPLASH warns of it): a constant
 /// field keeps its full value out to the last support, where the SPH
 /// interpolant falls off; and the soft edge is what topocast renders by default.

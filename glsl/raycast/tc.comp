@@ -467,7 +467,8 @@ uint distinct_corners(ivec3 clo, ivec3 chi) {
 // over their empty part; the corner nodes themselves must be as full, or a
 // full neighbour's particle would spread over their empty part. Walks the
 // corners as gather_influence does; a box that spans more than 2 nodes per
-// axis, a corner in no node of the level, or a list longer than 64, fails.
+// axis, a corner in no node of the level, or a list empty or longer than
+// 64, fails.
 // `cost`: the loop iterations spent.
 bool lod_within_tolerance(TcParams cfg, inout uint cost) {
     ivec3 clo, chi;
@@ -495,8 +496,10 @@ bool lod_within_tolerance(TcParams cfg, inout uint cost) {
         // spread over its empty part).
         bool here = n.level == target_level && n.first_child != NONE;
         ok = ok && here && texelFetch(lod_fill, int(here ? (n.first_child - 1u) / 8u : 0u)).y >= cfg.tolerance.y;
+        // A node with no LOD particle listed has nothing to stand for what
+        // lies below it: the level would drop the finer particles in reach.
         uint count = n.level == target_level ? n.lod_count : 0u;
-        ok = ok && count <= 64u;
+        ok = ok && count > 0u && count <= 64u;
         count = min(count, 64u);
         for (uint i = 0u; i < count; ++i) {
             uint j = texelFetch(lod_entry_values, int(n.lod_start + i)).x & ~HOME_FLAG;

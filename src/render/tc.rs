@@ -538,7 +538,7 @@ pub fn specialization_with_kernel(
 /// tree, read from its node array and LOD buffers: no node passes the part
 /// of the slab check (`lod_within_tolerance` in raycast/tc.comp) that is
 /// its own. That part: an internal node with a near fill of at least
-/// 1 - E, at most 64 LOD particles listed, each from a node at least that
+/// 1 - E, 1 to 64 LOD particles listed, each from a node at least that
 /// full, their value ranges together within E x the transfer function's
 /// domain. A slab reads a level only where every corner node of its box
 /// passes it, so where no node does the variant without LOD renders the
@@ -578,7 +578,7 @@ pub fn tolerance_refuses_lod(
         let near = fill
             .get(((n.first_child - 1) / 8) as usize)
             .map_or(0.0, |f| f[1]);
-        if !(near >= least_fill) || n.lod_count > 64 {
+        if !(near >= least_fill) || n.lod_count == 0 || n.lod_count > 64 {
             return false;
         }
         let (start, count) = (n.lod_start as usize, n.lod_count as usize);
@@ -596,7 +596,7 @@ pub fn tolerance_refuses_lod(
             }
             reach = [reach[0].min(r[0]), reach[1].max(r[1])];
         }
-        list.is_empty() || reach[1] - reach[0] <= widest
+        reach[1] - reach[0] <= widest
     };
     Ok(!node_array.iter().any(passes))
 }

@@ -566,21 +566,25 @@ impl Bench<'_> {
         let ctx = self.ctx;
         let tc = tc.unwrap_or(&self.tc);
         let mut idle = Vec::with_capacity(points.len());
+        // (The tree's LOD buffers, read back once for every setting that asks.)
+        let mut lod_check = None;
         for (switches, settings) in points {
-            idle.push(
-                lod_cannot_engage(
-                    &s.particles,
-                    settings,
-                    switches,
-                    tc.shape,
-                    leaf_edge(&built.stats),
-                ) || crate::render::tc::tolerance_refuses_lod(
-                    ctx,
-                    &built.tree,
-                    settings,
-                    switches,
-                )?,
+            let cannot = lod_cannot_engage(
+                &s.particles,
+                settings,
+                switches,
+                tc.shape,
+                leaf_edge(&built.stats),
             );
+            let refused = !cannot && switches.tolerance_checks_lod() && {
+                if lod_check.is_none() {
+                    lod_check = Some(crate::render::tc::LodCheck::read(ctx, &built.tree)?);
+                }
+                lod_check
+                    .as_ref()
+                    .is_some_and(|c| c.refuses(settings, switches))
+            };
+            idle.push(cannot || refused);
         }
         let warmup = self.options.warmup;
         let mut times = vec![(Vec::new(), Vec::new(), Vec::new()); points.len()];

@@ -535,16 +535,9 @@ pub fn specialization_with_kernel(
 }
 
 /// Whether the error tolerance refuses LOD on every slab of this built
-/// tree, read from its node array and LOD buffers: no node passes the part
-/// of the slab check (`lod_within_tolerance` in raycast/tc.comp) that is
-/// its own. That part: an internal node with a near fill of at least
-/// 1 - E, 1 to 64 LOD particles listed, each from a node at least that
-/// full, their value ranges together within E x the transfer function's
-/// domain. A slab reads a level only where every corner node of its box
-/// passes it, so where no node does the variant without LOD renders the
-/// same image and skips the checks each slab would make and fail (at every
-/// level of its search). False where no tolerance is set (the footprint
-/// rule alone) or LOD is off.
+/// tree: [`LodCheck::refuses`] on the tree's buffers, read back once.
+/// False where no tolerance is set (the footprint rule alone) or LOD is off
+/// (and nothing is read).
 pub fn tolerance_refuses_lod(
     ctx: &Context,
     tree: &Octree,
@@ -554,51 +547,96 @@ pub fn tolerance_refuses_lod(
     if !switches.tolerance_checks_lod() {
         return Ok(false);
     }
-    let e = switches.tolerance;
-    let counters = tree.read_counters(ctx)?;
-    let internal =
-        (counters[octree::counter::INTERNAL] as usize).min(tree.capacities.internal as usize);
-    if internal == 0 {
-        return Ok(true);
+    Ok(LodCheck::read(ctx, tree)?.refuses(settings, switches))
+}
+
+/// A built tree's node array and LOD buffers, read back to test on the host
+/// whether an error tolerance can let any slab read LOD (one read serves
+/// every tolerance and transfer domain tested on the tree).
+pub struct LodCheck {
+    nodes: Vec<crate::gpu::types::OctreeNode>,
+    /// Per internal node: (fill, near fill).
+    fill: Vec<[f32; 2]>,
+    /// Per internal node: the (min, max) of the original values in reach.
+    range: Vec<[f32; 2]>,
+    lod_entries: Vec<u32>,
+}
+
+impl LodCheck {
+    /// Reads `tree`'s buffers back (after its build has completed).
+    pub fn read(ctx: &Context, tree: &Octree) -> Result<Self> {
+        let counters = tree.read_counters(ctx)?;
+        let internal =
+            (counters[octree::counter::INTERNAL] as usize).min(tree.capacities.internal as usize);
+        if internal == 0 {
+            return Ok(Self {
+                nodes: Vec::new(),
+                fill: Vec::new(),
+                range: Vec::new(),
+                lod_entries: Vec::new(),
+            });
+        }
+        let nodes = (counters[octree::counter::NODES] as usize).min(1 + 8 * internal);
+        let lod_entries = (counters[octree::counter::LOD_ENTRIES] as usize)
+            .min(tree.capacities.lod_entries as usize);
+        Ok(Self {
+            nodes: ctx.read_pod(&tree.nodes, nodes)?,
+            fill: ctx.read_pod(&tree.lod_fill, internal)?,
+            range: ctx.read_pod(&tree.lod_range, internal)?,
+            lod_entries: ctx.read_pod(&tree.lod_entry_values, lod_entries)?,
+        })
     }
-    let nodes = (counters[octree::counter::NODES] as usize).min(1 + 8 * internal);
-    let lod_entries =
-        (counters[octree::counter::LOD_ENTRIES] as usize).min(tree.capacities.lod_entries as usize);
-    let node_array: Vec<crate::gpu::types::OctreeNode> = ctx.read_pod(&tree.nodes, nodes)?;
-    let fill: Vec<[f32; 2]> = ctx.read_pod(&tree.lod_fill, internal)?;
-    let range: Vec<[f32; 2]> = ctx.read_pod(&tree.lod_range, internal)?;
-    let entries: Vec<u32> = ctx.read_pod(&tree.lod_entry_values, lod_entries)?;
-    // The shader's thresholds (tc_params: tolerance.x and .y), in f32.
-    let [lo, hi] = settings.transfer.domain;
-    let (widest, least_fill) = (e * (hi - lo).abs(), 1.0 - e);
-    let passes = |n: &crate::gpu::types::OctreeNode| -> bool {
-        if n.first_child == octree::NONE {
+
+    /// Whether the tolerance of `switches` refuses LOD on every slab: no
+    /// node passes the part of the slab check (`lod_within_tolerance` in
+    /// raycast/tc.comp) that is its own. That part: an internal node with a
+    /// near fill of at least 1 - E, 1 to 64 LOD particles listed, each from
+    /// a node at least that full, their value ranges together within E x
+    /// the transfer function's domain. A slab reads a level only where
+    /// every corner node of its box passes it, so where no node does the
+    /// variant without LOD renders the same image and skips the checks each
+    /// slab would make and fail (at every level of its search). False where
+    /// no tolerance is set or LOD is off.
+    // (Negated comparisons on purpose: a NaN fill fails, as in the shader.)
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    pub fn refuses(&self, settings: &RenderSettings, switches: &TcSwitches) -> bool {
+        if !switches.tolerance_checks_lod() {
             return false;
         }
-        let near = fill
-            .get(((n.first_child - 1) / 8) as usize)
-            .map_or(0.0, |f| f[1]);
-        if !(near >= least_fill) || n.lod_count == 0 || n.lod_count > 64 {
-            return false;
-        }
-        let (start, count) = (n.lod_start as usize, n.lod_count as usize);
-        let Some(list) = entries.get(start..start + count) else {
-            return false;
-        };
-        let mut reach = [f32::MAX, f32::MIN];
-        for &v in list {
-            let j = (v & !octree::HOME_FLAG) as usize;
-            let (Some(f), Some(r)) = (fill.get(j), range.get(j)) else {
-                return false;
-            };
-            if !(f[0] >= least_fill) {
+        let e = switches.tolerance;
+        // The shader's thresholds (tc_params: tolerance.x and .y), in f32.
+        let [lo, hi] = settings.transfer.domain;
+        let (widest, least_fill) = (e * (hi - lo).abs(), 1.0 - e);
+        let passes = |n: &crate::gpu::types::OctreeNode| -> bool {
+            if n.first_child == octree::NONE {
                 return false;
             }
-            reach = [reach[0].min(r[0]), reach[1].max(r[1])];
-        }
-        reach[1] - reach[0] <= widest
-    };
-    Ok(!node_array.iter().any(passes))
+            let near = self
+                .fill
+                .get(((n.first_child - 1) / 8) as usize)
+                .map_or(0.0, |f| f[1]);
+            if !(near >= least_fill) || n.lod_count == 0 || n.lod_count > 64 {
+                return false;
+            }
+            let (start, count) = (n.lod_start as usize, n.lod_count as usize);
+            let Some(list) = self.lod_entries.get(start..start + count) else {
+                return false;
+            };
+            let mut reach = [f32::MAX, f32::MIN];
+            for &v in list {
+                let j = (v & !octree::HOME_FLAG) as usize;
+                let (Some(f), Some(r)) = (self.fill.get(j), self.range.get(j)) else {
+                    return false;
+                };
+                if !(f[0] >= least_fill) {
+                    return false;
+                }
+                reach = [reach[0].min(r[0]), reach[1].max(r[1])];
+            }
+            reach[1] - reach[0] <= widest
+        };
+        !self.nodes.iter().any(passes)
+    }
 }
 
 /// Whether LOD provably cannot engage for these particles and this camera:

@@ -571,6 +571,16 @@ fn bench_writes_results_table_and_both_charts() {
             .count(),
         topocast::app::bench::TOLERANCES.len()
     );
+    // Each sweep point names its image: the exact curve's end and a coarser
+    // step render different images.
+    let digest = |m: &str| {
+        tradeoff.iter().find(|p| p["method"] == m).unwrap()["image_digest"]
+            .as_str()
+            .unwrap()
+            .to_string()
+    };
+    assert_eq!(digest("tc --tolerance 0").len(), 16);
+    assert_ne!(digest("tc --tolerance 0"), digest("tc, step x2"));
     assert_eq!(r["scaling"].as_array().unwrap().len(), 8);
     assert!(r["scaling"]
         .as_array()
@@ -1237,4 +1247,42 @@ fn camera_colour_bar_background_domain_and_turntable() {
         .output()
         .unwrap();
     assert!(!out.status.success());
+}
+
+/// The bench's verdict on the tolerance curve: a point is dominated by a
+/// tolerance as fast and as accurate, matched by one that renders the same
+/// image (equal digests) at a cast the runs do not separate, and neither
+/// otherwise; a different image at a near cast is no match.
+#[test]
+fn tolerance_dominance_matches_only_the_same_image() {
+    use topocast::app::bench::{tolerance_dominance, SweepPoint};
+    let point =
+        |series: &str, method: &str, median: f64, min: f64, max: f64, rmse: f64, digest: &str| {
+            serde_json::from_value::<SweepPoint>(serde_json::json!({
+            "scene": "s", "series": series, "setting": 0.0, "method": method,
+            "cast": {"median_ms": median, "min_ms": min, "max_ms": max},
+            "total": {"median_ms": median, "min_ms": min, "max_ms": max},
+            "error": {"rmse": rmse, "max_abs": rmse, "psnr_db": 0.0, "frac_pixels_over_3pct": 0.0,
+                      "covered_pixels": 1, "frac_covered_pixels_over_3pct": 0.0},
+            "image_digest": digest,
+        }))
+        .unwrap()
+        };
+    let points = [
+        point("tolerance", "E 0", 100.0, 98.0, 104.0, 1e-7, "a"),
+        point("tolerance", "E 1", 50.0, 49.0, 51.0, 1e-2, "b"),
+        // The same image as E 0, a little faster in the median: matched.
+        point("LOD bias", "bias 1", 99.0, 97.0, 101.0, 1e-7, "a"),
+        // Slower and less accurate than E 1: dominated.
+        point("LOD bias", "bias 3", 60.0, 59.0, 61.0, 5e-2, "c"),
+        // Faster than E 0 and more accurate than E 1, another image: neither.
+        point("step", "step x2", 80.0, 79.0, 81.0, 1e-3, "d"),
+        // E 0's image but far faster than E 0's fastest run: neither.
+        point("step", "odd", 70.0, 69.0, 71.0, 1e-7, "a"),
+    ];
+    let d = tolerance_dominance(&points);
+    assert_eq!(d.len(), 1);
+    assert_eq!((d[0].points, d[0].dominated), (4, 1));
+    assert_eq!(d[0].matched, vec!["bias 1".to_string()]);
+    assert_eq!(d[0].neither, vec!["step x2".to_string(), "odd".to_string()]);
 }

@@ -128,6 +128,10 @@ pub struct Measured {
     pub fallbacks: Vec<String>,
     /// The GPU cast's work counters (first frame; frames are deterministic).
     pub work: Option<crate::render::Work>,
+    /// A digest of the image's pixel bits (tc's sweeps): equal digests, the
+    /// same image.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub image_digest: Option<String>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -214,6 +218,9 @@ pub struct SweepPoint {
     pub total: Spread,
     /// Against the reference at the default step.
     pub error: ImageError,
+    /// The image's digest ([`image_digest`]).
+    #[serde(default)]
+    pub image_digest: Option<String>,
 }
 
 /// One point of the scaling runs.
@@ -488,6 +495,7 @@ impl Bench<'_> {
             memory_bytes: 0,
             fallbacks: Vec::new(),
             work: None,
+            image_digest: None,
         };
         Ok((m, image))
     }
@@ -525,6 +533,7 @@ impl Bench<'_> {
             memory_bytes: gpu.bytes() + grid.bytes() + target.bytes(),
             fallbacks: crate::render::basic::basic_fallbacks(&flags, settings, passes),
             work: Some(crate::render::Work::from_flags(&flags)),
+            image_digest: None,
         })
     }
 
@@ -606,7 +615,11 @@ impl Bench<'_> {
                 if run == 0 {
                     let image = target.frame.read_image(ctx)?;
                     let flags = target.frame.read_flags(ctx)?;
-                    seen.push((metrics::compare(&image, truth)?, flags));
+                    seen.push((
+                        metrics::compare(&image, truth)?,
+                        flags,
+                        image_digest(&image),
+                    ));
                 }
                 if run >= warmup {
                     let get = |k: &str| stage_ms(&t, k);
@@ -624,7 +637,7 @@ impl Bench<'_> {
             .zip(times)
             .zip(seen)
             .map(
-                |(((switches, settings), (build, cast, total)), (error, flags))| Measured {
+                |(((switches, settings), (build, cast, total)), (error, flags, digest))| Measured {
                     method: switches.label(),
                     runs,
                     timing_source: "GPU timestamps".into(),
@@ -635,6 +648,7 @@ impl Bench<'_> {
                     memory_bytes,
                     fallbacks: crate::render::flag_fallbacks(&flags, settings),
                     work: Some(crate::render::Work::from_flags(&flags)),
+                    image_digest: Some(digest),
                 },
             )
             .collect())
@@ -815,6 +829,7 @@ pub fn run(ctx: &Context, options: &BenchOptions) -> Result<BenchResults> {
                         cast: m.cast,
                         total: m.total,
                         error: m.error,
+                        image_digest: m.image_digest,
                     });
                 }
             }
@@ -1185,7 +1200,28 @@ pub fn tradeoff_points(r: &PlotInput) -> Vec<TradeoffPoint> {
 /// Per scene of the sweep: how many of its LOD-bias and step points some
 /// tolerance point matches or beats on both median cast and RMSE, of how
 /// many, and the methods of those none does.
-pub fn tolerance_dominance(points: &[SweepPoint]) -> Vec<(String, usize, usize, Vec<String>)> {
+/// A digest of an image's pixel bits: two images with equal digests are
+/// (barring a 64-bit collision) the same image, bit for bit.
+pub fn image_digest(image: &Image) -> String {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    (image.width, image.height).hash(&mut h);
+    for p in &image.pixels {
+        for c in p {
+            c.to_bits().hash(&mut h);
+        }
+    }
+    format!("{:016x}", h.finish())
+}
+
+/// Per scene, how the tolerance curve fares against the LOD-bias and step
+/// points: (scene, points dominated, points, points matched, the others).
+/// A tolerance dominates a point when its median cast is at most the
+/// point's and its RMSE at most the point's. It matches one when it renders
+/// the very same image (equal digests) at a cast within the point's spread
+/// (its fastest run at most the point's slowest): the same pixels, and
+/// times that the host's noise does not separate.
+pub fn tolerance_dominance(points: &[SweepPoint]) -> Vec<Dominance> {
     let mut scenes: Vec<&str> = points.iter().map(|p| p.scene.as_str()).collect();
     scenes.dedup();
     scenes
@@ -1194,23 +1230,50 @@ pub fn tolerance_dominance(points: &[SweepPoint]) -> Vec<(String, usize, usize, 
             let mine = || points.iter().filter(move |p| p.scene == scene);
             let curve: Vec<&SweepPoint> = mine().filter(|p| p.series == "tolerance").collect();
             let others: Vec<&SweepPoint> = mine().filter(|p| p.series != "tolerance").collect();
-            let misses: Vec<String> = others
-                .iter()
-                .filter(|o| {
-                    !curve.iter().any(|c| {
-                        c.cast.median_ms <= o.cast.median_ms && c.error.rmse <= o.error.rmse
-                    })
+            let dominated = |o: &SweepPoint| {
+                curve
+                    .iter()
+                    .any(|c| c.cast.median_ms <= o.cast.median_ms && c.error.rmse <= o.error.rmse)
+            };
+            let matched = |o: &SweepPoint| {
+                curve.iter().any(|c| {
+                    c.image_digest.is_some()
+                        && c.image_digest == o.image_digest
+                        && c.cast.min_ms <= o.cast.max_ms
                 })
-                .map(|o| o.method.clone())
-                .collect();
-            (
-                scene.to_string(),
-                others.len() - misses.len(),
-                others.len(),
-                misses,
-            )
+            };
+            let label = |o: &&SweepPoint| o.method.clone();
+            Dominance {
+                scene: scene.to_string(),
+                points: others.len(),
+                dominated: others.iter().filter(|o| dominated(o)).count(),
+                matched: others
+                    .iter()
+                    .filter(|o| !dominated(o) && matched(o))
+                    .map(label)
+                    .collect(),
+                neither: others
+                    .iter()
+                    .filter(|o| !dominated(o) && !matched(o))
+                    .map(label)
+                    .collect(),
+            }
         })
         .collect()
+}
+
+/// One scene's [`tolerance_dominance`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dominance {
+    pub scene: String,
+    /// LOD-bias and step points.
+    pub points: usize,
+    /// Points some tolerance is at least as fast and as accurate as.
+    pub dominated: usize,
+    /// Points not dominated that some tolerance matches (the same image).
+    pub matched: Vec<String>,
+    /// Points neither dominated nor matched.
+    pub neither: Vec<String>,
 }
 
 fn short_label(method: &str) -> String {
@@ -1438,13 +1501,24 @@ pub fn table_markdown(r: &BenchResults) -> String {
             ));
         }
         s.push('\n');
-        for (scene, beaten, total, misses) in tolerance_dominance(&r.tradeoff) {
+        for d in tolerance_dominance(&r.tradeoff) {
             s.push_str(&format!(
-                "- {scene}: some tolerance is at least as fast (median cast) and as accurate (RMSE) as {beaten} of the {total} LOD-bias and step points{}\n",
-                if misses.is_empty() {
+                "- {}: some tolerance is at least as fast (median cast) and as accurate (RMSE) as {} of the {} LOD-bias and step points{}{}\n",
+                d.scene,
+                d.dominated,
+                d.points,
+                if d.matched.is_empty() {
                     String::new()
                 } else {
-                    format!("; not: {}", misses.join(", "))
+                    format!(
+                        "; renders the same image within the runs' spread as {}",
+                        d.matched.join(", ")
+                    )
+                },
+                if d.neither.is_empty() {
+                    String::new()
+                } else {
+                    format!("; neither: {}", d.neither.join(", "))
                 }
             ));
         }

@@ -1197,9 +1197,6 @@ pub fn tradeoff_points(r: &PlotInput) -> Vec<TradeoffPoint> {
     points
 }
 
-/// Per scene of the sweep: how many of its LOD-bias and step points some
-/// tolerance point matches or beats on both median cast and RMSE, of how
-/// many, and the methods of those none does.
 /// A digest of an image's pixel bits: two images with equal digests are
 /// (barring a 64-bit collision) the same image, bit for bit.
 pub fn image_digest(image: &Image) -> String {
@@ -1214,8 +1211,8 @@ pub fn image_digest(image: &Image) -> String {
     format!("{:016x}", h.finish())
 }
 
-/// Per scene, how the tolerance curve fares against the LOD-bias and step
-/// points: (scene, points dominated, points, points matched, the others).
+/// Per scene of the sweep, how the tolerance curve fares against its
+/// LOD-bias and step points ([`Dominance`]).
 /// A tolerance dominates a point when its median cast is at most the
 /// point's and its RMSE at most the point's. It matches one when it renders
 /// the very same image (equal digests) at a cast within the point's spread

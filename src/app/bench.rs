@@ -1198,7 +1198,8 @@ pub fn tradeoff_points(r: &PlotInput) -> Vec<TradeoffPoint> {
 }
 
 /// A digest of an image's pixel bits: two images with equal digests are
-/// (barring a 64-bit collision) the same image, bit for bit.
+/// (barring a 64-bit collision) the same image, bit for bit. Compare
+/// digests of one run only: std's hasher may change between Rust releases.
 pub fn image_digest(image: &Image) -> String {
     use std::hash::{Hash, Hasher};
     let mut h = std::collections::hash_map::DefaultHasher::new();

@@ -9,7 +9,8 @@ question the other way round: it renders the reference at FxF samples per
 pixel (an image F times as large, box-filtered: linear premultiplied RGBA, so
 the mean is the footprint's colour) and reports, for the point-sampled
 reference and each tc setting, the share of covered pixels off by more than
-3 % against that footprint truth and against the point samples.
+3 % against that footprint truth and against the point samples, and how
+many of those off against the truth it shows more opaque.
 
     scripts/footprint_truth.py TOPOCAST_BINARY OUT_DIR [--factor 4]
         [--scenes dam,fountain,tsensor] [--distances 8,16]
@@ -69,16 +70,21 @@ def box_filter(shape, pixels, f):
 
 def compare(a, b):
     """The bench's measures (src/render/metrics.rs): covered = either alpha
-    above 1/255; off = some channel differs by more than 0.03."""
-    covered = over = 0
-    sum_sq = 0.0
+    above 1/255; off = some channel differs by more than 0.03. Also, of the
+    pixels off, how many `a` shows more opaque than `b`, and their mean
+    alpha error."""
+    covered = over = opaquer = 0
+    sum_sq = alpha_err = 0.0
     for i in range(0, len(a), 4):
         d = [abs(a[i + k] - b[i + k]) for k in range(4)]
         sum_sq += sum(x * x for x in d)
         if max(a[i + 3], b[i + 3]) > 1.0 / 255.0:
             covered += 1
-            over += max(d) > 0.03
-    return math.sqrt(sum_sq / max(len(a), 1)), covered, over
+            if max(d) > 0.03:
+                over += 1
+                opaquer += a[i + 3] > b[i + 3]
+                alpha_err += d[3]
+    return math.sqrt(sum_sq / max(len(a), 1)), covered, over, opaquer, alpha_err / max(over, 1)
 
 
 def render(binary, scene, distance, size, extra, npy):
@@ -101,8 +107,9 @@ def main():
     os.makedirs(args.out_dir, exist_ok=True)
     spp = args.factor * args.factor
     lines = [
-        f"| scene | camera | image | covered px > 3 % vs the point samples | vs {spp} samples per pixel | RMSE vs {spp} samples |",
-        "|---|---|---|---:|---:|---:|",
+        f"| scene | camera | image | covered px > 3 % vs the point samples | vs {spp} samples per pixel "
+        f"| RMSE vs {spp} samples | of those off, more opaque | their mean alpha error |",
+        "|---|---|---|---:|---:|---:|---:|---:|",
     ]
     for scene in args.scenes.split(","):
         for distance in args.distances.split(","):
@@ -118,11 +125,12 @@ def main():
                 render(args.binary, scene, distance, args.size, extra, npy)
                 images.append((name, load_npy(npy)[1]))
             for name, image in images:
-                _, cov_p, over_p = compare(image, point)
-                rmse, cov_t, over_t = compare(image, truth)
+                _, cov_p, over_p, _, _ = compare(image, point)
+                rmse, cov_t, over_t, opaquer, alpha_err = compare(image, truth)
                 lines.append(
                     f"| {scene} | {distance}x | {name} | {100 * over_p / max(cov_p, 1):.1f} % "
-                    f"| {100 * over_t / max(cov_t, 1):.1f} % | {rmse:.2e} |"
+                    f"| {100 * over_t / max(cov_t, 1):.1f} % | {rmse:.2e} "
+                    f"| {100 * opaquer / max(over_t, 1):.0f} % | {alpha_err:.3f} |"
                 )
             print(f"{scene} {distance}x done", file=sys.stderr)
     table = "\n".join(lines) + "\n"

@@ -13,7 +13,7 @@ reference and each tc setting, the share of covered pixels off by more than
 many of those off against the truth it shows more opaque.
 
     scripts/footprint_truth.py TOPOCAST_BINARY OUT_DIR [--factor 4]
-        [--scenes dam,fountain,tsensor] [--distances 8,16]
+        [--scenes dam,fountain,tsensor] [--distances 8,16] [--render-args "..."]
 
 Writes OUT_DIR/footprint.md (a Markdown table) and the images it compared.
 Pure Python (no NumPy): reads the .npy files `render --linear` writes.
@@ -87,9 +87,9 @@ def compare(a, b):
     return math.sqrt(sum_sq / max(len(a), 1)), covered, over, opaquer, alpha_err / max(over, 1)
 
 
-def render(binary, scene, distance, size, extra, npy):
+def render(binary, scene, distance, size, extra, npy, common):
     cmd = [binary, "render", "--scene", scene, "--camera-distance", str(distance), "--size", size,
-           "--out", npy[:-4] + ".png", "--linear", npy] + extra
+           "--out", npy[:-4] + ".png", "--linear", npy] + common + extra
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
@@ -101,7 +101,9 @@ def main():
     ap.add_argument("--scenes", default="dam,fountain,tsensor")
     ap.add_argument("--distances", default="8,16")
     ap.add_argument("--size", default="800x600")
+    ap.add_argument("--render-args", default="", help="more `render` flags for every image, e.g. \"--edge hard\"")
     args = ap.parse_args()
+    common = args.render_args.split()
     width, height = (int(v) for v in args.size.split("x"))
     big = f"{width * args.factor}x{height * args.factor}"
     os.makedirs(args.out_dir, exist_ok=True)
@@ -114,15 +116,15 @@ def main():
     for scene in args.scenes.split(","):
         for distance in args.distances.split(","):
             stem = os.path.join(args.out_dir, f"{scene}-{distance}x")
-            render(args.binary, scene, distance, big, ["--method", "reference"], stem + "-reference-fine.npy")
-            render(args.binary, scene, distance, args.size, ["--method", "reference"], stem + "-reference.npy")
+            render(args.binary, scene, distance, big, ["--method", "reference"], stem + "-reference-fine.npy", common)
+            render(args.binary, scene, distance, args.size, ["--method", "reference"], stem + "-reference.npy", common)
             shape, fine = load_npy(stem + "-reference-fine.npy")
             truth = box_filter(shape, fine, args.factor)
             _, point = load_npy(stem + "-reference.npy")
             images = [("reference (one sample per pixel)", point)]
             for n, (name, extra) in enumerate(SETTINGS):
                 npy = f"{stem}-tc{n}.npy"
-                render(args.binary, scene, distance, args.size, extra, npy)
+                render(args.binary, scene, distance, args.size, extra, npy, common)
                 images.append((name, load_npy(npy)[1]))
             for name, image in images:
                 _, cov_p, over_p, _, _ = compare(image, point)

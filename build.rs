@@ -215,9 +215,9 @@ fn compile_all(glsl: &Path, out_dir: &Path, shaders: &[PathBuf]) {
                 )
             })
             .collect();
-        write!(
+        writeln!(
             json,
-            "  {{\"name\":{name:?},\"workgroup_size\":{:?},\"bindings\":[{}],\"push_constant_bytes\":{},\"shared_bytes\":{}}}{}\n",
+            "  {{\"name\":{name:?},\"workgroup_size\":{:?},\"bindings\":[{}],\"push_constant_bytes\":{},\"shared_bytes\":{}}}{}",
             r.workgroup_size,
             json_bindings.join(","),
             r.push_constant_bytes,

@@ -98,7 +98,7 @@ pub fn depth_limit(
     eye: [f64; 3],
     far_depth: f32,
 ) -> Vec<f32> {
-    let inverse = glam::DMat4::from(view_projection.as_dmat4()).inverse();
+    let inverse = view_projection.as_dmat4().inverse();
     let eye = glam::DVec3::from(eye);
     (0..height)
         .flat_map(|y| (0..width).map(move |x| (x, y)))

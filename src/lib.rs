@@ -29,6 +29,9 @@
 //! ```
 
 #![deny(missing_docs)]
+// `!(x > 0.0)` and its kind are the checks that also reject NaN, on purpose
+// wherever they stand; `partial_cmp` would hide that.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod data;
 pub mod embed;

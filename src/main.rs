@@ -1,5 +1,8 @@
 //! The `topocast` command line.
 
+// `!(x > 0.0)` rejects NaN too, on purpose (see lib.rs).
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

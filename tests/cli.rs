@@ -1243,7 +1243,7 @@ fn camera_colour_bar_background_domain_and_turntable() {
     assert!(!scratch("turn_03.png").exists());
     // An elevation of 90 or more is refused.
     let out = topocast()
-        .args(&[&base[..], &["--elevation", "95"]].concat())
+        .args([&base[..], &["--elevation", "95"]].concat())
         .output()
         .unwrap();
     assert!(!out.status.success());

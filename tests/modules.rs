@@ -158,10 +158,9 @@ fn absolute_paths(text: &str, module: &str) -> String {
     while let Some(at) = rest.find('s') {
         let (before, from) = rest.split_at(at);
         out.push_str(before);
-        let boundary = out
-            .chars()
-            .last()
-            .is_none_or(|c| !(c.is_ascii_alphanumeric() || c == '_' || c == ':'));
+        let boundary = out.chars().last().map_or(true, |c| {
+            !(c.is_ascii_alphanumeric() || c == '_' || c == ':')
+        });
         if boundary && from.starts_with("super::") {
             out.push_str(&prefix(&parent));
             rest = &from["super::".len()..];

@@ -364,7 +364,7 @@ fn large_supports_live_at_coarser_levels_and_are_never_dropped() {
             .iter()
             .filter(|v| *v & !octree::HOME_FLAG == i)
             .count();
-        assert!(refs >= 1 && refs <= 8, "particle {i}: {refs} references");
+        assert!((1..=8).contains(&refs), "particle {i}: {refs} references");
     }
     // And the field through the tree still matches the reference.
     assert_tree_samples_agree("large supports", &ctx, &pipelines, &set, &field);

@@ -1177,7 +1177,7 @@ pub fn cast_over(
                 &[],
                 &to_copy,
             );
-            host.record_copy_to_host(cmd, &out, &readback);
+            host.record_copy_to_host(cmd, out, &readback);
             Ok(())
         });
         if let Err(e) = recorded {

@@ -467,53 +467,6 @@ pub fn slab_sweep(path: &Path, title: &str, points: &[SlabShapePoint]) -> Result
     save_png(path, buffer, size)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn point(cast_ms: f64, rmse: f64) -> TradeoffPoint {
-        TradeoffPoint {
-            scene: "s".into(),
-            series: "m".into(),
-            label: String::new(),
-            cast_ms,
-            rmse,
-        }
-    }
-
-    #[test]
-    fn pareto_front_keeps_only_undominated_points() {
-        let pts = [
-            point(10.0, 1e-3),
-            point(5.0, 1e-2),
-            point(12.0, 1e-2), // dominated by the second
-            point(20.0, 1e-6),
-            point(30.0, 1e-5), // dominated by the fourth
-        ];
-        assert_eq!(pareto_front(&pts), vec![3, 0, 1]);
-        // Exact methods tie: only the fastest of them is on the front.
-        let exact = [point(30.0, 3.71e-7), point(10.0, 3.72e-7), point(5.0, 1e-2)];
-        assert_eq!(pareto_front(&exact), vec![1, 2]);
-    }
-
-    #[test]
-    fn ticks_are_short() {
-        assert_eq!(tick(&0.6000000001), "0.6");
-        assert_eq!(tick(&1234.4), "1234");
-        assert_eq!(tick(&12.5), "12.5");
-        assert_eq!(tick(&1e-6), "1e-6");
-    }
-
-    #[test]
-    fn slope_of_a_power_law() {
-        let pts: Vec<(f64, f64)> = [1e4, 1e5, 1e6].iter().map(|&x| (x, 3.0 * x)).collect();
-        assert!((log_log_slope(&pts).unwrap() - 1.0).abs() < 1e-12);
-        let quad: Vec<(f64, f64)> = [2.0, 4.0, 8.0].iter().map(|&x| (x, x * x)).collect();
-        assert!((log_log_slope(&quad).unwrap() - 2.0).abs() < 1e-12);
-        assert!(log_log_slope(&[(1.0, 1.0)]).is_none());
-    }
-}
-
 /// A `width x height` strip of text (white on dark grey, one row per line) as RGBA8 bytes, for
 /// the on-screen readout of `topocast view`; the same font as the charts.
 pub fn text_strip(width: u32, height: u32, text: &str) -> Result<Vec<u8>> {
@@ -616,5 +569,52 @@ fn tick_label(v: f32) -> String {
         }
     } else {
         format!("{v:.2e}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn point(cast_ms: f64, rmse: f64) -> TradeoffPoint {
+        TradeoffPoint {
+            scene: "s".into(),
+            series: "m".into(),
+            label: String::new(),
+            cast_ms,
+            rmse,
+        }
+    }
+
+    #[test]
+    fn pareto_front_keeps_only_undominated_points() {
+        let pts = [
+            point(10.0, 1e-3),
+            point(5.0, 1e-2),
+            point(12.0, 1e-2), // dominated by the second
+            point(20.0, 1e-6),
+            point(30.0, 1e-5), // dominated by the fourth
+        ];
+        assert_eq!(pareto_front(&pts), vec![3, 0, 1]);
+        // Exact methods tie: only the fastest of them is on the front.
+        let exact = [point(30.0, 3.71e-7), point(10.0, 3.72e-7), point(5.0, 1e-2)];
+        assert_eq!(pareto_front(&exact), vec![1, 2]);
+    }
+
+    #[test]
+    fn ticks_are_short() {
+        assert_eq!(tick(&0.6000000001), "0.6");
+        assert_eq!(tick(&1234.4), "1234");
+        assert_eq!(tick(&12.5), "12.5");
+        assert_eq!(tick(&1e-6), "1e-6");
+    }
+
+    #[test]
+    fn slope_of_a_power_law() {
+        let pts: Vec<(f64, f64)> = [1e4, 1e5, 1e6].iter().map(|&x| (x, 3.0 * x)).collect();
+        assert!((log_log_slope(&pts).unwrap() - 1.0).abs() < 1e-12);
+        let quad: Vec<(f64, f64)> = [2.0, 4.0, 8.0].iter().map(|&x| (x, x * x)).collect();
+        assert!((log_log_slope(&quad).unwrap() - 2.0).abs() < 1e-12);
+        assert!(log_log_slope(&[(1.0, 1.0)]).is_none());
     }
 }

@@ -273,7 +273,7 @@ pub fn evaluate(
             let build_ms = start.elapsed().as_secs_f64() * 1e3;
             let start = Instant::now();
             let sums = pipelines.sample(
-                &ctx,
+                ctx,
                 &built.particles,
                 &built.tree,
                 points,

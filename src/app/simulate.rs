@@ -211,10 +211,11 @@ fn domain_set(scene: &Scene) -> ParticleSet {
         .support
         .iter()
         .fold(0.0f32, |a, b| a.max(*b));
-    let mut set = ParticleSet::default();
-    set.positions = vec![lo, hi];
-    set.support = vec![h, h];
-    set
+    ParticleSet {
+        positions: vec![lo, hi],
+        support: vec![h, h],
+        ..Default::default()
+    }
 }
 
 enum Renderer {
@@ -437,7 +438,7 @@ pub fn run(
                     .iter()
                     .filter(|(n, _)| n == "passes")
                     .map(|(_, p)| *p as u32)
-                    .last()
+                    .next_back()
                     .unwrap_or(0);
                 let memory = tree.bytes() + target.bytes();
                 (

@@ -1036,9 +1036,9 @@ impl State {
 
     fn orbit(&mut self, dx: f64, dy: f64) {
         let c = &mut self.settings.camera;
-        let target = glam::DVec3::from(c.target.map(|v| v as f64));
-        let eye = glam::DVec3::from(c.position.map(|v| v as f64));
-        let up = glam::DVec3::from(c.up.map(|v| v as f64)).normalize_or(glam::DVec3::Y);
+        let target = glam::DVec3::from(c.target);
+        let eye = glam::DVec3::from(c.position);
+        let up = glam::DVec3::from(c.up).normalize_or(glam::DVec3::Y);
         let d = eye - target;
         let right = d.cross(up).normalize_or(glam::DVec3::X);
         let yaw = glam::DQuat::from_axis_angle(up, -dx * 0.008);
@@ -1053,9 +1053,9 @@ impl State {
 
     fn pan(&mut self, dx: f64, dy: f64) {
         let c = &mut self.settings.camera;
-        let target = glam::DVec3::from(c.target.map(|v| v as f64));
-        let eye = glam::DVec3::from(c.position.map(|v| v as f64));
-        let up = glam::DVec3::from(c.up.map(|v| v as f64)).normalize_or(glam::DVec3::Y);
+        let target = glam::DVec3::from(c.target);
+        let eye = glam::DVec3::from(c.position);
+        let up = glam::DVec3::from(c.up).normalize_or(glam::DVec3::Y);
         let d = eye - target;
         let right = up.cross(d).normalize_or(glam::DVec3::X);
         let view_up = d.cross(right).normalize_or(up);
@@ -1067,8 +1067,8 @@ impl State {
 
     fn zoom(&mut self, steps: f64) {
         let c = &mut self.settings.camera;
-        let target = glam::DVec3::from(c.target.map(|v| v as f64));
-        let eye = glam::DVec3::from(c.position.map(|v| v as f64));
+        let target = glam::DVec3::from(c.target);
+        let eye = glam::DVec3::from(c.position);
         let e = target + (eye - target) * 0.9f64.powf(steps);
         c.position = e.to_array();
     }
@@ -1195,7 +1195,8 @@ impl ApplicationHandler for App {
                 WindowEvent::KeyboardInput { event, .. }
                     if event.state == ElementState::Pressed =>
                 {
-                    if !state.key(&event.logical_key)? {
+                    let keep_open = state.key(&event.logical_key)?;
+                    if !keep_open {
                         return Ok(false);
                     }
                 }

@@ -374,11 +374,7 @@ fn read_vtk(bytes: &[u8], path: &Path) -> Result<Points> {
                 }
                 let n = r.number(words.get(1), "the POINTS count")?;
                 let kind = words.get(2).copied().unwrap_or("float");
-                let v = r.values(
-                    kind,
-                    n.checked_mul(3).unwrap_or(usize::MAX),
-                    "the POINTS data",
-                )?;
+                let v = r.values(kind, n.saturating_mul(3), "the POINTS data")?;
                 points.positions = v
                     .chunks_exact(3)
                     .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])

@@ -477,8 +477,7 @@ impl ParticleSet {
             names.push(name);
         }
         let columns = 4u64 + field_count as u64;
-        let expected =
-            (r.offset as u64).checked_add(n.checked_mul(4 * columns).unwrap_or(u64::MAX));
+        let expected = (r.offset as u64).checked_add(n.saturating_mul(4 * columns));
         match expected {
             Some(e) if e == bytes.len() as u64 => {}
             Some(e) if e > bytes.len() as u64 => {

@@ -1245,7 +1245,7 @@ impl OctreePipelines {
                 push(&[n, kernel.gpu_id(), interpolant.gpu_id()]),
                 [n.div_ceil(64), 1, 1],
             );
-            if let Some(t) = timer.as_deref_mut() {
+            if let Some(t) = timer {
                 t.mark(cmd, "query");
             }
             Ok(())

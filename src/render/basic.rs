@@ -446,7 +446,7 @@ impl BasicRenderer {
                 t.mark(cmd, "build");
             }
             record_passes(cmd, 0);
-            if let Some(t) = timer.as_deref_mut() {
+            if let Some(t) = timer {
                 t.mark(cmd, "query");
             }
             Ok(())

@@ -598,7 +598,6 @@ impl LodCheck {
     /// slab would make and fail (at every level of its search). False where
     /// no tolerance is set or LOD is off.
     // (Negated comparisons on purpose: a NaN fill fails, as in the shader.)
-    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     pub fn refuses(&self, settings: &RenderSettings, switches: &TcSwitches) -> bool {
         if !switches.tolerance_checks_lod() {
             return false;

@@ -351,7 +351,7 @@ pub fn tsensor_at(seed: u64, coarsen: f32) -> Scene {
         }
         // Distance travelled since the streams met (the junction at x = 0).
         let travelled = if in_arm {
-            (p[0].abs() - 0.5 * w).max(0.0) * -1.0
+            -(p[0].abs() - 0.5 * w).max(0.0)
         } else {
             -p[1]
         };
@@ -507,8 +507,8 @@ fn setup_for(
 fn erf(x: f32) -> f32 {
     let t = 1.0 / (1.0 + 0.3275911 * x.abs());
     let y = 1.0
-        - (((((1.061405429 * t - 1.453152027) * t) + 1.421413741) * t - 0.284496736) * t
-            + 0.254829592)
+        - (((((1.061_405_4 * t - 1.453_152_1) * t) + 1.421_413_8) * t - 0.284_496_72) * t
+            + 0.254_829_6)
             * t
             * (-x * x).exp();
     y.copysign(x)

@@ -355,11 +355,7 @@ impl Simulation {
         let concentration = set.field("concentration").ok_or_else(|| {
             Error::Invalid("a simulated set needs a 'concentration' field".into())
         })?;
-        let events = if setup.emit_every > 0 {
-            planned_steps / setup.emit_every
-        } else {
-            0
-        } as u64;
+        let events = planned_steps.checked_div(setup.emit_every).unwrap_or(0) as u64;
         // Room for what the emitters add over the run, at most the scene's
         // count again (or 8 layers): frames compact removed particles away.
         let emission = events * setup.spawn.len() as u64;
@@ -561,11 +557,9 @@ impl Simulation {
         if let Some(removed) = self.removed_seen.take() {
             let holes = removed - self.removed_compacted;
             let slots = self.particles.count;
-            let layers = if self.setup.emit_every > 0 {
-                steps / self.setup.emit_every + 1
-            } else {
-                0
-            };
+            let layers = steps
+                .checked_div(self.setup.emit_every)
+                .map_or(0, |layers| layers + 1);
             let wanted = slots as u64 + layers as u64 * self.setup.spawn.len() as u64;
             if holes > 0 && (10 * holes as u64 > slots as u64 || wanted > self.capacity as u64) {
                 plan.compact = Some(slots);

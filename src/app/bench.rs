@@ -1240,22 +1240,23 @@ pub fn tolerance_dominance(points: &[SweepPoint]) -> Vec<Dominance> {
                         && c.cast.min_ms <= o.cast.max_ms
                 })
             };
-            let label = |o: &&SweepPoint| o.method.clone();
-            Dominance {
+            let mut d = Dominance {
                 scene: scene.to_string(),
                 points: others.len(),
-                dominated: others.iter().filter(|o| dominated(o)).count(),
-                matched: others
-                    .iter()
-                    .filter(|o| !dominated(o) && matched(o))
-                    .map(label)
-                    .collect(),
-                neither: others
-                    .iter()
-                    .filter(|o| !dominated(o) && !matched(o))
-                    .map(label)
-                    .collect(),
+                dominated: 0,
+                matched: Vec::new(),
+                neither: Vec::new(),
+            };
+            for o in others {
+                if dominated(o) {
+                    d.dominated += 1;
+                } else if matched(o) {
+                    d.matched.push(o.method.clone());
+                } else {
+                    d.neither.push(o.method.clone());
+                }
             }
+            d
         })
         .collect()
 }
